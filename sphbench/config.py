@@ -1,0 +1,207 @@
+"""Run configuration: pydantic models (unknown keys are errors), TOML loading and overrides.
+
+A TOML run config names ``solver``, ``boundary``, ``experiment`` (and ``variant``, ``device``) at the
+top level; physical parameters go in ``[physics]``; protocol, recording and numerics choices in
+``[relaxation]``, ``[recording]``, ``[numerics]``; a plugin's own parameters in a table named after the
+plugin (``[dfsph]``, ``[pm]``, ``[no_motion_bulk]``). Command-line flags override the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from sphbench.errors import ConfigError
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PhysicsConfig(_Strict):
+    """Physical parameters (experiments.md, "Common physics"), SI units."""
+
+    time_step: float = Field(0.001, gt=0, description="fixed time step dt [s]")
+    particle_radius: float = Field(0.05, gt=0, description="particle radius r, fluid and boundary [m]")
+    support_radius: float = Field(0.2, gt=0, description="kernel support radius h [m] (default 4 r)")
+    rest_density: float = Field(1000.0, gt=0, description="rest density rho0 [kg/m^3]")
+    viscosity: float = Field(0.05, ge=0, description="XSPH coefficient alpha [-]")
+    surface_tension: float = Field(0.125, ge=0, description="Akinci 2013 coefficient gamma [-]")
+    gravity: Vec3 = Field((0.0, 0.0, -9.8), description="gravitational acceleration [m/s^2]")
+    boundary_spacing: float = Field(0.08, gt=0, description="boundary sampling grid spacing [m]")
+    boundary_volume_gamma: float = Field(1.0, gt=0, le=1.0, description="Akinci/Band volume factor gamma [-]")
+    pressure_gradient: Literal["spiky", "cubic"] = Field(
+        "spiky", description="gradient kernel of every pressure-solve term (physics.md 2.3)"
+    )
+
+    @property
+    def fluid_spacing(self) -> float:
+        """Fluid rest spacing 2 r [m]."""
+        return 2.0 * self.particle_radius
+
+    @property
+    def fluid_mass(self) -> float:
+        """Mass of one fluid particle, rho0 (2 r)^3 [kg]."""
+        return self.rest_density * self.fluid_spacing**3
+
+
+class RelaxationConfig(_Strict):
+    """The relaxation stopping criterion (experiments.md), times in seconds."""
+
+    delta: float = Field(0.05, gt=0, description="threshold on the relative change rel [-]")
+    window: float = Field(5.0, gt=0, description="averaging window of v5 [s]")
+    lag: float = Field(1.0, gt=0, description="lag of the relative change [s]")
+    hold: float = Field(5.0, ge=0, description="rel must stay below delta for this long [s]")
+    max_time: float = Field(300.0, gt=0, description="relaxation cap [s]")
+    sign: Literal["abs", "signed"] = Field(
+        "abs", description="abs: |rel| < delta (default); signed: rel < delta, as the paper writes it"
+    )
+
+
+class RecordingConfig(_Strict):
+    snapshot_interval: float | None = Field(
+        None, gt=0, description="time between snapshot frames [s]; default: the experiment's"
+    )
+
+
+class NumericsConfig(_Strict):
+    max_fluid_neighbors: int = Field(96, ge=8, description="capacity of a fluid particle's fluid list")
+    max_boundary_neighbors: int = Field(96, ge=8, description="capacity of boundary neighbour lists")
+    graph: Literal["auto", "on", "off"] = Field(
+        "auto", description="capture the step as a graph (auto: where the device supports it)"
+    )
+    unstable_density_error: float = Field(
+        1.0, gt=0, description="a mean measured density error above this marks the run unstable [-]"
+    )
+    max_speed: float = Field(100.0, gt=0, description="a particle faster than this marks the run unstable [m/s]")
+    log_interval: int = Field(100, ge=1, description="steps between host reads of the per-step log")
+
+
+#: top-level keys of a run config that are not plugin tables
+CORE_KEYS = ("solver", "boundary", "experiment", "variant", "device", "physics", "relaxation", "recording",
+             "numerics")
+
+
+class RunConfig(_Strict):
+    """A normalized run: method and experiment selection plus every parameter with its default."""
+
+    solver: str
+    boundary: str
+    experiment: str
+    variant: str = ""
+    device: str = "auto"
+    physics: PhysicsConfig = PhysicsConfig()
+    relaxation: RelaxationConfig = RelaxationConfig()
+    recording: RecordingConfig = RecordingConfig()
+    numerics: NumericsConfig = NumericsConfig()
+    solver_params: dict[str, Any] = Field(default_factory=dict)
+    boundary_params: dict[str, Any] = Field(default_factory=dict)
+    experiment_params: dict[str, Any] = Field(default_factory=dict)
+
+    def normalized(self) -> dict[str, Any]:
+        """The config as the TOML layout (plugin tables under the plugin names)."""
+        d = self.model_dump(mode="json", exclude={"solver_params", "boundary_params", "experiment_params"})
+        d[self.solver] = dict(self.solver_params)
+        d[self.boundary] = dict(self.boundary_params)
+        d[self.experiment] = dict(self.experiment_params)
+        return d
+
+    def identity(self, resolved_device: str) -> dict[str, Any]:
+        """What makes two runs the same computation: the normalized config on a device kind.
+        (The device name, e.g. the card, is recorded but not part of the identity.)"""
+        d = self.normalized()
+        d["device"] = resolved_device.split(":")[0]
+        return d
+
+    def config_hash(self, resolved_device: str) -> str:
+        blob = json.dumps(self.identity(resolved_device), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def format_validation_error(err: ValidationError, prefix: str = "") -> str:
+    """One line per problem, naming the field, the message (pydantic lists allowed values) and the value."""
+    parts = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in (prefix, *e["loc"]) if p != "")
+        value = e.get("input")
+        shown = "" if isinstance(value, dict) else f" (got {value!r})"
+        parts.append(f"{loc or '<config>'}: {e['msg']}{shown}")
+    return "; ".join(parts)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """``section.key=value`` -> (["section", "key"], value); the value is read as TOML, else as a string."""
+    if "=" not in item:
+        raise ConfigError(f"override {item!r} must look like section.key=value, e.g. physics.viscosity=0.1")
+    key, raw = item.split("=", 1)
+    path = [p for p in key.strip().split(".") if p]
+    if not path:
+        raise ConfigError(f"override {item!r} has an empty key")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return path, value
+
+
+def apply_override(raw: dict[str, Any], path: list[str], value: Any) -> None:
+    node = raw
+    for p in path[:-1]:
+        child = node.setdefault(p, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"cannot set {'.'.join(path)}: {p} is a value, not a table")
+        node = child
+    node[path[-1]] = value
+
+
+def build_run_config(raw: dict[str, Any], solver_cls, boundary_cls, experiment_cls,
+                     known_plugins: set[str]) -> RunConfig:
+    """Validate ``raw`` (TOML layout) against the core models and the selected plugins' models.
+
+    Tables named after other installed plugins are allowed (a config can hold parameters for a sweep)
+    and ignored; any other unknown key is an error.
+    """
+    selected = {solver_cls.name: ("solver_params", solver_cls), boundary_cls.name: ("boundary_params", boundary_cls),
+                experiment_cls.name: ("experiment_params", experiment_cls)}
+    core: dict[str, Any] = {}
+    plugin_values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key in CORE_KEYS:
+            core[key] = value
+        elif key in selected:
+            if not isinstance(value, dict):
+                raise ConfigError(f"[{key}] must be a table of {key}'s parameters, got {value!r}")
+            plugin_values[key] = value
+        elif key in known_plugins:
+            continue
+        else:
+            allowed = ", ".join(list(CORE_KEYS) + sorted(selected))
+            raise ConfigError(f"unknown config key {key!r}; allowed top-level keys and tables: {allowed}")
+    for name, (field, cls) in selected.items():
+        try:
+            params = cls.Config(**plugin_values.get(name, {}))
+        except ValidationError as exc:
+            raise ConfigError(f"invalid [{name}] parameters: {format_validation_error(exc, name)}") from None
+        core[field] = params.model_dump(mode="json")
+    try:
+        return RunConfig(**core)
+    except ValidationError as exc:
+        raise ConfigError(f"invalid run config: {format_validation_error(exc)}") from None

@@ -1,0 +1,188 @@
+"""Neighbour search: Warp hash grids for the fluid and boundary sets, and fixed-capacity neighbour
+lists rebuilt once per step.
+
+The lists exist so that the pressure iterations walk a flat array instead of re-walking the hash
+grid in every kernel of every iteration. They are stored slot-major, ``idx[k, i]``, so that
+neighbouring threads read neighbouring addresses (coalesced on the GPU). The lists exclude the
+particle itself; density sums add the self term ``m W(0)`` explicitly.
+
+A list that would exceed its capacity is truncated and the overflow is reported through
+``overflow`` (the largest count seen), which the driver treats as an unstable run: it only
+happens under extreme compression.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+@wp.kernel
+def _build_fluid_lists(
+    grid_f: wp.uint64,
+    grid_b: wp.uint64,
+    x_f: wp.array(dtype=wp.vec3),
+    x_b: wp.array(dtype=wp.vec3),
+    b_active: wp.array(dtype=wp.int32),
+    h: float,
+    with_fluid: int,
+    with_boundary: int,
+    ff_idx: wp.array2d(dtype=wp.int32),
+    ff_cnt: wp.array(dtype=wp.int32),
+    fb_idx: wp.array2d(dtype=wp.int32),
+    fb_cnt: wp.array(dtype=wp.int32),
+    overflow: wp.array(dtype=wp.int32),
+):
+    # Spatially coherent thread order: consecutive threads handle particles of the same cell.
+    i = wp.hash_grid_point_id(grid_f, wp.tid())
+    xi = x_f[i]
+    h2 = h * h
+    cap_f = ff_idx.shape[0]
+    cap_b = fb_idx.shape[0]
+    c = int(0)
+    if with_fluid != 0:
+        q = wp.hash_grid_query(grid_f, xi, h)
+        j = int(0)
+        while wp.hash_grid_query_next(q, j):
+            # The query returns candidates, not neighbours: the distance test is mandatory.
+            if j != i and wp.length_sq(xi - x_f[j]) < h2:
+                if c < cap_f:
+                    ff_idx[c, i] = j
+                c += 1
+    if c > cap_f:
+        wp.atomic_max(overflow, 0, c)
+    ff_cnt[i] = wp.min(c, cap_f)
+    cb = int(0)
+    if with_boundary != 0:
+        qb = wp.hash_grid_query(grid_b, xi, h)
+        b = int(0)
+        while wp.hash_grid_query_next(qb, b):
+            if b_active[b] != 0 and wp.length_sq(xi - x_b[b]) < h2:
+                if cb < cap_b:
+                    fb_idx[cb, i] = b
+                cb += 1
+    if cb > cap_b:
+        wp.atomic_max(overflow, 0, cb)
+    fb_cnt[i] = wp.min(cb, cap_b)
+
+
+@wp.kernel
+def _build_boundary_lists(
+    grid_f: wp.uint64,
+    x_f: wp.array(dtype=wp.vec3),
+    x_b: wp.array(dtype=wp.vec3),
+    b_active: wp.array(dtype=wp.int32),
+    h: float,
+    bf_idx: wp.array2d(dtype=wp.int32),
+    bf_cnt: wp.array(dtype=wp.int32),
+    overflow: wp.array(dtype=wp.int32),
+):
+    b = wp.tid()
+    cap = bf_idx.shape[0]
+    c = int(0)
+    if b_active[b] != 0:
+        xb = x_b[b]
+        q = wp.hash_grid_query(grid_f, xb, h)
+        f = int(0)
+        while wp.hash_grid_query_next(q, f):
+            if wp.length_sq(xb - x_f[f]) < h * h:
+                if c < cap:
+                    bf_idx[c, b] = f
+                c += 1
+    if c > cap:
+        wp.atomic_max(overflow, 0, c)
+    bf_cnt[b] = wp.min(c, cap)
+
+
+def grid_dims_for(extent: np.ndarray, h: float, max_dim: int = 128) -> tuple[int, int, int]:
+    """Hash-table size per axis: the next power of two of extent / h, capped (limits aliasing)."""
+    dims = []
+    for e in extent:
+        n = max(1, int(np.ceil(float(e) / h)) + 2)
+        dims.append(int(min(max_dim, 1 << (n - 1).bit_length())))
+    return tuple(dims)
+
+
+class NeighborLists:
+    """Fluid-fluid, fluid-boundary and (on request) boundary-fluid neighbour lists.
+
+    Allocated once; :meth:`build` launches only (no allocation, no host sync), so it can be
+    captured into a CUDA graph.
+    """
+
+    def __init__(
+        self,
+        n_fluid: int,
+        x_b: wp.array,
+        b_active: wp.array,
+        h: float,
+        extent: np.ndarray,
+        fluid_capacity: int,
+        boundary_capacity: int,
+        fluid_pairs: bool,
+        boundary_lists: bool,
+        device: wp.context.Device,
+    ) -> None:
+        self.device = device
+        self.h = float(h)
+        self.n_fluid = n_fluid
+        self.n_boundary = int(x_b.shape[0]) if x_b is not None else 0
+        self.fluid_pairs = fluid_pairs
+        dims = grid_dims_for(extent, h)
+        self.grid_f = wp.HashGrid(*dims, device=device)
+        self.grid_f.reserve(n_fluid)
+        self.x_b = x_b
+        self.b_active = b_active
+        cap_f = fluid_capacity if fluid_pairs else 1
+        self.ff_idx = wp.zeros((cap_f, n_fluid), dtype=wp.int32, device=device)
+        self.ff_cnt = wp.zeros(n_fluid, dtype=wp.int32, device=device)
+        nb_cols = n_fluid if self.n_boundary > 0 else 1
+        self.fb_idx = wp.zeros((boundary_capacity, nb_cols), dtype=wp.int32, device=device)
+        self.fb_cnt = wp.zeros(n_fluid, dtype=wp.int32, device=device)
+        self.overflow = wp.zeros(1, dtype=wp.int32, device=device)
+        self.grid_b = wp.HashGrid(*dims, device=device)
+        if self.n_boundary > 0:
+            self.grid_b.reserve(self.n_boundary)
+            self.rebuild_boundary_grid()
+        self.boundary_lists = boundary_lists and self.n_boundary > 0
+        if self.boundary_lists:
+            self.bf_idx = wp.zeros((fluid_capacity, self.n_boundary), dtype=wp.int32, device=device)
+            self.bf_cnt = wp.zeros(self.n_boundary, dtype=wp.int32, device=device)
+        else:
+            self.bf_idx = wp.zeros((1, 1), dtype=wp.int32, device=device)
+            self.bf_cnt = wp.zeros(1, dtype=wp.int32, device=device)
+
+    def rebuild_boundary_grid(self) -> None:
+        """Rebuild the static boundary grid (once, and after a wall is removed)."""
+        if self.n_boundary > 0:
+            self.grid_b.build(self.x_b, self.h)
+
+    def build(self, x_f: wp.array) -> None:
+        """Rebuild the fluid grid and all lists for the current fluid positions ``x_f`` [m]."""
+        self.grid_f.build(x_f, self.h)
+        x_b = self.x_b if self.n_boundary > 0 else x_f
+        active = self.b_active
+        wp.launch(
+            _build_fluid_lists,
+            dim=self.n_fluid,
+            inputs=[
+                self.grid_f.id,
+                self.grid_b.id,
+                x_f,
+                x_b,
+                active,
+                self.h,
+                int(self.fluid_pairs),
+                int(self.n_boundary > 0),
+            ],
+            outputs=[self.ff_idx, self.ff_cnt, self.fb_idx, self.fb_cnt, self.overflow],
+            device=self.device,
+        )
+        if self.boundary_lists:
+            wp.launch(
+                _build_boundary_lists,
+                dim=self.n_boundary,
+                inputs=[self.grid_f.id, x_f, self.x_b, active, self.h],
+                outputs=[self.bf_idx, self.bf_cnt, self.overflow],
+                device=self.device,
+            )

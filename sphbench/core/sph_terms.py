@@ -1,0 +1,127 @@
+"""Neighbour sums shared by every pressure solver, built per pressure-gradient kernel.
+
+All gradient-based terms of one pressure solve must use the same grad W (physics.md 2.3), so the
+gradient is a *structural* choice: :func:`pressure_terms` builds the functions once per gradient
+kernel and every solver kernel is compiled against them.
+
+Notation (physics.md 1): m = fluid particle mass, Psi_b = rho0 V_b the Akinci boundary pseudo-mass,
+c_b the boundary method's pair factor. Static boundaries: v_b = 0.
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from sphbench.core.kernels_sph import PRESSURE_GRADIENTS, cubic_w
+from sphbench.core.params import SphParams
+
+
+@wp.struct
+class Neighborhood:
+    """Neighbour lists (slot-major) and the boundary data that sums over them need."""
+
+    ff_idx: wp.array2d(dtype=wp.int32)  # fluid neighbours of fluid particle i: ff_idx[k, i]
+    ff_cnt: wp.array(dtype=wp.int32)
+    fb_idx: wp.array2d(dtype=wp.int32)  # boundary neighbours of fluid particle i
+    fb_cnt: wp.array(dtype=wp.int32)
+    bf_idx: wp.array2d(dtype=wp.int32)  # fluid neighbours of boundary sample b (if requested)
+    bf_cnt: wp.array(dtype=wp.int32)
+    x_b: wp.array(dtype=wp.vec3)  # boundary positions [m]
+    psi_b: wp.array(dtype=float)  # boundary pseudo-masses Psi_b = rho0 V_b [kg]
+
+
+@wp.func
+def density_sum(i: int, x: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
+    """rho_i = m W(0) + sum_f m W_if + sum_b Psi_b W_ib [kg/m^3] (Akinci 2012, eq. 6)."""
+    xi = x[i]
+    rho = prm.fluid_mass * prm.w0
+    for k in range(nb.ff_cnt[i]):
+        j = nb.ff_idx[k, i]
+        rho += prm.fluid_mass * cubic_w(wp.length(xi - x[j]), prm.h)
+    for k in range(nb.fb_cnt[i]):
+        b = nb.fb_idx[k, i]
+        rho += nb.psi_b[b] * cubic_w(wp.length(xi - nb.x_b[b]), prm.h)
+    return rho
+
+
+@functools.cache
+def pressure_terms(gradient: str) -> SimpleNamespace:
+    """The gradient-based sums of a pressure solve for one gradient kernel ("spiky" or "cubic")."""
+    if gradient not in PRESSURE_GRADIENTS:
+        raise ValueError(f"unknown pressure gradient kernel {gradient!r}; allowed: {sorted(PRESSURE_GRADIENTS)}")
+    grad = PRESSURE_GRADIENTS[gradient]
+
+    @wp.func
+    def density_rate(
+        i: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams
+    ) -> float:
+        """Drho_i/Dt = sum_f m (v_i - v_f).gradW_if + sum_b Psi_b v_i.gradW_ib [kg/(m^3 s)]
+        (continuity equation; DFSPH eq. 9, IISPH eq. 4 with v_b = 0)."""
+        xi = x[i]
+        vi = v[i]
+        d = float(0.0)
+        for k in range(nb.ff_cnt[i]):
+            j = nb.ff_idx[k, i]
+            d += prm.fluid_mass * wp.dot(vi - v[j], grad(xi - x[j], prm.h))
+        for k in range(nb.fb_cnt[i]):
+            b = nb.fb_idx[k, i]
+            d += nb.psi_b[b] * wp.dot(vi, grad(xi - nb.x_b[b], prm.h))
+        return d
+
+    @wp.func
+    def diagonal_denominator(i: int, x: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
+        """G_c . G + sum_f |m gradW_if|^2 [kg^2/m^8]: the DFSPH alpha denominator (Bender & Koschier
+        2017, eq. 11) with boundary samples in the first term only and the boundary method's pair
+        factor c_b in G_c (physics.md 7.7 / 8.1). IISPH's a_ii is -dt^2 m/rho^2 times this."""
+        xi = x[i]
+        gf = wp.vec3(0.0, 0.0, 0.0)
+        sq = float(0.0)
+        for k in range(nb.ff_cnt[i]):
+            j = nb.ff_idx[k, i]
+            g = prm.fluid_mass * grad(xi - x[j], prm.h)
+            gf += g
+            sq += wp.dot(g, g)
+        gb = wp.vec3(0.0, 0.0, 0.0)
+        for k in range(nb.fb_cnt[i]):
+            b = nb.fb_idx[k, i]
+            gb += nb.psi_b[b] * grad(xi - nb.x_b[b], prm.h)
+        return wp.dot(gf + prm.pair_factor * gb, gf + gb) + sq
+
+    @wp.func
+    def pressure_acceleration(
+        i: int,
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+    ) -> wp.vec3:
+        """physics.md (6.1): a_i = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if
+        - sum_b Psi_b (c_b p_i + p_b) / rho_i^2 gradW_ib [m/s^2]. The boundary method supplies c_b
+        (pair factor) and p_b (zero for pressure mirroring)."""
+        xi = x[i]
+        pi_r = p[i] / (rho[i] * rho[i])
+        a = wp.vec3(0.0, 0.0, 0.0)
+        for k in range(nb.ff_cnt[i]):
+            j = nb.ff_idx[k, i]
+            a -= prm.fluid_mass * (pi_r + p[j] / (rho[j] * rho[j])) * grad(xi - x[j], prm.h)
+        for k in range(nb.fb_cnt[i]):
+            b = nb.fb_idx[k, i]
+            a -= (
+                nb.psi_b[b]
+                * (prm.pair_factor * pi_r + p_b[b] / (rho[i] * rho[i]))
+                * grad(xi - nb.x_b[b], prm.h)
+            )
+        return a
+
+    return SimpleNamespace(
+        gradient=gradient,
+        grad=grad,
+        density_rate=density_rate,
+        diagonal_denominator=diagonal_denominator,
+        pressure_acceleration=pressure_acceleration,
+    )

@@ -1,0 +1,1 @@
+"""Metrics: pure numpy/scipy functions of recorded data (no Warp)."""

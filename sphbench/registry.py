@@ -1,0 +1,117 @@
+"""Plugin discovery through entry points, lazy and failure-isolated (like xarray's backends).
+
+- :func:`list_plugins` reads package metadata only: nothing is imported.
+- :func:`load` imports only the selected plugin; an import failure is reported with the plugin's
+  name, its package and the error, and does not affect other plugins.
+- An unknown name is an error that lists the installed names; two packages registering the same name
+  in one group is an error naming both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
+
+from sphbench.api import Boundary, Experiment, Plugin, Solver
+from sphbench.errors import RegistryError
+
+GROUPS: dict[str, type[Plugin]] = {
+    "solvers": Solver,
+    "boundaries": Boundary,
+    "experiments": Experiment,
+}
+KIND_OF_GROUP = {"solvers": "solver", "boundaries": "boundary", "experiments": "experiment"}
+
+
+@dataclass(frozen=True)
+class PluginEntry:
+    """Metadata of one registered plugin (no import needed)."""
+
+    group: str
+    name: str
+    target: str  # "module:attr"
+    package: str
+    version: str
+
+    @property
+    def module(self) -> str:
+        return self.target.split(":")[0]
+
+
+EntryPointSource = Callable[[str], Iterable[EntryPoint]]
+
+
+def _default_source(group: str) -> Iterable[EntryPoint]:
+    return entry_points(group=f"sphbench.{group}")
+
+
+class Registry:
+    """Plugins of the three groups. ``source`` maps a group to its entry points (tests inject fakes)."""
+
+    def __init__(self, source: EntryPointSource = _default_source) -> None:
+        self._source = source
+        self._loaded: dict[tuple[str, str], type[Plugin]] = {}
+
+    def entries(self, group: str) -> dict[str, PluginEntry]:
+        if group not in GROUPS:
+            raise RegistryError(f"unknown plugin group {group!r}; groups: {', '.join(GROUPS)}")
+        found: dict[str, PluginEntry] = {}
+        for ep in self._source(group):
+            dist = getattr(ep, "dist", None)
+            package = dist.metadata["Name"] if dist is not None else "<unknown package>"
+            version = dist.version if dist is not None else "unknown"
+            entry = PluginEntry(group, ep.name, ep.value, package, version)
+            if ep.name in found and found[ep.name].target != entry.target:
+                other = found[ep.name]
+                raise RegistryError(
+                    f"{KIND_OF_GROUP[group]} name {ep.name!r} is registered twice: by {other.package} "
+                    f"({other.target}) and by {package} ({ep.value}); uninstall one of them"
+                )
+            found[ep.name] = entry
+        return dict(sorted(found.items()))
+
+    def names(self, group: str) -> list[str]:
+        return list(self.entries(group))
+
+    def all_names(self) -> set[str]:
+        return {name for g in GROUPS for name in self.entries(g)}
+
+    def load(self, group: str, name: str) -> type[Plugin]:
+        key = (group, name)
+        if key in self._loaded:
+            return self._loaded[key]
+        entries = self.entries(group)
+        kind = KIND_OF_GROUP[group]
+        if name not in entries:
+            installed = ", ".join(entries) or "none"
+            raise RegistryError(f"unknown {kind} {name!r}; installed {group}: {installed}")
+        entry = entries[name]
+        try:
+            ep = EntryPoint(name=entry.name, value=entry.target, group=f"sphbench.{group}")
+            cls = ep.load()
+        except Exception as exc:  # any import-time failure of a plugin is that plugin's problem
+            raise RegistryError(
+                f"{kind} plugin {name!r} from package {entry.package} failed to import "
+                f"({entry.target}): {type(exc).__name__}: {exc}"
+            ) from None
+        base = GROUPS[group]
+        if not (isinstance(cls, type) and issubclass(cls, base)):
+            raise RegistryError(f"{kind} plugin {name!r} ({entry.target}) is not a subclass of {base.__name__}")
+        if getattr(cls, "name", None) != name:
+            raise RegistryError(
+                f"{kind} plugin registered as {name!r} declares name {getattr(cls, 'name', None)!r}; they must match"
+            )
+        self._loaded[key] = cls
+        return cls
+
+    def try_load(self, group: str, name: str) -> tuple[type[Plugin] | None, str | None]:
+        """(class, None) or (None, error message): for listings that must not stop at a broken plugin."""
+        try:
+            return self.load(group, name), None
+        except RegistryError as exc:
+            return None, str(exc)
+
+    def version_of(self, group: str, name: str) -> str:
+        entry = self.entries(group).get(name)
+        return f"{entry.package} {entry.version}" if entry else "unknown"

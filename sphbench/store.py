@@ -1,0 +1,97 @@
+"""Run files: one NetCDF file per run (xarray), named by experiment, method and config hash,
+written atomically (temporary file + rename: an interrupted run leaves no half file).
+
+A stored run is reused only if its config hash, schema version, sphbench version and Warp version
+all match (asv-style result identity); anything else is stale and recomputed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from sphbench.errors import RunFileError
+
+SCHEMA_VERSION = 1
+#: attribute marking metric variables
+METRIC_ROLE = "metric"
+
+
+def run_path(out_dir: Path, experiment: str, variant: str, solver: str, boundary: str, config_hash: str) -> Path:
+    exp = f"{experiment}-{variant}" if variant else experiment
+    return Path(out_dir) / exp / f"{solver}-{boundary}-{config_hash[:12]}.nc"
+
+
+def write_run(ds: xr.Dataset, path: Path) -> None:
+    """Write ``ds`` to ``path`` atomically, compressing the large arrays."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    encoding = {
+        name: {"zlib": True, "complevel": 4}
+        for name, var in ds.variables.items()
+        if var.size > 1024 and var.dtype.kind in "fiu"
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def read_run(path: Path) -> xr.Dataset:
+    """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"run file {path} does not exist")
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            ds = ds.load()
+    except Exception as exc:
+        raise RunFileError(f"cannot read run file {path}: {type(exc).__name__}: {exc}") from None
+    if "schema_version" not in ds.attrs:
+        raise RunFileError(f"{path} is not an sphbench run file (no schema_version attribute)")
+    return ds
+
+
+def is_up_to_date(path: Path, config_hash: str, versions: dict[str, str]) -> bool:
+    """True if ``path`` holds a complete run with this config hash and these versions."""
+    if not Path(path).is_file():
+        return False
+    try:
+        ds = read_run(path)
+    except RunFileError:
+        return False
+    attrs = ds.attrs
+    if int(attrs.get("schema_version", -1)) != SCHEMA_VERSION or attrs.get("config_hash") != config_hash:
+        return False
+    stored = json.loads(attrs.get("versions", "{}"))
+    return stored == versions
+
+
+def metric_names(ds: xr.Dataset) -> list[str]:
+    return [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
+
+
+def scalar_metrics(ds: xr.Dataset) -> dict[str, tuple[float, str, str]]:
+    """name -> (value, units, long_name) for the scalar metrics of a run."""
+    out = {}
+    for name in metric_names(ds):
+        var = ds[name]
+        if var.ndim == 0:
+            out[name] = (float(var.values), var.attrs.get("units", ""), var.attrs.get("long_name", ""))
+    return out
+
+
+def metric(value: Any, units: str, long_name: str, dims: tuple[str, ...] = (), coords=None) -> xr.DataArray:
+    """A metric variable with the attributes every run-file variable carries."""
+    return xr.DataArray(np.asarray(value), dims=dims, coords=coords,
+                        attrs={"units": units, "long_name": long_name, "role": METRIC_ROLE})
