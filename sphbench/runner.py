@@ -184,11 +184,8 @@ def execute(run: ResolvedRun, redo: bool = False, on_progress: Callable[[Progres
         ds = read_run(run.path)
         return RunResult(run.path, ds, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
 
-    import warp as wp
-
     from sphbench.core.simulation import Simulation
 
-    wp.config.quiet = True
     cfg = run.config
     dt = cfg.physics.time_step
     experiment = run.experiment_cls(run.experiment_cls.Config(**cfg.experiment_params))

@@ -5,7 +5,9 @@ solve (Alg. 2) on the current velocities; non-pressure accelerations -> v*; dens
 v*. Both solves are Jacobi iterations: all pressures first, then all velocities (pitfall 7).
 
 The solver works with pressures p_i = kappa_i rho_i [Pa] so that its velocity update is the shared
-pressure acceleration (6.1): kappa_i / rho_i = p_i / rho_i^2. Boundary handling enters only through
+pressure acceleration (6.1): kappa_i / rho_i = p_i / rho_i^2. The pressure it reports per step
+(``state.pressure``) is the sum of what both solves applied: in a resting column the divergence
+solve carries a share of the weight, so the density solve alone under-reads hydrostatic pressure. Boundary handling enters only through
 the boundary method's pair factor c_b (in alpha and the update) and its per-sample pressure p_b.
 """
 
@@ -112,6 +114,12 @@ def warm_start_kernel(err: wp.array(dtype=float), stored: wp.array(dtype=float),
 
 
 @wp.kernel
+def add_kernel(src: wp.array(dtype=float), dst: wp.array(dtype=float)):
+    i = wp.tid()
+    dst[i] = dst[i] + src[i]
+
+
+@wp.kernel
 def scale_copy_kernel(src: wp.array(dtype=float), scale: float, dst: wp.array(dtype=float)):
     i = wp.tid()
     dst[i] = src[i] * scale
@@ -196,3 +204,6 @@ class DFSPHSolver(Solver):
             lambda vel: [st.x, vel, st.rho, self.alpha, nb, prm],
             self.k.predict_density, cfg.warm_start_density_factor, dt * dt, self.density_loop)
         record_solve(self.density_loop, self.stats, 0)
+        if cfg.divergence_solve:
+            # Both solves apply dt a^p(p); the step's pressure field is their sum [Pa].
+            wp.launch(add_kernel, n, inputs=[self.p_div_total], outputs=[st.pressure], device=dev)

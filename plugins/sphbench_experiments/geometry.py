@@ -27,9 +27,10 @@ def boundary_volumes(boundary_x: np.ndarray, h: float, gamma: float = 1.0) -> np
 
 
 def rest_height(sheet_xy: np.ndarray, plane_x: np.ndarray, physics: PhysicsConfig, plane_z: float = 0.0) -> float:
-    """Height above the plane at which the mean summed density of a planar fluid configuration equals
-    rho0 (bisection; density decreases with height). This is where the fluid rests when no pressure
-    is needed, the natural "rest height" of experiments.md for the planar scenes [m]."""
+    """Height above the plane at which the largest summed density of a planar fluid configuration equals
+    rho0 (bisection; density decreases with height): the lowest start at which no particle is
+    compressed, so the first pressure solve does not launch the fluid. Used as the "rest height" of
+    experiments.md for the planar scenes [m]."""
     h = physics.support_radius
     m = physics.fluid_mass
     rho0 = physics.rest_density
@@ -41,19 +42,19 @@ def rest_height(sheet_xy: np.ndarray, plane_x: np.ndarray, physics: PhysicsConfi
     d_ff = np.linalg.norm(sheet_xy[:, None, :] - sheet_xy[None, :, :], axis=2)
     fluid_part = m * cubic_w_array(d_ff, h).sum(axis=1)
 
-    def mean_density(z: float) -> float:
+    def max_density(z: float) -> float:
         x = np.column_stack([sheet_xy, np.full(sheet_xy.shape[0], plane_z + z)])
         d = np.linalg.norm(x[:, None, :] - pts[None, :, :], axis=2)
-        return float((fluid_part + rho0 * (cubic_w_array(d, h) * vol[None, :]).sum(axis=1)).mean())
+        return float((fluid_part + rho0 * (cubic_w_array(d, h) * vol[None, :]).sum(axis=1)).max())
 
     lo, hi = 1e-4 * h, h
-    if mean_density(hi) >= rho0:
+    if max_density(hi) >= rho0:
         return hi
-    if mean_density(lo) <= rho0:
+    if max_density(lo) <= rho0:
         return lo
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if mean_density(mid) > rho0:
+        if max_density(mid) > rho0:
             lo = mid
         else:
             hi = mid

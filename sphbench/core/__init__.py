@@ -2,5 +2,7 @@
 
 import warp as wp
 
-# Module-load chatter would bury the progress bar and tables; errors still surface as exceptions.
+# Module-load chatter would bury the progress bar and tables; warnings and errors still show.
 wp.config.quiet = True
+if hasattr(wp, "LOG_WARNING"):
+    wp.config.log_level = wp.LOG_WARNING

@@ -1,0 +1,72 @@
+"""Neighbour lists against brute force, and the Akinci boundary volume of a flat sampled plane."""
+
+import numpy as np
+import warp as wp
+from scipy.spatial import cKDTree
+
+from sphbench.core.model import compute_boundary_volumes, make_model
+from sphbench.core.neighbors import NeighborLists
+from sphbench.scene import Scene, sample_rectangle
+from sphbench_experiments.geometry import boundary_volumes, cubic_w_array
+
+H = 0.2
+
+
+def build(fluid: np.ndarray, boundary: np.ndarray, boundary_lists=True, cap=96):
+    scene = Scene(fluid, np.zeros_like(fluid), boundary, np.zeros(3), np.ones(3) * 2)
+    model = make_model(scene, wp.get_device("cpu"))
+    nl = NeighborLists(len(fluid), model.x_b, model.b_active, H, np.array([2.0, 2.0, 2.0]), cap, cap, True,
+                       boundary_lists, wp.get_device("cpu"))
+    x = wp.array(fluid.astype(np.float32), dtype=wp.vec3, device="cpu")
+    nl.build(x)
+    return nl, model
+
+
+def lists(idx: np.ndarray, cnt: np.ndarray) -> list[set[int]]:
+    return [set(idx[:cnt[i], i].tolist()) for i in range(len(cnt))]
+
+
+def test_neighbour_lists_match_brute_force():
+    rng = np.random.default_rng(7)
+    fluid = rng.uniform(0.1, 1.1, size=(400, 3))
+    boundary = rng.uniform(0.0, 1.2, size=(300, 3))
+    nl, _ = build(fluid, boundary)
+    ff = lists(nl.ff_idx.numpy(), nl.ff_cnt.numpy())
+    fb = lists(nl.fb_idx.numpy(), nl.fb_cnt.numpy())
+    bf = lists(nl.bf_idx.numpy(), nl.bf_cnt.numpy())
+    d_ff = np.linalg.norm(fluid[:, None] - fluid[None], axis=2)
+    d_fb = np.linalg.norm(fluid[:, None] - boundary[None], axis=2)
+    for i in range(len(fluid)):
+        assert ff[i] == set(np.nonzero((d_ff[i] < H) & (np.arange(len(fluid)) != i))[0].tolist())
+        assert fb[i] == set(np.nonzero(d_fb[i] < H)[0].tolist())
+    for b in range(len(boundary)):
+        assert bf[b] == set(np.nonzero(d_fb[:, b] < H)[0].tolist())
+    assert nl.overflow.numpy()[0] == 0
+
+
+def test_overflow_is_reported():
+    fluid = np.full((20, 3), 0.5) + np.linspace(0, 0.01, 20)[:, None]
+    nl, _ = build(fluid, np.zeros((0, 3)), cap=8)
+    assert nl.overflow.numpy()[0] == 19
+    assert nl.ff_cnt.numpy().max() == 8
+
+
+def test_boundary_volume_of_a_flat_plane():
+    plane = sample_rectangle((0, 0, 0.5), (1, 0, 0), (0, 1, 0), 1.6, 1.6, 0.08)
+    fluid = np.array([[0.8, 0.8, 0.6]])
+    nl, model = build(fluid, plane)
+    compute_boundary_volumes(model, nl.grid_b, H, 1.0)
+    vol = model.volume_b.numpy()
+    assert np.allclose(vol, boundary_volumes(plane, H), rtol=1e-5)
+    tree = cKDTree(plane)
+    interior = np.all(np.abs(plane[:, :2] - 0.8) < 0.8 - H - 1e-6, axis=1)
+    # Interior samples of a regular plane all get the same volume, and the Shepard sum at a sample is 1.
+    assert np.ptp(vol[interior]) < 1e-5 * vol[interior].mean()
+    for b in np.nonzero(interior)[0][:20]:
+        nbrs = tree.query_ball_point(plane[b], H)
+        s = (vol[nbrs] * cubic_w_array(np.linalg.norm(plane[nbrs] - plane[b], axis=1), H)).sum()
+        assert abs(s - 1.0) < 2e-4
+    # Sampled sum approximates the continuous plane integral of W: V_b ~ spacing^2 / int_plane W dA.
+    r = np.linspace(0, H, 4001)
+    integral = np.trapezoid(cubic_w_array(r, H) * 2 * np.pi * r, r)
+    assert abs(vol[interior].mean() - 0.08**2 / integral) / vol[interior].mean() < 0.02
