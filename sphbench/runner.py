@@ -97,7 +97,8 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
     if not raw.get("variant"):
         raw["variant"] = exp_cls().default_variant()
     if exp_cls.variants and raw["variant"] not in exp_cls.variants:
-        raise ConfigError(f"unknown variant {raw['variant']!r} of {exp_cls.name}; allowed: {', '.join(exp_cls.variants)}")
+        allowed = ", ".join(exp_cls.variants)
+        raise ConfigError(f"unknown variant {raw['variant']!r} of {exp_cls.name}; allowed: {allowed}")
     if not exp_cls.variants and raw["variant"]:
         raise ConfigError(f"experiment {exp_cls.name} has no variants (got {raw['variant']!r})")
     cfg = build_run_config(raw, solver_cls, boundary_cls, exp_cls, registry.all_names())
@@ -285,7 +286,8 @@ def _dataset(run: ResolvedRun, sim, rec: _Recorder, phase_info, scene) -> xr.Dat
                                       dims=("step",), attrs={"units": "1", "long_name": "protocol phase index"})
     for i, name in enumerate(sim.log_names):
         data[name] = xr.DataArray(rows[:, i].astype(np.float32 if name not in ("v_avg",) else np.float64),
-                                  dims=("step",), attrs={"units": sim.log_units[i], "long_name": name.replace("_", " ")})
+                                  dims=("step",),
+                                  attrs={"units": sim.log_units[i], "long_name": name.replace("_", " ")})
     data["cfl"] = xr.DataArray((rows[:, sim.log_names.index("v_max")] * dt / cfg.physics.fluid_spacing
                                 ).astype(np.float32), dims=("step",),
                                attrs={"units": "1", "long_name": "CFL number v_max dt / (2 r) (diagnostic)"})
@@ -295,7 +297,8 @@ def _dataset(run: ResolvedRun, sim, rec: _Recorder, phase_info, scene) -> xr.Dat
                                        attrs={"units": "1", "long_name": "protocol phase index"})
     for f in rec.fields:
         units, long_name, comps = SNAPSHOT_FIELDS[f]
-        stack = np.stack(rec.frames[f]) if rec.frames[f] else np.zeros((0, scene.n_fluid) + ((3,) if comps == 3 else ()))
+        empty = np.zeros((0, scene.n_fluid) + ((3,) if comps == 3 else ()))
+        stack = np.stack(rec.frames[f]) if rec.frames[f] else empty
         dims = ("frame", "particle", "component") if comps == 3 else ("frame", "particle")
         data[f] = xr.DataArray(stack, dims=dims, attrs={"units": units, "long_name": long_name})
     ds = xr.Dataset(data, coords={"component": ["x", "y", "z"]} if any(

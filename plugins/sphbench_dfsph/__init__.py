@@ -7,7 +7,8 @@ v*. Both solves are Jacobi iterations: all pressures first, then all velocities 
 The solver works with pressures p_i = kappa_i rho_i [Pa] so that its velocity update is the shared
 pressure acceleration (6.1): kappa_i / rho_i = p_i / rho_i^2. The pressure it reports per step
 (``state.pressure``) is the sum of what both solves applied: in a resting column the divergence
-solve carries a share of the weight, so the density solve alone under-reads hydrostatic pressure. Boundary handling enters only through
+solve carries a share of the weight, so the density solve alone under-reads hydrostatic pressure.
+Boundary handling enters only through
 the boundary method's pair factor c_b (in alpha and the update) and its per-sample pressure p_b.
 """
 
@@ -36,7 +37,12 @@ class DFSPHConfig(PluginConfig):
     divergence_min_iterations: int = Field(1, ge=0)
     divergence_max_iterations: int = Field(100, ge=1)
     divergence_solve: bool = Field(True, description="switch off only for an ablation (reported)")
-    warm_start: bool = Field(True, description="start each solve from the last step's pressures")
+    warm_start: bool = Field(
+        False,
+        description="start each solve from the last step's pressures (physics.md 8.4). Off by default: "
+        "with it the per-step pressure of a resting column alternates between steps (0.2x to 2x "
+        "hydrostatic), which the per-frame pressure metrics would read as noise",
+    )
     warm_start_density_factor: float = Field(1.0, ge=0, le=1, description="SPlisHSPlasH 2018: 1.0")
     warm_start_divergence_factor: float = Field(0.5, ge=0, le=1, description="SPlisHSPlasH 2018: 0.5")
     min_neighbors_divergence: int = Field(
@@ -58,7 +64,7 @@ def dfsph_kernels(gradient: str) -> SimpleNamespace:
         r = density_sum(i, x, nb, prm)
         rho[i] = r
         den = t.diagonal_denominator(i, x, nb, prm)
-        a = float(0.0)
+        a = 0.0
         if den > eps:  # isolated particle: no pressure (pitfall 4)
             a = r / den
         alpha[i] = a
@@ -107,7 +113,7 @@ def warm_start_kernel(err: wp.array(dtype=float), stored: wp.array(dtype=float),
                       p: wp.array(dtype=float)):
     """Warm start (physics.md 8.4): reuse the stored pressure only where the solve's source is active."""
     i = wp.tid()
-    w = float(0.0)
+    w = 0.0
     if err[i] > 0.0:
         w = factor * stored[i] * scale
     p[i] = w

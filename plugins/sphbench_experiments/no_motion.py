@@ -178,10 +178,10 @@ class NoMotionBulk(Experiment):
         return [Phase("relax", until_relaxed=True, record=False),
                 Phase("measure", duration=self.config.measure_time, record=True)]
 
-    def reference_pressure(self, run: xr.Dataset, physics: PhysicsConfig) -> float:
+    def reference_pressure(self, n_fluid: int, physics: PhysicsConfig) -> float:
         """p_max = rho0 |g| V / A, V = N (2 r)^3 and A the container's floor area [Pa]."""
         lx, ly, _ = self.config.container
-        volume = int(run.attrs["n_fluid"]) * physics.fluid_spacing**3
+        volume = n_fluid * physics.fluid_spacing**3
         return physics.rest_density * float(np.linalg.norm(physics.gravity)) * volume / (lx * ly)
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
@@ -193,7 +193,7 @@ class NoMotionBulk(Experiment):
         v = ev["speed"].values.astype(np.float64)
         near = ev["boundary_distance"].values < cfg.near_boundary_factor * physics.support_radius
         bulk = ~near
-        p_max = self.reference_pressure(run, physics)
+        p_max = self.reference_pressure(int(run.attrs["n_fluid"]), physics)
         out = {"p_max": metric(p_max, "Pa", "hydrostatic reference pressure at the bottom")}
         for label, values, units in (("p", p, "Pa"), ("v", v, "m/s")):
             for region, mask in (("near", near), ("bulk", bulk)):

@@ -75,8 +75,8 @@ def particle_stats_kernel(
     s_vx = wp.float64(0.0)
     s_vy = wp.float64(0.0)
     s_vz = wp.float64(0.0)
-    m_speed = float(0.0)
-    m_err = float(0.0)
+    m_speed = 0.0
+    m_err = 0.0
     i = t
     while i < n:
         vi = v[i]
@@ -140,7 +140,8 @@ def resolve_device(name: str) -> str:
         wp.get_device(name)
     except Exception:
         cuda = [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
-        raise ValueError(f"unknown device {name!r}; available: auto, cpu{', ' if cuda else ''}{', '.join(cuda)}")
+        raise ValueError(
+            f"unknown device {name!r}; available: auto, cpu{', ' if cuda else ''}{', '.join(cuda)}") from None
     return name
 
 
