@@ -64,7 +64,7 @@ def dfsph_kernels(gradient: str) -> SimpleNamespace:
         r = density_sum(i, x, nb, prm)
         rho[i] = r
         den = t.diagonal_denominator(i, x, nb, prm)
-        a = 0.0
+        a = float(0.0)
         if den > eps:  # isolated particle: no pressure (pitfall 4)
             a = r / den
         alpha[i] = a
@@ -113,7 +113,7 @@ def warm_start_kernel(err: wp.array(dtype=float), stored: wp.array(dtype=float),
                       p: wp.array(dtype=float)):
     """Warm start (physics.md 8.4): reuse the stored pressure only where the solve's source is active."""
     i = wp.tid()
-    w = 0.0
+    w = float(0.0)
     if err[i] > 0.0:
         w = factor * stored[i] * scale
     p[i] = w

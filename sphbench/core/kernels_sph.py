@@ -29,7 +29,7 @@ def cubic_w(r: float, h: float) -> float:
     """Cubic spline W(r) [1/m^3]; sigma_3 = 8 / (pi h^3)."""
     q = r / h
     sigma = 8.0 / (wp.pi * h * h * h)
-    w = 0.0
+    w = float(0.0)
     if q <= 0.5:
         w = sigma * (6.0 * (q * q * q - q * q) + 1.0)
     elif q < 1.0:
@@ -46,7 +46,7 @@ def cubic_grad(xij: wp.vec3, h: float) -> wp.vec3:
     if r > 1.0e-6 * h and r < h:
         q = r / h
         sigma = 8.0 / (wp.pi * h * h * h)
-        dwdr = 0.0
+        dwdr = float(0.0)
         if q <= 0.5:
             dwdr = 6.0 * sigma / h * (3.0 * q * q - 2.0 * q)
         else:
@@ -70,7 +70,7 @@ def spiky_grad(xij: wp.vec3, h: float) -> wp.vec3:
 @wp.func
 def cohesion_c(r: float, h: float) -> float:
     """Akinci 2013 cohesion spline C(r) [1/m^3]: repulsive (< 0) below h/2, attractive above."""
-    c = 0.0
+    c = float(0.0)
     if r > 0.0 and r < h:
         sigma = 32.0 / (wp.pi * wp.pow(h, 9.0))
         t = (h - r) * r

@@ -32,8 +32,8 @@ def boundary_volumes_kernel(
         return
     xb = x_b[b]
     q = wp.hash_grid_query(grid_b, xb, h)
-    s = 0.0
-    j = 0
+    s = float(0.0)
+    j = int(0)
     while wp.hash_grid_query_next(q, j):
         if b_active[j] != 0:
             r = wp.length(xb - x_b[j])

@@ -39,10 +39,10 @@ def _build_fluid_lists(
     h2 = h * h
     cap_f = ff_idx.shape[0]
     cap_b = fb_idx.shape[0]
-    c = 0
+    c = int(0)
     if with_fluid != 0:
         q = wp.hash_grid_query(grid_f, xi, h)
-        j = 0
+        j = int(0)
         while wp.hash_grid_query_next(q, j):
             # The query returns candidates, not neighbours: the distance test is mandatory.
             if j != i and wp.length_sq(xi - x_f[j]) < h2:
@@ -52,10 +52,10 @@ def _build_fluid_lists(
     if c > cap_f:
         wp.atomic_max(overflow, 0, c)
     ff_cnt[i] = wp.min(c, cap_f)
-    cb = 0
+    cb = int(0)
     if with_boundary != 0:
         qb = wp.hash_grid_query(grid_b, xi, h)
-        b = 0
+        b = int(0)
         while wp.hash_grid_query_next(qb, b):
             if b_active[b] != 0 and wp.length_sq(xi - x_b[b]) < h2:
                 if cb < cap_b:
@@ -79,11 +79,11 @@ def _build_boundary_lists(
 ):
     b = wp.tid()
     cap = bf_idx.shape[0]
-    c = 0
+    c = int(0)
     if b_active[b] != 0:
         xb = x_b[b]
         q = wp.hash_grid_query(grid_f, xb, h)
-        f = 0
+        f = int(0)
         while wp.hash_grid_query_next(q, f):
             if wp.length_sq(xb - x_f[f]) < h * h:
                 if c < cap:

@@ -75,8 +75,8 @@ def particle_stats_kernel(
     s_vx = wp.float64(0.0)
     s_vy = wp.float64(0.0)
     s_vz = wp.float64(0.0)
-    m_speed = 0.0
-    m_err = 0.0
+    m_speed = float(0.0)
+    m_err = float(0.0)
     i = t
     while i < n:
         vi = v[i]

@@ -62,7 +62,7 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         (continuity equation; DFSPH eq. 9, IISPH eq. 4 with v_b = 0)."""
         xi = x[i]
         vi = v[i]
-        d = 0.0
+        d = float(0.0)
         for k in range(nb.ff_cnt[i]):
             j = nb.ff_idx[k, i]
             d += prm.fluid_mass * wp.dot(vi - v[j], grad(xi - x[j], prm.h))
@@ -78,7 +78,7 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         factor c_b in G_c (physics.md 7.7 / 8.1). IISPH's a_ii is -dt^2 m/rho^2 times this."""
         xi = x[i]
         gf = wp.vec3(0.0, 0.0, 0.0)
-        sq = 0.0
+        sq = float(0.0)
         for k in range(nb.ff_cnt[i]):
             j = nb.ff_idx[k, i]
             g = prm.fluid_mass * grad(xi - x[j], prm.h)

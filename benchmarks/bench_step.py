@@ -1,0 +1,120 @@
+"""Time one simulation step (steps/s, particle-steps/s, solver iterations) for solver x boundary
+combinations at several scene sizes, with and without graph capture, side by side in one process.
+
+    python benchmarks/bench_step.py --device cuda:0 --sizes bulk,dambreak --steps 300 --out results.json
+
+Each case: build, compile and capture (excluded from timing), run ``--warmup`` steps, then time
+``--steps`` steps between two device synchronisations. Prints a Markdown table and writes JSON with the
+device name, Warp version and date.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import time
+
+import numpy as np
+import warp as wp
+
+import sphbench
+import sphbench.core  # noqa: F401  (quiet Warp)
+from sphbench.config import NumericsConfig, PhysicsConfig
+from sphbench.core.simulation import Simulation
+from sphbench.registry import Registry
+from sphbench.scene import Scene, cubic_lattice, sample_open_box
+
+
+def resting_block(n_target: int, n_side: int, physics: PhysicsConfig, gap: float = 0.15) -> Scene:
+    """A block of ``n_target`` particles, ``n_side`` x ``n_side`` per layer, in an open box."""
+    dx = physics.fluid_spacing
+    layers = int(np.ceil(n_target / (n_side * n_side)))
+    side = 2 * gap + (n_side - 1) * dx
+    height = 2 * gap + layers * dx + 1.0
+    fluid = cubic_lattice((gap, gap, gap), (n_side, n_side, layers), dx)[:n_target]
+    box = sample_open_box((0, 0, 0), (side, side, height), physics.boundary_spacing)
+    h = physics.support_radius
+    return Scene(fluid, np.zeros_like(fluid), box, np.full(3, -h), np.array([side + h, side + h, height + h]))
+
+
+SIZES = {
+    # the no_motion_bulk column's size
+    "bulk": lambda ph: resting_block(1478, 7, ph),
+    # the dam break's particle count (experiments.md: 113189) as one resting block
+    "dambreak": lambda ph: resting_block(113189, 40, ph),
+}
+
+
+def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int, warmup: int,
+              registry: Registry) -> dict:
+    physics = PhysicsConfig()
+    scene = SIZES[size](physics)
+    solver_cls = registry.load("solvers", solver)
+    boundary_cls = registry.load("boundaries", boundary)
+    numerics = NumericsConfig(graph=graph, log_interval=max(steps, warmup, 1))
+    sim = Simulation(scene, physics, numerics, solver_cls(), boundary_cls(), device)
+    t0 = time.perf_counter()
+    sim.prepare()
+    sim.reset_log()
+    sim.step(warmup)
+    sim.read_log(warmup)
+    prep = time.perf_counter() - t0
+    sim.reset_log()
+    wp.synchronize_device(sim.device)
+    t0 = time.perf_counter()
+    sim.step(steps)
+    wp.synchronize_device(sim.device)
+    elapsed = time.perf_counter() - t0
+    log = sim.read_log(steps)
+    cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
+    iters = {k: (float(v.mean()), int(v.max())) for k, v in cols.items() if k.endswith("_iterations")}
+    return {
+        "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
+        "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
+        "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
+        "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
+        "iterations": iters, "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--sizes", default="bulk,dambreak")
+    ap.add_argument("--solvers", default="dfsph")
+    ap.add_argument("--boundaries", default="pm")
+    ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--warmup", type=int, default=50)
+    ap.add_argument("--out", default=None, help="write the results as JSON here")
+    args = ap.parse_args()
+    from sphbench.core.simulation import resolve_device
+
+    device = resolve_device(args.device)
+    registry = Registry()
+    results = []
+    for size in args.sizes.split(","):
+        for solver in args.solvers.split(","):
+            for boundary in args.boundaries.split(","):
+                for graph in args.graph.split(","):
+                    r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry)
+                    results.append(r)
+                    print(json.dumps(r), flush=True)
+    dev = wp.get_device(device)
+    meta = {"device": device, "device_name": dev.name, "warp": wp.config.version, "sphbench": sphbench.__version__,
+            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"meta": meta, "results": results}, f, indent=2)
+    print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
+    print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in results:
+        it = ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
+        print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
+              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {it} |")
+
+
+if __name__ == "__main__":
+    main()
