@@ -11,9 +11,14 @@ expressed through the pair rule of physics.md (6.1),
     a_i^p = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if - sum_b Psi_b (c_b p_i + p_b)/rho_i^2 gradW_ib,
 
 so a boundary supplies a number, ``pair_factor`` (c_b), and a per-sample array, ``pressure`` (p_b),
-which it may update at two fixed points: once per step (:meth:`Boundary.begin_step`) and inside every
-pressure iteration before the solver evaluates pressure accelerations (:meth:`Boundary.update_pressure`).
-The solver's diagonal uses the same c_b.
+which it may update at fixed points: once per step (:meth:`Boundary.begin_step`), at the start of every
+pressure solve (:meth:`Boundary.begin_solve`) and inside every pressure iteration, before the solver
+evaluates pressure accelerations (:meth:`Boundary.update_pressure`). The solver's diagonal uses
+``diagonal_factor`` (c_b unless the method says otherwise).
+
+The :class:`PressureSolveContext` tells the boundary what the solver iterates on, in solver-neutral
+terms: whether ``pressure`` holds the total pressure iterate (IISPH) or per-iteration increments
+(DFSPH), the velocity the pressures act on, and the pressure acceleration of the current iterate.
 """
 
 from __future__ import annotations
@@ -57,14 +62,23 @@ class PressureSolveContext:
     """What a boundary method sees inside a pressure solve.
 
     Attributes:
-        kind: "density" or "divergence" (DFSPH) / "density" (IISPH).
-        pressure: the fluid pressure (or pressure increment) the solver is about to apply [Pa].
-        velocity: the fluid velocity being corrected [m/s].
+        kind: "density" (the source is the density deviation) or "divergence" (velocity divergence only).
+        increments: False if ``pressure`` is the total pressure iterate (the boundary keeps a total p_b and
+            relaxes it); True if ``pressure`` holds this iteration's increments (the boundary returns the
+            increment of p_b for the same iteration).
+        pressure: the fluid pressures (or increments) the solver is about to apply [Pa].
+        velocity: the fluid velocity the pressures act on (IISPH: v_adv; DFSPH: the corrected v) [m/s].
+        acceleration: the pressure acceleration of the current iterate, or zeros where the solver folds
+            it into ``velocity`` [m/s^2].
+        omega: the solver's relaxation factor [-].
     """
 
     kind: str
+    increments: bool
     pressure: wp.array
     velocity: wp.array
+    acceleration: wp.array
+    omega: float = 1.0
 
 
 class Boundary(Plugin):
@@ -78,6 +92,11 @@ class Boundary(Plugin):
     def pair_factor(self) -> float:
         """c_b of the pair rule (6.1) [-]."""
 
+    @property
+    def diagonal_factor(self) -> float:
+        """The c_b that the solver's diagonal (IISPH a_ii, DFSPH alpha) uses [-]; defaults to ``pair_factor``."""
+        return self.pair_factor
+
     def bind(self, sim: Simulation) -> None:
         """Allocate per-sample arrays; called once before the first step. Sets ``self.pressure``."""
         import warp as wp
@@ -87,6 +106,9 @@ class Boundary(Plugin):
 
     def begin_step(self, sim: Simulation) -> None:  # noqa: B027 - optional hook
         """Once per step, after neighbours and densities are known."""
+
+    def begin_solve(self, ctx: PressureSolveContext) -> None:  # noqa: B027 - optional hook
+        """At the start of every pressure solve, after densities and the fluid's initial guess are set."""
 
     def update_pressure(self, ctx: PressureSolveContext) -> None:  # noqa: B027 - optional hook
         """Inside every pressure iteration, before the solver evaluates pressure accelerations."""

@@ -157,6 +157,7 @@ class DFSPHSolver(Solver):
         self.stored_density = wp.zeros(n, dtype=float, device=dev)  # p dt^2: dt-independent
         self.stored_divergence = wp.zeros(n, dtype=float, device=dev)  # p dt
         self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=dev)
+        self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.density_loop = ConvergenceLoop(n, cfg.density_tolerance, cfg.density_min_iterations,
                                             cfg.density_max_iterations, dev)
         self.divergence_loop = ConvergenceLoop(n, cfg.divergence_tolerance, cfg.divergence_min_iterations,
@@ -170,8 +171,11 @@ class DFSPHSolver(Solver):
         sim = self.sim
         dev = sim.device
         n = sim.n_fluid
-        ctx = PressureSolveContext(kind=kind, pressure=self.p_incr, velocity=velocity)
+        # DFSPH folds each iteration's pressure acceleration into the velocity and iterates on increments.
+        ctx = PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
+                                   acceleration=self.no_acceleration, omega=1.0)
         total.zero_()
+        self.boundary.begin_solve(ctx)
 
         def predict() -> None:
             wp.launch(predict_kernel, n, inputs=predict_inputs(velocity), outputs=[loop.error, self.p_incr],

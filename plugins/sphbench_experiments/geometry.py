@@ -6,15 +6,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sphbench.config import PhysicsConfig
-from sphbench.core.kernels_sph import PI
+from sphbench.core.kernels_sph import cubic_w_numpy
 
-
-def cubic_w_array(r: np.ndarray, h: float) -> np.ndarray:
-    """Vectorised cubic spline (same formula as the device kernel) [1/m^3]."""
-    q = np.asarray(r, dtype=np.float64) / h
-    sigma = 8.0 / (PI * h**3)
-    return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0),
-                    np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))
+cubic_w_array = cubic_w_numpy  # re-exported for tests
 
 
 def boundary_volumes(boundary_x: np.ndarray, h: float, gamma: float = 1.0) -> np.ndarray:
@@ -22,7 +16,7 @@ def boundary_volumes(boundary_x: np.ndarray, h: float, gamma: float = 1.0) -> np
     tree = cKDTree(boundary_x)
     out = np.empty(boundary_x.shape[0])
     for b, nbrs in enumerate(tree.query_ball_point(boundary_x, h)):
-        out[b] = gamma / cubic_w_array(np.linalg.norm(boundary_x[nbrs] - boundary_x[b], axis=1), h).sum()
+        out[b] = gamma / cubic_w_numpy(np.linalg.norm(boundary_x[nbrs] - boundary_x[b], axis=1), h).sum()
     return out
 
 
@@ -40,12 +34,12 @@ def rest_height(sheet_xy: np.ndarray, plane_x: np.ndarray, physics: PhysicsConfi
     pts = plane_x[near]
     vol = boundary_volumes(pts, h, physics.boundary_volume_gamma)
     d_ff = np.linalg.norm(sheet_xy[:, None, :] - sheet_xy[None, :, :], axis=2)
-    fluid_part = m * cubic_w_array(d_ff, h).sum(axis=1)
+    fluid_part = m * cubic_w_numpy(d_ff, h).sum(axis=1)
 
     def max_density(z: float) -> float:
         x = np.column_stack([sheet_xy, np.full(sheet_xy.shape[0], plane_z + z)])
         d = np.linalg.norm(x[:, None, :] - pts[None, :, :], axis=2)
-        return float((fluid_part + rho0 * (cubic_w_array(d, h) * vol[None, :]).sum(axis=1)).max())
+        return float((fluid_part + rho0 * (cubic_w_numpy(d, h) * vol[None, :]).sum(axis=1)).max())
 
     lo, hi = 1e-4 * h, h
     if max_density(hi) >= rho0:

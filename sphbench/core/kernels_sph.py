@@ -94,5 +94,15 @@ def cubic_w_host(r: float, h: float) -> float:
     return 0.0
 
 
+def cubic_w_numpy(r, h: float):
+    """Vectorised host cubic spline (same formula as :func:`cubic_w`) [1/m^3]."""
+    import numpy as np
+
+    q = np.asarray(r, dtype=np.float64) / h
+    sigma = 8.0 / (PI * h**3)
+    return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0),
+                    np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))
+
+
 #: name -> gradient function used by every term of a pressure solve (physics.md 2.3)
 PRESSURE_GRADIENTS = {"spiky": spiky_grad, "cubic": cubic_grad}

@@ -145,7 +145,8 @@ def resolve_device(name: str) -> str:
     return name
 
 
-def make_params(physics: PhysicsConfig, pair_factor: float, n_fluid: int, n_boundary: int) -> SphParams:
+def make_params(physics: PhysicsConfig, pair_factor: float, diagonal_factor: float, n_fluid: int,
+                n_boundary: int) -> SphParams:
     prm = SphParams()
     prm.h = physics.support_radius
     prm.rho0 = physics.rest_density
@@ -153,6 +154,7 @@ def make_params(physics: PhysicsConfig, pair_factor: float, n_fluid: int, n_boun
     prm.fluid_mass = physics.fluid_mass
     prm.w0 = cubic_w_host(0.0, physics.support_radius)
     prm.pair_factor = float(pair_factor)
+    prm.diagonal_factor = float(diagonal_factor)
     prm.xsph_alpha = physics.viscosity
     prm.st_gamma = physics.surface_tension
     prm.gravity = wp.vec3(*physics.gravity)
@@ -191,7 +193,8 @@ class Simulation:
         )
         self.psi_b = wp.zeros(max(1, self.model.n_boundary), dtype=float, device=self.device)
         self._update_boundary_volumes()
-        self.params = make_params(physics, boundary.pair_factor, scene.n_fluid, self.model.n_boundary)
+        self.params = make_params(physics, boundary.pair_factor, boundary.diagonal_factor, scene.n_fluid,
+                                  self.model.n_boundary)
         nb = Neighborhood()
         nb.ff_idx, nb.ff_cnt = self.neighbors.ff_idx, self.neighbors.ff_cnt
         nb.fb_idx, nb.fb_cnt = self.neighbors.fb_idx, self.neighbors.fb_cnt

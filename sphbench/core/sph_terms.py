@@ -75,7 +75,7 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
     def diagonal_denominator(i: int, x: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
         """G_c . G + sum_f |m gradW_if|^2 [kg^2/m^8]: the DFSPH alpha denominator (Bender & Koschier
         2017, eq. 11) with boundary samples in the first term only and the boundary method's pair
-        factor c_b in G_c (physics.md 7.7 / 8.1). IISPH's a_ii is -dt^2 m/rho^2 times this."""
+        factor c_b (``diagonal_factor``) in G_c (physics.md 7.7 / 8.1). IISPH's a_ii is -dt^2 m/rho^2 times this."""
         xi = x[i]
         gf = wp.vec3(0.0, 0.0, 0.0)
         sq = float(0.0)
@@ -88,7 +88,7 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         for k in range(nb.fb_cnt[i]):
             b = nb.fb_idx[k, i]
             gb += nb.psi_b[b] * grad(xi - nb.x_b[b], prm.h)
-        return wp.dot(gf + prm.pair_factor * gb, gf + gb) + sq
+        return wp.dot(gf + prm.diagonal_factor * gb, gf + gb) + sq
 
     @wp.func
     def pressure_acceleration(
