@@ -134,6 +134,10 @@ class Solver(Plugin):
     def step(self) -> None:
         """One time step's launches: no allocation, no host synchronisation except convergence flags."""
 
+    @abstractmethod
+    def convergence_limits(self) -> dict[str, tuple[float, int]]:
+        """Solve name -> (tolerance, max iterations); the stats hold ``<name>_iterations`` and ``<name>_error``."""
+
 
 class Experiment(Plugin):
     """A benchmark experiment: a scene, a protocol of phases and the metrics computed from a run file."""

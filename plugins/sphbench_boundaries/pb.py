@@ -12,10 +12,10 @@ Samples without fluid neighbours keep p_b = 0. The fluid rows see p_b through th
 c_b = 1. DFSPH + PB is not in the literature; this is the construction physics.md 8.6 proposes.
 
 The boundary density rho_b (9.3, the delicate part) is a choice:
-- ``calibrated`` (default): rho_b / rho0 = sum_f V_f^0 W_bf + c, with c chosen so that a flat wall
+- ``divergence`` (default): no density part; the rows only stop fluid moving into the wall (option 3);
+- ``calibrated``: rho_b / rho0 = sum_f V_f^0 W_bf + c, with c chosen so that a flat wall
   sample wetted by a resting cubic lattice whose first layer is ``rest_distance_radii`` r away is at rest;
-- ``sph``: the literal sum over fluid and boundary samples (biased high on single-layer walls);
-- ``divergence``: no density part; the rows only stop fluid moving into the wall.
+- ``sph``: the literal sum over fluid and boundary samples (biased high on single-layer walls).
 The error that stops the solve is the fluid rows' (comparable with PM and MLS).
 """
 
@@ -37,8 +37,11 @@ DENSITY_MODES = {"calibrated": 0, "sph": 1, "divergence": 2}
 
 
 class PBConfig(PluginConfig):
-    boundary_density: Literal["calibrated", "sph", "divergence"] = Field(
-        "calibrated", description="how the boundary row's density is formed (physics.md 9.3 options 2, 1, 3)"
+    boundary_density: Literal["divergence", "calibrated", "sph"] = Field(
+        "divergence",
+        description="how the boundary row's density is formed (physics.md 9.3 options 3, 2, 1). divergence is the "
+        "default: with calibrated, a lone particle at its rest height makes its wall samples look compressed "
+        "(the constant assumes a wetted wall) and is launched; sph blows up a resting column",
     )
     rest_distance_radii: float = Field(
         2.4, gt=0,

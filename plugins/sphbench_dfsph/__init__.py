@@ -166,6 +166,13 @@ class DFSPHSolver(Solver):
         h = sim.physics.support_radius
         self.eps = 1.0e-9 * m * m / h**8  # relative to the scale of the denominator
 
+    def convergence_limits(self) -> dict[str, tuple[float, int]]:
+        cfg: DFSPHConfig = self.config
+        limits = {"density": (cfg.density_tolerance, cfg.density_max_iterations)}
+        if cfg.divergence_solve:
+            limits["divergence"] = (cfg.divergence_tolerance, cfg.divergence_max_iterations)
+        return limits
+
     def _solve(self, kind: str, velocity, total, stored, predict_inputs, predict_kernel, warm_factor: float,
                stored_scale: float, loop: ConvergenceLoop) -> None:
         sim = self.sim

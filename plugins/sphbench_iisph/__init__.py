@@ -132,6 +132,9 @@ class IISPHSolver(Solver):
         self.ctx = PressureSolveContext(kind="density", increments=False, pressure=sim.state.pressure,
                                         velocity=sim.state.v_star, acceleration=self.acc, omega=cfg.omega)
 
+    def convergence_limits(self) -> dict[str, tuple[float, int]]:
+        return {"density": (self.config.tolerance, self.config.max_iterations)}
+
     def step(self) -> None:
         sim = self.sim
         cfg: IISPHConfig = self.config

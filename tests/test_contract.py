@@ -1,0 +1,79 @@
+"""The contract every registered solver and boundary method must meet, third-party ones included:
+they get these tests by being installed. Each (solver, boundary) pair builds, steps a tiny resting
+block on the CPU, stays finite, keeps its particles, converges to its tolerance, records its
+iterations and round-trips its config."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import column_scene, make_sim
+from sphbench.config import PhysicsConfig, build_run_config
+from sphbench.registry import Registry
+
+REGISTRY = Registry()
+SOLVERS = REGISTRY.names("solvers")
+BOUNDARIES = REGISTRY.names("boundaries")
+PAIRS = [(s, b) for s in SOLVERS for b in BOUNDARIES]
+
+
+@pytest.fixture(scope="module")
+def stepped():
+    """Every pair, 300 steps of a 3 x 3 x 4 block resting in a box (computed once per pair)."""
+    cache = {}
+
+    def get(solver: str, boundary: str):
+        if (solver, boundary) not in cache:
+            physics = PhysicsConfig()
+            scene = column_scene(3, 4, physics=physics)
+            s = REGISTRY.load("solvers", solver)()
+            b = REGISTRY.load("boundaries", boundary)()
+            sim = make_sim(scene, s, b, physics, log_interval=300)
+            sim.prepare()
+            sim.reset_log()
+            sim.step(300)
+            log = dict(zip(sim.log_names, sim.read_log(300).T, strict=True))
+            cache[(solver, boundary)] = (scene, sim, log)
+        return cache[(solver, boundary)]
+
+    return get
+
+
+@pytest.mark.parametrize("solver,boundary", PAIRS)
+def test_builds_steps_and_stays_finite(stepped, solver, boundary):
+    scene, sim, log = stepped(solver, boundary)
+    x = sim.state.x.numpy()
+    assert x.shape == (scene.n_fluid, 3)
+    assert np.isfinite(x).all() and np.isfinite(sim.state.v.numpy()).all()
+    assert all(np.isfinite(v).all() for v in log.values())
+    p_b = sim.boundary.pressure.numpy()
+    assert p_b.shape[0] >= scene.n_boundary and np.isfinite(p_b).all()
+
+
+@pytest.mark.parametrize("solver,boundary", PAIRS)
+def test_records_iterations_and_converges_on_a_resting_block(stepped, solver, boundary):
+    _, sim, log = stepped(solver, boundary)
+    limits = sim.solver.convergence_limits()
+    assert limits, "a solver must declare at least one iterative solve"
+    for name, (tolerance, max_iterations) in limits.items():
+        iterations = log[f"{name}_iterations"]
+        error = log[f"{name}_error"]
+        assert np.all(iterations == np.round(iterations)) and np.all(iterations >= 0)
+        assert np.all((error <= tolerance) | (iterations >= max_iterations))
+        # resting: after the start-up, every step converges well before the limit
+        assert np.all(error[100:] <= tolerance) and iterations[100:].max() < max_iterations
+
+
+@pytest.mark.parametrize("solver,boundary", PAIRS)
+def test_configs_round_trip(solver, boundary):
+    s_cls = REGISTRY.load("solvers", solver)
+    b_cls = REGISTRY.load("boundaries", boundary)
+    e_cls = REGISTRY.load("experiments", "no_motion_single")
+    for cls in (s_cls, b_cls):
+        cfg = cls.Config()
+        assert cls.Config(**cfg.model_dump(mode="json")) == cfg
+    run = build_run_config({"solver": solver, "boundary": boundary, "experiment": "no_motion_single"},
+                           s_cls, b_cls, e_cls, REGISTRY.all_names())
+    again = build_run_config(run.normalized(), s_cls, b_cls, e_cls, REGISTRY.all_names())
+    assert again == run and again.config_hash("cpu") == run.config_hash("cpu")
