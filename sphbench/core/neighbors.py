@@ -67,31 +67,42 @@ def _build_fluid_lists(
 
 
 @wp.kernel
-def _build_boundary_lists(
-    grid_f: wp.uint64,
-    x_f: wp.array(dtype=wp.vec3),
-    x_b: wp.array(dtype=wp.vec3),
-    b_active: wp.array(dtype=wp.int32),
-    h: float,
+def _invert_boundary_lists(
+    fb_idx: wp.array2d(dtype=wp.int32),
+    fb_cnt: wp.array(dtype=wp.int32),
     bf_idx: wp.array2d(dtype=wp.int32),
     bf_cnt: wp.array(dtype=wp.int32),
-    overflow: wp.array(dtype=wp.int32),
 ):
+    """Boundary -> fluid lists from the fluid -> boundary lists: work per fluid-boundary pair instead of a
+    grid query per boundary sample (most samples of a large container see no fluid)."""
+    i = wp.tid()
+    cap = bf_idx.shape[0]
+    for k in range(fb_cnt[i]):
+        b = fb_idx[k, i]
+        slot = wp.atomic_add(bf_cnt, b, 1)
+        if slot < cap:
+            bf_idx[slot, b] = i
+
+
+@wp.kernel
+def _sort_boundary_lists(bf_idx: wp.array2d(dtype=wp.int32), bf_cnt: wp.array(dtype=wp.int32),
+                         overflow: wp.array(dtype=wp.int32)):
+    """Clamp to capacity and sort each list, so that sums over it are deterministic (the inversion's
+    atomics fill slots in any order)."""
     b = wp.tid()
     cap = bf_idx.shape[0]
-    c = int(0)
-    if b_active[b] != 0:
-        xb = x_b[b]
-        q = wp.hash_grid_query(grid_f, xb, h)
-        f = int(0)
-        while wp.hash_grid_query_next(q, f):
-            if wp.length_sq(xb - x_f[f]) < h * h:
-                if c < cap:
-                    bf_idx[c, b] = f
-                c += 1
-    if c > cap:
-        wp.atomic_max(overflow, 0, c)
-    bf_cnt[b] = wp.min(c, cap)
+    n = bf_cnt[b]
+    if n > cap:
+        wp.atomic_max(overflow, 0, n)
+        n = cap
+        bf_cnt[b] = cap
+    for k in range(1, n):
+        v = bf_idx[k, b]
+        m = k - 1
+        while m >= 0 and bf_idx[m, b] > v:
+            bf_idx[m + 1, b] = bf_idx[m, b]
+            m -= 1
+        bf_idx[m + 1, b] = v
 
 
 def grid_dims_for(extent: np.ndarray, h: float, max_dim: int = 128) -> tuple[int, int, int]:
@@ -179,10 +190,8 @@ class NeighborLists:
             device=self.device,
         )
         if self.boundary_lists:
-            wp.launch(
-                _build_boundary_lists,
-                dim=self.n_boundary,
-                inputs=[self.grid_f.id, x_f, self.x_b, active, self.h],
-                outputs=[self.bf_idx, self.bf_cnt, self.overflow],
-                device=self.device,
-            )
+            self.bf_cnt.zero_()
+            wp.launch(_invert_boundary_lists, dim=self.n_fluid, inputs=[self.fb_idx, self.fb_cnt],
+                      outputs=[self.bf_idx, self.bf_cnt], device=self.device)
+            wp.launch(_sort_boundary_lists, dim=self.n_boundary, inputs=[self.bf_idx, self.bf_cnt],
+                      outputs=[self.overflow], device=self.device)
