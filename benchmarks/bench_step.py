@@ -78,16 +78,66 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     }
 
 
+class SectionTimer:
+    """Wraps callables with device-synchronised wall clocks (eager runs only: it adds syncs)."""
+
+    def __init__(self, device) -> None:
+        self.device = device
+        self.totals: dict[str, float] = {}
+        self._depth: list[str] = []
+
+    def wrap(self, name: str, fn):
+        def timed(*args, **kwargs):
+            wp.synchronize_device(self.device)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                wp.synchronize_device(self.device)
+                self.totals[name] = self.totals.get(name, 0.0) + time.perf_counter() - t0
+
+        return timed
+
+
+def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
+               registry: Registry) -> dict:
+    """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
+    pressure solve, measured eagerly with a synchronisation around each part."""
+    physics = PhysicsConfig()
+    scene = SIZES[size](physics)
+    sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1)),
+                     registry.load("solvers", solver)(), registry.load("boundaries", boundary)(), device)
+    sim.step(warmup)
+    wp.synchronize_device(sim.device)
+    timer = SectionTimer(sim.device)
+    sim.neighbors.build = timer.wrap("neighbors", sim.neighbors.build)
+    for hook in ("begin_step", "begin_solve", "update_pressure"):
+        setattr(sim.boundary, hook, timer.wrap("boundary", getattr(sim.boundary, hook)))
+    sim.forces.apply = timer.wrap("forces", sim.forces.apply)
+    sim.solver.step = timer.wrap("solver", sim.solver.step)
+    t0 = time.perf_counter()
+    sim.step(steps)
+    wp.synchronize_device(sim.device)
+    total = time.perf_counter() - t0
+    t = {k: 1e3 * v / steps for k, v in timer.totals.items()}
+    solve = t.get("solver", 0.0) - t.get("boundary", 0.0) - t.get("forces", 0.0)
+    return {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary,
+            "ms_total_synced": 1e3 * total / steps, "ms_neighbors": t.get("neighbors", 0.0),
+            "ms_boundary": t.get("boundary", 0.0), "ms_forces": t.get("forces", 0.0), "ms_pressure_solve": solve,
+            "ms_other": 1e3 * total / steps - t.get("neighbors", 0.0) - t.get("solver", 0.0)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="auto")
     ap.add_argument("--sizes", default="bulk,dambreak")
-    ap.add_argument("--solvers", default="dfsph")
-    ap.add_argument("--boundaries", default="pm")
+    ap.add_argument("--solvers", default="iisph,dfsph")
+    ap.add_argument("--boundaries", default="pm,pb,mls")
     ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=50)
     ap.add_argument("--out", default=None, help="write the results as JSON here")
+    ap.add_argument("--split", action="store_true", help="also measure the per-part time split (eager, synced)")
     args = ap.parse_args()
     from sphbench.core.simulation import resolve_device
 
@@ -101,12 +151,20 @@ def main() -> None:
                     r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry)
                     results.append(r)
                     print(json.dumps(r), flush=True)
+    splits = []
+    if args.split:
+        for size in args.sizes.split(","):
+            for solver in args.solvers.split(","):
+                for boundary in args.boundaries.split(","):
+                    r = time_split(size, solver, boundary, device, max(20, args.steps // 4), args.warmup, registry)
+                    splits.append(r)
+                    print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
     meta = {"device": device, "device_name": dev.name, "warp": wp.config.version, "sphbench": sphbench.__version__,
             "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"meta": meta, "results": results}, f, indent=2)
+            json.dump({"meta": meta, "results": results, "splits": splits}, f, indent=2)
     print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
     print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) |")
     print("|---|---|---|---|---|---|---|")
@@ -114,6 +172,13 @@ def main() -> None:
         it = ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {it} |")
+    if splits:
+        print("\n| particles | method | synced ms/step | neighbours | boundary | non-pressure | pressure solve | other |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in splits:
+            print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['ms_total_synced']:.3f} | "
+                  f"{r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
+                  f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} |")
 
 
 if __name__ == "__main__":
