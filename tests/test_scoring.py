@@ -1,0 +1,162 @@
+"""Rating tables, weights and use-case scores (experiments.md, "Rating scheme")."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from sphbench.cli import app
+from sphbench.errors import ConfigError
+from sphbench.ratings import (
+    ALL_ROWS,
+    MeasuresConfig,
+    MeasureSpec,
+    RunRecord,
+    load_ratings,
+    ratings_from_runs,
+    reference_ratings,
+    score_measure,
+)
+from sphbench.score import compare, load_weights, score
+
+ROOT = Path(__file__).resolve().parents[1]
+SHALLOW = ROOT / "configs/weights/shallow.toml"
+POURING = ROOT / "configs/weights/pouring.toml"
+REFERENCE = ROOT / "configs/reference/akhunov2023.toml"
+runner = CliRunner()
+
+
+def test_reference_table_is_the_papers_table_8():
+    ref = load_ratings(REFERENCE)
+    assert ref.methods == ["PM+IISPH", "PM+DFSPH", "PB+IISPH", "PB+DFSPH", "MLS+IISPH", "MLS+DFSPH"]
+    assert list(ref.row("tangential.single")) == [-6, -6, 3, 3, -6, -6]
+    assert ref.row("corner.bulk")[4] == 4.5 and "Akhunov" in ref.citation
+    assert np.isfinite(ref.values).all() and ref.values.shape == (12, 6)
+
+
+@pytest.mark.parametrize("weights, totals, winner", [
+    (SHALLOW, [4.40, 4.00, 5.60, 4.20, 2.43, 2.03], "PB+IISPH"),
+    (POURING, [2.20, 3.20, 3.80, 3.52, 5.02, 5.72], "MLS+DFSPH"),
+])
+def test_published_use_cases(weights, totals, winner):
+    result = score(load_weights(weights), reference_ratings())
+    assert [round(result.totals[m], 2) for m in result.ratings.methods] == totals
+    assert result.winner == winner
+
+
+def test_score_cli_json(tmp_path):
+    out = runner.invoke(app, ["score", "--weights", str(SHALLOW), "--ratings", str(REFERENCE), "--json"])
+    assert out.exit_code == 0, out.output
+    doc = json.loads(out.output)
+    assert doc["winner"] == "PB+IISPH" and doc["totals"]["PB+IISPH"] == pytest.approx(5.6)
+    assert doc["best_per_row"]["corner.sheet"] == ["PB+DFSPH"]
+    text = runner.invoke(app, ["score", "--weights", str(POURING), "--ratings", str(REFERENCE)])
+    assert text.exit_code == 0 and "MLS+DFSPH" in text.output and "winner" in text.output
+
+
+def write(tmp_path, text: str) -> Path:
+    p = tmp_path / "w.toml"
+    p.write_text(text)
+    return p
+
+
+def test_weights_are_normalised_with_a_warning(tmp_path):
+    w = load_weights(write(tmp_path, 'name = "x"\n[weights]\n"tangential.sheet" = 60\n"corner.sheet" = 40\n'))
+    assert w.weights == pytest.approx({"tangential.sheet": 0.6, "corner.sheet": 0.4})
+    assert w.warnings and "normalised" in w.warnings[0]
+    assert score(w, reference_ratings()).winner == "PB+IISPH"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "is empty"),
+    ('name = "x"\n', "no [weights] table"),
+    ('[weights]\n"sideways.sheet" = 1\n', "unknown row 'sideways.sheet'"),
+    ('[weights]\n"corner.sheet" = -0.5\n"normal.bulk" = 1.5\n', "negative"),
+    ('[weights]\n"corner.sheet" = 0\n', "sum to 0"),
+    ('[weights]\n"corner.sheet" = "a lot"\n', "must be a number"),
+    ('colour = "blue"\n[weights]\n"corner.sheet" = 1\n', "unknown key"),
+])
+def test_bad_weights_are_clear_errors(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_weights(write(tmp_path, text))
+    out = runner.invoke(app, ["score", "--weights", str(tmp_path / "w.toml"), "--ratings", str(REFERENCE)])
+    assert out.exit_code == 2 and "Traceback" not in out.output
+
+
+def test_score_measure_ranks_ties_and_unreasonable_values():
+    # smaller is better; C and D tie within 1 %; N = 4 methods
+    s = score_measure({"A": 3.0, "B": 1.0, "C": 2.0, "D": 2.01}, "min", 4, tie_tolerance=0.01)
+    assert s == {"A": 1.0, "C": 2.5, "D": 2.5, "B": 4.0}
+    # closer to zero is better; positive values are unreasonable and score in [-N, -1]
+    s = score_measure({"A": -0.5, "B": -0.1, "C": 0.2, "D": 0.8}, "zero", 4, unreasonable="positive")
+    assert s["B"] == 4.0 and s["A"] == 1.0
+    assert s["C"] == -1.0 and s["D"] == -4.0
+    # larger is better, a single reasonable value scores N, a missing one nothing, an unstable one -N
+    s = score_measure({"A": 2.0, "B": None, "C": 5.0}, "max", 3, unstable={"C"})
+    assert s == {"A": 3.0, "C": -3.0}
+    s = score_measure({"A": 2.0, "C": 5.0}, "max", 3, unstable={"C"}, unstable_policy="missing")
+    assert s == {"A": 3.0}
+
+
+def test_ratings_from_runs_average_measures_and_leave_missing_rows_missing():
+    measures = MeasuresConfig(tie_tolerance=0.0, measure=[
+        MeasureSpec(experiment="no_motion_single", metrics=["m1", "m2"], direction="min", rows=["no_motion.single"]),
+        MeasureSpec(experiment="no_motion_sheet", metrics=["m1"], direction="min", rows=["no_motion.sheet"]),
+    ])
+    def rec(exp, variant, method, **metrics):
+        return RunRecord(exp, variant, method, "ok", "t", metrics, Path("x"))
+    records = [
+        rec("no_motion_single", "", "PM+IISPH", m1=1.0, m2=4.0),
+        rec("no_motion_single", "", "PB+IISPH", m1=2.0, m2=3.0),
+        rec("no_motion_single", "", "MY+SOLVER", m1=3.0, m2=1.0),  # a plugin method joins the ranking
+        rec("no_motion_sheet", "ring1", "PM+IISPH", m1=1.0),
+        rec("no_motion_sheet", "ring1", "PB+IISPH", m1=2.0),
+    ]
+    table = ratings_from_runs(records, measures)
+    assert table.methods == ["PM+IISPH", "PB+IISPH", "MY+SOLVER"]
+    np.testing.assert_allclose(table.row("no_motion.single"), [(3 + 1) / 2, (2 + 2) / 2, (1 + 3) / 2])
+    sheet = table.row("no_motion.sheet")
+    assert sheet[0] == 3.0 and sheet[1] == 1.0 and np.isnan(sheet[2])  # not run: missing, not zero
+    assert np.isnan(table.row("corner.bulk")).all()
+    text = table.to_toml()
+    assert "nan" in text and '"no_motion.single"' in text
+
+
+def test_compare_finds_agreeing_and_differing_rows():
+    ref = reference_ratings()
+    ours = reference_ratings()
+    ours.values = ours.values.copy()
+    ours.values[ALL_ROWS.index("corner.sheet")] = [6, 5, 4, 3, 2, 1]
+    rows = ["tangential.sheet", "corner.sheet"]
+    result = {c.row: c for c in compare(ours, ref, rows)}
+    assert result["tangential.sheet"].agrees and result["tangential.sheet"].tau == pytest.approx(1.0)
+    assert not result["corner.sheet"].agrees and ("PM+IISPH", "PB+IISPH") in result["corner.sheet"].swapped
+    out = runner.invoke(app, ["score", "--weights", str(SHALLOW), "--ratings", str(REFERENCE), "--compare",
+                              "reference", "--json"])
+    doc = json.loads(out.output)
+    assert all(r["agrees"] for r in doc["compare"]["rows"]) and doc["compare"]["reference_winner"] == "PB+IISPH"
+
+
+def test_ratings_command_from_a_run_store(tmp_path):
+    from conftest import FAST_RELAXATION
+
+    runs = tmp_path / "runs"
+    fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
+    res = runner.invoke(app, ["matrix", "--exp", "no_motion_single", "--solvers", "iisph,dfsph", "--boundaries",
+                              "pm,mls", "--device", "cpu", "--out", str(runs), *fast])
+    assert res.exit_code == 0, res.output
+    out = runner.invoke(app, ["ratings", "--runs", str(runs), "--out", str(tmp_path / "reports")])
+    assert out.exit_code == 0, out.output
+    table = load_ratings(tmp_path / "reports/ratings.toml")
+    assert sorted(table.methods) == ["MLS+DFSPH", "MLS+IISPH", "PM+DFSPH", "PM+IISPH"]
+    single = table.row("no_motion.single")
+    assert np.isfinite(single).all() and single.min() >= 1 and single.max() <= 4
+    assert np.isnan(table.row("no_motion.bulk")).all()
+    assert (tmp_path / "reports/ratings.nc").is_file()
+    sc = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(runs), "--json"])
+    doc = json.loads(sc.output)
+    assert doc["winner"] is None and any("missing" in w for w in doc["warnings"])
+    empty = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(tmp_path / "nothing")])
+    assert empty.exit_code == 2 and "does not exist" in empty.output
