@@ -173,7 +173,8 @@ def main() -> None:
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {it} |")
     if splits:
-        print("\n| particles | method | synced ms/step | neighbours | boundary | non-pressure | pressure solve | other |")
+        print("\n| particles | method | synced ms/step | neighbours | boundary | non-pressure | pressure solve "
+              "| other |")
         print("|---|---|---|---|---|---|---|---|")
         for r in splits:
             print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['ms_total_synced']:.3f} | "

@@ -269,7 +269,8 @@ def score(
         for c in comparison:
             def order(vals):
                 return " > ".join(m for m, v in sorted(vals.items(), key=lambda t: -t[1] if t[1] == t[1] else 1e9))
-            verdict = "[green]agrees[/]" if c.agrees else "[red]differs[/]: " + ", ".join(f"{a}/{b}" for a, b in c.swapped)
+            pairs = ", ".join(f"{a}/{b}" for a, b in c.swapped)
+            verdict = "[green]agrees[/]" if c.agrees else f"[red]differs[/]: {pairs}"
             cmp.add_row(c.row, order(c.ours), order(c.reference), "-" if c.tau is None else f"{c.tau:.2f}", verdict)
         console.print(cmp)
         console.print(f"reference winner: {reference_result.winner}")
