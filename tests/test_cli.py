@@ -25,7 +25,7 @@ def fast_flags():
     "args, message",
     [
         (["--solver", "sph9", "--boundary", "pm", "--exp", "no_motion_single"], "unknown solver 'sph9'"),
-        (["--solver", "dfsph", "--boundary", "wall", "--exp", "no_motion_single"], "installed boundaries: pm"),
+        (["--solver", "dfsph", "--boundary", "wall", "--exp", "no_motion_single"], "installed boundaries: mls, pb, pm"),
         (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion"], "installed experiments:"),
         (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_sheet", "--variant", "ring9"],
          "allowed: ring1, ring2"),
