@@ -40,6 +40,16 @@ class MLSConfig(PluginConfig):
     )
 
 
+@wp.func
+def mls_weight(xb: wp.vec3, f: int, x_f: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), prm: SphParams,
+               rest_volume: int) -> float:
+    """w_bf = V_f W(|x_b - x_f|), V_f = m / rho_f (current) or m / rho0 (rest) [-]."""
+    vol = prm.fluid_mass / prm.rho0
+    if rest_volume == 0:
+        vol = prm.fluid_mass / rho[f]
+    return vol * cubic_w(wp.length(xb - x_f[f]), prm.h)
+
+
 @wp.kernel
 def mls_extrapolate_kernel(
     x_f: wp.array(dtype=wp.vec3),
@@ -64,10 +74,7 @@ def mls_extrapolate_kernel(
         ps = float(0.0)
         for k in range(n):
             f = nb.bf_idx[k, b]
-            vol = prm.fluid_mass / prm.rho0
-            if rest_volume == 0:
-                vol = prm.fluid_mass / rho[f]
-            w = vol * cubic_w(wp.length(xb - x_f[f]), prm.h)
+            w = mls_weight(xb, f, x_f, rho, prm, rest_volume)
             s += w
             xs += w * x_f[f]
             ps += w * p[f]
@@ -80,10 +87,7 @@ def mls_extrapolate_kernel(
                 r = wp.vec3(0.0, 0.0, 0.0)
                 for k in range(n):
                     f = nb.bf_idx[k, b]
-                    vol = prm.fluid_mass / prm.rho0
-                    if rest_volume == 0:
-                        vol = prm.fluid_mass / rho[f]
-                    w = vol * cubic_w(wp.length(xb - x_f[f]), prm.h)
+                    w = mls_weight(xb, f, x_f, rho, prm, rest_volume)
                     d = x_f[f] - xbar
                     m += w * wp.outer(d, d)
                     r += w * d * p[f]
