@@ -138,6 +138,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=50)
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     ap.add_argument("--split", action="store_true", help="also measure the per-part time split (eager, synced)")
+    ap.add_argument("--split-sizes", default=None, help="sizes for the split (default: --sizes)")
     args = ap.parse_args()
     from sphbench.core.simulation import resolve_device
 
@@ -153,7 +154,7 @@ def main() -> None:
                     print(json.dumps(r), flush=True)
     splits = []
     if args.split:
-        for size in args.sizes.split(","):
+        for size in (args.split_sizes or args.sizes).split(","):
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
                     r = time_split(size, solver, boundary, device, max(20, args.steps // 4), args.warmup, registry)
