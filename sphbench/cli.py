@@ -236,7 +236,7 @@ def score(
                 "reference": reference_result.ratings.name,
                 "reference_totals": reference_result.to_json()["totals"],
                 "reference_winner": reference_result.winner,
-                "rows": [{"row": c.row, "agrees": c.agrees, "kendall_tau": c.tau,
+                "rows": [{"row": c.row, "agrees": c.agrees, "missing": c.missing, "kendall_tau": c.tau,
                           "swapped_pairs": [list(p) for p in c.swapped]} for c in comparison],
             }
         print(json.dumps(doc, indent=2))
@@ -270,7 +270,8 @@ def score(
             def order(vals):
                 return " > ".join(m for m, v in sorted(vals.items(), key=lambda t: -t[1] if t[1] == t[1] else 1e9))
             pairs = ", ".join(f"{a}/{b}" for a, b in c.swapped)
-            verdict = "[green]agrees[/]" if c.agrees else f"[red]differs[/]: {pairs}"
+            verdict = ("[yellow]not run[/]" if c.missing else
+                       "[green]agrees[/]" if c.agrees else f"[red]differs[/]: {pairs}")
             cmp.add_row(c.row, order(c.ours), order(c.reference), "-" if c.tau is None else f"{c.tau:.2f}", verdict)
         console.print(cmp)
         console.print(f"reference winner: {reference_result.winner}")

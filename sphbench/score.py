@@ -114,6 +114,7 @@ class RowComparison:
     tau: float | None
     agrees: bool
     swapped: list[tuple[str, str]]
+    missing: bool = False  # no method of ours has this row (its experiments have not been run)
 
 
 def compare(ours: RatingsTable, reference: RatingsTable, rows: list[str]) -> list[RowComparison]:
@@ -134,5 +135,5 @@ def compare(ours: RatingsTable, reference: RatingsTable, rows: list[str]) -> lis
         if len(both) >= 2:
             t = kendalltau([a[m] for m in both], [b[m] for m in both]).statistic
             tau = None if not np.isfinite(t) else float(t)
-        out.append(RowComparison(row, a, b, tau, bool(both) and not swapped, swapped))
+        out.append(RowComparison(row, a, b, tau, bool(both) and not swapped, swapped, missing=not both))
     return out
