@@ -165,7 +165,15 @@ def matrix(
                  "steps_per_second": e.summary.get("steps_per_second"),
                  "metrics": e.summary.get("metrics", {})} for e in entries]
         print(json.dumps(rows, indent=2, default=float))
-        return
+    else:
+        _matrix_table(entries)
+    failed = sum(e.status == "error" for e in entries)
+    if failed:
+        err_console.print(f"{failed} of {len(entries)} runs could not be started (see the summary)")
+        raise typer.Exit(code=1)
+
+
+def _matrix_table(entries) -> None:
     table = Table(title="run matrix", header_style="bold")
     for col in ("experiment", "method", "status", "steps/s", "note"):
         table.add_column(col)
@@ -176,10 +184,6 @@ def matrix(
                       f"[{colours.get(e.status, 'white')}]{e.status}[/]", f"{sps:.0f}" if sps else "-",
                       e.message or (str(e.path) if e.path else ""))
     console.print(table)
-    failed = sum(e.status == "error" for e in entries)
-    if failed:
-        err_console.print(f"{failed} of {len(entries)} runs could not be started (see the table)")
-        raise typer.Exit(code=1)
 
 
 def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None):

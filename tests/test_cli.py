@@ -97,3 +97,20 @@ def test_flags_override_the_config_file(tmp_path):
 def test_show_of_a_missing_file_is_an_error(tmp_path):
     result = invoke("show", tmp_path / "nope.nc")
     assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_matrix_goes_on_past_unstable_runs_and_bad_names(tmp_path):
+    out = tmp_path / "runs"
+    result = invoke("matrix", "--exp", "no_motion_sheet", "--variants", "ring1", "--solvers", "iisph,nosuch",
+                    "--boundaries", "pm", "--device", "cpu", "--out", out, "--json", *fast_flags(),
+                    "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
+    assert result.exit_code == 1  # one combination could not be started
+    rows = json.loads(result.stdout)
+    status = {r["solver"]: r for r in rows}
+    assert status["iisph"]["status"] == "unstable" and "exceeds" in status["iisph"]["message"]
+    assert status["nosuch"]["status"] == "error" and "unknown solver 'nosuch'" in status["nosuch"]["message"]
+    assert Path(status["iisph"]["path"]).is_file()
+    again = invoke("matrix", "--exp", "no_motion_sheet", "--variants", "ring1", "--solvers", "iisph",
+                   "--boundaries", "pm", "--device", "cpu", "--out", out, "--json", *fast_flags(),
+                   "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
+    assert again.exit_code == 0 and json.loads(again.stdout)[0]["status"] == "skipped-unstable"
