@@ -4,10 +4,11 @@ import numpy as np
 import warp as wp
 from scipy.spatial import cKDTree
 
+from sphbench.core.kernels_sph import cubic_w_numpy as cubic_w_array
 from sphbench.core.model import compute_boundary_volumes, make_model
 from sphbench.core.neighbors import NeighborLists
 from sphbench.scene import Scene, sample_rectangle
-from sphbench_experiments.geometry import boundary_volumes, cubic_w_array
+from sphbench_experiments.geometry import boundary_volumes
 
 H = 0.2
 

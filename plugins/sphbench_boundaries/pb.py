@@ -29,7 +29,7 @@ import warp as wp
 from pydantic import Field
 
 from sphbench.api import Boundary, PluginConfig, PressureSolveContext
-from sphbench.core.kernels_sph import PRESSURE_GRADIENTS, cubic_w, cubic_w_numpy
+from sphbench.core.kernels_sph import PRESSURE_GRADIENTS, cubic_w, cubic_w_numpy, tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.sph_terms import Neighborhood
 
@@ -60,11 +60,6 @@ class PBConfig(PluginConfig):
         "samples are denser than fluid, so with the exact diagonal the Jacobi sweep over-corrects by the "
         "number of samples a fluid particle sees and diverges on a resting column",
     )
-
-
-def ph_spacing3(sim) -> float:
-    """Fluid rest volume V_f^0 = (2 r)^3 [m^3]."""
-    return sim.physics.fluid_spacing**3
 
 
 def wetted_wall_sum(physics, rest_distance: float) -> float:
@@ -170,18 +165,18 @@ class PressureBoundaries(Boundary):
     def bind(self, sim) -> None:
         super().bind(sim)
         cfg: PBConfig = self.config
+        ph = sim.physics
         dev = sim.device
         nbnd = max(1, sim.model.n_boundary)
         self.rho_b = wp.zeros(nbnd, dtype=float, device=dev)
         self.a_bb = wp.zeros(nbnd, dtype=float, device=dev)
         # per-sample factor on the relaxation: 1, or V_b / V_f^0 for "volume_scaled" (static)
         if cfg.omega == "volume_scaled" and sim.model.n_boundary:
-            scale = sim.model.volume_b.numpy() / ph_spacing3(sim)
+            scale = sim.model.volume_b.numpy() / ph.fluid_spacing**3  # V_b / V_f^0
         else:
             scale = np.ones(nbnd)
         self.omega_scale = wp.array(scale.astype(np.float32), dtype=float, device=dev)
         self.static_part = wp.zeros(nbnd, dtype=float, device=dev)
-        ph = sim.physics
         rest = cfg.rest_distance_radii * ph.particle_radius
         self.wall_constant = 1.0 - wetted_wall_sum(ph, rest)
         if sim.model.n_boundary and cfg.boundary_density == "sph":
@@ -195,8 +190,7 @@ class PressureBoundaries(Boundary):
             self.static_part.assign(part.astype(np.float32))
         self.boundary_gradient, self.begin_rows, self.update_rows = make_pb_kernels(ph.pressure_gradient)
         self.g_f = wp.zeros(sim.n_fluid, dtype=wp.vec3, device=dev)
-        m, h, dt = ph.fluid_mass, ph.support_radius, ph.time_step
-        self.eps = 1.0e-9 * dt * dt * m * m / (ph.rest_density**2 * h**8)
+        self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
 
     def _base_omega(self, ctx: PressureSolveContext) -> float:
         mode = self.config.omega

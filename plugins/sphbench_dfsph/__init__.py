@@ -23,6 +23,7 @@ from pydantic import Field
 
 from sphbench.api import Boundary, PluginConfig, PressureSolveContext, Solver
 from sphbench.core.iteration import ConvergenceLoop, record_solve
+from sphbench.core.kernels_sph import tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
 
@@ -158,13 +159,17 @@ class DFSPHSolver(Solver):
         self.stored_divergence = wp.zeros(n, dtype=float, device=dev)  # p dt
         self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=dev)
         self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
+        # DFSPH folds each iteration's pressure acceleration into the velocity and iterates on increments.
+        self.contexts = {
+            kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
+                                       acceleration=self.no_acceleration, omega=1.0)
+            for kind, velocity in (("divergence", sim.state.v), ("density", sim.state.v_star))
+        }
         self.density_loop = ConvergenceLoop(n, cfg.density_tolerance, cfg.density_min_iterations,
                                             cfg.density_max_iterations, dev)
         self.divergence_loop = ConvergenceLoop(n, cfg.divergence_tolerance, cfg.divergence_min_iterations,
                                                cfg.divergence_max_iterations, dev)
-        m = sim.physics.fluid_mass
-        h = sim.physics.support_radius
-        self.eps = 1.0e-9 * m * m / h**8  # relative to the scale of the denominator
+        self.eps = 1.0e-9 * tiny_diagonal_scale(sim.physics)
 
     def convergence_limits(self) -> dict[str, tuple[float, int]]:
         cfg: DFSPHConfig = self.config
@@ -178,9 +183,7 @@ class DFSPHSolver(Solver):
         sim = self.sim
         dev = sim.device
         n = sim.n_fluid
-        # DFSPH folds each iteration's pressure acceleration into the velocity and iterates on increments.
-        ctx = PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
-                                   acceleration=self.no_acceleration, omega=1.0)
+        ctx = self.contexts[kind]
         total.zero_()
         self.boundary.begin_solve(ctx)
 

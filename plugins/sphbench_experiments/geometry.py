@@ -8,8 +8,6 @@ from scipy.spatial import cKDTree
 from sphbench.config import PhysicsConfig
 from sphbench.core.kernels_sph import cubic_w_numpy
 
-cubic_w_array = cubic_w_numpy  # re-exported for tests
-
 
 def boundary_volumes(boundary_x: np.ndarray, h: float, gamma: float = 1.0) -> np.ndarray:
     """Akinci 2012 volumes V_b = gamma / sum_b' W_bb' on the host [m^3]."""

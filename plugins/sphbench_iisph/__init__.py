@@ -22,6 +22,7 @@ from pydantic import Field
 
 from sphbench.api import Boundary, PluginConfig, PressureSolveContext, Solver
 from sphbench.core.iteration import ConvergenceLoop, record_solve
+from sphbench.core.kernels_sph import tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
 
@@ -123,12 +124,8 @@ class IISPHSolver(Solver):
         self.acc = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=dev)
         self.loop = ConvergenceLoop(n, cfg.tolerance, cfg.min_iterations, cfg.max_iterations, dev)
-        m = sim.physics.fluid_mass
-        h = sim.physics.support_radius
-        dt = sim.physics.time_step
-        rho0 = sim.physics.rest_density
-        # relative to the diagonal's scale dt^2 m^2 / (rho0^2 h^8) (units-independent guard)
-        self.eps = 1.0e-9 * dt * dt * m * m / (rho0 * rho0 * h**8)
+        ph = sim.physics
+        self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.ctx = PressureSolveContext(kind="density", increments=False, pressure=sim.state.pressure,
                                         velocity=sim.state.v_star, acceleration=self.acc, omega=cfg.omega)
 

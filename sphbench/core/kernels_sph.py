@@ -82,26 +82,22 @@ def cohesion_c(r: float, h: float) -> float:
     return c
 
 
-# Python-side twins, used by tests and host-side scene calculations (float64 reference values).
-def cubic_w_host(r: float, h: float) -> float:
-    """Cubic spline on the host, identical to :func:`cubic_w` [1/m^3]."""
-    q = r / h
-    sigma = 8.0 / (PI * h**3)
-    if q <= 0.5:
-        return sigma * (6.0 * (q**3 - q**2) + 1.0)
-    if q < 1.0:
-        return sigma * 2.0 * (1.0 - q) ** 3
-    return 0.0
-
-
 def cubic_w_numpy(r, h: float):
-    """Vectorised host cubic spline (same formula as :func:`cubic_w`) [1/m^3]."""
+    """Host cubic spline, vectorised, the same formula as :func:`cubic_w` (float64; used for scene
+    set-up and as the tests' reference) [1/m^3]."""
     import numpy as np
 
     q = np.asarray(r, dtype=np.float64) / h
     sigma = 8.0 / (PI * h**3)
     return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0),
                     np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))
+
+
+def tiny_diagonal_scale(physics) -> float:
+    """m^2 / h^8 [kg^2/m^8]: the scale of sum |m gradW|^2, against which a solver decides that a
+    diagonal (DFSPH alpha denominator, IISPH a_ii, PB a_bb, the latter two times dt^2/rho0^2) is too
+    small to divide by (physics.md pitfall 4: relative, not absolute thresholds)."""
+    return physics.fluid_mass**2 / physics.support_radius**8
 
 
 #: name -> gradient function used by every term of a pressure solve (physics.md 2.3)

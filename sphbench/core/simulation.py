@@ -16,7 +16,7 @@ from sphbench.api import Boundary, Solver
 from sphbench.config import NumericsConfig, PhysicsConfig
 from sphbench.core.forces import NonPressureForces
 from sphbench.core.iteration import REDUCE_THREADS
-from sphbench.core.kernels_sph import cubic_w_host
+from sphbench.core.kernels_sph import cubic_w_numpy
 from sphbench.core.model import compute_boundary_volumes, make_model, make_state
 from sphbench.core.neighbors import NeighborLists
 from sphbench.core.params import SphParams
@@ -152,7 +152,7 @@ def make_params(physics: PhysicsConfig, pair_factor: float, diagonal_factor: flo
     prm.rho0 = physics.rest_density
     prm.dt = physics.time_step
     prm.fluid_mass = physics.fluid_mass
-    prm.w0 = cubic_w_host(0.0, physics.support_radius)
+    prm.w0 = float(cubic_w_numpy(0.0, physics.support_radius))
     prm.pair_factor = float(pair_factor)
     prm.diagonal_factor = float(diagonal_factor)
     prm.xsph_alpha = physics.viscosity
