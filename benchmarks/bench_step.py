@@ -43,6 +43,8 @@ SIZES = {
     "bulk": lambda ph: resting_block(1478, 7, ph),
     # the dam break's particle count (experiments.md: 113189) as one resting block
     "dambreak": lambda ph: resting_block(113189, 40, ph),
+    # the size of shared/gpu/README.md's second reference figure
+    "million": lambda ph: resting_block(1_000_000, 100, ph),
 }
 
 
@@ -52,7 +54,9 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     scene = SIZES[size](physics)
     solver_cls = registry.load("solvers", solver)
     boundary_cls = registry.load("boundaries", boundary)
-    numerics = NumericsConfig(graph=graph, log_interval=max(steps, warmup, 1))
+    # "on" is asked as "auto": a failed capture then falls back to eager launches and is reported
+    # (graph_error) instead of ending the whole sweep.
+    numerics = NumericsConfig(graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1))
     sim = Simulation(scene, physics, numerics, solver_cls(), boundary_cls(), device)
     t0 = time.perf_counter()
     sim.prepare()
@@ -72,6 +76,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     return {
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
+        "graph_error": sim.graph_error,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
         "iterations": iters, "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
@@ -149,7 +154,12 @@ def main() -> None:
         for solver in args.solvers.split(","):
             for boundary in args.boundaries.split(","):
                 for graph in args.graph.split(","):
-                    r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry)
+                    try:
+                        r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry)
+                    except Exception as exc:  # one broken case must not end the sweep
+                        print(f"FAILED {size} {solver}+{boundary} graph={graph}: {type(exc).__name__}: {exc}",
+                              flush=True)
+                        continue
                     results.append(r)
                     print(json.dumps(r), flush=True)
     splits = []
@@ -157,7 +167,12 @@ def main() -> None:
         for size in (args.split_sizes or args.sizes).split(","):
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
-                    r = time_split(size, solver, boundary, device, max(20, args.steps // 4), args.warmup, registry)
+                    try:
+                        r = time_split(size, solver, boundary, device, max(20, args.steps // 4), args.warmup,
+                                       registry)
+                    except Exception as exc:
+                        print(f"FAILED split {size} {solver}+{boundary}: {type(exc).__name__}: {exc}", flush=True)
+                        continue
                     splits.append(r)
                     print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
@@ -173,6 +188,9 @@ def main() -> None:
         it = ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {it} |")
+    for r in results:
+        if r.get("graph_error"):
+            print(f"capture failed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): {r['graph_error']}")
     if splits:
         print("\n| particles | method | synced ms/step | neighbours | boundary | non-pressure | pressure solve "
               "| other |")
