@@ -5,7 +5,11 @@
 set -uo pipefail
 if [ ! -f /tmp/proj/.installed ] || [ -n "${SPHBENCH_REINSTALL:-}" ]; then
   rm -rf /tmp/proj
-  python3 -m pip install -q --no-deps --no-build-isolation --target /tmp/proj . >/dev/null && touch /tmp/proj/.installed
+  # A wheel built on the development machine (pip wheel --no-deps -w .whl-proj ., carried) installs
+  # without a build backend; otherwise build from the tree with the machine's setuptools.
+  if ls .whl-proj/*.whl >/dev/null 2>&1; then src=$(ls .whl-proj/*.whl); else src=.; fi
+  python3 -m pip install -q --no-deps --no-build-isolation --target /tmp/proj "$src" >/dev/null \
+    && touch /tmp/proj/.installed || { echo "project install failed" >&2; exit 1; }
 fi
 export PYTHONPATH=/tmp/proj:${PYTHONPATH:-}
 export PYTHONUNBUFFERED=1
