@@ -48,6 +48,12 @@ SIZES = {
 }
 
 
+def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, int]]:
+    """Mean and max solver iterations per step, per solve, from the step log."""
+    cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
+    return {k: (float(v.mean()), int(v.max())) for k, v in cols.items() if k.endswith("_iterations")}
+
+
 def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int, warmup: int,
               registry: Registry) -> dict:
     physics = PhysicsConfig()
@@ -71,15 +77,13 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     wp.synchronize_device(sim.device)
     elapsed = time.perf_counter() - t0
     log = sim.read_log(steps)
-    cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
-    iters = {k: (float(v.mean()), int(v.max())) for k, v in cols.items() if k.endswith("_iterations")}
     return {
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
         "graph_error": sim.graph_error,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
-        "iterations": iters, "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
+        "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
     }
 
 
@@ -104,22 +108,36 @@ class SectionTimer:
         return timed
 
 
-def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-               registry: Registry) -> dict:
-    """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
-    pressure solve, measured eagerly with a synchronisation around each part."""
+def _timed_sections(sim: Simulation, wrap) -> None:
+    """Route the step's parts through ``wrap(category, fn)``: neighbour search, boundary hooks,
+    non-pressure forces and the solver (whose own time is what remains after the nested parts)."""
+    sim.neighbors.build = wrap("neighbors", sim.neighbors.build)
+    for hook in ("begin_step", "begin_solve", "update_pressure"):
+        setattr(sim.boundary, hook, wrap("boundary", getattr(sim.boundary, hook)))
+    sim.forces.apply = wrap("forces", sim.forces.apply)
+    sim.solver.step = wrap("solver", sim.solver.step)
+
+
+def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
+               registry: Registry) -> tuple[Simulation, Scene]:
     physics = PhysicsConfig()
     scene = SIZES[size](physics)
     sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1)),
                      registry.load("solvers", solver)(), registry.load("boundaries", boundary)(), device)
     sim.step(warmup)
     wp.synchronize_device(sim.device)
+    sim.reset_log()
+    return sim, scene
+
+
+def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
+               registry: Registry) -> dict:
+    """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
+    pressure solve, measured eagerly with a synchronisation around each part (wall clock; used on the
+    CPU, where every kernel runs synchronously anyway)."""
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry)
     timer = SectionTimer(sim.device)
-    sim.neighbors.build = timer.wrap("neighbors", sim.neighbors.build)
-    for hook in ("begin_step", "begin_solve", "update_pressure"):
-        setattr(sim.boundary, hook, timer.wrap("boundary", getattr(sim.boundary, hook)))
-    sim.forces.apply = timer.wrap("forces", sim.forces.apply)
-    sim.solver.step = timer.wrap("solver", sim.solver.step)
+    _timed_sections(sim, timer.wrap)
     t0 = time.perf_counter()
     sim.step(steps)
     wp.synchronize_device(sim.device)
@@ -127,9 +145,92 @@ def time_split(size: str, solver: str, boundary: str, device: str, steps: int, w
     t = {k: 1e3 * v / steps for k, v in timer.totals.items()}
     solve = t.get("solver", 0.0) - t.get("boundary", 0.0) - t.get("forces", 0.0)
     return {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary,
+            "method": "synchronised wall clock per part", "iterations": iteration_stats(sim, sim.read_log(steps)),
             "ms_total_synced": 1e3 * total / steps, "ms_neighbors": t.get("neighbors", 0.0),
             "ms_boundary": t.get("boundary", 0.0), "ms_forces": t.get("forces", 0.0), "ms_pressure_solve": solve,
             "ms_other": 1e3 * total / steps - t.get("neighbors", 0.0) - t.get("solver", 0.0)}
+
+
+@wp.kernel
+def phase_marker_kernel(tag: wp.array(dtype=wp.int32)):
+    """Does nothing useful: its launches delimit the parts of a step in Warp's activity timing."""
+    tag[0] = tag[0] + 1
+
+
+class KernelPhaseTracker:
+    """Attributes GPU activity (kernels, builtin kernels, memsets, copies, as timed by
+    ``wp.timing_begin``) to the part of the step that launched it, without adding any host
+    synchronisation: every change of part launches a marker kernel and notes the new part on the host;
+    the timing results come back in launch order, so the markers cut them into parts."""
+
+    MARKER = "phase_marker_kernel"
+
+    def __init__(self, device) -> None:
+        self.device = device
+        self._tag = wp.zeros(1, dtype=wp.int32, device=device)
+        self._stack = ["other"]
+        self.sequence: list[str] = []  # the part that starts at each marker
+
+    def _mark(self) -> None:
+        wp.launch(phase_marker_kernel, 1, inputs=[self._tag], device=self.device)
+        self.sequence.append(self._stack[-1])
+
+    def wrap(self, name: str, fn):
+        def tracked(*args, **kwargs):
+            self._stack.append(name)
+            self._mark()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self._stack.pop()
+                self._mark()
+
+        return tracked
+
+
+def split_by_markers(results: list, sequence: list[str], marker: str = KernelPhaseTracker.MARKER) -> dict[str, float]:
+    """Sum ``elapsed`` (ms) of timing results per part; ``sequence[k]`` is the part after the k-th marker.
+    Activity before the first marker counts as "other"."""
+    totals: dict[str, float] = {}
+    part, k = "other", 0
+    for r in results:
+        if marker in r.name:
+            if k >= len(sequence):
+                raise ValueError("more markers in the timing results than were launched")
+            part = sequence[k]
+            k += 1
+            continue
+        totals[part] = totals.get(part, 0.0) + r.elapsed
+    if k != len(sequence):
+        raise ValueError(f"{len(sequence) - k} markers missing from the timing results")
+    return totals
+
+
+def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
+                       registry: Registry) -> dict:
+    """Per-step GPU time of each part (CUDA only): the summed device time of the activities each part
+    launched, from Warp's activity timing, eager launches with no added synchronisation. Idle gaps
+    (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry)
+    tracker = KernelPhaseTracker(sim.device)
+    _timed_sections(sim, tracker.wrap)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    t0 = time.perf_counter()
+    sim.step(steps)
+    results = wp.timing_end()
+    wall = time.perf_counter() - t0
+    t = {k: v / steps for k, v in split_by_markers(results, tracker.sequence).items()}
+    return {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary,
+            "method": "GPU activity time per part (wp.timing_begin)",
+            "iterations": iteration_stats(sim, sim.read_log(steps)),
+            "ms_total_synced": 1e3 * wall / steps, "ms_busy": sum(t.values()),
+            "ms_neighbors": t.get("neighbors", 0.0), "ms_boundary": t.get("boundary", 0.0),
+            "ms_forces": t.get("forces", 0.0), "ms_pressure_solve": t.get("solver", 0.0),
+            "ms_other": t.get("other", 0.0)}
+
+
+def _iters(r: dict) -> str:
+    return ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
 
 
 def main() -> None:
@@ -167,9 +268,10 @@ def main() -> None:
         for size in (args.split_sizes or args.sizes).split(","):
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
+                    split = time_split_kernels if wp.get_device(device).is_cuda else time_split
                     try:
-                        r = time_split(size, solver, boundary, device, max(20, args.steps // 4), args.warmup,
-                                       registry)
+                        # the same timed window as the cases above
+                        r = split(size, solver, boundary, device, args.steps, args.warmup, registry)
                     except Exception as exc:
                         print(f"FAILED split {size} {solver}+{boundary}: {type(exc).__name__}: {exc}", flush=True)
                         continue
@@ -185,20 +287,21 @@ def main() -> None:
     print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) |")
     print("|---|---|---|---|---|---|---|")
     for r in results:
-        it = ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
-              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {it} |")
+              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} |")
     for r in results:
         if r.get("graph_error"):
             print(f"capture failed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): {r['graph_error']}")
     if splits:
-        print("\n| particles | method | synced ms/step | neighbours | boundary | non-pressure | pressure solve "
-              "| other |")
-        print("|---|---|---|---|---|---|---|---|")
+        print(f"\nsplit: {splits[0]['method']}, ms per step")
+        print("\n| particles | method | eager wall ms/step | busy | neighbours | boundary | non-pressure "
+              "| pressure solve | other | iterations (mean/max) |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for r in splits:
+            busy = f"{r['ms_busy']:.3f}" if "ms_busy" in r else "-"
             print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['ms_total_synced']:.3f} | "
-                  f"{r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
-                  f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} |")
+                  f"{busy} | {r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
+                  f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} | {_iters(r)} |")
 
 
 if __name__ == "__main__":
