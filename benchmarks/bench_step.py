@@ -130,6 +130,17 @@ def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, 
     return sim, scene
 
 
+def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundary: str, method: str,
+                  steps: int, wall_s: float, parts_ms: dict[str, float]) -> dict:
+    """One split row; ``parts_ms`` holds each part's own (exclusive) time per step [ms]."""
+    row = {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary, "method": method,
+           "iterations": iteration_stats(sim, sim.read_log(steps)), "ms_total_synced": 1e3 * wall_s / steps}
+    for key, part in (("neighbors", "neighbors"), ("boundary", "boundary"), ("forces", "forces"),
+                      ("pressure_solve", "solver"), ("other", "other")):
+        row[f"ms_{key}"] = parts_ms.get(part, 0.0)
+    return row
+
+
 def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
                registry: Registry) -> dict:
     """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
@@ -142,13 +153,12 @@ def time_split(size: str, solver: str, boundary: str, device: str, steps: int, w
     sim.step(steps)
     wp.synchronize_device(sim.device)
     total = time.perf_counter() - t0
+    # the wall clocks nest (boundary hooks and forces run inside the solver): make them exclusive
     t = {k: 1e3 * v / steps for k, v in timer.totals.items()}
-    solve = t.get("solver", 0.0) - t.get("boundary", 0.0) - t.get("forces", 0.0)
-    return {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary,
-            "method": "synchronised wall clock per part", "iterations": iteration_stats(sim, sim.read_log(steps)),
-            "ms_total_synced": 1e3 * total / steps, "ms_neighbors": t.get("neighbors", 0.0),
-            "ms_boundary": t.get("boundary", 0.0), "ms_forces": t.get("forces", 0.0), "ms_pressure_solve": solve,
-            "ms_other": 1e3 * total / steps - t.get("neighbors", 0.0) - t.get("solver", 0.0)}
+    solver_inclusive = t.get("solver", 0.0)
+    t["solver"] = solver_inclusive - t.get("boundary", 0.0) - t.get("forces", 0.0)
+    t["other"] = 1e3 * total / steps - t.get("neighbors", 0.0) - solver_inclusive
+    return _split_result(sim, scene, size, solver, boundary, "synchronised wall clock per part", steps, total, t)
 
 
 @wp.kernel
@@ -220,13 +230,10 @@ def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps
     results = wp.timing_end()
     wall = time.perf_counter() - t0
     t = {k: v / steps for k, v in split_by_markers(results, tracker.sequence).items()}
-    return {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary,
-            "method": "GPU activity time per part (wp.timing_begin)",
-            "iterations": iteration_stats(sim, sim.read_log(steps)),
-            "ms_total_synced": 1e3 * wall / steps, "ms_busy": sum(t.values()),
-            "ms_neighbors": t.get("neighbors", 0.0), "ms_boundary": t.get("boundary", 0.0),
-            "ms_forces": t.get("forces", 0.0), "ms_pressure_solve": t.get("solver", 0.0),
-            "ms_other": t.get("other", 0.0)}
+    row = _split_result(sim, scene, size, solver, boundary, "GPU activity time per part (wp.timing_begin)", steps,
+                        wall, t)
+    row["ms_busy"] = sum(t.values())
+    return row
 
 
 def _iters(r: dict) -> str:
@@ -265,10 +272,10 @@ def main() -> None:
                     print(json.dumps(r), flush=True)
     splits = []
     if args.split:
+        split = time_split_kernels if wp.get_device(device).is_cuda else time_split
         for size in (args.split_sizes or args.sizes).split(","):
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
-                    split = time_split_kernels if wp.get_device(device).is_cuda else time_split
                     try:
                         # the same timed window as the cases above
                         r = split(size, solver, boundary, device, args.steps, args.warmup, registry)

@@ -11,6 +11,14 @@ if [ ! -f /tmp/proj/.installed ] || [ -n "${SPHBENCH_REINSTALL:-}" ]; then
   python3 -m pip install -q --no-deps --no-build-isolation --target /tmp/proj "$src" >/dev/null \
     && touch /tmp/proj/.installed || { echo "project install failed" >&2; exit 1; }
 fi
+# A carried wheel built before the last edit would benchmark old code: the installed packages must
+# match the tree file for file.
+for pkg in sphbench plugins/sphbench_*; do
+  if ! diff -rq --exclude=__pycache__ "$pkg" "/tmp/proj/$(basename "$pkg")" >/dev/null; then
+    echo "installed $(basename "$pkg") differs from the tree: rebuild the wheel (pip wheel --no-deps -w .whl-proj .)" >&2
+    exit 1
+  fi
+done
 export PYTHONPATH=/tmp/proj:${PYTHONPATH:-}
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
