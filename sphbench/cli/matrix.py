@@ -1,0 +1,85 @@
+"""`sphbench matrix`: every combination of experiments, solvers and boundaries."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sphbench.cli.common import _fail, _raw_config, _registry, _split, app, console, err_console
+from sphbench.errors import SphbenchError
+
+
+@app.command()
+def matrix(
+    exp: str = typer.Option(None, "--exp", help="comma-separated experiments (default: all registered)"),
+    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    device: str = typer.Option(None, "--device", help="auto, cpu, cuda:N"),
+    out: Path = typer.Option(Path("runs"), "--out", help="run store directory"),
+    config: Path = typer.Option(None, "--config", help="TOML with shared parameters ([physics], plugin tables)"),
+    sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
+    redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
+    as_json: bool = typer.Option(False, "--json", help="print the summary as JSON on stdout"),
+) -> None:
+    """Run experiments x solvers x boundaries; skip up-to-date runs, record unstable ones and go on."""
+    from sphbench.matrix import plan, run_matrix
+
+    reg = _registry()
+    try:
+        base = _raw_config(config, None, None, None, None, device, sets)
+        for key in ("solver", "boundary", "experiment", "variant"):
+            base.pop(key, None)
+        entries = plan(reg, base, _split(exp), _split(solvers), _split(boundaries), _split(variants))
+    except SphbenchError as exc:
+        _fail(str(exc))
+    quiet = as_json or not sys.stderr.isatty()
+    view = Console(stderr=True)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+                  TextColumn("{task.fields[detail]}"), TimeElapsedColumn(), console=view, disable=quiet) as bar:
+        overall = bar.add_task("matrix", total=len(entries), detail="")
+        current = bar.add_task("", total=1.0, detail="")
+
+        def on_start(k, entry) -> None:
+            bar.update(current, description=entry.label, completed=0.0, total=1.0, detail="")
+
+        def on_progress(p) -> None:
+            bar.update(current, completed=p.phase_time, total=p.phase_limit, detail=f"{p.phase} t = {p.sim_time:.1f} s")
+
+        def on_done(k, entry) -> None:
+            bar.update(overall, advance=1, detail=f"last: {entry.label} {entry.status}")
+
+        run_matrix(entries, reg, out, redo=redo, on_start=on_start, on_progress=on_progress, on_done=on_done)
+    if as_json:
+        rows = [{"experiment": e.experiment, "variant": e.variant, "solver": e.solver, "boundary": e.boundary,
+                 "status": e.status, "message": e.message or None, "path": str(e.path) if e.path else None,
+                 "steps_per_second": e.summary.get("steps_per_second"),
+                 "metrics": e.summary.get("metrics", {})} for e in entries]
+        print(json.dumps(rows, indent=2, default=float))
+    else:
+        _matrix_table(entries)
+    failed = sum(e.status == "error" for e in entries)
+    if failed:
+        err_console.print(f"{failed} of {len(entries)} runs could not be started (see the summary)")
+        raise typer.Exit(code=1)
+
+
+def _matrix_table(entries) -> None:
+    table = Table(title="run matrix", header_style="bold")
+    for col in ("experiment", "method", "status", "steps/s", "note"):
+        table.add_column(col)
+    colours = {"ok": "green", "skipped-ok": "green", "unstable": "red", "skipped-unstable": "red", "error": "red"}
+    for e in entries:
+        sps = e.summary.get("steps_per_second")
+        table.add_row(f"{e.experiment} {e.variant}".strip(), f"{e.boundary.upper()}+{e.solver.upper()}",
+                      f"[{colours.get(e.status, 'white')}]{e.status}[/]", f"{sps:.0f}" if sps else "-",
+                      e.message or (str(e.path) if e.path else ""))
+    console.print(table)
+
+

@@ -1,0 +1,89 @@
+"""`sphbench run` and `sphbench show`: one run and a stored run file."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from sphbench.cli.common import _fail, _print_summary, _raw_config, _registry, app, console
+from sphbench.errors import SphbenchError
+
+
+@app.command()
+def run(
+    solver: str = typer.Option(None, "--solver", help="pressure solver, e.g. dfsph"),
+    boundary: str = typer.Option(None, "--boundary", help="boundary method, e.g. pm"),
+    exp: str = typer.Option(None, "--exp", help="experiment id, e.g. no_motion_bulk"),
+    variant: str = typer.Option(None, "--variant", help="experiment variant, e.g. ring1"),
+    device: str = typer.Option(None, "--device", help="auto (default: first CUDA device, else cpu), cpu, cuda:N"),
+    out: Path = typer.Option(Path("runs"), "--out", help="run store directory"),
+    config: Path = typer.Option(None, "--config", help="TOML run config; flags override it"),
+    sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
+    redo: bool = typer.Option(False, "--redo", help="recompute even if an identical run is stored"),
+    as_json: bool = typer.Option(False, "--json", help="print a machine-readable summary on stdout"),
+) -> None:
+    """Run one experiment with one solver and one boundary method and store the run file."""
+    from sphbench.runner import execute, resolve
+
+    try:
+        raw = _raw_config(config, solver, boundary, exp, variant, device, sets)
+        resolved = resolve(raw, _registry(), out)
+    except SphbenchError as exc:
+        _fail(str(exc))
+    quiet = as_json or not sys.stderr.isatty()
+    view = Console(stderr=True)
+    with Progress(TextColumn("[bold]{task.fields[phase]}"), BarColumn(),
+                  TextColumn("t = {task.fields[t]:.2f} s"), TimeElapsedColumn(), console=view,
+                  disable=quiet, transient=True) as bar:
+        task = bar.add_task("run", total=1.0, phase="prepare", t=0.0)
+
+        def on_progress(p) -> None:
+            bar.update(task, completed=p.phase_time, total=p.phase_limit, phase=p.phase, t=p.sim_time)
+
+        def on_phase(phase, t) -> None:
+            limit = phase.duration if phase.duration is not None else resolved.config.relaxation.max_time
+            bar.update(task, completed=0.0, total=limit, phase=phase.name, t=t)
+
+        try:
+            result = execute(resolved, redo=redo, on_progress=on_progress, on_phase=on_phase)
+        except SphbenchError as exc:
+            _fail(str(exc))
+    if as_json:
+        summary = dict(result.summary, path=str(result.path), skipped=result.skipped)
+        print(json.dumps(summary, indent=2, default=float))
+        return
+    _print_summary(result.summary, result.path, result.skipped)
+
+
+@app.command()
+def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
+         as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
+    """Print a stored run's metadata and metrics."""
+    from sphbench.runner import summarize
+    from sphbench.store import read_run
+
+    try:
+        ds = read_run(run_file)
+    except SphbenchError as exc:
+        _fail(str(exc))
+    summary = summarize(ds)
+    if as_json:
+        meta = {k: ds.attrs[k] for k in ("config_hash", "versions", "device_name", "schema_version")}
+        print(json.dumps(dict(summary, metadata=meta), indent=2, default=str))
+        return
+    meta = Table(title="run", show_header=False)
+    for key in ("experiment", "variant", "solver", "boundary", "status", "unstable_reason", "device_name",
+                "steps", "simulated_time_s", "wall_time_s", "steps_per_second", "graph", "n_fluid", "n_boundary",
+                "config_hash", "versions", "solver_iterations", "phases", "scene_info", "created"):
+        if key in ds.attrs and ds.attrs[key] not in ("",):
+            meta.add_row(key, str(ds.attrs[key]))
+    console.print(meta)
+    _print_summary(summary, run_file, skipped=True)
+
+
