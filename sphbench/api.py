@@ -5,27 +5,37 @@ parameters, and the methods below. Built-in plugins (``plugins/``) register thro
 points as third-party packages (groups ``sphbench.solvers``, ``sphbench.boundaries``,
 ``sphbench.experiments``).
 
+Plugins see the simulation through a narrow, typed :class:`SimulationContext` (device, physics,
+parameter struct, static model, state, neighbour lists, non-pressure forces), never the driver
+object itself; this module imports no driver code, so it sits below the core.
+
 How a boundary method enters a solver (and why no solver asks which one it has): every method is
-expressed through the pair rule of physics.md (6.1),
+expressed through the pair rule
 
-    a_i^p = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if - sum_b Psi_b (c_b p_i + p_b)/rho_i^2 gradW_ib,
+    a_i^p = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if - sum_b Psi_b (c_b p_i + p_b)/rho_i^2 gradW_ib
 
-so a boundary supplies a number, ``pair_factor`` (c_b), and a per-sample array, ``pressure`` (p_b),
-which it may update at fixed points: once per step (:meth:`Boundary.begin_step`), at the start of every
-pressure solve (:meth:`Boundary.begin_solve`) and inside every pressure iteration, before the solver
-evaluates pressure accelerations (:meth:`Boundary.update_pressure`). The solver's diagonal uses
-``diagonal_factor`` (c_b unless the method says otherwise).
+(the symmetric SPH pressure force with the boundary term of Akinci et al. 2012, generalised by a pair
+factor c_b and a boundary pressure p_b), so a boundary supplies a number,
+``pair_factor`` (c_b), and a per-sample array of boundary pressures per solve
+(:meth:`Boundary.pressure_array`), which it may update at fixed points: once per step after the
+densities are known (:meth:`Boundary.after_density`), at the start of every pressure solve
+(:meth:`Boundary.begin_solve`) and inside every pressure iteration, before the solver evaluates
+pressure accelerations (:meth:`Boundary.update_pressure`). The solver's diagonal (IISPH a_ii, DFSPH
+alpha) uses ``diagonal_factor`` in place of c_b, or, where a method's boundary pressure depends on
+the asking particle's own pressure in a way no single number describes (MLS), a per-particle vector
+the method computes (:attr:`Boundary.per_pair_diagonal`).
 
 The :class:`PressureSolveContext` tells the boundary what the solver iterates on, in solver-neutral
-terms: whether ``pressure`` holds the total pressure iterate (IISPH) or per-iteration increments
-(DFSPH), the velocity the pressures act on, and the pressure acceleration of the current iterate.
+terms: whether the fluid pressures are the total pressure iterate (IISPH, DFSPH in its default
+formulation) or per-iteration increments (DFSPH's kappa formulation of Bender & Koschier 2017), the
+velocity the pressures act on, and the pressure acceleration of the current iterate.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict
 
@@ -34,7 +44,11 @@ if TYPE_CHECKING:
     import xarray as xr
 
     from sphbench.config import PhysicsConfig
-    from sphbench.core.simulation import Simulation
+    from sphbench.core.forces import NonPressureForces
+    from sphbench.core.model import Model, State
+    from sphbench.core.neighbors import NeighborLists
+    from sphbench.core.params import SphParams
+    from sphbench.core.sph_terms import Neighborhood
     from sphbench.protocol import Phase
     from sphbench.scene import Scene
 
@@ -57,9 +71,43 @@ class Plugin(ABC):
         self.config = config if config is not None else self.Config()
 
 
+@dataclass(frozen=True)
+class SimulationContext:
+    """What a solver or boundary plugin may use: the device, the numbers and the data of one scene.
+
+    Attributes:
+        device: the Warp device every array lives on.
+        physics: the validated physical parameters (SI units).
+        params: the same numbers as the ``SphParams`` struct every kernel takes.
+        model: static scene data (boundary samples, volumes Psi_b, worlds, domain).
+        state: time-varying particle data (positions, velocities, densities, pressures).
+        nb: the neighbour lists and boundary data as one struct for kernels.
+        neighbors: the neighbour-list builder (counts, capacities, overflow flag).
+        forces: the non-pressure forces (gravity, external and body forces, XSPH, surface tension),
+            which a solver applies where its algorithm places them.
+    """
+
+    device: wp.context.Device
+    physics: PhysicsConfig
+    params: SphParams
+    model: Model
+    state: State
+    nb: Neighborhood
+    neighbors: NeighborLists
+    forces: NonPressureForces
+
+    @property
+    def n_fluid(self) -> int:
+        return self.model.n_fluid
+
+    @property
+    def n_boundary(self) -> int:
+        return self.model.n_boundary
+
+
 @dataclass
 class PressureSolveContext:
-    """What a boundary method sees inside a pressure solve.
+    """What a boundary method sees inside one pressure solve.
 
     Attributes:
         kind: "density" (the source is the density deviation) or "divergence" (velocity divergence only).
@@ -71,6 +119,8 @@ class PressureSolveContext:
         acceleration: the pressure acceleration of the current iterate, or zeros where the solver folds
             it into ``velocity`` [m/s^2].
         omega: the solver's relaxation factor [-].
+        world_active: per world, 1 while that world's solve still iterates, 0 once it has converged
+            (a converged world's pressures, boundary pressures included, must stay as they are).
     """
 
     kind: str
@@ -78,6 +128,7 @@ class PressureSolveContext:
     pressure: wp.array
     velocity: wp.array
     acceleration: wp.array
+    world_active: wp.array
     omega: float = 1.0
 
 
@@ -86,32 +137,50 @@ class Boundary(Plugin):
 
     #: whether the method needs boundary -> fluid neighbour lists (boundary-centric kernels)
     needs_boundary_lists: ClassVar[bool] = False
+    #: whether the solver's diagonal takes the per-particle vector ``diagonal_gradient`` (the sum over
+    #: boundary neighbours b of c_ib Psi_b gradW_ib, filled in :meth:`after_density`) instead of
+    #: ``diagonal_factor`` times the plain boundary gradient sum; a method may make it a property of its
+    #: configuration
+    per_pair_diagonal: bool = False
 
     @property
     @abstractmethod
     def pair_factor(self) -> float:
-        """c_b of the pair rule (6.1) [-]."""
+        """c_b of the pair rule [-]."""
 
     @property
     def diagonal_factor(self) -> float:
         """The c_b that the solver's diagonal (IISPH a_ii, DFSPH alpha) uses [-]; defaults to ``pair_factor``."""
         return self.pair_factor
 
-    def bind(self, sim: Simulation) -> None:
-        """Allocate per-sample arrays; called once before the first step. Sets ``self.pressure``."""
+    def bind(self, ctx: SimulationContext, solves: tuple[str, ...] = ("density",)) -> None:
+        """Allocate per-sample arrays once, before the first step; ``solves`` names the pressure solves of
+        the solver (each gets its boundary pressure array, see :meth:`pressure_array`)."""
         import warp as wp
 
-        self.sim = sim
-        self.pressure = wp.zeros(max(1, sim.model.n_boundary), dtype=float, device=sim.device)
+        self.ctx = ctx
+        n = max(1, ctx.n_boundary)
+        self.pressure = wp.zeros(n, dtype=float, device=ctx.device)
+        self.diagonal_gradient = wp.zeros(ctx.n_fluid if self.per_pair_diagonal else 1, dtype=wp.vec3,
+                                          device=ctx.device)
 
-    def begin_step(self, sim: Simulation) -> None:  # noqa: B027 - optional hook
-        """Once per step, after neighbours and densities are known."""
+    def pressure_array(self, kind: str) -> wp.array:
+        """The per-sample boundary pressures p_b [Pa] that the solve ``kind`` applies. One shared array by
+        default; a method that keeps a per-solve iterate (PB's warm start) returns one per solve."""
+        return self.pressure
+
+    def after_density(self) -> None:  # noqa: B027 - optional hook
+        """Once per step, after the fluid densities are known and before the solver forms its diagonal."""
 
     def begin_solve(self, ctx: PressureSolveContext) -> None:  # noqa: B027 - optional hook
         """At the start of every pressure solve, after densities and the fluid's initial guess are set."""
 
     def update_pressure(self, ctx: PressureSolveContext) -> None:  # noqa: B027 - optional hook
         """Inside every pressure iteration, before the solver evaluates pressure accelerations."""
+
+    def boundary_changed(self) -> None:  # noqa: B027 - optional hook
+        """The set of active boundary samples changed (a wall was removed) and the boundary volumes Psi_b
+        were recomputed: refresh anything derived from the boundary at :meth:`bind`."""
 
     def versions(self) -> dict[str, str]:
         return {}
@@ -121,18 +190,21 @@ class Solver(Plugin):
     """A pressure solver. :meth:`step` turns ``state.v`` into ``state.v_star`` (the end-of-step
     velocity) and sets ``state.rho`` and ``state.pressure``; the driver integrates positions."""
 
-    #: names of the per-step values the solver writes into ``self.stats`` (float64 device array)
+    #: names of the per-step values the solver writes into ``self.stats`` (float64 device array, one row
+    #: per world)
     stats_names: ClassVar[tuple[str, ...]] = ()
     #: units of those values, same order
     stats_units: ClassVar[tuple[str, ...]] = ()
+    #: the pressure solves of one step, in order (each gets its boundary pressure array)
+    solves: ClassVar[tuple[str, ...]] = ("density",)
 
     @abstractmethod
-    def bind(self, sim: Simulation, boundary: Boundary) -> None:
+    def bind(self, ctx: SimulationContext, boundary: Boundary) -> None:
         """Allocate scratch arrays and build kernels (never inside :meth:`step`)."""
 
     @abstractmethod
     def step(self) -> None:
-        """One time step's launches: no allocation, no host synchronisation except convergence flags."""
+        """One time step's launches: no allocation, no host synchronisation."""
 
     @abstractmethod
     def convergence_limits(self) -> dict[str, tuple[float, int]]:
@@ -144,16 +216,19 @@ class Experiment(Plugin):
 
     #: variants (e.g. sheet sizes); empty if the experiment has none
     variants: ClassVar[tuple[str, ...]] = ()
+    #: the variants that feed the rating rows (default: all); e.g. symmetric control sites do not
+    rated_variants: ClassVar[tuple[str, ...] | None] = None
     #: rating-table rows that this experiment feeds, e.g. ("no_motion.single",)
     rating_rows: ClassVar[tuple[str, ...]] = ()
-    #: per-particle fields recorded in snapshot frames (see sphbench.recorder.SNAPSHOT_FIELDS)
-    snapshot_fields: ClassVar[tuple[str, ...]] = ("position", "velocity")
-    #: default time between snapshot frames [s]
-    default_snapshot_interval: ClassVar[float] = 0.01
 
     @abstractmethod
     def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
         """The initial particle configuration."""
+
+    #: per-particle fields recorded in snapshot frames (see sphbench.runner.SNAPSHOT_FIELDS)
+    snapshot_fields: ClassVar[tuple[str, ...]] = ("position", "velocity")
+    #: default time between snapshot frames [s]
+    default_snapshot_interval: ClassVar[float] = 0.01
 
     @abstractmethod
     def phases(self, physics: PhysicsConfig, variant: str) -> list[Phase]:
@@ -161,7 +236,20 @@ class Experiment(Plugin):
 
     @abstractmethod
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
-        """Metric variables (with ``units``/``long_name`` attrs) computed from a run file's data."""
+        """Metric variables (with ``units``/``long_name`` attrs) computed from a run file's data alone."""
+
+    def physics_overrides(self, variant: str) -> dict[str, Any]:
+        """Physical parameters this experiment prescribes (e.g. no gravity), applied on top of the
+        defaults and under the user's own settings, before the run's hash is taken."""
+        return {}
+
+    def scene_key(self, physics: PhysicsConfig, variant: str) -> dict[str, Any] | None:
+        """What defines this experiment's scene and relaxation, if another experiment can share its relaxed
+        state (e.g. no_motion_sheet and tangential_sheet): a JSON-able dict, or None."""
+        return None
 
     def default_variant(self) -> str:
         return self.variants[0] if self.variants else ""
+
+    def rated(self) -> tuple[str, ...]:
+        return tuple(self.variants if self.rated_variants is None else self.rated_variants)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any, Literal
 
@@ -38,18 +39,29 @@ class PhysicsConfig(_Strict):
     boundary_spacing: float = Field(0.08, gt=0, description="boundary sampling grid spacing [m]")
     boundary_volume_gamma: float = Field(1.0, gt=0, le=1.0, description="Akinci/Band volume factor gamma [-]")
     pressure_gradient: Literal["spiky", "cubic"] = Field(
-        "spiky", description="gradient kernel of every pressure-solve term (physics.md 2.3)"
+        "spiky", description="gradient kernel of every pressure-solve term (one kernel for all of them keeps the "
+        "solver's diagonal consistent with its operator)"
+    )
+    particle_volume: Literal["cube", "sphere"] = Field(
+        "cube", description="volume of a fluid particle: (2 r)^3 as the evaluated paper's text says, or 4/3 pi r^3 "
+        "as its authors' framework (openMaelstrom) sets it; mass = rho0 V and the rest lattice spacing is V^(1/3)"
     )
 
     @property
+    def fluid_volume(self) -> float:
+        """Rest volume V of one fluid particle [m^3]."""
+        r = self.particle_radius
+        return (2.0 * r) ** 3 if self.particle_volume == "cube" else 4.0 / 3.0 * math.pi * r**3
+
+    @property
     def fluid_spacing(self) -> float:
-        """Fluid rest spacing 2 r [m]."""
-        return 2.0 * self.particle_radius
+        """Fluid rest spacing V^(1/3) (2 r for the cube convention) [m]."""
+        return 2.0 * self.particle_radius if self.particle_volume == "cube" else self.fluid_volume ** (1.0 / 3.0)
 
     @property
     def fluid_mass(self) -> float:
-        """Mass of one fluid particle, rho0 (2 r)^3 [kg]."""
-        return self.rest_density * self.fluid_spacing**3
+        """Mass of one fluid particle, rho0 V [kg]."""
+        return self.rest_density * self.fluid_volume
 
 
 class RelaxationConfig(_Strict):

@@ -143,7 +143,7 @@ class _Recorder:
 
     def snapshot(self, t: float, phase: int) -> None:
         st = self.sim.state
-        x = st.x.numpy()
+        x = st.x64.numpy()
         v = st.v.numpy()
         for f in self.fields:
             if f == "position":

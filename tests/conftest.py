@@ -35,3 +35,16 @@ def column_scene(n_side: int = 4, layers: int = 8, gap: float = 0.15, physics: P
 
 def make_sim(scene: Scene, solver, boundary, physics: PhysicsConfig | None = None, **numerics) -> Simulation:
     return Simulation(scene, physics or PhysicsConfig(), NumericsConfig(**numerics), solver, boundary, "cpu")
+
+
+def filled_column(n_side: int, layers: int, physics: PhysicsConfig, gap: float = 0.125) -> tuple[Scene, float]:
+    """A column that fills an open box: the lattice starts ``gap`` from floor and walls (2.5 r: closer, the
+    walls make the edge particles overdense and the first step launches them) and settles by about a
+    quarter of a particle radius. Returns the scene and the box's inner side [m]."""
+    dx = physics.fluid_spacing
+    side = 2 * gap + (n_side - 1) * dx
+    height = layers * dx + 1.0
+    box = sample_open_box((0, 0, 0), (side, side, height), physics.boundary_spacing)
+    fluid = cubic_lattice((gap, gap, gap), (n_side, n_side, layers), dx)
+    lo, hi = np.full(3, -0.5), np.array([side + 0.5, side + 0.5, height + 0.5])
+    return Scene(fluid, np.zeros_like(fluid), box, lo, hi), side

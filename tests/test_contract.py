@@ -47,8 +47,9 @@ def test_builds_steps_and_stays_finite(stepped, solver, boundary):
     assert x.shape == (scene.n_fluid, 3)
     assert np.isfinite(x).all() and np.isfinite(sim.state.v.numpy()).all()
     assert all(np.isfinite(v).all() for v in log.values())
-    p_b = sim.boundary.pressure.numpy()
-    assert p_b.shape[0] >= scene.n_boundary and np.isfinite(p_b).all()
+    for kind in sim.solver.solves:
+        p_b = sim.boundary.pressure_array(kind).numpy()
+        assert p_b.shape[0] >= scene.n_boundary and np.isfinite(p_b).all()
 
 
 @pytest.mark.parametrize("solver,boundary", PAIRS)

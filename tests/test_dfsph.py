@@ -35,7 +35,7 @@ def test_density_solve_reaches_its_tolerance_from_a_compressed_start():
 
 def test_solver_iteration_limits_are_respected():
     physics = PhysicsConfig(gravity=(0, 0, 0))
-    cfg = DFSPHConfig(density_min_iterations=0, density_max_iterations=1, density_tolerance=1e-9, warm_start=False)
+    cfg = DFSPHConfig(density_min_iterations=1, density_max_iterations=1, density_tolerance=1e-9, warm_start=False)
     scene = compressed_block(0.1 / 1.02, jitter=0.01)
     sim = make_sim(scene, DFSPHSolver(cfg), PressureMirroring(), physics, graph="off")
     log = log_of(sim, 1)

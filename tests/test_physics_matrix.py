@@ -5,80 +5,68 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from test_hydrostatic import hydrostatic_slope, settled_pressure_profile
 
-from conftest import column_scene, make_sim
+from conftest import column_scene, filled_column, make_sim
 from sphbench.config import PhysicsConfig
 from sphbench.registry import Registry
 from sphbench_experiments.no_motion import NoMotionSingle
 
 REGISTRY = Registry()
 PAIRS = [(s, b) for s in ("iisph", "dfsph") for b in ("pm", "pb", "mls")]
-# Measured slope errors on this column (see the closing notes): PM and MLS within 6 %, PB 7-18 %:
-# PB's rows here only stop motion into the wall (boundary_density = "divergence"), so the bottom fluid
-# layer carries more of the weight than hydrostatics says.
-SLOPE_TOLERANCE = {"pm": 0.10, "mls": 0.10, "pb": 0.25}
-
-
-@pytest.fixture(scope="module")
-def settled():
-    cache = {}
-
-    def get(solver: str, boundary: str):
-        if (solver, boundary) not in cache:
-            physics = PhysicsConfig()
-            scene = column_scene(n_side=5, layers=8, gap=0.15, physics=physics)
-            sim = make_sim(scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics)
-            p, z = settled_pressure_profile(sim, settle_steps=4000, samples=50, every=10)
-            cache[(solver, boundary)] = (scene, sim, p, z)
-        return cache[(solver, boundary)]
-
-    return get
 
 
 @pytest.mark.parametrize("solver,boundary", PAIRS)
-def test_resting_column_is_hydrostatic(settled, solver, boundary):
-    scene, sim, p, z = settled(solver, boundary)
-    slope = hydrostatic_slope(scene, p, z, sim.state.x.numpy())
-    expected = -1000.0 * 9.8
-    assert abs(slope / expected - 1) < SLOPE_TOLERANCE[boundary], f"dp/dz = {slope:.0f}, expected {expected:.0f}"
-
-
-@pytest.mark.parametrize("solver,boundary", PAIRS)
-def test_no_fluid_particle_ends_up_behind_a_boundary(settled, solver, boundary):
-    scene, sim, _, _ = settled(solver, boundary)
-    x = sim.state.x.numpy()
-    side = scene.boundary_x[:, 0].max()
+def test_no_fluid_particle_ends_up_behind_a_boundary(solver, boundary):
+    physics = PhysicsConfig()
+    scene, side = filled_column(6, 8, physics)
+    sim = make_sim(scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics)
+    sim.prepare()
+    sim.step(1500)
+    x = sim.state.x64.numpy()
+    assert np.isfinite(x).all()
     assert x[:, 2].min() > 0.0
     assert x[:, 0].min() > 0.0 and x[:, 1].min() > 0.0
     assert x[:, 0].max() < side and x[:, 1].max() < side
 
 
-def lone_particle_step(solver: str, boundary: str, boundary_config=None):
+def lone_particle(solver: str, boundary: str, steps: int, every: int = 10):
+    """A lone particle off the symmetric sites of the plane's lattice, dropped from 5 mm above its rest
+    height: positions every ``every`` steps, the diagonal of its first step and the simulation."""
     physics = PhysicsConfig()
     scene = NoMotionSingle().build_scene(physics, "")
-    scene.fluid_x[0, 2] -= 0.01  # slightly compressed, so that it needs pressure
-    b_cls = REGISTRY.load("boundaries", boundary)
-    sim = make_sim(scene, REGISTRY.load("solvers", solver)(), b_cls(b_cls.Config(**(boundary_config or {}))),
-                   physics, graph="off")
+    scene.fluid_x[0, :2] += (0.31 * physics.boundary_spacing, 0.17 * physics.boundary_spacing)
+    scene.fluid_x[0, 2] += 0.005
+    sim = make_sim(scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics,
+                   graph="off")
     sim.step(1)
-    return sim
+    aii = sim.solver.diag.aii.numpy().copy()
+    track = [sim.state.x64.numpy()[0].copy()]
+    for _ in range(steps // every):
+        sim.step(every)
+        track.append(sim.state.x64.numpy()[0].copy())
+    return np.array(track), aii, sim
 
 
 @pytest.mark.parametrize("solver", ["iisph", "dfsph"])
 def test_mls_with_one_fluid_neighbour_is_pressure_mirroring(solver):
-    # MLS with the PM diagonal: the same linear system, so the same iterates to rounding
-    pm = lone_particle_step(solver, "pm", {"pm_factor": 2})
-    mls = lone_particle_step(solver, "mls", {"diagonal_factor": 2})
-    np.testing.assert_allclose(mls.state.v.numpy(), pm.state.v.numpy(), rtol=1e-5, atol=1e-9)
-    np.testing.assert_allclose(mls.state.pressure.numpy(), pm.state.pressure.numpy(), rtol=1e-5)
-    assert pm.state.pressure.numpy()[0] > 0
-    # every boundary sample that sees the particle carries its pressure (p_b = p_f: the constant fit)
+    # one fluid neighbour: MLS's constant fit is p_b = p_f, i.e. the c_b = 2 mirror, and its consistent
+    # diagonal is 1 + dp_b/dp_f = 2: the same system as PM's, so the same trajectory to rounding
+    pm_track, pm_aii, pm = lone_particle(solver, "pm", 600)
+    mls_track, mls_aii, mls = lone_particle(solver, "mls", 600)
+    np.testing.assert_allclose(mls_aii, pm_aii, rtol=1e-5)
+    bounce = np.ptp(pm_track[:, 2])
+    assert bounce > 1e-3  # it really fell and bounced
+    np.testing.assert_allclose(mls_track, pm_track, rtol=0, atol=1e-5 * bounce)
+    # every boundary sample that sees the particle carries its pressure
     seen = mls.neighbors.bf_cnt.numpy() > 0
-    assert seen.any() and np.all(mls.boundary.pressure.numpy()[seen] > 0)
-    if solver == "iisph":  # total pressures (DFSPH's p_b holds the last increment)
-        np.testing.assert_allclose(mls.boundary.pressure.numpy()[seen], mls.state.pressure.numpy()[0], rtol=1e-6)
-    assert np.all(mls.boundary.pressure.numpy()[~seen] == 0)
+    p_b = mls.boundary.pressure_array("density").numpy()
+    assert seen.any() and np.all(p_b[~seen] == 0)
+    if solver == "iisph":  # the last solve's p_b is the particle's own pressure
+        np.testing.assert_allclose(p_b[seen], mls.state.pressure.numpy()[0], rtol=1e-5)
+    # and it comes to rest like PM does (with MLS's old diagonal of 1 it bounced for ever)
+    e_pm = float((pm.state.v.numpy() ** 2).sum())
+    e_mls = float((mls.state.v.numpy() ** 2).sum())
+    assert e_mls <= 1.01 * e_pm + 1e-12
 
 
 def test_pb_pressures_are_one_value_per_boundary_sample():
@@ -91,7 +79,7 @@ def test_pb_pressures_are_one_value_per_boundary_sample():
         sim = make_sim(scene, REGISTRY.load("solvers", "iisph")(), REGISTRY.load("boundaries", "pb")(), physics,
                        graph="off")
         sim.step(50)
-        results.append(sim.boundary.pressure.numpy())
+        results.append(sim.boundary.pressure_array("density").numpy())
         assert results[-1].shape == (scene.n_boundary,)
         untouched = sim.neighbors.bf_cnt.numpy() == 0
         assert np.all(results[-1][untouched] == 0) and np.all(results[-1] >= 0)

@@ -1,18 +1,22 @@
 """Pressure boundaries (Band, Gissler, Ihmsen, Cornelis, Peer, Teschner, "Pressure boundaries for implicit
 incompressible SPH", ACM TOG 37(2), 2018): one pressure unknown per boundary sample, from the sample's
-own continuity equation, relaxed alongside the fluid pressures (physics.md 9).
+own continuity equation, relaxed alongside the fluid pressures.
 
-Boundary row of sample b (its own acceleration is zero; 9.1-9.4), written with the fluid velocity that
-the pressures act on, v_f (+ dt a_f where the solver keeps the acceleration separate):
+Boundary row of sample b (its own acceleration is zero), written with the fluid velocity that the
+pressures act on, v_f (+ dt a_f where the solver keeps the acceleration separate):
     rho_b^pred = rho_b + dt sum_f m (v_b - (v_f + dt a_f)).gradW_bf,     v_b = 0,
     a_bb       = -dt^2 Psi_b sum_f (m / rho_f^2) |gradW_bf|^2,
     total iterate (IISPH):    p_b <- max(0, p_b + omega_b (rho0 - rho_b^pred) / a_bb),
-    increments (DFSPH):       dp_b = max(0, omega_b (rho0 - rho_b^pred) / a_bb)   (physics.md 8.6 [R]).
-Samples without fluid neighbours keep p_b = 0. The fluid rows see p_b through the pair rule (6.1) with
-c_b = 1. DFSPH + PB is not in the literature; this is the construction physics.md 8.6 proposes.
+    increments (DFSPH's kappa form):  dp_b = max(0, omega_b (rho0 - rho_b^pred) / a_bb).
+Samples without fluid neighbours keep p_b = 0. The fluid rows see p_b through the pair rule with
+c_b = 1. PB with DFSPH is not in the literature: with DFSPH's default (total-pressure) formulation each
+of its two solves has its own boundary rows, solved exactly as with IISPH (the divergence solve's rows
+have no density part); with the kappa formulation the rows act on the per-iteration increments (our
+construction).
 
-The boundary density rho_b (9.3, the delicate part) is a choice:
-- ``divergence`` (default): no density part; the rows only stop fluid moving into the wall (option 3);
+These defaults are sphbench's own construction, not Band et al.'s exact scheme. The boundary density
+rho_b (the delicate part) is a choice:
+- ``divergence`` (default): no density part; the rows only stop fluid moving into the wall;
 - ``calibrated``: rho_b / rho0 = sum_f V_f^0 W_bf + c, with c chosen so that a flat wall
   sample wetted by a resting cubic lattice whose first layer is ``rest_distance_radii`` r away is at rest;
 - ``sph``: the literal sum over fluid and boundary samples (biased high on single-layer walls).
@@ -28,7 +32,7 @@ import numpy as np
 import warp as wp
 from pydantic import Field
 
-from sphbench.api import Boundary, PluginConfig, PressureSolveContext
+from sphbench.api import Boundary, PluginConfig, PressureSolveContext, SimulationContext
 from sphbench.core.kernels_sph import PRESSURE_GRADIENTS, cubic_w, cubic_w_numpy, tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.sph_terms import Neighborhood
@@ -39,7 +43,7 @@ DENSITY_MODES = {"calibrated": 0, "sph": 1, "divergence": 2}
 class PBConfig(PluginConfig):
     boundary_density: Literal["divergence", "calibrated", "sph"] = Field(
         "divergence",
-        description="how the boundary row's density is formed (physics.md 9.3 options 3, 2, 1). divergence is the "
+        description="how the boundary row's density is formed. divergence is the "
         "default: with calibrated, a lone particle at its rest height makes its wall samples look compressed "
         "(the constant assumes a wetted wall) and is launched; sph blows up a resting column",
     )
@@ -148,6 +152,33 @@ def make_pb_kernels(gradient: str):
     return boundary_gradient, begin_rows, update_rows
 
 
+@wp.kernel
+def boundary_self_density(grid_b: wp.uint64, x_b: wp.array(dtype=wp.vec3), b_active: wp.array(dtype=wp.int32),
+                          psi_b: wp.array(dtype=float), h: float, out: wp.array(dtype=float)):
+    """sum_b' Psi_b' W_bb' over active samples, the sample itself included [kg/m^3] (the boundary part of the
+    literal SPH density of a sample)."""
+    b = wp.tid()
+    if b_active[b] == 0:
+        out[b] = 0.0
+        return
+    xb = x_b[b]
+    q = wp.hash_grid_query(grid_b, xb, h)
+    acc = float(0.0)
+    j = int(0)
+    while wp.hash_grid_query_next(q, j):
+        if b_active[j] != 0:
+            r = wp.length(xb - x_b[j])
+            if r < h:
+                acc += psi_b[j] * cubic_w(r, h)
+    out[b] = acc
+
+
+@wp.kernel
+def volume_ratio_kernel(volume_b: wp.array(dtype=float), fluid_volume: float, out: wp.array(dtype=float)):
+    b = wp.tid()
+    out[b] = volume_b[b] / fluid_volume
+
+
 class PressureBoundaries(Boundary):
     name = "pb"
     citation = (
@@ -162,61 +193,69 @@ class PressureBoundaries(Boundary):
     def pair_factor(self) -> float:
         return 1.0
 
-    def bind(self, sim) -> None:
-        super().bind(sim)
+    def bind(self, ctx: SimulationContext, solves: tuple[str, ...] = ("density",)) -> None:
+        super().bind(ctx, solves)
         cfg: PBConfig = self.config
-        ph = sim.physics
-        dev = sim.device
-        nbnd = max(1, sim.model.n_boundary)
+        ph = ctx.physics
+        dev = ctx.device
+        nbnd = max(1, ctx.n_boundary)
+        # One boundary-pressure iterate per solve: each is warm-started from its own last value.
+        self.pressures = {kind: wp.zeros(nbnd, dtype=float, device=dev) for kind in solves}
         self.rho_b = wp.zeros(nbnd, dtype=float, device=dev)
         self.a_bb = wp.zeros(nbnd, dtype=float, device=dev)
-        # per-sample factor on the relaxation: 1, or V_b / V_f^0 for "volume_scaled" (static)
-        if cfg.omega == "volume_scaled" and sim.model.n_boundary:
-            scale = sim.model.volume_b.numpy() / ph.fluid_spacing**3  # V_b / V_f^0
-        else:
-            scale = np.ones(nbnd)
-        self.omega_scale = wp.array(scale.astype(np.float32), dtype=float, device=dev)
+        self.omega_scale = wp.ones(nbnd, dtype=float, device=dev)
         self.static_part = wp.zeros(nbnd, dtype=float, device=dev)
         rest = cfg.rest_distance_radii * ph.particle_radius
         self.wall_constant = 1.0 - wetted_wall_sum(ph, rest)
-        if sim.model.n_boundary and cfg.boundary_density == "sph":
-            from scipy.spatial import cKDTree
-
-            xb = sim.scene.boundary_x
-            psi = sim.psi_b.numpy()[: sim.model.n_boundary]
-            tree = cKDTree(xb)
-            part = np.array([(psi[nn] * cubic_w_numpy(np.linalg.norm(xb[nn] - xb[b], axis=1), ph.support_radius)).sum()
-                             for b, nn in enumerate(tree.query_ball_point(xb, ph.support_radius))])
-            self.static_part.assign(part.astype(np.float32))
         self.boundary_gradient, self.begin_rows, self.update_rows = make_pb_kernels(ph.pressure_gradient)
-        self.g_f = wp.zeros(sim.n_fluid, dtype=wp.vec3, device=dev)
+        self.g_f = wp.zeros(ctx.n_fluid, dtype=wp.vec3, device=dev)
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
+        self.boundary_changed()
 
-    def _base_omega(self, ctx: PressureSolveContext) -> float:
+    def boundary_changed(self) -> None:
+        """Refresh what derives from the active samples and their volumes: the per-sample relaxation
+        factor V_b / V_f^0 and, for the literal SPH density, the samples' own density sum."""
+        ctx = self.ctx
+        cfg: PBConfig = self.config
+        if ctx.n_boundary == 0:
+            return
+        if cfg.omega == "volume_scaled":
+            wp.launch(volume_ratio_kernel, ctx.n_boundary, inputs=[ctx.model.volume_b, ctx.physics.fluid_volume],
+                      outputs=[self.omega_scale], device=ctx.device)
+        if cfg.boundary_density == "sph":
+            wp.launch(boundary_self_density, ctx.n_boundary,
+                      inputs=[ctx.neighbors.grid_b.id, ctx.model.x_b, ctx.model.b_active, ctx.nb.psi_b,
+                              ctx.physics.support_radius],
+                      outputs=[self.static_part], device=ctx.device)
+
+    def pressure_array(self, kind: str) -> wp.array:
+        return self.pressures.get(kind, self.pressure)
+
+    def _base_omega(self, pctx: PressureSolveContext) -> float:
         mode = self.config.omega
-        return float(mode) if not isinstance(mode, str) else ctx.omega
+        return float(mode) if not isinstance(mode, str) else pctx.omega
 
-    def begin_solve(self, ctx: PressureSolveContext) -> None:
-        sim = self.sim
-        if sim.model.n_boundary == 0:
+    def begin_solve(self, pctx: PressureSolveContext) -> None:
+        ctx = self.ctx
+        if ctx.n_boundary == 0:
             return
         cfg: PBConfig = self.config
         collective = cfg.diagonal == "collective"
         if collective:
-            wp.launch(self.boundary_gradient, sim.n_fluid, inputs=[sim.state.x, sim.nb, sim.params],
-                      outputs=[self.g_f], device=sim.device)
-        wp.launch(self.begin_rows, sim.model.n_boundary,
-                  inputs=[sim.state.x, sim.state.rho, self.g_f, int(collective), sim.nb, sim.params,
+            wp.launch(self.boundary_gradient, ctx.n_fluid, inputs=[ctx.state.x, ctx.nb, ctx.params],
+                      outputs=[self.g_f], device=ctx.device)
+        wp.launch(self.begin_rows, ctx.n_boundary,
+                  inputs=[ctx.state.x, ctx.state.rho, self.g_f, int(collective), ctx.nb, ctx.params,
                           DENSITY_MODES[cfg.boundary_density],
-                          int(ctx.kind == "divergence" or cfg.boundary_density == "divergence"), self.wall_constant,
-                          self.static_part, cfg.initial_pressure_factor, int(ctx.increments)],
-                  outputs=[self.rho_b, self.a_bb, self.pressure], device=sim.device)
+                          int(pctx.kind == "divergence" or cfg.boundary_density == "divergence"), self.wall_constant,
+                          self.static_part, cfg.initial_pressure_factor, int(pctx.increments)],
+                  outputs=[self.rho_b, self.a_bb, self.pressure_array(pctx.kind)], device=ctx.device)
 
-    def update_pressure(self, ctx: PressureSolveContext) -> None:
-        sim = self.sim
-        if sim.model.n_boundary == 0:
+    def update_pressure(self, pctx: PressureSolveContext) -> None:
+        ctx = self.ctx
+        if ctx.n_boundary == 0:
             return
-        wp.launch(self.update_rows, sim.model.n_boundary,
-                  inputs=[sim.state.x, ctx.velocity, ctx.acceleration, sim.nb, sim.params, self.rho_b, self.a_bb,
-                          self._base_omega(ctx), self.omega_scale, int(ctx.increments), self.eps],
-                  outputs=[self.pressure], device=sim.device)
+        wp.launch(self.update_rows, ctx.n_boundary,
+                  inputs=[ctx.state.x, pctx.velocity, pctx.acceleration, ctx.nb, ctx.params, self.rho_b, self.a_bb,
+                          self._base_omega(pctx), self.omega_scale, int(pctx.increments), self.eps],
+                  outputs=[self.pressure_array(pctx.kind)], device=ctx.device)

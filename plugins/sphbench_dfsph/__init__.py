@@ -1,118 +1,133 @@
-"""DFSPH: divergence-free SPH (Bender & Koschier, IEEE TVCG 23(3), 2017), kappa formulation.
+"""DFSPH: divergence-free SPH (Bender & Koschier, IEEE TVCG 23(3), 2017).
 
-Per step (physics.md 8.5, SPlisHSPlasH order): densities and alpha (eq. 11) in one pass; divergence
-solve (Alg. 2) on the current velocities; non-pressure accelerations -> v*; density solve (Alg. 3) on
-v*. Both solves are Jacobi iterations: all pressures first, then all velocities (pitfall 7).
+Per step (Bender & Koschier 2017, Alg. 1, in SPlisHSPlasH's order): densities and the diagonal in one
+pass; the boundary method's per-step hook; the divergence solve on the current velocities (Alg. 2);
+non-pressure accelerations -> v*; the density solve on v* (Alg. 3). Boundary handling enters only
+through the boundary method's pair factor c_b (in the diagonal and the pressure acceleration) and its
+per-sample pressure p_b.
 
-The solver works with pressures p_i = kappa_i rho_i [Pa] so that its velocity update is the shared
-pressure acceleration (6.1): kappa_i / rho_i = p_i / rho_i^2. The pressure it reports per step
-(``state.pressure``) is the sum of what both solves applied: in a resting column the divergence
-solve carries a share of the weight, so the density solve alone under-reads hydrostatic pressure.
-Boundary handling enters only through
-the boundary method's pair factor c_b (in alpha and the update) and its per-sample pressure p_b.
+Two formulations (``formulation``):
+
+- ``total`` (default): both solves are relaxed Jacobi iterations on a total pressure that is kept from
+  step to step (sphbench.core.jacobi), as current SPlisHSPlasH solves them: the divergence solve for a
+  pressure p_v with source -dt max(Drho/Dt, 0), the density solve for p with source rho0 - rho*. Each
+  solve starts from ``warm_start_*_factor`` times last step's pressure, capped, where its source is
+  active (SPlisHSPlasH: 0.5 for both); since the iterate is a total pressure, an over-estimate is
+  relaxed down again. ``warm_start = false`` with omega 0.5 and at least 2 sweeps is the variant the
+  evaluated paper's framework (openMaelstrom) runs.
+- ``kappa``: the paper's stiffness form, omega 1 on per-iteration increments kappa_i = (rho*_i - rho0)
+  alpha_i / dt^2 that are added up within the step (Alg. 2 and 3). Its warm start adds last step's sum
+  once; increments are one-sided (>= 0), so nothing in the step can take back an over-estimate, and a
+  resting column's pressure follows the iteration count from step to step. Kept for comparison.
+
+The pressure it reports per step (``state.pressure``) is the sum of what both solves applied [Pa]: the
+pressure acceleration is linear in the pressures, so this is the one field whose gradient moved the
+fluid in that step.
 """
 
 from __future__ import annotations
 
 import functools
 from types import SimpleNamespace
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import warp as wp
 from pydantic import Field
 
-from sphbench.api import Boundary, PluginConfig, PressureSolveContext, Solver
+from sphbench.api import Boundary, PluginConfig, PressureSolveContext, SimulationContext, Solver
 from sphbench.core.iteration import ConvergenceLoop, record_solve
-from sphbench.core.kernels_sph import tiny_diagonal_scale
+from sphbench.core.jacobi import DensityAndDiagonal, JacobiSolve
 from sphbench.core.params import SphParams
-from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
+from sphbench.core.sph_terms import Neighborhood, pressure_terms
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 class DFSPHConfig(PluginConfig):
+    formulation: Literal["total", "kappa"] = Field(
+        "total", description="total: relaxed Jacobi on total pressures kept between steps (default); kappa: "
+        "Bender & Koschier 2017's one-sided per-iteration increments (the behaviour before sphbench 0.2)")
     density_tolerance: float = Field(1.0e-4, gt=0, description="mean density error eta [-] (0.01 %)")
     divergence_tolerance: float = Field(1.0e-3, gt=0, description="mean divergence error eta_v [-] (0.1 %)")
-    density_min_iterations: int = Field(2, ge=0)
+    density_min_iterations: int = Field(
+        10, ge=1, description="density sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows "
+        "the iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)")
     density_max_iterations: int = Field(100, ge=1)
-    divergence_min_iterations: int = Field(1, ge=0)
+    divergence_min_iterations: int = Field(
+        5, ge=1, description="divergence sweeps at least (SPlisHSPlasH: 1; with 1 the pressure of a resting column "
+        "with PM walls came out 6 % steeper than hydrostatic, with 5 3 %, with 10 within 1 %)")
     divergence_max_iterations: int = Field(100, ge=1)
     divergence_solve: bool = Field(True, description="switch off only for an ablation (reported)")
-    warm_start: bool = Field(
-        False,
-        description="start each solve from the last step's pressures (physics.md 8.4). Off by default: "
-        "with it the per-step pressure of a resting column alternates between steps (0.2x to 2x "
-        "hydrostatic), which the per-frame pressure metrics would read as noise",
-    )
-    warm_start_density_factor: float = Field(1.0, ge=0, le=1, description="SPlisHSPlasH 2018: 1.0")
-    warm_start_divergence_factor: float = Field(0.5, ge=0, le=1, description="SPlisHSPlasH 2018: 0.5")
+    omega: float = Field(0.5, gt=0, le=1, description="relaxation factor of the total formulation")
+    warm_start: bool = Field(True, description="start each solve from the last step's pressures")
+    warm_start_density_factor: float = Field(
+        0.5, ge=0, le=1, description="fraction of last step's density pressure to start from (SPlisHSPlasH: 0.5)")
+    warm_start_divergence_factor: float = Field(
+        0.5, ge=0, le=1, description="fraction of last step's divergence pressure to start from (SPlisHSPlasH: 0.5)")
+    warm_start_where: Literal["active", "all"] = Field(
+        "active", description="active: reuse last step's pressure only where the solve's source is active "
+        "(compressed, or converging), as SPlisHSPlasH does; all: everywhere")
+    warm_start_density_cap: float = Field(
+        2.5e-4, gt=0, description="cap on the density warm start, as p dt^2 / rho0 [m^2] (SPlisHSPlasH: 2.5e-4)")
+    warm_start_divergence_cap: float = Field(
+        0.5, gt=0, description="cap on the divergence warm start, as p dt / rho0 [m^2/s] (SPlisHSPlasH: 0.5)")
     min_neighbors_divergence: int = Field(
         20, ge=0, description="particles with fewer neighbours get no divergence source (deficiency)"
     )
 
 
 @functools.cache
-def dfsph_kernels(gradient: str) -> SimpleNamespace:
-    """DFSPH kernels compiled against one pressure-gradient kernel."""
+def kappa_kernels(gradient: str) -> SimpleNamespace:
+    """Kernels of the kappa formulation (Bender & Koschier 2017, Alg. 2 and 3), for one gradient kernel."""
     t = pressure_terms(gradient)
 
     @wp.kernel(module="unique")
-    def density_alpha(x: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams, eps: float,
-                      rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
-                      n_neighbors: wp.array(dtype=wp.int32)):
-        """rho_i and alpha_i = rho_i / (G_c.G + sum |m gradW|^2) (eq. 11; physics.md 8.1)."""
-        i = wp.tid()
-        r = density_sum(i, x, nb, prm)
-        rho[i] = r
-        den = t.diagonal_denominator(i, x, nb, prm)
-        a = float(0.0)
-        if den > eps:  # isolated particle: no pressure (pitfall 4)
-            a = r / den
-        alpha[i] = a
-        n_neighbors[i] = nb.ff_cnt[i] + nb.fb_cnt[i]
-
-    @wp.kernel(module="unique")
     def predict_density(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                        alpha: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
+                        aii: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, eps: float,
                         err: wp.array(dtype=float), p: wp.array(dtype=float)):
-        """rho*_i = rho_i + dt Drho/Dt (clamped >= rho0), error (rho* - rho0)/rho0, and
-        p_i = kappa_i rho_i with kappa_i = (rho*_i - rho0)/dt^2 alpha_i (Alg. 3)."""
+        """rho*_i = rho_i + dt Drho/Dt (clamped >= rho0), its error, and the increment
+        p_i = kappa_i rho_i = (rho*_i - rho0) / (-a_ii) [Pa] (alpha_i = -dt^2 / (rho_i a_ii))."""
         i = wp.tid()
         excess = wp.max(rho[i] + prm.dt * t.density_rate(i, x, v, nb, prm) - prm.rho0, 0.0)
         err[i] = excess / prm.rho0
-        p[i] = excess / (prm.dt * prm.dt) * alpha[i] * rho[i]
+        inc = float(0.0)
+        if aii[i] < -eps:
+            inc = -excess / aii[i]
+        p[i] = inc
 
     @wp.kernel(module="unique")
-    def predict_divergence(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                           alpha: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32),
-                           min_neighbors: int, nb: Neighborhood, prm: SphParams,
-                           err: wp.array(dtype=float), p: wp.array(dtype=float)):
-        """D_i = max(Drho/Dt, 0) (0 for deficient particles), error D dt/rho0, and
-        p_i = kappa^v_i rho_i with kappa^v_i = D_i/dt alpha_i (Alg. 2)."""
+    def predict_divergence(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
+                           n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, nb: Neighborhood,
+                           prm: SphParams, eps: float, err: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """D_i = max(Drho/Dt, 0) (0 for deficient particles), its error D dt / rho0, and the increment
+        p_i = kappa^v_i rho_i = dt D_i / (-a_ii) [Pa]."""
         i = wp.tid()
         d = wp.max(t.density_rate(i, x, v, nb, prm), 0.0)
         if n_neighbors[i] < min_neighbors:
             d = 0.0
         err[i] = d * prm.dt / prm.rho0
-        p[i] = d / prm.dt * alpha[i] * rho[i]
+        inc = float(0.0)
+        if aii[i] < -eps:
+            inc = -prm.dt * d / aii[i]
+        p[i] = inc
 
     @wp.kernel(module="unique")
     def apply_pressure(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
                        p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
                        v: wp.array(dtype=wp.vec3), p_total: wp.array(dtype=float)):
-        """v_i += dt a^p_i(p) (eq. 6.1) and accumulate the applied pressure."""
+        """v_i += dt a^p_i(p) and accumulate the applied pressure."""
         i = wp.tid()
         v[i] = v[i] + prm.dt * t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
         p_total[i] = p_total[i] + p[i]
 
-    return SimpleNamespace(density_alpha=density_alpha, predict_density=predict_density,
-                           predict_divergence=predict_divergence, apply_pressure=apply_pressure)
+    return SimpleNamespace(predict_density=predict_density, predict_divergence=predict_divergence,
+                           apply_pressure=apply_pressure)
 
 
 @wp.kernel
 def warm_start_kernel(err: wp.array(dtype=float), stored: wp.array(dtype=float), factor: float, scale: float,
                       p: wp.array(dtype=float)):
-    """Warm start (physics.md 8.4): reuse the stored pressure only where the solve's source is active."""
+    """Kappa warm start: reuse the stored pressure only where the solve's source is active."""
     i = wp.tid()
     w = float(0.0)
     if err[i] > 0.0:
@@ -127,9 +142,78 @@ def add_kernel(src: wp.array(dtype=float), dst: wp.array(dtype=float)):
 
 
 @wp.kernel
+def sum_kernel(a: wp.array(dtype=float), b: wp.array(dtype=float), out: wp.array(dtype=float)):
+    i = wp.tid()
+    out[i] = a[i] + b[i]
+
+
+@wp.kernel
 def scale_copy_kernel(src: wp.array(dtype=float), scale: float, dst: wp.array(dtype=float)):
     i = wp.tid()
     dst[i] = src[i] * scale
+
+
+class _KappaSolves:
+    """The kappa formulation's two solves (Bender & Koschier 2017, Alg. 2 and 3) on shared scratch."""
+
+    def __init__(self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, cfg: DFSPHConfig,
+                 eps: float) -> None:
+        self.ctx, self.boundary, self.diag, self.cfg, self.eps = ctx, boundary, diag, cfg, eps
+        dev, n = ctx.device, ctx.n_fluid
+        self.k = kappa_kernels(ctx.physics.pressure_gradient)
+        self.p_incr = wp.zeros(n, dtype=float, device=dev)
+        self.p_div_total = wp.zeros(n, dtype=float, device=dev)
+        self.stored = {"density": wp.zeros(n, dtype=float, device=dev),  # p dt^2: dt-independent
+                       "divergence": wp.zeros(n, dtype=float, device=dev)}  # p dt
+        self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.world_active = wp.ones(1, dtype=wp.int32, device=dev)
+        self.contexts = {
+            kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
+                                       acceleration=self.no_acceleration, world_active=self.world_active, omega=1.0)
+            for kind, velocity in (("divergence", ctx.state.v), ("density", ctx.state.v_star))
+        }
+        self.loops = {
+            "density": ConvergenceLoop(n, cfg.density_tolerance, cfg.density_min_iterations,
+                                       cfg.density_max_iterations, dev),
+            "divergence": ConvergenceLoop(n, cfg.divergence_tolerance, cfg.divergence_min_iterations,
+                                          cfg.divergence_max_iterations, dev),
+        }
+
+    def solve(self, kind: str, total: wp.array) -> None:
+        ctx, cfg, st = self.ctx, self.cfg, self.ctx.state
+        dev, n, nb, prm = ctx.device, ctx.n_fluid, ctx.nb, ctx.params
+        pctx = self.contexts[kind]
+        loop = self.loops[kind]
+        velocity = pctx.velocity
+        p_b = self.boundary.pressure_array(kind)
+        dt = ctx.physics.time_step
+        total.zero_()
+        self.boundary.begin_solve(pctx)
+
+        def predict() -> None:
+            if kind == "density":
+                wp.launch(self.k.predict_density, n, inputs=[st.x, velocity, st.rho, self.diag.aii, nb, prm, self.eps],
+                          outputs=[loop.error, self.p_incr], device=dev)
+            else:
+                wp.launch(self.k.predict_divergence, n,
+                          inputs=[st.x, velocity, self.diag.aii, self.diag.n_neighbors, cfg.min_neighbors_divergence,
+                                  nb, prm, self.eps],
+                          outputs=[loop.error, self.p_incr], device=dev)
+
+        def correct() -> None:
+            self.boundary.update_pressure(pctx)
+            wp.launch(self.k.apply_pressure, n, inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm],
+                      outputs=[velocity, total], device=dev)
+
+        factor = cfg.warm_start_density_factor if kind == "density" else cfg.warm_start_divergence_factor
+        scale = dt * dt if kind == "density" else dt
+        if cfg.warm_start and factor > 0:
+            predict()
+            wp.launch(warm_start_kernel, n, inputs=[loop.error, self.stored[kind], factor, 1.0 / scale],
+                      outputs=[self.p_incr], device=dev)
+            correct()
+        loop.run(predict, correct)
+        wp.launch(scale_copy_kernel, n, inputs=[total, scale], outputs=[self.stored[kind]], device=dev)
 
 
 class DFSPHSolver(Solver):
@@ -138,38 +222,45 @@ class DFSPHSolver(Solver):
         "J. Bender, D. Koschier. Divergence-Free SPH for Incompressible and Viscous Fluids. "
         "IEEE TVCG 23(3):1193-1206, 2017"
     )
-    description = "Divergence-free SPH: density and divergence solves (kappa form)"
+    description = "Divergence-free SPH: divergence and density solves"
     Config = DFSPHConfig
     stats_names: ClassVar[tuple[str, ...]] = (
         "density_iterations", "density_error", "divergence_iterations", "divergence_error")
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1", "1", "1")
+    solves: ClassVar[tuple[str, ...]] = ("divergence", "density")
 
-    def bind(self, sim, boundary: Boundary) -> None:
+    def bind(self, ctx: SimulationContext, boundary: Boundary) -> None:
         cfg: DFSPHConfig = self.config
-        self.sim = sim
+        self.ctx = ctx
         self.boundary = boundary
-        dev = sim.device
-        n = sim.n_fluid
-        self.k = dfsph_kernels(sim.physics.pressure_gradient)
-        self.alpha = wp.zeros(n, dtype=float, device=dev)
-        self.n_neighbors = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.p_incr = wp.zeros(n, dtype=float, device=dev)
-        self.p_div_total = wp.zeros(n, dtype=float, device=dev)
-        self.stored_density = wp.zeros(n, dtype=float, device=dev)  # p dt^2: dt-independent
-        self.stored_divergence = wp.zeros(n, dtype=float, device=dev)  # p dt
+        dev = ctx.device
+        ph = ctx.physics
         self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=dev)
-        self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
-        # DFSPH folds each iteration's pressure acceleration into the velocity and iterates on increments.
-        self.contexts = {
-            kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
-                                       acceleration=self.no_acceleration, omega=1.0)
-            for kind, velocity in (("divergence", sim.state.v), ("density", sim.state.v_star))
-        }
-        self.density_loop = ConvergenceLoop(n, cfg.density_tolerance, cfg.density_min_iterations,
-                                            cfg.density_max_iterations, dev)
-        self.divergence_loop = ConvergenceLoop(n, cfg.divergence_tolerance, cfg.divergence_min_iterations,
-                                               cfg.divergence_max_iterations, dev)
-        self.eps = 1.0e-9 * tiny_diagonal_scale(sim.physics)
+        self.diag = DensityAndDiagonal(ctx, boundary)
+        if cfg.formulation == "total":
+            warm = cfg.warm_start
+            common = {"omega": cfg.omega, "warm_only_active": cfg.warm_start_where == "active"}
+            self.divergence = JacobiSolve(
+                ctx, boundary, self.diag, "divergence", tolerance=cfg.divergence_tolerance,
+                min_iterations=cfg.divergence_min_iterations, max_iterations=cfg.divergence_max_iterations,
+                warm_factor=cfg.warm_start_divergence_factor if warm else 0.0,
+                warm_cap=cfg.warm_start_divergence_cap * ph.rest_density / ph.time_step,
+                min_neighbors=cfg.min_neighbors_divergence, **common)
+            self.density = JacobiSolve(
+                ctx, boundary, self.diag, "density", tolerance=cfg.density_tolerance,
+                min_iterations=cfg.density_min_iterations, max_iterations=cfg.density_max_iterations,
+                warm_factor=cfg.warm_start_density_factor if warm else 0.0,
+                warm_cap=cfg.warm_start_density_cap * ph.rest_density / ph.time_step**2, **common)
+            self.loops = {"density": self.density.loop, "divergence": self.divergence.loop}
+        else:
+            self.kappa = _KappaSolves(ctx, boundary, self.diag, cfg, self.diag_eps(ph))
+            self.loops = self.kappa.loops
+
+    @staticmethod
+    def diag_eps(ph) -> float:
+        from sphbench.core.kernels_sph import tiny_diagonal_scale
+
+        return 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
 
     def convergence_limits(self) -> dict[str, tuple[float, int]]:
         cfg: DFSPHConfig = self.config
@@ -178,52 +269,30 @@ class DFSPHSolver(Solver):
             limits["divergence"] = (cfg.divergence_tolerance, cfg.divergence_max_iterations)
         return limits
 
-    def _solve(self, kind: str, velocity, total, stored, predict_inputs, predict_kernel, warm_factor: float,
-               stored_scale: float, loop: ConvergenceLoop) -> None:
-        sim = self.sim
-        dev = sim.device
-        n = sim.n_fluid
-        ctx = self.contexts[kind]
-        total.zero_()
-        self.boundary.begin_solve(ctx)
-
-        def predict() -> None:
-            wp.launch(predict_kernel, n, inputs=predict_inputs(velocity), outputs=[loop.error, self.p_incr],
-                      device=dev)
-
-        def correct() -> None:
-            self.boundary.update_pressure(ctx)
-            wp.launch(self.k.apply_pressure, n,
-                      inputs=[sim.state.x, sim.state.rho, self.p_incr, self.boundary.pressure, sim.nb, sim.params],
-                      outputs=[velocity, total], device=dev)
-
-        if self.config.warm_start and warm_factor > 0:
-            predict()
-            wp.launch(warm_start_kernel, n, inputs=[loop.error, stored, warm_factor, 1.0 / stored_scale],
-                      outputs=[self.p_incr], device=dev)
-            correct()
-        loop.run(predict, correct)
-        wp.launch(scale_copy_kernel, n, inputs=[total, stored_scale], outputs=[stored], device=dev)
-
     def step(self) -> None:
-        sim = self.sim
+        ctx = self.ctx
         cfg: DFSPHConfig = self.config
-        st, nb, prm, dev, n = sim.state, sim.nb, sim.params, sim.device, sim.n_fluid
-        dt = sim.physics.time_step
-        wp.launch(self.k.density_alpha, n, inputs=[st.x, nb, prm, self.eps],
-                  outputs=[st.rho, self.alpha, self.n_neighbors], device=dev)
+        st, dev, n = ctx.state, ctx.device, ctx.n_fluid
+        self.diag.launch()
+        if cfg.formulation == "total":
+            if cfg.divergence_solve:
+                self.divergence.solve(st.v, st.v)
+                record_solve(self.loops["divergence"], self.stats, 2)
+            ctx.forces.apply(st.x, st.v, st.rho, ctx.nb, ctx.params, st.v_star)
+            self.density.solve(st.v_star, st.v_star)
+            record_solve(self.loops["density"], self.stats, 0)
+            if cfg.divergence_solve:
+                wp.launch(sum_kernel, n, inputs=[self.density.pressure, self.divergence.pressure],
+                          outputs=[st.pressure], device=dev)
+            else:
+                wp.copy(st.pressure, self.density.pressure)
+            return
         if cfg.divergence_solve:
-            self._solve(
-                "divergence", st.v, self.p_div_total, self.stored_divergence,
-                lambda vel: [st.x, vel, st.rho, self.alpha, self.n_neighbors, cfg.min_neighbors_divergence, nb, prm],
-                self.k.predict_divergence, cfg.warm_start_divergence_factor, dt, self.divergence_loop)
-            record_solve(self.divergence_loop, self.stats, 2)
-        sim.forces.apply(st.x, st.v, st.rho, nb, prm, st.v_star)
-        self._solve(
-            "density", st.v_star, st.pressure, self.stored_density,
-            lambda vel: [st.x, vel, st.rho, self.alpha, nb, prm],
-            self.k.predict_density, cfg.warm_start_density_factor, dt * dt, self.density_loop)
-        record_solve(self.density_loop, self.stats, 0)
+            self.kappa.solve("divergence", self.kappa.p_div_total)
+            record_solve(self.loops["divergence"], self.stats, 2)
+        ctx.forces.apply(st.x, st.v, st.rho, ctx.nb, ctx.params, st.v_star)
+        self.kappa.solve("density", st.pressure)
+        record_solve(self.loops["density"], self.stats, 0)
         if cfg.divergence_solve:
             # Both solves apply dt a^p(p); the step's pressure field is their sum [Pa].
-            wp.launch(add_kernel, n, inputs=[self.p_div_total], outputs=[st.pressure], device=dev)
+            wp.launch(add_kernel, n, inputs=[self.kappa.p_div_total], outputs=[st.pressure], device=dev)

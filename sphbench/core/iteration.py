@@ -51,6 +51,28 @@ def check_convergence_kernel(
         iterations[0] = it + 1
 
 
+@wp.kernel
+def count_and_check_kernel(
+    err_sum: wp.array(dtype=wp.float64),
+    inv_n: wp.float64,
+    tolerance: wp.float64,
+    min_iterations: int,
+    max_iterations: int,
+    iterations: wp.array(dtype=wp.int32),
+    flag: wp.array(dtype=wp.int32),
+    final_error: wp.array(dtype=wp.float64),
+):
+    """After a sweep: count it, then flag = 0 once (l >= l_min and err <= eta) or l >= l_max."""
+    err = err_sum[0] * inv_n
+    final_error[0] = err
+    it = iterations[0] + 1
+    iterations[0] = it
+    if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
+        flag[0] = 0
+    else:
+        flag[0] = 1
+
+
 def launch_sum(values: wp.array, n: int, out: wp.array, device) -> None:
     """out[0] += sum(values[:n]) in float64 (out must be zeroed by the caller)."""
     threads = max(1, min(n, REDUCE_THREADS))
@@ -92,7 +114,9 @@ class ConvergenceLoop:
         )
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
-        """predict: writes ``error`` (and the solver's unknowns); correct: applies one iteration."""
+        """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
+        ``predict`` writes ``error`` and the unknowns of the current state, ``correct`` applies them. The
+        count is the number of corrections."""
         self.iterations.zero_()
         self._measure(predict)
 
@@ -101,6 +125,32 @@ class ConvergenceLoop:
             self._measure(predict)
 
         wp.capture_while(self.flag, body)
+
+    def run_sweeps(self, first: Callable[[], None], later: Callable[[], None]) -> None:
+        """Do-while form of a Jacobi solve: every sweep updates the unknowns and writes the error of the
+        iterate it started from; the loop stops after at least ``min_iterations`` sweeps once that error
+        is within the tolerance, or after ``max_iterations`` sweeps. The count is the number of sweeps.
+        ``first`` is the first sweep, ``later`` every further one."""
+        self.iterations.zero_()
+        first()
+        self._measure_sweep()
+        wp.capture_while(self.flag, self._later_body, later=later)
+
+    def _later_body(self, later: Callable[[], None]) -> None:
+        later()
+        self._measure_sweep()
+
+    def _measure_sweep(self) -> None:
+        self.err_sum.zero_()
+        launch_sum(self.error, self.n, self.err_sum, self.device)
+        wp.launch(
+            count_and_check_kernel,
+            1,
+            inputs=[self.err_sum, wp.float64(1.0 / self.n), wp.float64(self.tolerance),
+                    self.min_iterations, self.max_iterations, self.iterations],
+            outputs=[self.flag, self.final_error],
+            device=self.device,
+        )
 
 
 @wp.kernel

@@ -49,7 +49,8 @@ class Model:
     Attributes:
         x_b: boundary sample positions [m]; a one-element dummy when there is no boundary.
         b_active: 1 for active boundary samples, 0 for removed ones.
-        volume_b: Akinci boundary volumes V_b [m^3] (pseudo-mass Psi_b = rho0 V_b).
+        volume_b: Akinci boundary volumes V_b [m^3].
+        psi_b: boundary pseudo-masses Psi_b = rho0 V_b [kg].
         domain_lo, domain_hi: domain box [m].
     """
 
@@ -59,6 +60,7 @@ class Model:
     x_b: wp.array
     b_active: wp.array
     volume_b: wp.array
+    psi_b: wp.array
     boundary_groups: dict[str, np.ndarray]
     domain_lo: np.ndarray
     domain_hi: np.ndarray
@@ -70,12 +72,14 @@ class State:
     """Time-varying particle data.
 
     Attributes:
-        x: fluid positions [m]; v: velocities [m/s]; v_star: predicted velocity of the current step
+        x: fluid positions [m] (float32, what kernels read); x64: the same positions in float64, which the
+        integrator accumulates; v: velocities [m/s]; v_star: predicted velocity of the current step
         [m/s]; rho: density at the start of the step [kg/m^3]; pressure: pressure of the density
         (pressure) solve of the last step [Pa].
     """
 
     x: wp.array
+    x64: wp.array
     v: wp.array
     v_star: wp.array
     rho: wp.array
@@ -100,6 +104,7 @@ def make_model(scene: Scene, device: wp.context.Device) -> Model:
         x_b=x_b,
         b_active=b_active,
         volume_b=volume_b,
+        psi_b=wp.zeros_like(volume_b),
         boundary_groups=dict(scene.boundary_groups),
         domain_lo=np.asarray(scene.domain_lo, dtype=np.float64),
         domain_hi=np.asarray(scene.domain_hi, dtype=np.float64),
@@ -111,6 +116,7 @@ def make_state(scene: Scene, device: wp.context.Device) -> State:
     n = scene.n_fluid
     return State(
         x=wp.array(scene.fluid_x.astype(np.float32), dtype=wp.vec3, device=device),
+        x64=wp.array(scene.fluid_x.astype(np.float64), dtype=wp.vec3d, device=device),
         v=wp.array(scene.fluid_v.astype(np.float32), dtype=wp.vec3, device=device),
         v_star=wp.zeros(n, dtype=wp.vec3, device=device),
         rho=wp.zeros(n, dtype=float, device=device),

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from sphbench.api import Boundary, Solver
+from sphbench.api import Boundary, SimulationContext, Solver
 from sphbench.config import NumericsConfig, PhysicsConfig
 from sphbench.core.forces import NonPressureForces
 from sphbench.core.iteration import REDUCE_THREADS
@@ -39,13 +39,17 @@ _N_ACC = 9
 
 
 @wp.kernel
-def integrate_kernel(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), v_new: wp.array(dtype=wp.vec3),
-                     dt: float):
-    """Symplectic Euler: v <- v_new, x <- x + dt v_new."""
+def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), v: wp.array(dtype=wp.vec3),
+                     v_new: wp.array(dtype=wp.vec3), dt: wp.float64):
+    """Symplectic Euler: v <- v_new, x <- x + dt v_new. Positions accumulate in float64 and the kernels
+    read a float32 copy: a slow drift (1e-6 m/s moves a particle 1e-9 m per step, under the float32
+    spacing of coordinates of a few centimetres) is integrated instead of rounded away."""
     i = wp.tid()
     vn = v_new[i]
     v[i] = vn
-    x[i] = x[i] + dt * vn
+    xn = x64[i] + dt * wp.vec3d(wp.float64(vn[0]), wp.float64(vn[1]), wp.float64(vn[2]))
+    x64[i] = xn
+    x[i] = wp.vec3(float(xn[0]), float(xn[1]), float(xn[2]))
 
 
 @wp.kernel
@@ -191,7 +195,7 @@ class Simulation:
             boundary_lists=boundary.needs_boundary_lists,
             device=self.device,
         )
-        self.psi_b = wp.zeros(max(1, self.model.n_boundary), dtype=float, device=self.device)
+        self.psi_b = self.model.psi_b
         self._update_boundary_volumes()
         self.params = make_params(physics, boundary.pair_factor, boundary.diagonal_factor, scene.n_fluid,
                                   self.model.n_boundary)
@@ -207,8 +211,10 @@ class Simulation:
             surface_tension=scene.fluid_pairs and physics.surface_tension > 0,
             device=self.device,
         )
-        boundary.bind(self)
-        solver.bind(self, boundary)
+        self.context = SimulationContext(device=self.device, physics=physics, params=self.params, model=self.model,
+                                         state=self.state, nb=nb, neighbors=self.neighbors, forces=self.forces)
+        boundary.bind(self.context, solver.solves)
+        solver.bind(self.context, boundary)
         self.log_names = [f[0] for f in LOG_FIELDS] + list(solver.stats_names)
         self.log_units = [f[1] for f in LOG_FIELDS] + list(solver.stats_units)
         self.log_capacity = numerics.log_interval
@@ -239,6 +245,7 @@ class Simulation:
         self.model.b_active.assign(active)
         self.neighbors.rebuild_boundary_grid()
         self._update_boundary_volumes()
+        self.boundary.boundary_changed()
 
     def set_external_acceleration(self, a: tuple[float, float, float]) -> None:
         self.forces.set_external_acceleration(a)
@@ -246,10 +253,10 @@ class Simulation:
     # -- stepping -------------------------------------------------------------------------------
     def _step_launches(self) -> None:
         self.neighbors.build(self.state.x)
-        self.boundary.begin_step(self)
         self.solver.step()
-        wp.launch(integrate_kernel, self.n_fluid, inputs=[self.state.x, self.state.v, self.state.v_star,
-                                                          self.physics.time_step], device=self.device)
+        wp.launch(integrate_kernel, self.n_fluid,
+                  inputs=[self.state.x, self.state.x64, self.state.v, self.state.v_star,
+                          wp.float64(self.physics.time_step)], device=self.device)
         self._acc.zero_()
         threads = max(1, min(self.n_fluid, REDUCE_THREADS))
         lo = wp.vec3(*self.model.domain_lo)

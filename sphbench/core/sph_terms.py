@@ -91,6 +91,25 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         return wp.dot(gf + prm.diagonal_factor * gb, gf + gb) + sq
 
     @wp.func
+    def diagonal_denominator_given(i: int, x: wp.array(dtype=wp.vec3), gb_c: wp.vec3, nb: Neighborhood,
+                                   prm: SphParams) -> float:
+        """The same denominator with the boundary part of G_c given: gb_c = sum_b c_ib Psi_b gradW_ib,
+        for boundary methods whose c_b differs per pair (MLS: 1 + dp_b/dp_i) [kg^2/m^8]."""
+        xi = x[i]
+        gf = wp.vec3(0.0, 0.0, 0.0)
+        sq = float(0.0)
+        for k in range(nb.ff_cnt[i]):
+            j = nb.ff_idx[k, i]
+            g = prm.fluid_mass * grad(xi - x[j], prm.h)
+            gf += g
+            sq += wp.dot(g, g)
+        gb = wp.vec3(0.0, 0.0, 0.0)
+        for k in range(nb.fb_cnt[i]):
+            b = nb.fb_idx[k, i]
+            gb += nb.psi_b[b] * grad(xi - nb.x_b[b], prm.h)
+        return wp.dot(gf + gb_c, gf + gb) + sq
+
+    @wp.func
     def pressure_acceleration(
         i: int,
         x: wp.array(dtype=wp.vec3),
@@ -123,5 +142,6 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         grad=grad,
         density_rate=density_rate,
         diagonal_denominator=diagonal_denominator,
+        diagonal_denominator_given=diagonal_denominator_given,
         pressure_acceleration=pressure_acceleration,
     )

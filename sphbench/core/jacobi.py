@@ -1,0 +1,271 @@
+"""Relaxed Jacobi on the total pressure of the pressure Poisson equation, shared by IISPH and DFSPH.
+
+The discrete PPE of implicit incompressible SPH (Ihmsen et al., IEEE TVCG 20(3), 2014, eq. 13-17),
+written matrix-free: with the pressure acceleration a^p(p) of the pair rule (see sphbench.api),
+
+    (Ap)_i = dt^2 [ sum_f m (a_i - a_f).gradW_if + sum_b Psi_b a_i.gradW_ib ],
+    p_i <- max(0, p_i + omega (s_i - (Ap)_i) / a_ii),                               (Ihmsen 2014, eq. 18)
+
+with the closed-form diagonal a_ii = -(dt^2 / rho_i^2) [G_c.G + m sum_f m |gradW_if|^2],
+G = sum_f m gradW_if + sum_b Psi_b gradW_ib and G_c the same sum with the boundary method's c_b (or
+its per-pair factors) on the boundary part. Two sources use the same operator:
+
+- density solve: s_i = rho0 - rho_i^adv, rho_i^adv = rho_i + dt Drho_i/Dt(v_adv) (Ihmsen 2014, eq. 4);
+- divergence solve: s_i = -dt max(Drho_i/Dt, 0), zero for particles with too few neighbours (the
+  divergence-free condition of Bender & Koschier, IEEE TVCG 23(3), 2017, Alg. 2, solved for a total
+  pressure as current SPlisHSPlasH does).
+
+The error of an iteration is the mean over particles of max((Ap)_i - s_i, 0) / rho0, the predicted
+compression (or compression rate times dt) of the iterate before the update; the loop stops once at
+least ``min_iterations`` sweeps are done and the error is at or below the tolerance, or after
+``max_iterations`` sweeps. The iterate is kept between steps: the next step starts from
+``warm_factor`` times it (capped; only where the source is active, if asked), so a resting fluid keeps
+its pressure instead of rebuilding it every step.
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from sphbench.api import Boundary, PressureSolveContext, SimulationContext
+from sphbench.core.iteration import ConvergenceLoop
+from sphbench.core.kernels_sph import tiny_diagonal_scale
+from sphbench.core.params import SphParams
+from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
+
+
+@functools.cache
+def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
+    """The kernels of a relaxed Jacobi pressure solve for one pressure-gradient kernel; with
+    ``per_pair_diagonal`` the boundary part of G_c is read from the boundary method's array."""
+    t = pressure_terms(gradient)
+
+    @wp.func
+    def diagonal(i: int, x: wp.array(dtype=wp.vec3), rho_i: float, diag_grad: wp.array(dtype=wp.vec3),
+                 nb: Neighborhood, prm: SphParams) -> float:
+        """a_ii = -(dt^2 / rho_i^2) (G_c.G + m sum_f m |gradW_if|^2) [m^4 s^2 / kg... per Pa: -]"""
+        den = float(0.0)
+        if wp.static(per_pair_diagonal):
+            den = t.diagonal_denominator_given(i, x, diag_grad[i], nb, prm)
+        else:
+            den = t.diagonal_denominator(i, x, nb, prm)
+        return -prm.dt * prm.dt / (rho_i * rho_i) * den
+
+    @wp.kernel(module="unique")
+    def density_and_diagonal(x: wp.array(dtype=wp.vec3), diag_grad: wp.array(dtype=wp.vec3), nb: Neighborhood,
+                             prm: SphParams, with_diagonal: int, rho: wp.array(dtype=float),
+                             aii: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32)):
+        """rho_i (Akinci et al. 2012, eq. 6), the neighbour count and, unless the boundary method still has
+        to supply its per-pair diagonal, a_ii (one pass)."""
+        i = wp.tid()
+        r = density_sum(i, x, nb, prm)
+        rho[i] = r
+        n_neighbors[i] = nb.ff_cnt[i] + nb.fb_cnt[i]
+        if with_diagonal != 0:
+            aii[i] = diagonal(i, x, r, diag_grad, nb, prm)
+
+    @wp.kernel(module="unique")
+    def diagonal_only(x: wp.array(dtype=wp.vec3), diag_grad: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                      nb: Neighborhood, prm: SphParams, aii: wp.array(dtype=float)):
+        i = wp.tid()
+        aii[i] = diagonal(i, x, rho[i], diag_grad, nb, prm)
+
+    @wp.kernel(module="unique")
+    def density_source(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                       nb: Neighborhood, prm: SphParams, warm: float, cap: float, only_active: int,
+                       source: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """s_i = rho0 - (rho_i + dt Drho_i/Dt) and the warm start p_i = warm min(p_i, cap) (0 where the
+        fluid is not compressed, with ``only_active``)."""
+        i = wp.tid()
+        s = prm.rho0 - (rho[i] + prm.dt * t.density_rate(i, x, v, nb, prm))
+        source[i] = s
+        w = warm * wp.min(p[i], cap)
+        if only_active != 0 and s >= 0.0:
+            w = 0.0
+        p[i] = w
+
+    @wp.kernel(module="unique")
+    def divergence_source(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), n_neighbors: wp.array(dtype=wp.int32),
+                          min_neighbors: int, nb: Neighborhood, prm: SphParams, warm: float, cap: float,
+                          only_active: int, source: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """s_i = -dt max(Drho_i/Dt, 0), zero for particles with fewer than ``min_neighbors`` neighbours
+        (their deficient neighbourhood under-reads the divergence), and the warm start."""
+        i = wp.tid()
+        d = wp.max(t.density_rate(i, x, v, nb, prm), 0.0)
+        if n_neighbors[i] < min_neighbors:
+            d = 0.0
+        source[i] = -prm.dt * d
+        w = warm * wp.min(p[i], cap)
+        if only_active != 0 and d <= 0.0:
+            w = 0.0
+        p[i] = w
+
+    @wp.kernel(module="unique")
+    def pressure_acceleration(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                              p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
+                              acc: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
+
+    @wp.kernel(module="unique")
+    def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
+                      source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
+                      nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
+                      err: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """(Ap)_i of the current iterate, its error and the relaxed update. The error is
+        max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
+        pressure is positive and 0 elsewhere (SPlisHSPlasH's IISPH); 0 for particles below
+        ``min_neighbors``. Reads only neighbours' accelerations (written by the previous kernel), so p is
+        updated in place."""
+        i = wp.tid()
+        xi = x[i]
+        ai = acc[i]
+        s = float(0.0)
+        for k in range(nb.ff_cnt[i]):
+            j = nb.ff_idx[k, i]
+            s += prm.fluid_mass * wp.dot(ai - acc[j], t.grad(xi - x[j], prm.h))
+        for k in range(nb.fb_cnt[i]):
+            b = nb.fb_idx[k, i]
+            s += nb.psi_b[b] * wp.dot(ai, t.grad(xi - nb.x_b[b], prm.h))
+        ap = prm.dt * prm.dt * s
+        d = aii[i]
+        new_p = float(0.0)
+        if d < -eps:  # tiny diagonal: an isolated particle gets no pressure
+            new_p = wp.max(p[i] + omega * (source[i] - ap) / d, 0.0)
+        p[i] = new_p
+        e = wp.max(ap - source[i], 0.0) / prm.rho0
+        if signed_error != 0:
+            e = float(0.0)
+            if new_p > 0.0:
+                e = (ap - source[i]) / prm.rho0
+        if n_neighbors[i] < min_neighbors:
+            e = 0.0
+        err[i] = e
+
+    @wp.kernel
+    def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
+                           v_out: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        v_out[i] = v_in[i] + dt * acc[i]
+
+    return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
+                           density_source=density_source, divergence_source=divergence_source,
+                           pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
+                           apply_acceleration=apply_acceleration)
+
+
+class DensityAndDiagonal:
+    """rho, the neighbour counts and a_ii of one step, with the boundary method's hook in between where it
+    supplies a per-pair diagonal (then the diagonal needs every density first)."""
+
+    def __init__(self, ctx: SimulationContext, boundary: Boundary) -> None:
+        self.ctx = ctx
+        self.boundary = boundary
+        n = ctx.n_fluid
+        self.k = jacobi_kernels(ctx.physics.pressure_gradient, boundary.per_pair_diagonal)
+        self.aii = wp.zeros(n, dtype=float, device=ctx.device)
+        self.n_neighbors = wp.zeros(n, dtype=wp.int32, device=ctx.device)
+
+    def launch(self) -> None:
+        ctx, b = self.ctx, self.boundary
+        n, st = ctx.n_fluid, ctx.state
+        per_pair = b.per_pair_diagonal
+        wp.launch(self.k.density_and_diagonal, n,
+                  inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair)],
+                  outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
+        b.after_density()
+        if per_pair:
+            wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
+                      outputs=[self.aii], device=ctx.device)
+
+
+class JacobiSolve:
+    """One relaxed Jacobi pressure solve (density or divergence) with its persistent iterate. The warm
+    start reuses ``warm_factor`` min(p, ``warm_cap``) [Pa] of the last step's pressure.
+
+    Attributes:
+        pressure: the total pressure iterate p [Pa], kept between steps for the warm start.
+        acceleration: the pressure acceleration of the last iterate [m/s^2].
+        loop: the device-resident convergence loop (iterations, final error).
+    """
+
+    def __init__(self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, kind: str, *,
+                 tolerance: float, min_iterations: int, max_iterations: int, omega: float, warm_factor: float,
+                 warm_cap: float, warm_only_active: bool, min_neighbors: int = 0, signed_error: bool = False,
+                 pressure: wp.array | None = None) -> None:
+        if kind not in ("density", "divergence"):
+            raise ValueError(f"unknown pressure solve {kind!r}; allowed: density, divergence")
+        self.ctx = ctx
+        self.boundary = boundary
+        self.diag = diag
+        self.kind = kind
+        self.k = diag.k
+        dev = ctx.device
+        n = ctx.n_fluid
+        self.omega = float(omega)
+        self.warm_factor = float(warm_factor)
+        self.warm_cap = float(warm_cap)
+        self.warm_only_active = int(warm_only_active)
+        self.min_neighbors = int(min_neighbors)
+        self.signed_error = int(signed_error)
+        self.pressure = pressure if pressure is not None else wp.zeros(n, dtype=float, device=dev)
+        self.source = wp.zeros(n, dtype=float, device=dev)
+        self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.loop = ConvergenceLoop(n, tolerance, min_iterations, max_iterations, dev)
+        ph = ctx.physics
+        self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
+        self.p_b = boundary.pressure_array(kind)
+        self.world_active = wp.ones(1, dtype=wp.int32, device=dev)
+        self._pctx: PressureSolveContext | None = None
+
+    def context(self, velocity: wp.array) -> PressureSolveContext:
+        if self._pctx is None or self._pctx.velocity is not velocity:
+            self._pctx = PressureSolveContext(kind=self.kind, increments=False, pressure=self.pressure,
+                                              velocity=velocity, acceleration=self.acceleration,
+                                              world_active=self.world_active, omega=self.omega)
+        return self._pctx
+
+    def _accelerations(self) -> None:
+        ctx, st = self.ctx, self.ctx.state
+        wp.launch(self.k.pressure_acceleration, ctx.n_fluid,
+                  inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
+                  outputs=[self.acceleration], device=ctx.device)
+
+    def solve(self, velocity: wp.array, out: wp.array) -> None:
+        """Solve for the pressure that ``velocity`` [m/s] needs and write ``velocity + dt a^p`` to ``out``
+        (which may be ``velocity``)."""
+        ctx, st = self.ctx, self.ctx.state
+        dev, n, nb, prm = ctx.device, ctx.n_fluid, ctx.nb, ctx.params
+        if self.kind == "density":
+            wp.launch(self.k.density_source, n,
+                      inputs=[st.x, velocity, st.rho, nb, prm, self.warm_factor, self.warm_cap, self.warm_only_active],
+                      outputs=[self.source, self.pressure], device=dev)
+        else:
+            wp.launch(self.k.divergence_source, n,
+                      inputs=[st.x, velocity, self.diag.n_neighbors, self.min_neighbors, nb, prm, self.warm_factor,
+                              self.warm_cap, self.warm_only_active],
+                      outputs=[self.source, self.pressure], device=dev)
+        pctx = self.context(velocity)
+        self.boundary.begin_solve(pctx)
+
+        def sweep() -> None:
+            self._accelerations()
+            wp.launch(self.k.jacobi_update, n,
+                      inputs=[st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
+                              self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error],
+                      outputs=[self.loop.error, self.pressure], device=dev)
+
+        def later_sweep() -> None:
+            # The boundary's unknowns take their Jacobi step from the same iterate as the fluid's last one
+            # (PB rows read the acceleration of that iterate; MLS re-fits to the new fluid pressures).
+            self.boundary.update_pressure(pctx)
+            sweep()
+
+        self.loop.run_sweeps(sweep, later_sweep)
+        self.boundary.update_pressure(pctx)
+        self._accelerations()
+        wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out],
+                  device=dev)
