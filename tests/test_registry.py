@@ -54,10 +54,22 @@ def test_unknown_name_lists_the_installed_ones(registry):
         registry.load("solvers", "sph9")
 
 
-def test_duplicate_names_name_both_targets():
+def test_duplicate_names_name_both_targets_and_affect_only_that_name():
     reg = Registry(fake_source({"solvers": [ep("dfsph", "somebody_else:DFSPH", "solvers")]}))
     with pytest.raises(RegistryError, match=r"registered twice.*sphbench_dfsph:DFSPHSolver.*somebody_else:DFSPH"):
-        reg.entries("solvers")
+        reg.load("solvers", "dfsph")
+    assert "dfsph" in reg.names("solvers") and set(reg.duplicates("solvers")) == {"dfsph"}
+    assert reg.load("solvers", "iisph").name == "iisph"  # runs that do not use the name are unaffected
+
+
+def test_plugin_without_citation_is_rejected_at_load(tmp_path, monkeypatch):
+    (tmp_path / "sphbench_nocite.py").write_text(
+        "from sphbench_boundaries.pm import PressureMirroring\n"
+        "class NoCite(PressureMirroring):\n    name = 'nocite'\n    citation = ''\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    reg = Registry(fake_source({"boundaries": [ep("nocite", "sphbench_nocite:NoCite", "boundaries")]}))
+    with pytest.raises(RegistryError, match="declares no citation"):
+        reg.load("boundaries", "nocite")
 
 
 def test_plugin_must_subclass_the_interface(tmp_path, monkeypatch):
