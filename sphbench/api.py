@@ -40,9 +40,15 @@ if TYPE_CHECKING:
 
 
 class PluginConfig(BaseModel):
-    """Base of every plugin's parameter model: unknown keys are errors."""
+    """Base of every plugin's parameter model: unknown keys are errors, numbers must be finite.
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    sphbench validates a plugin's table with ``Config.model_validate(table, context=...)``; the
+    context holds ``physics`` (the run's :class:`~sphbench.config.PhysicsConfig`) and, for the selected
+    experiment, ``variant``, so that a model validator can check geometry against the particle size
+    (see the no-motion experiments). Without a context such checks are skipped.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Plugin(ABC):

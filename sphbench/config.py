@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+import re
 from pathlib import Path
 from typing import Any, Literal
 
 import tomllib
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from sphbench.errors import ConfigError
 
@@ -22,7 +24,7 @@ Vec3 = tuple[float, float, float]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class PhysicsConfig(_Strict):
@@ -40,6 +42,18 @@ class PhysicsConfig(_Strict):
     pressure_gradient: Literal["spiky", "cubic"] = Field(
         "spiky", description="gradient kernel of every pressure-solve term (physics.md 2.3)"
     )
+
+    @model_validator(mode="after")
+    def _kernel_reaches_neighbours(self) -> PhysicsConfig:
+        # With h <= 2 r a particle at rest spacing has no fluid neighbour; with a boundary grid as
+        # coarse as h a particle between samples may see none and fall through the wall.
+        if self.support_radius <= 2.0 * self.particle_radius:
+            raise ValueError(f"support_radius = {self.support_radius!r} m must exceed the fluid spacing "
+                             f"2 particle_radius = {2.0 * self.particle_radius:g} m (default: 4 particle_radius)")
+        if self.boundary_spacing >= self.support_radius:
+            raise ValueError(f"boundary_spacing = {self.boundary_spacing!r} m must be smaller than "
+                             f"support_radius = {self.support_radius!r} m, or fluid particles can miss the wall")
+        return self
 
     @property
     def fluid_spacing(self) -> float:
@@ -132,19 +146,66 @@ def format_validation_error(err: ValidationError, prefix: str = "") -> str:
         loc = ".".join(str(p) for p in (prefix, *e["loc"]) if p != "")
         value = e.get("input")
         shown = "" if isinstance(value, dict) else f" (got {value!r})"
-        parts.append(f"{loc or '<config>'}: {e['msg']}{shown}")
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "value_error" and re.match(r"[a-z_]+ = ", msg):
+            # a model-level check that names its own field: "physics.support_radius = 0.1 m must ..."
+            parts.append(f"{loc + '.' if loc else ''}{msg}")
+            continue
+        parts.append(f"{loc or '<config>'}: {msg}{shown}")
     return "; ".join(parts)
 
 
-def read_toml(path: Path) -> dict[str, Any]:
+def read_toml_file(path: Path, what: str) -> dict[str, Any]:
+    """A TOML file as a dict; unreadable, non-UTF-8 or invalid TOML is a ConfigError naming the file."""
     try:
-        text = Path(path).read_text()
+        data = Path(path).read_bytes()
+    except IsADirectoryError:
+        raise ConfigError(f"{what} {path} is a folder, not a TOML file") from None
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r}); "
+                          "TOML files must be UTF-8") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from None
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    return read_toml_file(path, "config file")
+
+
+def non_finite_fields(value: Any, prefix: str) -> list[str]:
+    """Dotted names of NaN/inf floats anywhere in a validated plugin table (a backstop for plugin models
+    that do not derive from :class:`sphbench.api.PluginConfig`)."""
+    if isinstance(value, float):
+        return [] if math.isfinite(value) else [f"{prefix} = {value!r}"]
+    if isinstance(value, dict):
+        return [f for k, v in value.items() for f in non_finite_fields(v, f"{prefix}.{k}")]
+    if isinstance(value, list | tuple):
+        return [f for i, v in enumerate(value) for f in non_finite_fields(v, f"{prefix}[{i}]")]
+    return []
+
+
+def check_top_level_keys(raw: dict[str, Any], known_plugins: set[str]) -> None:
+    """Every top-level key is a core key or a table named after an installed plugin; a misspelt key is
+    reported as such (with the closest allowed names), before anything else is checked."""
+    import difflib
+
+    allowed = list(CORE_KEYS) + sorted(known_plugins)
+    for key in raw:
+        if key in CORE_KEYS or key in known_plugins:
+            continue
+        close = difflib.get_close_matches(str(key), allowed, n=2, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise ConfigError(f"unknown config key {key!r}{hint} allowed top-level keys: {', '.join(CORE_KEYS)}; "
+                          f"plugin tables: {', '.join(sorted(known_plugins))}")
+    for key in ("solver", "boundary", "experiment", "variant", "device"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ConfigError(f"{key} must be a name (a string), got {raw[key]!r}")
 
 
 def parse_override(item: str) -> tuple[list[str], Any]:
@@ -172,12 +233,31 @@ def apply_override(raw: dict[str, Any], path: list[str], value: Any) -> None:
     node[path[-1]] = value
 
 
+def validate_plugin_table(cls, values: dict[str, Any], name: str, physics: PhysicsConfig | None,
+                          variant: str | None = None):
+    """A plugin's table validated against its Config model (with the run's physics, and the variant for
+    the selected experiment, in the validation context). Raises ConfigError naming the fields."""
+    context: dict[str, Any] = {"physics": physics}
+    if variant is not None:
+        context["variant"] = variant
+    try:
+        params = cls.Config.model_validate(values, context=context)
+    except ValidationError as exc:
+        raise ConfigError(f"invalid [{name}] parameters: {format_validation_error(exc, name)}") from None
+    dumped = params.model_dump(mode="python")
+    bad = non_finite_fields(dumped, name)
+    if bad:
+        raise ConfigError(f"invalid [{name}] parameters: {', '.join(bad)}; numbers must be finite")
+    return params
+
+
 def build_run_config(raw: dict[str, Any], solver_cls, boundary_cls, experiment_cls,
                      known_plugins: set[str]) -> RunConfig:
     """Validate ``raw`` (TOML layout) against the core models and the selected plugins' models.
 
-    Tables named after other installed plugins are allowed (a config can hold parameters for a sweep)
-    and ignored; any other unknown key is an error.
+    Tables named after other installed plugins are allowed here (a config can hold parameters for a
+    sweep; :func:`sphbench.validate.check_other_plugin_tables` validates them); any other unknown key is
+    an error.
     """
     selected = {solver_cls.name: ("solver_params", solver_cls), boundary_cls.name: ("boundary_params", boundary_cls),
                 experiment_cls.name: ("experiment_params", experiment_cls)}
@@ -195,13 +275,12 @@ def build_run_config(raw: dict[str, Any], solver_cls, boundary_cls, experiment_c
         else:
             allowed = ", ".join(list(CORE_KEYS) + sorted(selected))
             raise ConfigError(f"unknown config key {key!r}; allowed top-level keys and tables: {allowed}")
-    for name, (field, cls) in selected.items():
-        try:
-            params = cls.Config(**plugin_values.get(name, {}))
-        except ValidationError as exc:
-            raise ConfigError(f"invalid [{name}] parameters: {format_validation_error(exc, name)}") from None
-        core[field] = params.model_dump(mode="json")
     try:
-        return RunConfig(**core)
+        base = RunConfig(**core)
     except ValidationError as exc:
         raise ConfigError(f"invalid run config: {format_validation_error(exc)}") from None
+    for name, (field, cls) in selected.items():
+        variant = base.variant if cls is experiment_cls else None
+        params = validate_plugin_table(cls, plugin_values.get(name, {}), name, base.physics, variant)
+        core[field] = params.model_dump(mode="json")
+    return base.model_copy(update={f: core[f] for _, (f, _c) in selected.items()})
