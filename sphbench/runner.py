@@ -67,6 +67,7 @@ class ResolvedRun:
     config_hash: str
     versions: dict[str, str]
     path: Path
+    warnings: list[str] = field(default_factory=list)
 
 
 def plugin_versions(registry: Registry, cfg: RunConfig) -> dict[str, str]:
@@ -83,9 +84,11 @@ def plugin_versions(registry: Registry, cfg: RunConfig) -> dict[str, str]:
 
 def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedRun:
     """Validate a raw (TOML-layout) config and find its run file path. Imports only the selected plugins."""
-    from sphbench.config import build_run_config
+    from sphbench.config import build_run_config, check_top_level_keys
     from sphbench.errors import ConfigError
+    from sphbench.validate import preflight
 
+    check_top_level_keys(raw, registry.all_names())
     for key in ("solver", "boundary", "experiment"):
         if not raw.get(key):
             raise ConfigError(f"no {key} given: set --{'exp' if key == 'experiment' else key} or '{key}' "
@@ -111,7 +114,8 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
     h = cfg.config_hash(device)
     versions = plugin_versions(registry, cfg)
     path = run_path(out_dir, cfg.experiment, cfg.variant, cfg.solver, cfg.boundary, h)
-    return ResolvedRun(cfg, solver_cls, boundary_cls, exp_cls, device, h, versions, path)
+    warnings = preflight(raw, cfg, registry, solver_cls, boundary_cls, exp_cls, device, path)
+    return ResolvedRun(cfg, solver_cls, boundary_cls, exp_cls, device, h, versions, path, warnings)
 
 
 class _Recorder:

@@ -10,7 +10,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 import xarray as xr
-from pydantic import Field
+from pydantic import Field, ValidationInfo, model_validator
 
 from sphbench.api import Experiment, PluginConfig
 from sphbench.config import PhysicsConfig
@@ -31,6 +31,32 @@ class PlanarConfig(PluginConfig):
     start_height: float | Literal["rest"] = Field(
         "rest", description="fluid height above the plane [m], or 'rest': where the summed density is rho0"
     )
+
+    @model_validator(mode="after")
+    def _geometry_fits(self, info: ValidationInfo) -> PlanarConfig:
+        """Start above the plane and below the domain top (the plane size); with the run's physics in the
+        validation context: a plane reaching one support radius beyond the sheet on every side (a
+        smaller one leaves the fluid without the boundary's support), and a buildable sample count."""
+        if self.start_height != "rest":
+            if not self.start_height > 0:
+                raise ValueError(f"start_height = {self.start_height!r} m is not above the plane; "
+                                 "allowed: a height > 0 m, or 'rest'")
+            if self.start_height >= self.plane_size:
+                raise ValueError(f"start_height = {self.start_height!r} m is above the domain, whose top is at "
+                                 f"plane_size = {self.plane_size!r} m; allowed: 0 < start_height < plane_size")
+        context = info.context or {}
+        physics = context.get("physics")
+        if physics is not None:
+            rings = RINGS.get(context.get("variant") or "single", 0)
+            needed = 2.0 * (rings * physics.fluid_spacing + physics.support_radius)
+            if self.plane_size < needed:
+                raise ValueError(f"plane_size = {self.plane_size!r} m is too small: the plane must reach one "
+                                 f"support radius beyond the fluid on every side; allowed: >= {needed:.4g} m")
+            from sphbench.validate import check_buildable
+
+            check_buildable((self.plane_size / physics.boundary_spacing + 1.0) ** 2,
+                            f"plane_size = {self.plane_size!r} m (sampled at {physics.boundary_spacing!r} m)")
+        return self
 
 
 def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, rings: int, paper_count: int) -> Scene:
@@ -133,6 +159,45 @@ class BulkConfig(PluginConfig):
     near_boundary_factor: float = Field(1.5, gt=0, description="near-boundary particles: closer than this x h")
     wasserstein_order: Literal[1, 2] = Field(1, description="order of the Wasserstein distance W(p)")
     histogram_bins: int = Field(64, ge=4, description="value bins of the 2D time histograms")
+
+    @model_validator(mode="after")
+    def _column_fits(self, info: ValidationInfo) -> BulkConfig:
+        """A container of positive size; with the run's physics in the validation context: a block
+        cross-section that holds at least one particle and fits the floor, a column of paper_count
+        particles (laid out as the scene does, layer by layer) that fits below the container's top, and
+        a buildable sample count."""
+        if not all(side > 0 for side in self.container):
+            raise ValueError(f"container = {list(self.container)} m: every side must be > 0 m")
+        physics = (info.context or {}).get("physics")
+        if physics is None:
+            return self
+        dx, r = physics.fluid_spacing, physics.particle_radius
+        lx, ly, lz = self.container
+        n_side = int(np.floor(self.block_side / dx + 1e-9))
+        if n_side < 1:
+            raise ValueError(f"block_side = {self.block_side!r} m holds no particle of diameter 2 r = {dx:g} m; "
+                             f"allowed: block_side >= {dx:g} m")
+        if n_side * dx > min(lx, ly) + 1e-9:
+            raise ValueError(f"block_side = {self.block_side!r} m holds {n_side} x {n_side} particles "
+                             f"({n_side * dx:g} m wide), wider than the container floor ({lx:g} x {ly:g} m); "
+                             f"allowed: block_side <= {min(lx, ly):g} m")
+        per_layer = n_side * n_side
+        layers = (int(np.ceil(self.paper_count / per_layer)) if self.count_mode == "paper"
+                  else max(1, self.paper_count // per_layer))
+        top = (self.bottom_gap_radii + 1.0) * r + (layers - 1) * dx + r
+        if top > lz:
+            room = int(np.floor((lz - (self.bottom_gap_radii + 2.0) * r) / dx + 1e-9)) + 1
+            largest = max(0, room) * per_layer
+            raise ValueError(f"paper_count = {self.paper_count} particles make {layers} layers of {per_layer}, a "
+                             f"column reaching {top:.4g} m, above the container's top at {lz:g} m; allowed with "
+                             f"this container and gap: paper_count <= {largest}")
+        from sphbench.validate import check_buildable
+
+        spacing = physics.boundary_spacing
+        samples = (lx / spacing + 1) * (ly / spacing + 1) + 2 * (lx + ly) / spacing * (lz / spacing + 1)
+        check_buildable(samples + layers * per_layer,
+                        f"container = {list(self.container)} m (sampled at {spacing!r} m)")
+        return self
 
 
 class NoMotionBulk(Experiment):

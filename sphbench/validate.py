@@ -1,0 +1,276 @@
+"""Checks that run before any simulation starts, so that bad input fails in seconds, not after the work.
+
+:func:`preflight` is called by :func:`sphbench.runner.resolve` once the config has been validated
+field by field (pydantic models, finite numbers, geometry validators of the experiments). It checks
+what no single field can:
+
+- tables named after other installed plugins (``[iisph]`` while running dfsph) against those plugins'
+  models; a plugin that cannot be imported only yields a warning, since the run does not need it;
+- the time step against the protocol (a phase shorter than one step, a relaxation cap that the
+  criterion cannot reach, a snapshot interval below the step);
+- the host-side scene (cheap numpy): at least one fluid particle, finite positions, every fluid
+  particle inside the domain box (outside it a run is stopped as unstable at its first step);
+- memory: an estimate of the device arrays (particles, neighbour lists at the capacities of
+  ``[numerics]``, hash grids, the per-step log buffer) and of the host-side recording (per-step log,
+  snapshot frames) against what the device and the host have free;
+- the output folder: creatable and writable, probed without leaving anything behind.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sphbench.config import CORE_KEYS, RunConfig, validate_plugin_table
+from sphbench.errors import ConfigError, RegistryError
+
+if TYPE_CHECKING:
+    from sphbench.registry import Registry
+    from sphbench.scene import Scene
+
+GIB = 1024.0**3
+#: fraction of the free memory a run may plan to use (the rest is left for Warp, CUDA and Python)
+MEMORY_HEADROOM = 0.8
+#: allowance per fluid particle for solver and boundary scratch arrays beyond the core's own [bytes]
+SCRATCH_PER_FLUID = 128
+#: allowance per boundary sample for a boundary method's own arrays [bytes]
+SCRATCH_PER_BOUNDARY = 64
+#: hash grid working memory per point (keys, ids, sort buffers) [bytes]
+HASH_GRID_PER_POINT = 32
+#: host memory to build a scene, per particle or sample (float64 positions and temporaries) [bytes]
+SCENE_BUILD_PER_POINT = 200
+
+
+def check_other_plugin_tables(raw: dict[str, Any], registry: Registry, selected: set[str],
+                              cfg: RunConfig) -> list[str]:
+    """Validate tables named after installed plugins that this run does not use. Returns warnings for
+    tables that could not be checked (their plugin fails to import); raises ConfigError for a bad one."""
+    from sphbench.registry import GROUPS
+
+    warnings: list[str] = []
+    for key, table in raw.items():
+        if key in CORE_KEYS or key in selected:
+            continue
+        if not isinstance(table, dict):
+            raise ConfigError(f"[{key}] must be a table of plugin {key}'s parameters, got {table!r}")
+        groups = [g for g in GROUPS if key in registry.entries(g)]
+        errors: list[str] = []
+        unchecked: list[str] = []
+        for group in groups:
+            try:
+                cls = registry.load(group, key)
+            except RegistryError as exc:
+                unchecked.append(str(exc))
+                continue
+            try:
+                validate_plugin_table(cls, table, key, cfg.physics)
+                break  # valid for one plugin of that name
+            except ConfigError as exc:
+                errors.append(str(exc))
+        else:
+            if errors:
+                raise ConfigError(f"{errors[0]} (the [{key}] table is checked even though this run does not use "
+                                  f"{key}: a typo there would otherwise go unnoticed)")
+            if unchecked:
+                warnings.append(f"the [{key}] table was not checked: {unchecked[0]}")
+    return warnings
+
+
+def check_protocol(cfg: RunConfig, phases: list, default_snapshot_interval: float) -> None:
+    """The time step and recording interval against the protocol's phases."""
+    dt = cfg.physics.time_step
+    rel = cfg.relaxation
+    interval = cfg.recording.snapshot_interval or default_snapshot_interval
+    if interval < dt:
+        raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is shorter than physics.time_step "
+                          f"({dt:g} s); allowed: snapshot_interval >= time_step")
+    for phase in phases:
+        if phase.duration is not None:
+            if phase.duration < dt:
+                raise ConfigError(f"physics.time_step ({dt:g} s) is longer than the {phase.name!r} phase of "
+                                  f"{cfg.experiment} ({phase.duration:g} s), which would run no step; "
+                                  f"allowed: time_step <= {phase.duration:g} s")
+            if phase.record and interval > phase.duration:
+                raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is longer than the recorded "
+                                  f"{phase.name!r} phase of {cfg.experiment} ({phase.duration:g} s); "
+                                  f"allowed: snapshot_interval <= {phase.duration:g} s")
+        if phase.until_relaxed:
+            for name in ("window", "lag"):
+                if getattr(rel, name) < dt:
+                    raise ConfigError(f"relaxation.{name} ({getattr(rel, name):g} s) is shorter than "
+                                      f"physics.time_step ({dt:g} s); allowed: {name} >= time_step")
+            earliest = rel.window + rel.lag + rel.hold
+            if rel.max_time < earliest:
+                raise ConfigError(f"relaxation.max_time ({rel.max_time:g} s) is shorter than window + lag + hold "
+                                  f"({earliest:g} s), the earliest time the relaxation criterion can hold: every "
+                                  f"run would stop at the cap; allowed: max_time >= {earliest:g} s")
+
+
+def check_scene(scene: Scene, cfg: RunConfig) -> None:
+    """What every scene must satisfy for a run to start."""
+    where = f"the {cfg.experiment}{' ' + cfg.variant if cfg.variant else ''} scene"
+    if scene.n_fluid < 1:
+        raise ConfigError(f"{where} has no fluid particle; check the [{cfg.experiment}] parameters")
+    if not (np.isfinite(scene.fluid_x).all() and np.isfinite(scene.boundary_x).all()):
+        raise ConfigError(f"{where} has non-finite particle positions; check the [{cfg.experiment}] parameters")
+    lo, hi = np.asarray(scene.domain_lo), np.asarray(scene.domain_hi)
+    outside = ~np.all((scene.fluid_x > lo) & (scene.fluid_x < hi), axis=1)
+    if outside.any():
+        first = scene.fluid_x[np.argmax(outside)]
+        raise ConfigError(
+            f"{int(outside.sum())} of {scene.n_fluid} fluid particles of {where} start outside its domain "
+            f"[{', '.join(f'{v:g}' for v in lo)}] - [{', '.join(f'{v:g}' for v in hi)}] m (e.g. at "
+            f"({', '.join(f'{v:.3g}' for v in first)}) m), so the run would stop at once; check the "
+            f"[{cfg.experiment}] geometry (container, start height, particle count) against "
+            f"physics.particle_radius = {cfg.physics.particle_radius:g} m")
+
+
+@dataclass
+class MemoryEstimate:
+    """Planned memory of one run [bytes]."""
+
+    device: float
+    host: float
+    steps: int
+    frames: int
+
+
+def estimate_memory(scene: Scene, cfg: RunConfig, phases: list, snapshot_fields: tuple[str, ...],
+                    default_snapshot_interval: float, log_columns: int, boundary_lists: bool) -> MemoryEstimate:
+    """Device arrays of the core (state, neighbour lists at the configured capacities, hash grids, log
+    buffer) plus fixed allowances for solver and boundary scratch; host memory of the scene and of the
+    recording (per-step log and snapshot frames, each held twice while the run file is assembled)."""
+    from sphbench.core.neighbors import grid_dims_for
+    from sphbench.runner import SNAPSHOT_FIELDS
+
+    num = cfg.numerics
+    n_f, n_b = scene.n_fluid, scene.n_boundary
+    cap_f = num.max_fluid_neighbors if scene.fluid_pairs else 1
+    cap_b = num.max_boundary_neighbors if n_b else 1
+    per_fluid = 3 * 12 + 2 * 4 + 12 + 4 * (cap_f + 1) + 4 * (cap_b + 1) + HASH_GRID_PER_POINT + SCRATCH_PER_FLUID
+    per_boundary = 12 + 4 * 4 + HASH_GRID_PER_POINT + SCRATCH_PER_BOUNDARY
+    if boundary_lists and n_b:
+        per_boundary += 4 * (num.max_fluid_neighbors + 1)
+    h = cfg.physics.support_radius
+    extent = np.maximum(np.asarray(scene.domain_hi) - np.asarray(scene.domain_lo), h)
+    cells = float(np.prod(grid_dims_for(extent, h)))
+    dt = cfg.physics.time_step
+    interval = cfg.recording.snapshot_interval or default_snapshot_interval
+    snap_steps = max(1, int(round(interval / dt)))
+    log_rows = max(num.log_interval, snap_steps)
+    device = float(n_f) * per_fluid + float(n_b) * per_boundary + 2 * cells * 8 + log_rows * log_columns * 8
+    steps = 0
+    frames = 0
+    for phase in phases:
+        length = phase.duration if phase.duration is not None else cfg.relaxation.max_time
+        steps += int(round(length / dt))
+        if phase.record:
+            frames += int(length / interval) + 1
+    components = sum(SNAPSHOT_FIELDS[f][2] if f in SNAPSHOT_FIELDS else 3 for f in snapshot_fields)
+    host = (float(n_f + n_b) * SCENE_BUILD_PER_POINT + 3.0 * steps * (log_columns + 3) * 8
+            + 2.0 * frames * n_f * components * 4)
+    return MemoryEstimate(device, host, steps, frames)
+
+
+def host_available_memory() -> float | None:
+    """Memory the host can still give this process [bytes] (Linux: MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def device_free_memory(device: str) -> float | None:
+    """Free memory of a CUDA device [bytes]; None for the CPU (it shares the host's memory)."""
+    if not device.startswith("cuda"):
+        return None
+    import warp as wp
+
+    free = getattr(wp.get_device(device), "free_memory", None)
+    return float(free) if free else None
+
+
+def check_memory(est: MemoryEstimate, cfg: RunConfig, scene: Scene, device: str,
+                 host_free: float | None = None, device_free: float | None = None) -> None:
+    """The estimate against free device and host memory (on the CPU both come from the host)."""
+    host_free = host_available_memory() if host_free is None else host_free
+    what = (f"{scene.n_fluid} fluid particles, {scene.n_boundary} boundary samples, neighbour lists of "
+            f"{cfg.numerics.max_fluid_neighbors} + {cfg.numerics.max_boundary_neighbors}, {est.steps} steps, "
+            f"{est.frames} snapshot frames")
+    hint = ("reduce the particle count, numerics.max_fluid_neighbors / max_boundary_neighbors, or the number "
+            "of steps (physics.time_step, relaxation.max_time)")
+    if device.startswith("cuda"):
+        device_free = device_free_memory(device) if device_free is None else device_free
+        if device_free is not None and est.device > MEMORY_HEADROOM * device_free:
+            raise ConfigError(f"the run needs about {est.device / GIB:.3g} GiB of memory on {device} ({what}), "
+                              f"but {device_free / GIB:.3g} GiB are free there; {hint}")
+        need_host = est.host
+    else:
+        need_host = est.host + est.device
+    if host_free is not None and need_host > MEMORY_HEADROOM * host_free:
+        raise ConfigError(f"the run needs about {need_host / GIB:.3g} GiB of host memory ({what}), but "
+                          f"{host_free / GIB:.3g} GiB are available; {hint}")
+
+
+def check_buildable(points: float, what: str) -> None:
+    """For geometry validators: a scene of about ``points`` particles and samples must fit in host
+    memory to be built at all (checked before numpy allocates it)."""
+    if not math.isfinite(points):
+        raise ValueError(f"{what} would need an unbounded number of particles")
+    free = host_available_memory()
+    if free is not None and points * SCENE_BUILD_PER_POINT > MEMORY_HEADROOM * free:
+        raise ValueError(f"{what} would need about {points:.3g} particles and samples, "
+                         f"{points * SCENE_BUILD_PER_POINT / GIB:.3g} GiB of host memory just to build, "
+                         f"more than the {free / GIB:.3g} GiB available")
+
+
+def check_output_dir(folder: Path, what: str = "run store") -> None:
+    """``folder`` exists as a writable folder or can be created: the nearest existing ancestor must be a
+    folder in which a probe folder can be made (and is removed at once). Writes nothing that stays."""
+    folder = Path(folder)
+    probe_at = folder.absolute()
+    while not probe_at.exists():
+        if probe_at.is_symlink():
+            raise ConfigError(f"{what} {folder} cannot be created: {probe_at} is a broken symbolic link")
+        probe_at = probe_at.parent
+    if not probe_at.is_dir():
+        where = "is a file" if probe_at == folder.absolute() else f"lies under {probe_at}, which is a file"
+        raise ConfigError(f"{what} {folder} {where}, not a folder; choose another --out")
+    try:
+        probe = tempfile.mkdtemp(prefix=".sphbench-probe-", dir=probe_at)
+    except OSError as exc:
+        raise ConfigError(f"{what} {folder} is not writable ({probe_at}: {exc.strerror or exc}); "
+                          "choose another --out") from None
+    os.rmdir(probe)
+
+
+def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cls: type, boundary_cls: type,
+              experiment_cls: type, device: str, run_file: Path) -> list[str]:
+    """Every check of this module for one resolved run; returns warnings, raises ConfigError."""
+    warnings = check_other_plugin_tables(raw, registry, {cfg.solver, cfg.boundary, cfg.experiment}, cfg)
+    experiment = experiment_cls(experiment_cls.Config(**cfg.experiment_params))
+    phases = experiment.phases(cfg.physics, cfg.variant)
+    check_protocol(cfg, phases, experiment.default_snapshot_interval)
+    scene = experiment.build_scene(cfg.physics, cfg.variant)
+    check_scene(scene, cfg)
+    from sphbench.core.simulation import LOG_FIELDS
+
+    log_columns = len(LOG_FIELDS) + len(getattr(solver_cls, "stats_names", ()))
+    est = estimate_memory(scene, cfg, phases, experiment.snapshot_fields, experiment.default_snapshot_interval,
+                          log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
+    check_memory(est, cfg, scene, device)
+    check_output_dir(run_file.parent)
+    return warnings
