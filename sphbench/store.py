@@ -47,9 +47,19 @@ def write_run(ds: xr.Dataset, path: Path) -> None:
         raise
 
 
+#: attributes every run file has (what ``show``, ``summarize`` and the ratings read)
+REQUIRED_ATTRS = ("experiment", "variant", "solver", "boundary", "status", "config", "config_hash", "versions")
+#: attributes holding JSON text
+JSON_ATTRS = ("config", "versions", "phases", "solver_iterations", "scene_info", "citations")
+
+
 def read_run(path: Path) -> xr.Dataset:
     """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
     path = Path(path)
+    if path.is_dir():
+        found = sorted(p.relative_to(path) for p in path.rglob("*.nc"))[:3]
+        hint = f"; run files in it: {', '.join(map(str, found))}" if found else "; it holds no run file (.nc)"
+        raise RunFileError(f"{path} is a folder, not a run file{hint}")
     if not path.is_file():
         raise RunFileError(f"run file {path} does not exist")
     try:
@@ -57,9 +67,34 @@ def read_run(path: Path) -> xr.Dataset:
             ds = ds.load()
     except Exception as exc:
         raise RunFileError(f"cannot read run file {path}: {type(exc).__name__}: {exc}") from None
-    if "schema_version" not in ds.attrs:
-        raise RunFileError(f"{path} is not an sphbench run file (no schema_version attribute)")
+    check_run_schema(ds, path)
     return ds
+
+
+def check_run_schema(ds: xr.Dataset, path: Path) -> None:
+    """A run file of the schema this sphbench writes: known schema version, required attributes, JSON
+    attributes that parse. Anything else is a RunFileError that says what the file is instead."""
+    a = ds.attrs
+    if a.get("sphbench_kind") == "ratings":
+        raise RunFileError(f"{path} is an sphbench ratings table (written by 'sphbench ratings'), not a run file")
+    if "schema_version" not in a:
+        raise RunFileError(f"{path} is not an sphbench run file (no schema_version attribute)")
+    try:
+        version = int(a["schema_version"])
+    except (TypeError, ValueError):
+        version = None
+    if version != SCHEMA_VERSION:
+        raise RunFileError(f"{path} has run-file schema version {a['schema_version']!r}; this sphbench reads "
+                           f"version {SCHEMA_VERSION} (rerun the experiment, or use the sphbench that wrote it)")
+    missing = [k for k in REQUIRED_ATTRS if k not in a]
+    if missing:
+        raise RunFileError(f"{path} is not a complete sphbench run file: attribute(s) {', '.join(missing)} missing")
+    for key in JSON_ATTRS:
+        if key in a:
+            try:
+                json.loads(a[key])
+            except (TypeError, ValueError):
+                raise RunFileError(f"{path}: attribute {key!r} is not valid JSON; the file is damaged") from None
 
 
 def is_up_to_date(path: Path, config_hash: str, versions: dict[str, str]) -> bool:
