@@ -1,5 +1,10 @@
 """A run matrix: experiments x solvers x boundaries (x variants), skipping runs whose files are up to
-date, going on past unstable runs and broken plugins."""
+date, going on past unstable runs and broken plugins.
+
+Every entry is resolved (validated, its scene and memory checked) by :func:`prepare` before the first
+run starts: a bad value in the shared config stops the whole matrix before any work, while an unknown,
+broken or doubly registered plugin only marks the entries that name it as errors.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sphbench.errors import SphbenchError
+from sphbench.errors import ConfigError, RegistryError, SphbenchError
 from sphbench.registry import Registry
 
 
@@ -19,10 +24,11 @@ class MatrixEntry:
     solver: str
     boundary: str
     raw: dict[str, Any]
-    status: str = "pending"  # ok | unstable | skipped-ok | error
+    status: str = "pending"  # ok | unstable | skipped-ok | skipped-unstable | error
     path: Path | None = None
     message: str = ""
     summary: dict[str, Any] = field(default_factory=dict)
+    resolved: Any = None  # the ResolvedRun once prepared
 
     @property
     def label(self) -> str:
@@ -32,21 +38,68 @@ class MatrixEntry:
 
 def plan(registry: Registry, base: dict[str, Any], experiments: list[str] | None, solvers: list[str] | None,
          boundaries: list[str] | None, variants: list[str] | None = None) -> list[MatrixEntry]:
-    """All combinations (default: every registered solver and boundary, every variant)."""
-    experiments = experiments or registry.names("experiments")
-    solvers = solvers or registry.names("solvers")
-    boundaries = boundaries or registry.names("boundaries")
-    entries = []
+    """All combinations (default: every registered solver and boundary, every variant). An experiment
+    that cannot be loaded gets error entries; a requested variant that no selected experiment has, or a
+    selected experiment with variants of which none is requested, is a ConfigError."""
+    experiments = experiments if experiments is not None else registry.names("experiments")
+    solvers = solvers if solvers is not None else registry.names("solvers")
+    boundaries = boundaries if boundaries is not None else registry.names("boundaries")
+    loaded: dict[str, tuple[str, ...] | str] = {}  # name -> its variants, or the load error
     for exp in experiments:
-        cls = registry.load("experiments", exp)
-        exp_variants = list(cls.variants) or [""]
-        chosen = [v for v in exp_variants if not variants or v in variants] or exp_variants
+        try:
+            loaded[exp] = tuple(registry.load("experiments", exp).variants)
+        except RegistryError as exc:
+            loaded[exp] = str(exc)
+    if variants is not None:
+        known = {v for vs in loaded.values() if isinstance(vs, tuple) for v in vs}
+        unknown = [v for v in variants if v not in known]
+        if unknown:
+            listing = "; ".join(f"{e}: {', '.join(vs) or 'none'}" for e, vs in loaded.items() if isinstance(vs, tuple))
+            raise ConfigError(f"--variants: unknown variant(s) {', '.join(unknown)} of the selected experiments; "
+                              f"their variants: {listing}")
+        for exp, vs in loaded.items():
+            if isinstance(vs, tuple) and vs and not set(vs) & set(variants):
+                raise ConfigError(f"--variants {','.join(variants)} names none of {exp}'s variants "
+                                  f"({', '.join(vs)}); add one of them, or leave {exp} out of --exp")
+    entries = []
+    for exp, vs in loaded.items():
+        chosen = [""] if isinstance(vs, str) or not vs else [v for v in vs if variants is None or v in variants]
         for variant in chosen:
             for solver in solvers:
                 for boundary in boundaries:
                     raw = dict(base, experiment=exp, variant=variant, solver=solver, boundary=boundary)
-                    entries.append(MatrixEntry(exp, variant, solver, boundary, raw))
+                    entry = MatrixEntry(exp, variant, solver, boundary, raw)
+                    if isinstance(vs, str):
+                        entry.status, entry.message = "error", vs
+                    entries.append(entry)
     return entries
+
+
+def prepare(entries: list[MatrixEntry], registry: Registry, out_dir: Path) -> list[str]:
+    """Resolve every pending entry before any run. A plugin that cannot be used marks its entries as
+    errors; any bad value raises one ConfigError that names every entry it affects. Returns the
+    resolution warnings, each once."""
+    from sphbench.runner import resolve
+
+    problems: dict[str, list[str]] = {}
+    warnings: list[str] = []
+    for entry in entries:
+        if entry.status != "pending":
+            continue
+        try:
+            entry.resolved = resolve(entry.raw, registry, out_dir)
+        except RegistryError as exc:
+            entry.status, entry.message = "error", str(exc)
+            continue
+        except ConfigError as exc:
+            problems.setdefault(str(exc), []).append(entry.label)
+            continue
+        warnings.extend(w for w in entry.resolved.warnings if w not in warnings)
+    if problems:
+        lines = [f"{msg} [in {len(labels)} of {len(entries)} entries: {', '.join(labels[:4])}"
+                 f"{', ...' if len(labels) > 4 else ''}]" for msg, labels in problems.items()]
+        raise ConfigError("the matrix was not started: " + " | ".join(lines))
+    return warnings
 
 
 def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, redo: bool = False,
@@ -56,10 +109,14 @@ def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, re
     from sphbench.runner import execute, resolve
 
     for k, entry in enumerate(entries):
+        if entry.status == "error":  # could not be prepared: already reported
+            if on_done:
+                on_done(k, entry)
+            continue
         if on_start:
             on_start(k, entry)
         try:
-            run = resolve(entry.raw, registry, out_dir)
+            run = entry.resolved if entry.resolved is not None else resolve(entry.raw, registry, out_dir)
             result = execute(run, redo=redo, on_progress=on_progress)
             entry.path = result.path
             entry.summary = result.summary
