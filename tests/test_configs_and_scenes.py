@@ -1,16 +1,15 @@
 """Shipped configs validate and step; scenes have the documented particle counts."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from sphbench.config import PhysicsConfig, read_toml
 from sphbench.core.simulation import Simulation
 from sphbench.runner import resolve
+from sphbench.shipped import CONFIGS_DIR
 from sphbench_experiments.no_motion import NoMotionBulk, NoMotionSheet, NoMotionSingle
 
-CONFIGS = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
+CONFIGS = sorted(CONFIGS_DIR.glob("*.toml"))
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)

@@ -20,11 +20,11 @@ from sphbench.ratings import (
     score_measure,
 )
 from sphbench.score import compare, load_weights, score
+from sphbench.shipped import RATINGS, WEIGHTS_DIR
 
-ROOT = Path(__file__).resolve().parents[1]
-SHALLOW = ROOT / "configs/weights/shallow.toml"
-POURING = ROOT / "configs/weights/pouring.toml"
-REFERENCE = ROOT / "configs/reference/akhunov2023.toml"
+SHALLOW = WEIGHTS_DIR / "shallow.toml"
+POURING = WEIGHTS_DIR / "pouring.toml"
+REFERENCE = RATINGS["reference"]
 runner = CliRunner()
 
 
