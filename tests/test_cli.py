@@ -8,9 +8,9 @@ from typer.testing import CliRunner
 
 from conftest import FAST_RELAXATION
 from sphbench.cli import app
+from sphbench.shipped import CONFIGS_DIR as CONFIGS
 
 runner = CliRunner()
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def invoke(*args):
@@ -42,7 +42,7 @@ def fast_flags():
         (["--boundary", "pm", "--exp", "no_motion_single"], "no solver given"),
         (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--device", "tpu"],
          "unknown device 'tpu'"),
-        (["--config", "does/not/exist.toml"], "cannot read config file"),
+        (["--config", "does/not/exist.toml"], "config file 'does/not/exist.toml' does not exist"),
     ],
 )
 def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, args, message):
@@ -113,4 +113,4 @@ def test_matrix_goes_on_past_unstable_runs_and_bad_names(tmp_path):
     again = invoke("matrix", "--exp", "no_motion_sheet", "--variants", "ring1", "--solvers", "iisph",
                    "--boundaries", "pm", "--device", "cpu", "--out", out, "--json", *fast_flags(),
                    "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
-    assert again.exit_code == 0 and json.loads(again.stdout)[0]["status"] == "skipped-unstable"
+    assert again.exit_code == 3 and json.loads(again.stdout)[0]["status"] == "skipped-unstable"  # 3: unstable

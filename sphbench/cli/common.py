@@ -1,36 +1,107 @@
-"""Shared pieces of the command line: the typer app, consoles, error exit and small renderers."""
+"""Shared pieces of the command line: the typer app, consoles, error exit and small renderers.
+
+Exit codes (README, "Exit codes"): 0 ok; 1 some matrix entries could not start; 2 bad input (nothing
+was written); 3 a run was unstable; 4 an internal error (a bug, or a failure outside the input such as
+a full disk); 130 interrupted. Every message is printed literally: the consoles interpret no markup and
+no emoji codes, so names like ``[dfsph]`` or ``run[v2].toml`` come out as typed; colour is added only
+through :class:`rich.text.Text` styles.
+"""
 
 from __future__ import annotations
 
+import functools
+import sys
+import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+from sphbench.errors import SphbenchError
+
+EXIT_OK = 0
+EXIT_NOT_STARTED = 1
+EXIT_BAD_INPUT = 2
+EXIT_UNSTABLE = 3
+EXIT_INTERNAL = 4
+EXIT_INTERRUPTED = 130
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="sphbench: benchmark SPH pressure solvers and boundary handling methods.")
-console = Console()
-err_console = Console(stderr=True)
+console = Console(markup=False, emoji=False)
+err_console = Console(stderr=True, markup=False, emoji=False, highlight=False)
+
+#: set by the global --debug flag for the current invocation
+state: dict[str, Any] = {"debug": False}
+#: where the CLI's registry finds its entry points (None: the installed packages); tests inject fakes
+registry_source = None
 
 
-def _fail(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    raise typer.Exit(code=2)
+@app.callback()
+def _global_options(debug: bool = typer.Option(
+        False, "--debug", help="on an error, also print the Python traceback (for developers)")) -> None:
+    """sphbench: benchmark SPH pressure solvers and boundary handling methods."""
+    state["debug"] = debug
+
+
+def _print_traceback() -> None:
+    if state["debug"] and sys.exc_info()[0] is not None:
+        err_console.print(traceback.format_exc().rstrip())
+
+
+def _fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
+    """Print one literal error paragraph (with --debug: the traceback first) and exit."""
+    _print_traceback()
+    err_console.print(Text.assemble(("error: ", "bold red"), str(message)), soft_wrap=True)
+    raise typer.Exit(code=code)
+
+
+def _warn(message: str) -> None:
+    err_console.print(Text.assemble(("warning: ", "yellow"), str(message)), soft_wrap=True)
+
+
+def command(*args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``app.command`` with one error policy for every command: a :class:`SphbenchError` is bad input
+    (exit 2), Ctrl-C exits 130, anything else is an internal error (exit 4); none prints a traceback
+    unless --debug is given."""
+
+    def decorate(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def guarded(*a: Any, **kw: Any) -> Any:
+            try:
+                return fn(*a, **kw)
+            except (typer.Exit, typer.Abort):
+                raise
+            except SphbenchError as exc:
+                _fail(str(exc))
+            except KeyboardInterrupt:
+                _fail("interrupted; run files are written atomically, so no half file was left",
+                      EXIT_INTERRUPTED)
+            except Exception as exc:  # noqa: BLE001 - the one place that turns any failure into a message
+                _fail(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback; "
+                      "please report it)", EXIT_INTERNAL)
+
+        return app.command(*args, **kwargs)(guarded)
+
+    return decorate
 
 
 def _registry():
     from sphbench.registry import Registry
 
-    return Registry()
+    return Registry() if registry_source is None else Registry(source=registry_source)
 
 
 def _raw_config(config: Path | None, solver: str | None, boundary: str | None, exp: str | None,
                 variant: str | None, device: str | None, sets: list[str]) -> dict[str, Any]:
     from sphbench.config import apply_override, parse_override, read_toml
+    from sphbench.shipped import find_config
 
-    raw: dict[str, Any] = read_toml(config) if config else {}
+    raw: dict[str, Any] = read_toml(find_config(config)) if config else {}
     for key, value in (("solver", solver), ("boundary", boundary), ("experiment", exp), ("variant", variant),
                        ("device", device)):
         if value is not None:
@@ -39,6 +110,10 @@ def _raw_config(config: Path | None, solver: str | None, boundary: str | None, e
         path, value = parse_override(item)
         apply_override(raw, path, value)
     return raw
+
+
+def _status_text(status: str) -> Text:
+    return Text(status, style="green" if status in ("ok", "skipped-ok") else "red")
 
 
 def _print_summary(summary: dict[str, Any], path: Path, skipped: bool) -> None:
@@ -51,16 +126,22 @@ def _print_summary(summary: dict[str, Any], path: Path, skipped: bool) -> None:
         table.add_row(name, f"{m['value']:.6g}", m["units"])
     console.print(table)
     status = summary["status"]
-    colour = "green" if status == "ok" else "red"
-    line = (f"[{colour}]{status}[/]{': ' + summary['unstable_reason'] if summary.get('unstable_reason') else ''}  "
-            f"{summary['steps']} steps, {summary['simulated_time_s']:.3f} s simulated, "
-            f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}")
-    console.print(line)
+    reason = f": {summary['unstable_reason']}" if summary.get("unstable_reason") else ""
+    console.print(Text.assemble(_status_text(status), f"{reason}  {summary['steps']} steps, "
+                                f"{summary['simulated_time_s']:.3f} s simulated, "
+                                f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}"))
     console.print(f"{'reused' if skipped else 'wrote'} {path}")
 
 
-def _split(value: str | None) -> list[str] | None:
-    return [v.strip() for v in value.split(",") if v.strip()] if value else None
+def _split(value: str | None, option: str) -> list[str] | None:
+    """A comma-separated option: None if not given; an error if given but naming nothing (``--exp ,``);
+    repeated names are kept once, in order."""
+    if value is None:
+        return None
+    names = list(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
+    if not names:
+        raise SphbenchError(f"{option} {value!r} names nothing; give comma-separated names or leave the option out")
+    return names
 
 
 def _fmt(v: float) -> str:

@@ -11,11 +11,21 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sphbench.cli.common import _fail, _raw_config, _registry, _split, app, console, err_console
-from sphbench.errors import SphbenchError
+from sphbench.cli.common import (
+    EXIT_NOT_STARTED,
+    EXIT_UNSTABLE,
+    _raw_config,
+    _registry,
+    _split,
+    _status_text,
+    _warn,
+    command,
+    console,
+    err_console,
+)
 
 
-@app.command()
+@command()
 def matrix(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments (default: all registered)"),
     solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
@@ -28,21 +38,26 @@ def matrix(
     redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON on stdout"),
 ) -> None:
-    """Run experiments x solvers x boundaries; skip up-to-date runs, record unstable ones and go on."""
-    from sphbench.matrix import plan, run_matrix
+    """Run experiments x solvers x boundaries; skip up-to-date runs, record unstable ones and go on.
+
+    Every entry is validated before the first run. Exit code 0: all ran ok; 1: some entries could not
+    start (unknown or broken plugin); 3: none failed to start but some run was unstable; 2: bad input."""
+    from sphbench.matrix import plan, prepare, run_matrix
 
     reg = _registry()
-    try:
-        base = _raw_config(config, None, None, None, None, device, sets)
-        for key in ("solver", "boundary", "experiment", "variant"):
-            base.pop(key, None)
-        entries = plan(reg, base, _split(exp), _split(solvers), _split(boundaries), _split(variants))
-    except SphbenchError as exc:
-        _fail(str(exc))
+    base = _raw_config(config, None, None, None, None, device, sets)
+    for key in ("solver", "boundary", "experiment", "variant"):
+        base.pop(key, None)
+    entries = plan(reg, base, _split(exp, "--exp"), _split(solvers, "--solvers"), _split(boundaries, "--boundaries"),
+                   _split(variants, "--variants"))
+    for warning in prepare(entries, reg, out):
+        _warn(warning)
     quiet = as_json or not sys.stderr.isatty()
-    view = Console(stderr=True)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TextColumn("{task.fields[detail]}"), TimeElapsedColumn(), console=view, disable=quiet) as bar:
+    view = Console(stderr=True, markup=False, emoji=False)
+    with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
+                  TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+                  TextColumn("{task.fields[detail]}", markup=False), TimeElapsedColumn(), console=view,
+                  disable=quiet) as bar:
         overall = bar.add_task("matrix", total=len(entries), detail="")
         current = bar.add_task("", total=1.0, detail="")
 
@@ -65,21 +80,22 @@ def matrix(
     else:
         _matrix_table(entries)
     failed = sum(e.status == "error" for e in entries)
+    unstable = sum(e.status.endswith("unstable") for e in entries)
     if failed:
         err_console.print(f"{failed} of {len(entries)} runs could not be started (see the summary)")
-        raise typer.Exit(code=1)
+        raise typer.Exit(code=EXIT_NOT_STARTED)
+    if unstable:
+        err_console.print(f"{unstable} of {len(entries)} runs were unstable (recorded in their run files)")
+        raise typer.Exit(code=EXIT_UNSTABLE)
 
 
 def _matrix_table(entries) -> None:
     table = Table(title="run matrix", header_style="bold")
     for col in ("experiment", "method", "status", "steps/s", "note"):
         table.add_column(col)
-    colours = {"ok": "green", "skipped-ok": "green", "unstable": "red", "skipped-unstable": "red", "error": "red"}
     for e in entries:
         sps = e.summary.get("steps_per_second")
         table.add_row(f"{e.experiment} {e.variant}".strip(), f"{e.boundary.upper()}+{e.solver.upper()}",
-                      f"[{colours.get(e.status, 'white')}]{e.status}[/]", f"{sps:.0f}" if sps else "-",
+                      _status_text(e.status), f"{sps:.0f}" if sps else "-",
                       e.message or (str(e.path) if e.path else ""))
     console.print(table)
-
-

@@ -11,11 +11,18 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sphbench.cli.common import _fail, _print_summary, _raw_config, _registry, app, console
-from sphbench.errors import SphbenchError
+from sphbench.cli.common import (
+    EXIT_UNSTABLE,
+    _print_summary,
+    _raw_config,
+    _registry,
+    _warn,
+    command,
+    console,
+)
 
 
-@app.command()
+@command()
 def run(
     solver: str = typer.Option(None, "--solver", help="pressure solver, e.g. dfsph"),
     boundary: str = typer.Option(None, "--boundary", help="boundary method, e.g. pm"),
@@ -23,22 +30,24 @@ def run(
     variant: str = typer.Option(None, "--variant", help="experiment variant, e.g. ring1"),
     device: str = typer.Option(None, "--device", help="auto (default: first CUDA device, else cpu), cpu, cuda:N"),
     out: Path = typer.Option(Path("runs"), "--out", help="run store directory"),
-    config: Path = typer.Option(None, "--config", help="TOML run config; flags override it"),
+    config: Path = typer.Option(None, "--config", help="TOML run config, or a shipped one by name "
+                                "(e.g. no_motion_bulk; see sphbench list); flags override it"),
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute even if an identical run is stored"),
     as_json: bool = typer.Option(False, "--json", help="print a machine-readable summary on stdout"),
 ) -> None:
-    """Run one experiment with one solver and one boundary method and store the run file."""
+    """Run one experiment with one solver and one boundary method and store the run file.
+
+    Exit code 0: the run is ok; 3: it was unstable (recorded as such); 2: bad input, nothing written."""
     from sphbench.runner import execute, resolve
 
-    try:
-        raw = _raw_config(config, solver, boundary, exp, variant, device, sets)
-        resolved = resolve(raw, _registry(), out)
-    except SphbenchError as exc:
-        _fail(str(exc))
+    raw = _raw_config(config, solver, boundary, exp, variant, device, sets)
+    resolved = resolve(raw, _registry(), out)
+    for warning in resolved.warnings:
+        _warn(warning)
     quiet = as_json or not sys.stderr.isatty()
-    view = Console(stderr=True)
-    with Progress(TextColumn("[bold]{task.fields[phase]}"), BarColumn(),
+    view = Console(stderr=True, markup=False, emoji=False)
+    with Progress(TextColumn("{task.fields[phase]}", style="bold", markup=False), BarColumn(),
                   TextColumn("t = {task.fields[t]:.2f} s"), TimeElapsedColumn(), console=view,
                   disable=quiet, transient=True) as bar:
         task = bar.add_task("run", total=1.0, phase="prepare", t=0.0)
@@ -50,28 +59,24 @@ def run(
             limit = phase.duration if phase.duration is not None else resolved.config.relaxation.max_time
             bar.update(task, completed=0.0, total=limit, phase=phase.name, t=t)
 
-        try:
-            result = execute(resolved, redo=redo, on_progress=on_progress, on_phase=on_phase)
-        except SphbenchError as exc:
-            _fail(str(exc))
+        result = execute(resolved, redo=redo, on_progress=on_progress, on_phase=on_phase)
     if as_json:
         summary = dict(result.summary, path=str(result.path), skipped=result.skipped)
         print(json.dumps(summary, indent=2, default=float))
-        return
-    _print_summary(result.summary, result.path, result.skipped)
+    else:
+        _print_summary(result.summary, result.path, result.skipped)
+    if result.status == "unstable":
+        raise typer.Exit(code=EXIT_UNSTABLE)
 
 
-@app.command()
+@command()
 def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
          as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
     """Print a stored run's metadata and metrics."""
     from sphbench.runner import summarize
     from sphbench.store import read_run
 
-    try:
-        ds = read_run(run_file)
-    except SphbenchError as exc:
-        _fail(str(exc))
+    ds = read_run(run_file)
     summary = summarize(ds)
     if as_json:
         meta = {k: ds.attrs[k] for k in ("config_hash", "versions", "device_name", "schema_version")}
