@@ -7,54 +7,90 @@ from pathlib import Path
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
-from sphbench.cli.common import _fail, _fmt, app, console, err_console
+from sphbench.cli.common import _fmt, _registry, _warn, command, console
 from sphbench.errors import SphbenchError
 
+SELECT_HELP = ("rate only runs whose setup or run config hash starts so (repeatable; the hashes are listed when "
+               "a store holds several configs)")
+MATCH_HELP = "rate only runs whose config agrees with every value this run config sets (a file or a shipped name)"
 
-def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None):
+
+def _selection(select: list[str], match: Path | None):
+    from sphbench.config import check_top_level_keys, read_toml
+    from sphbench.selection import Selection
+    from sphbench.shipped import find_config
+
+    wanted = None
+    if match is not None:
+        wanted = read_toml(find_config(match))
+        reg = _registry()
+        check_top_level_keys(wanted, reg.all_names())
+        for key, value in wanted.items():
+            if key in ("physics", "relaxation", "recording", "numerics") and not isinstance(value, dict):
+                raise SphbenchError(f"--config {match}: [{key}] must be a table")
+    return Selection(prefixes=[p.strip().lower() for p in select], config=wanted)
+
+
+def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None, select: list[str] | None = None,
+                    match: Path | None = None):
     from sphbench.ratings import MEASURES_FILE, collect_runs, load_measures, load_ratings, ratings_from_runs
+    from sphbench.selection import select_runs
+    from sphbench.shipped import find_ratings
 
     if ratings_file is not None:
-        return load_ratings(ratings_file)
-    records = collect_runs(runs)
+        if select or match is not None:
+            raise SphbenchError("--select and --config choose stored runs; they cannot be used with --ratings FILE")
+        return load_ratings(find_ratings(ratings_file))
+    selection = _selection(select or [], match)
+    measures_cfg = load_measures(measures or MEASURES_FILE)
+    skipped: list[str] = []
+    records = collect_runs(runs, skipped)
+    for note in skipped:
+        _warn(f"left out: {note}")
     if not records:
         raise SphbenchError(f"no run files in {runs}; run experiments first (sphbench matrix) or pass --ratings FILE")
-    return ratings_from_runs(records, load_measures(measures or MEASURES_FILE), name=f"runs in {runs}")
+    return ratings_from_runs(select_runs(records, selection), measures_cfg, name=f"runs in {runs}")
 
 
 def _reference(compare_with: str):
-    from sphbench.ratings import load_ratings, reference_ratings
+    from sphbench.ratings import load_ratings
+    from sphbench.shipped import find_ratings
 
-    return reference_ratings() if compare_with == "reference" else load_ratings(Path(compare_with))
+    return load_ratings(find_ratings(compare_with))
 
 
-@app.command()
+@command()
 def score(
-    weights: Path = typer.Option(..., "--weights", help="use-case weights (TOML), e.g. configs/weights/shallow.toml"),
+    weights: str = typer.Option(..., "--weights", help="use-case weights: a shipped name (shallow, pouring; see "
+                                "sphbench list) or a TOML file"),
     runs: Path = typer.Option(Path("runs"), "--runs", help="rate the runs stored here (default)"),
-    ratings_file: Path = typer.Option(None, "--ratings", help="use a ratings file instead, e.g. the reference"),
+    ratings_file: Path = typer.Option(None, "--ratings", help="use a ratings file instead, or 'reference' (the "
+                                      "paper's Table 8)"),
     measures: Path = typer.Option(None, "--measures", help="measure-to-row mapping (default: the shipped one)"),
+    select: list[str] = typer.Option([], "--select", help=SELECT_HELP),
+    match: Path = typer.Option(None, "--config", help=MATCH_HELP),
     compare_with: str = typer.Option(None, "--compare", help="'reference' or a ratings file to put beside"),
     as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout"),
 ) -> None:
     """Weighted rating table for a use case: rows, scores per method, totals and the winner."""
     from sphbench.score import compare, load_weights
     from sphbench.score import score as compute
+    from sphbench.shipped import find_weights
 
-    try:
-        w = load_weights(weights)
-        table = _ratings_source(runs, ratings_file, measures)
-        result = compute(w, table)
-        comparison = reference_result = None
-        if compare_with:
-            ref = _reference(compare_with)
-            comparison = compare(table, ref, result.rows)
-            reference_result = compute(w, ref)
-    except SphbenchError as exc:
-        _fail(str(exc))
+    w = load_weights(find_weights(weights))
+    table = _ratings_source(runs, ratings_file, measures, select, match)
+    result = compute(w, table)
+    comparison = reference_result = None
+    if compare_with:
+        ref = _reference(compare_with)
+        comparison = compare(table, ref, result.rows)
+        reference_result = compute(w, ref)
     if as_json:
         doc = result.to_json()
+        if table.runs:
+            doc["runs"] = table.runs
         if comparison is not None:
             doc["compare"] = {
                 "reference": reference_result.ratings.name,
@@ -66,7 +102,7 @@ def score(
         print(json.dumps(doc, indent=2))
         return
     for warning in result.warnings:
-        err_console.print(f"[yellow]warning:[/] {warning}")
+        _warn(warning)
     table_view = Table(title=f"{w.name}: {w.description}" if w.description else w.name, header_style="bold",
                        caption=f"ratings: {table.name}")
     table_view.add_column("row")
@@ -76,16 +112,15 @@ def score(
     for row in result.rows:
         cells = []
         for m, v in zip(table.methods, table.row(row), strict=True):
-            text = _fmt(v)
-            cells.append(f"[bold green]{text}[/]" if m in result.best_per_row[row] else text)
+            cells.append(Text(_fmt(v), style="bold green" if m in result.best_per_row[row] else ""))
         table_view.add_row(row, f"{w.weights[row]:.2f}", *cells)
     best_total = set(result.winner.split(" = ")) if result.winner else set()
-    table_view.add_row("[bold]total[/]", "1.00", *[
-        f"[bold reverse green]{_fmt(result.totals[m])}[/]" if m in best_total else _fmt(result.totals[m])
-        for m in table.methods])
+    table_view.add_row(Text("total", style="bold"), "1.00", *[
+        Text(_fmt(result.totals[m]), style="bold reverse green" if m in best_total else "") for m in table.methods])
     console.print(table_view)
-    console.print(f"winner: [bold green]{result.winner or 'none (totals missing)'}[/]"
-                  + (f" with {_fmt(result.totals[result.winner])}" if result.winner in result.totals else ""))
+    console.print(Text.assemble("winner: ", (result.winner or "none (totals missing)", "bold green"),
+                                f" with {_fmt(result.totals[result.winner])}" if result.winner in result.totals
+                                else ""))
     if comparison is not None:
         cmp = Table(title=f"compared with {reference_result.ratings.name}", header_style="bold")
         for col in ("row", "ours (best first)", "reference (best first)", "tau", "ordering"):
@@ -94,36 +129,43 @@ def score(
             def order(vals):
                 return " > ".join(m for m, v in sorted(vals.items(), key=lambda t: -t[1] if t[1] == t[1] else 1e9))
             pairs = ", ".join(f"{a}/{b}" for a, b in c.swapped)
-            verdict = ("[yellow]not run[/]" if c.missing else
-                       "[green]agrees[/]" if c.agrees else f"[red]differs[/]: {pairs}")
+            verdict = (Text("not run", style="yellow") if c.missing else Text("agrees", style="green") if c.agrees
+                       else Text.assemble(("differs", "red"), f": {pairs}"))
             cmp.add_row(c.row, order(c.ours), order(c.reference), "-" if c.tau is None else f"{c.tau:.2f}", verdict)
         console.print(cmp)
         console.print(f"reference winner: {reference_result.winner}")
 
 
-@app.command()
+@command()
 def ratings(
     runs: Path = typer.Option(Path("runs"), "--runs", help="run store to rate"),
     measures: Path = typer.Option(None, "--measures", help="measure-to-row mapping (default: the shipped one)"),
+    select: list[str] = typer.Option([], "--select", help=SELECT_HELP),
+    match: Path = typer.Option(None, "--config", help=MATCH_HELP),
     out: Path = typer.Option(Path("reports"), "--out", help="directory for ratings.nc and ratings.toml"),
 ) -> None:
-    """Compute the rating table from stored runs; write it as NetCDF and TOML (usable with --ratings)."""
+    """Compute the rating table from stored runs; write it as NetCDF and TOML (usable with --ratings). The
+    TOML file records the setup and run config hashes of the rated runs."""
     import os
     import tempfile
 
-    try:
-        table = _ratings_source(runs, None, measures)
-    except SphbenchError as exc:
-        _fail(str(exc))
+    from sphbench.validate import check_output_dir
+
+    check_output_dir(out, "output folder")
+    table = _ratings_source(runs, None, measures, select, match)
     out.mkdir(parents=True, exist_ok=True)
     from sphbench.store import write_run
 
     write_run(table.to_dataset().assign_attrs(schema_version=1), out / "ratings.nc")
     fd, tmp = tempfile.mkstemp(dir=out, suffix=".toml.tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(table.to_toml())
-    os.replace(tmp, out / "ratings.toml")
-    view = Table(title=f"ratings from {runs}", header_style="bold")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(table.to_toml())
+        os.replace(tmp, out / "ratings.toml")
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    view = Table(title=f"ratings from {runs}", header_style="bold", caption=table.description)
     view.add_column("row")
     for m in table.methods:
         view.add_column(m, justify="right")
@@ -133,5 +175,3 @@ def ratings(
         view.add_row(row, *[_fmt(v) for v in table.row(row)])
     console.print(view)
     console.print(f"wrote {out / 'ratings.nc'} and {out / 'ratings.toml'}")
-
-

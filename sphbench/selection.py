@@ -1,0 +1,145 @@
+"""Which stored runs a rating table compares: one config per experiment (apart from the method tables).
+
+A run's *setup* is its normalized config without what names or parametrises the method: the
+``solver`` and ``boundary`` names, their own tables (``[dfsph]``, ``[pm]``) and the ``device``. Methods
+are ranked against each other only within one setup of an experiment (and variant); within it, each
+method must have one config (its own table may not vary). A store that holds more is an error that
+lists the setups or configs and what differs; ``--select PREFIX`` (a setup hash or a run's config hash,
+as listed) or ``--config FILE`` (keep runs whose config agrees with every value the file sets) picks.
+Runs of one config that differ only in device or sphbench version count once: the newest is used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from sphbench.errors import ConfigError
+
+if TYPE_CHECKING:
+    from sphbench.ratings import RunRecord
+
+#: top-level keys of a config file given to --config that say what to run, not how
+SELECTION_KEYS = ("solver", "boundary", "experiment", "variant", "device")
+
+
+def _digest(d: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:12]
+
+
+def setup_of(rec: RunRecord) -> dict[str, Any]:
+    """The run's config without the method's names, the method's tables and the device."""
+    drop = {"solver", "boundary", "device", rec.solver, rec.boundary}
+    return {k: v for k, v in rec.config.items() if k not in drop}
+
+
+def method_config_of(rec: RunRecord) -> dict[str, Any]:
+    """The run's config without the device (what makes two runs of one method the same computation)."""
+    return {k: v for k, v in rec.config.items() if k != "device"}
+
+
+def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def differences(configs: dict[str, dict[str, Any]], limit: int = 4) -> str:
+    """'physics.time_step = 0.001 (a1b2) / 0.1 (c3d4)' for the keys whose values differ."""
+    flat = {h: flatten(c) for h, c in configs.items()}
+    keys = sorted({k for f in flat.values() for k in f})
+    parts = []
+    for k in keys:
+        values = {h: f.get(k, "<unset>") for h, f in flat.items()}
+        if len({json.dumps(v, sort_keys=True) for v in values.values()}) > 1:
+            parts.append(f"{k} = " + " / ".join(f"{json.dumps(v)} ({h[:6]})" for h, v in values.items()))
+    more = f" and {len(parts) - limit} more" if len(parts) > limit else ""
+    return "; ".join(parts[:limit]) + more if parts else "nothing but the device or versions"
+
+
+def matches(rec: RunRecord, wanted: dict[str, Any]) -> bool:
+    """Whether the run's config agrees with every value of ``wanted`` (a run-config TOML layout). Tables of
+    plugins the run does not use, and the selection keys, are ignored."""
+    config = flatten(rec.config)
+    for section, value in wanted.items():
+        if section in SELECTION_KEYS or (isinstance(value, dict) and section not in rec.config):
+            continue
+        for key, v in flatten({section: value}).items():
+            if key not in config or config[key] != v:
+                return False
+    return True
+
+
+@dataclass
+class Selection:
+    """What the user picked: hash prefixes and/or a config to agree with."""
+
+    prefixes: list[str] = field(default_factory=list)
+    config: dict[str, Any] | None = None
+    used: set[str] = field(default_factory=set)
+
+    def hit(self, *hashes: str) -> bool:
+        found = [p for p in self.prefixes if any(h.startswith(p) for h in hashes)]
+        self.used.update(found)
+        return bool(found)
+
+
+def select_runs(records: list[RunRecord], selection: Selection | None = None) -> list[RunRecord]:
+    """One run per (experiment, variant, method), all of one setup per (experiment, variant).
+    Raises ConfigError, naming the setups or configs and how they differ, where that is ambiguous."""
+    selection = selection or Selection()
+    for p in selection.prefixes:
+        if len(p) < 4 or any(c not in "0123456789abcdef" for c in p):
+            raise ConfigError(f"--select {p!r}: give at least 4 hex digits of a setup or config hash, as listed")
+    if selection.config is not None:
+        records = [r for r in records if matches(r, selection.config)]
+        if not records:
+            raise ConfigError("--config: no stored run agrees with every value the file sets")
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
+    for r in records:
+        groups[(r.experiment, r.variant)].append(r)
+    chosen: list[RunRecord] = []
+    for (exp, variant), recs in sorted(groups.items()):
+        where = f"{exp}{'-' + variant if variant else ''}"
+        if selection.prefixes:
+            picked = [r for r in recs if selection.hit(_digest(setup_of(r)), r.config_hash)]
+            recs = picked or recs
+        by_setup: dict[str, list[RunRecord]] = defaultdict(list)
+        for r in recs:
+            by_setup[_digest(setup_of(r))].append(r)
+        if len(by_setup) > 1:
+            listing = "; ".join(f"setup {h}: {', '.join(sorted({r.method for r in rs}))} ({len(rs)} run(s))"
+                                for h, rs in by_setup.items())
+            diff = differences({h: setup_of(rs[0]) for h, rs in by_setup.items()})
+            raise ConfigError(f"{where}: the run store holds {len(by_setup)} setups (configs apart from the method "
+                              f"tables), and ratings compare methods within one: {listing}; they differ in {diff}; "
+                              "pick one with --select HASH or --config FILE, or keep the others in another store")
+        (setup_hash, setup_recs), = by_setup.items()
+        by_method: dict[str, list[RunRecord]] = defaultdict(list)
+        for r in setup_recs:
+            by_method[r.method].append(r)
+        for method, rs in sorted(by_method.items()):
+            by_config: dict[str, list[RunRecord]] = defaultdict(list)
+            for r in rs:
+                by_config[_digest(method_config_of(r))].append(r)
+            if len(by_config) > 1:
+                listing = "; ".join(f"{', '.join(r.config_hash[:12] for r in c)}" for c in by_config.values())
+                diff = differences({c[0].config_hash: method_config_of(c[0]) for c in by_config.values()})
+                raise ConfigError(f"{where}: {method} has {len(by_config)} configs in setup {setup_hash} (run config "
+                                  f"hashes {listing}); they differ in {diff}; pick one with --select CONFIG_HASH or "
+                                  "--config FILE")
+            newest = max(rs, key=lambda r: r.created)
+            newest.setup = setup_hash
+            chosen.append(newest)
+    unused = [p for p in selection.prefixes if p not in selection.used]
+    if unused:
+        raise ConfigError(f"--select {', '.join(unused)}: no stored run has a setup or config hash starting so")
+    return chosen
