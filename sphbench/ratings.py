@@ -6,10 +6,15 @@ Scoring one measure over N compared methods (sphbench's own rule, configurable i
   an unstable run scores -N (``unstable = "worst"``, the default) or nothing (``unstable = "missing"``);
 - order each group from worst to best by the measure's direction (min, max, zero; unreasonable
   values: closer to zero is better);
-- k reasonable values get evenly spaced scores from 1 (worst) to N (best), a single one N;
-  m unreasonable values from -N (worst) to -1 (best), a single one -1;
-- values within a relative ``tie_tolerance`` of their neighbour in that order are tied and share the
-  mean of their scores.
+- values within a relative ``tie_tolerance`` of their neighbour in that order are tied (chained: a
+  group grows as long as each value is within the tolerance of the previous one);
+- ``rule = "dense"`` (default, tolerance 5 %): the K tie groups of reasonable values get scores evenly
+  spaced from 1 (worst group) to N (best group), a single group N; unreasonable groups likewise on
+  [-N, -1], a single group -1. With this rule the paper's two single-particle rows of its Table 8 are
+  rebuilt exactly from its per-experiment tables;
+- ``rule = "mean_rank"`` (tolerance 1 %): k reasonable values get evenly spaced scores from 1 to N by
+  rank (a single one N), m unreasonable ones from -N to -1 (a single one -1), and tied values share
+  the mean of their scores.
 A row is the mean of the scores of the measures that feed it; a method with no run for a row is
 missing there (NaN), never zero.
 """
@@ -17,12 +22,12 @@ missing there (NaN), never zero.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from sphbench.errors import ConfigError
@@ -36,8 +41,12 @@ REFERENCE_FILE = DATA / "akhunov2023.toml"
 MEASURES_FILE = DATA / "measures.toml"
 
 
+#: the default relative tie tolerance of each rule
+DEFAULT_TIE_TOLERANCE = {"dense": 0.05, "mean_rank": 0.01}
+
+
 class MeasureSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     experiment: str
     metrics: list[str] = Field(min_length=1)
     direction: Literal["min", "max", "zero"]
@@ -46,19 +55,21 @@ class MeasureSpec(BaseModel):
 
 
 class MeasuresConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    tie_tolerance: float = Field(0.01, ge=0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    rule: Literal["dense", "mean_rank"] = "dense"
+    tie_tolerance: float | None = Field(None, ge=0, lt=1, description="relative; default: the rule's")
     unstable: Literal["worst", "missing"] = "worst"
     measure: list[MeasureSpec] = Field(default_factory=list)
 
+    @property
+    def tolerance(self) -> float:
+        return DEFAULT_TIE_TOLERANCE[self.rule] if self.tie_tolerance is None else self.tie_tolerance
+
 
 def _read_toml(path: Path, what: str) -> dict:
-    try:
-        return tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{what} {path} is not valid TOML: {exc}") from None
+    from sphbench.config import read_toml_file
+
+    return read_toml_file(path, what)
 
 
 def load_measures(path: Path = MEASURES_FILE) -> MeasuresConfig:
@@ -85,6 +96,8 @@ class RatingsTable:
     description: str = ""
     citation: str = ""
     measure_scores: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: the rated runs: "experiment[-variant]" -> {"setup": hash, method: run config hash}
+    runs: dict[str, dict[str, str]] = field(default_factory=dict)
 
     def row(self, row: str) -> np.ndarray:
         return self.values[ALL_ROWS.index(row)]
@@ -99,6 +112,11 @@ class RatingsTable:
         for i, row in enumerate(ALL_ROWS):
             vals = ", ".join("nan" if np.isnan(v) else f"{v:.4f}" for v in self.values[i])
             lines.append(f'"{row}" = [{vals}]')
+        if self.runs:
+            lines.append("\n# the runs rated, per experiment: their setup hash and each method's run config hash")
+            for where, hashes in self.runs.items():
+                lines.append(f"[runs.{json.dumps(where)}]")
+                lines.extend(f"{json.dumps(k)} = {json.dumps(v)}" for k, v in hashes.items())
         return "\n".join(lines) + "\n"
 
     def to_dataset(self):
@@ -108,28 +126,54 @@ class RatingsTable:
             {"rating": (("row", "method"), self.values,
                         {"units": "1", "long_name": "rating-table score (NaN: not run)"})},
             coords={"row": list(ALL_ROWS), "method": self.methods},
-            attrs={"name": self.name, "description": self.description, "citation": self.citation,
-                   "measure_scores": json.dumps(self.measure_scores)},
+            attrs={"sphbench_kind": "ratings", "name": self.name, "description": self.description,
+                   "citation": self.citation, "measure_scores": json.dumps(self.measure_scores),
+                   "runs": json.dumps(self.runs)},
         )
         return ds
 
 
+RATINGS_KEYS = ("name", "description", "citation", "methods", "ratings", "runs")
+
+
 def load_ratings(path: Path) -> RatingsTable:
-    """A ratings file (the shipped reference, or what ``sphbench ratings`` wrote)."""
+    """A ratings file (the shipped reference, or what ``sphbench ratings`` wrote). Every value is checked:
+    unique method names, one number (or nan: missing) per method in every row, no infinities."""
     raw = _read_toml(path, "ratings file")
+    unknown = [k for k in raw if k not in RATINGS_KEYS]
+    if unknown:
+        raise ConfigError(f"ratings file {path}: unknown key(s) {', '.join(map(repr, unknown))}; "
+                          f"allowed: {', '.join(RATINGS_KEYS)}")
     methods = raw.get("methods")
     table = raw.get("ratings")
     if not isinstance(methods, list) or not methods or not isinstance(table, dict):
         raise ConfigError(f"ratings file {path} needs a non-empty 'methods' list and a [ratings] table")
+    if not all(isinstance(m, str) and m.strip() for m in methods):
+        raise ConfigError(f"ratings file {path}: methods must be non-empty names, got {methods!r}")
+    repeated = sorted({m for m in methods if methods.count(m) > 1})
+    if repeated:
+        raise ConfigError(f"ratings file {path}: method name(s) {', '.join(repeated)} appear more than once in "
+                          "'methods'; each column needs its own name")
+    for key in ("name", "description", "citation"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ConfigError(f"ratings file {path}: {key} must be a string, got {raw[key]!r}")
     values = np.full((len(ALL_ROWS), len(methods)), np.nan)
     for row, vals in table.items():
         if row not in ALL_ROWS:
             raise ConfigError(f"ratings file {path}: unknown row {row!r}; rows are {', '.join(ALL_ROWS)}")
         if not isinstance(vals, list) or len(vals) != len(methods):
             raise ConfigError(f"ratings file {path}: row {row!r} needs {len(methods)} values, one per method")
+        for m, v in zip(methods, vals, strict=True):
+            if isinstance(v, bool) or not isinstance(v, int | float) or math.isinf(v):
+                raise ConfigError(f"ratings file {path}: row {row!r}, method {m}: {v!r} is not a rating; "
+                                  "allowed: a finite number, or nan for a row that was not run")
         values[ALL_ROWS.index(row)] = [float(v) for v in vals]
+    runs = raw.get("runs", {})
+    if not isinstance(runs, dict) or not all(
+            isinstance(t, dict) and all(isinstance(v, str) for v in t.values()) for t in runs.values()):
+        raise ConfigError(f"ratings file {path}: [runs] must hold one table of hashes per experiment")
     return RatingsTable([str(m) for m in methods], values, raw.get("name", Path(path).stem),
-                        raw.get("description", ""), raw.get("citation", ""))
+                        raw.get("description", ""), raw.get("citation", ""), runs=runs)
 
 
 def reference_ratings() -> RatingsTable:
@@ -149,7 +193,7 @@ def _tie_groups(order: list[tuple[str, float]], tol: float) -> list[list[str]]:
 
 
 def _spread(groups: list[list[str]], lo: float, hi: float) -> dict[str, float]:
-    """Evenly spaced scores lo (worst) .. hi (best) over positions; tied methods share their mean."""
+    """mean_rank: evenly spaced scores lo (worst) .. hi (best) over positions; tied methods share their mean."""
     count = sum(len(g) for g in groups)
     pos_scores = [hi] if count == 1 else list(np.linspace(lo, hi, count))
     out: dict[str, float] = {}
@@ -162,11 +206,19 @@ def _spread(groups: list[list[str]], lo: float, hi: float) -> dict[str, float]:
     return out
 
 
+def _dense(groups: list[list[str]], lo: float, hi: float) -> dict[str, float]:
+    """dense: the K tie groups (worst first) get evenly spaced scores lo .. hi; a single group hi."""
+    scores = [hi] if len(groups) == 1 else list(np.linspace(lo, hi, len(groups)))
+    return {m: float(scores[k]) for k, g in enumerate(groups) for m in g}
+
+
 def score_measure(values: dict[str, float | None], direction: str, n_methods: int, tie_tolerance: float = 0.0,
                   unreasonable: str = "none", unstable: set[str] | None = None,
-                  unstable_policy: str = "worst") -> dict[str, float]:
+                  unstable_policy: str = "worst", rule: str = "dense") -> dict[str, float]:
     """Scores of one measure. ``values``: method -> value (None: not run); ``unstable``: methods whose
     run blew up. Returns method -> score for the methods that get one."""
+    if rule not in ("dense", "mean_rank"):
+        raise ValueError(f"unknown rating rule {rule!r}; allowed: dense, mean_rank")
     unstable = unstable or set()
     good: list[tuple[str, float]] = []
     bad: list[tuple[str, float]] = []
@@ -183,13 +235,14 @@ def score_measure(values: dict[str, float | None], direction: str, n_methods: in
     badness = {"min": lambda v: v, "max": lambda v: -v, "zero": abs}[direction]
     good_order = sorted(((m, badness(v)) for m, v in good), key=lambda t: -t[1])
     bad_order = sorted(((m, abs(v)) for m, v in bad), key=lambda t: -t[1])
+    spread = _dense if rule == "dense" else _spread
     scores: dict[str, float] = {}
     n = float(n_methods)
     if good_order:
-        scores.update(_spread(_tie_groups(good_order, tie_tolerance), 1.0, n))
+        scores.update(spread(_tie_groups(good_order, tie_tolerance), 1.0, n))
     bad_groups = _tie_groups(bad_order, tie_tolerance)
     if bad_groups:
-        scores.update(_spread(bad_groups, -n, -1.0))
+        scores.update(spread(bad_groups, -n, -1.0))
     if unstable_policy == "worst":
         scores.update({m: -n for m in values if m in unstable})  # a blown-up run is the worst outcome
     return scores
@@ -204,36 +257,47 @@ class RunRecord:
     created: str
     metrics: dict[str, float]
     path: Path
+    config: dict[str, Any] = field(default_factory=dict)
+    config_hash: str = ""
+    solver: str = ""
+    boundary: str = ""
+    setup: str = ""  # set when selected (sphbench.selection)
 
 
 def method_name(boundary: str, solver: str) -> str:
     return f"{boundary.upper()}+{solver.upper()}"
 
 
-def collect_runs(runs_dir: Path) -> list[RunRecord]:
-    """The newest run file per (experiment, variant, method) in a run store."""
+def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRecord]:
+    """Every run file of a run store (see :func:`sphbench.selection.select_runs` for which are compared).
+    Files that are not readable run files of this schema are left out, each with a note in ``skipped``."""
     import xarray as xr
+
+    from sphbench.errors import RunFileError
+    from sphbench.store import check_run_schema
 
     runs_dir = Path(runs_dir)
     if not runs_dir.is_dir():
-        raise ConfigError(f"run store {runs_dir} does not exist; run experiments first or pass --ratings FILE")
-    newest: dict[tuple[str, str, str], RunRecord] = {}
+        what = "is a file, not a folder" if runs_dir.exists() else "does not exist"
+        raise ConfigError(f"run store {runs_dir} {what}; run experiments first or pass --ratings FILE")
+    records: list[RunRecord] = []
     for path in sorted(runs_dir.rglob("*.nc")):
         try:
             with xr.open_dataset(path, engine="netcdf4") as ds:
-                a = ds.attrs
-                if "schema_version" not in a:
-                    continue
+                a = dict(ds.attrs)
+                check_run_schema(ds, path)
                 metrics = {n: float(v.values) for n, v in ds.data_vars.items()
                            if v.attrs.get("role") == "metric" and v.ndim == 0}
-                rec = RunRecord(a["experiment"], a.get("variant", ""), method_name(a["boundary"], a["solver"]),
-                                a.get("status", "ok"), a.get("created", ""), metrics, path)
-        except (OSError, KeyError, ValueError):
-            continue  # not a readable run file: not ours to rate
-        key = (rec.experiment, rec.variant, rec.method)
-        if key not in newest or rec.created >= newest[key].created:
-            newest[key] = rec
-    return list(newest.values())
+            records.append(RunRecord(a["experiment"], a.get("variant", ""), method_name(a["boundary"], a["solver"]),
+                                     a.get("status", "ok"), a.get("created", ""), metrics, path,
+                                     json.loads(a["config"]), a["config_hash"], a["solver"], a["boundary"]))
+        except RunFileError as exc:
+            if skipped is not None:
+                skipped.append(str(exc))
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            if skipped is not None:
+                skipped.append(f"{path} is not a readable run file ({type(exc).__name__}: {exc})")
+    return records
 
 
 def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: str = "runs") -> RatingsTable:
@@ -249,8 +313,8 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
             unstable = {m for m, r in by_method.items() if r.status != "ok"}
             for metric in spec.metrics:
                 values = {m: by_method[m].metrics.get(metric) if m in by_method else None for m in methods}
-                scores = score_measure(values, spec.direction, n, measures.tie_tolerance, spec.unreasonable,
-                                       unstable, measures.unstable)
+                scores = score_measure(values, spec.direction, n, measures.tolerance, spec.unreasonable,
+                                       unstable, measures.unstable, measures.rule)
                 key = f"{spec.experiment}{'-' + variant if variant else ''}.{metric}"
                 measure_scores[key] = scores
                 for row in spec.rows:
@@ -261,7 +325,15 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
         for j, m in enumerate(methods):
             if row_scores[row][m]:
                 values[i, j] = float(np.mean(row_scores[row][m]))
-    return RatingsTable(methods, values, name, "ratings computed from stored runs", "", measure_scores)
+    runs: dict[str, dict[str, str]] = {}
+    for r in sorted(records, key=lambda r: (r.experiment, r.variant, _method_sort_key(r.method))):
+        entry = runs.setdefault(f"{r.experiment}{'-' + r.variant if r.variant else ''}", {})
+        if r.setup:
+            entry.setdefault("setup", r.setup)
+        entry[r.method] = r.config_hash
+    description = (f"ratings computed from stored runs (rule {measures.rule}, relative tie tolerance "
+                   f"{measures.tolerance:g})")
+    return RatingsTable(methods, values, name, description, "", measure_scores, runs)
 
 
 def _method_sort_key(method: str) -> tuple[int, int, str]:
