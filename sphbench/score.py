@@ -7,6 +7,7 @@ normalised (with a warning in the result), so "60/40" and "0.6/0.4" mean the sam
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,9 +42,14 @@ def load_weights(path: Path) -> Weights:
             raise ConfigError(f"weights file {path}: unknown row {row!r}; rows are {', '.join(ALL_ROWS)}")
         if isinstance(w, bool) or not isinstance(w, int | float):
             raise ConfigError(f"weights file {path}: weight of {row!r} must be a number, got {w!r}")
+        if not math.isfinite(w):
+            raise ConfigError(f"weights file {path}: weight of {row!r} is {w!r}; weights must be finite numbers >= 0")
         if w < 0:
             raise ConfigError(f"weights file {path}: weight of {row!r} is negative ({w}); weights must be >= 0")
         weights[row] = float(w)
+    for key in ("name", "description"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ConfigError(f"weights file {path}: {key} must be a string, got {raw[key]!r}")
     total = sum(weights.values())
     if total <= 0:
         raise ConfigError(f"weights file {path}: the weights sum to 0; give at least one row a positive weight")
