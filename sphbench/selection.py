@@ -84,12 +84,9 @@ class Selection:
 
     prefixes: list[str] = field(default_factory=list)
     config: dict[str, Any] | None = None
-    used: set[str] = field(default_factory=set)
 
     def hit(self, *hashes: str) -> bool:
-        found = [p for p in self.prefixes if any(h.startswith(p) for h in hashes)]
-        self.used.update(found)
-        return bool(found)
+        return any(h.startswith(p) for p in self.prefixes for h in hashes)
 
 
 def select_runs(records: list[RunRecord], selection: Selection | None = None) -> list[RunRecord]:
@@ -103,6 +100,10 @@ def select_runs(records: list[RunRecord], selection: Selection | None = None) ->
         records = [r for r in records if matches(r, selection.config)]
         if not records:
             raise ConfigError("--config: no stored run agrees with every value the file sets")
+    known = [h for r in records for h in (_digest(setup_of(r)), r.config_hash)]
+    unknown = [p for p in selection.prefixes if not any(h.startswith(p) for h in known)]
+    if unknown:
+        raise ConfigError(f"--select {', '.join(unknown)}: no stored run has a setup or config hash starting so")
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in records:
         groups[(r.experiment, r.variant)].append(r)
@@ -139,7 +140,4 @@ def select_runs(records: list[RunRecord], selection: Selection | None = None) ->
             newest = max(rs, key=lambda r: r.created)
             newest.setup = setup_hash
             chosen.append(newest)
-    unused = [p for p in selection.prefixes if p not in selection.used]
-    if unused:
-        raise ConfigError(f"--select {', '.join(unused)}: no stored run has a setup or config hash starting so")
     return chosen

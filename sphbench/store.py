@@ -84,7 +84,8 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
     except (TypeError, ValueError):
         version = None
     if version != SCHEMA_VERSION:
-        raise RunFileError(f"{path} has run-file schema version {a['schema_version']!r}; this sphbench reads "
+        shown = repr(a["schema_version"]) if isinstance(a["schema_version"], str) else str(a["schema_version"])
+        raise RunFileError(f"{path} has run-file schema version {shown}; this sphbench reads "
                            f"version {SCHEMA_VERSION} (rerun the experiment, or use the sphbench that wrote it)")
     missing = [k for k in REQUIRED_ATTRS if k not in a]
     if missing:

@@ -71,13 +71,14 @@ def doctor() -> None:
 
     checks = check_plugins(_registry()) + check_data()
     table = Table(title="sphbench doctor", header_style="bold")
-    for col in ("kind", "name", "from", "state", "detail"):
+    for col in ("kind", "name", "from", "state"):
         table.add_column(col)
     for c in checks:
-        table.add_row(c.kind, c.name, c.source, Text(c.state, style="green" if c.state == "ok" else "red"),
-                      c.detail)
+        table.add_row(c.kind, c.name, c.source, Text(c.state, style="green" if c.state == "ok" else "red"))
     console.print(table)
     bad = [c for c in checks if c.state != "ok"]
+    for c in bad:  # the reasons in full, one paragraph each (a table column would cut them)
+        err_console.print(Text.assemble((f"{c.kind} {c.name} ({c.state}): ", "red"), c.detail), soft_wrap=True)
     if bad:
         err_console.print(f"{len(bad)} of {len(checks)} checks failed: "
                           + ", ".join(f"{c.kind} {c.name} ({c.state})" for c in bad))
