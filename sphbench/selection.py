@@ -111,8 +111,12 @@ def select_runs(records: list[RunRecord], selection: Selection | None = None) ->
     for (exp, variant), recs in sorted(groups.items()):
         where = f"{exp}{'-' + variant if variant else ''}"
         if selection.prefixes:
-            picked = [r for r in recs if selection.hit(_digest(setup_of(r)), r.config_hash)]
-            recs = picked or recs
+            # a setup hash keeps that setup; a run's config hash keeps that run for its method (the
+            # other methods of the experiment stay)
+            recs = [r for r in recs if selection.hit(_digest(setup_of(r)))] or recs
+            runs_hit = [r for r in recs if selection.hit(r.config_hash)]
+            methods_hit = {r.method for r in runs_hit}
+            recs = [r for r in recs if r.method not in methods_hit] + runs_hit
         by_setup: dict[str, list[RunRecord]] = defaultdict(list)
         for r in recs:
             by_setup[_digest(setup_of(r))].append(r)

@@ -424,8 +424,11 @@ def test_one_method_with_two_configs_is_an_error(tmp_path):
     store = tmp_path / "store"
     fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": True})
     fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": False})
-    expect(invoke("score", "--weights", "shallow", "--runs", store), 2, "PM+DFSPH has 2 configs",
-           "dfsph.warm_start = ", "true (", "false (", "--select CONFIG_HASH")
+    text = expect(invoke("score", "--weights", "shallow", "--runs", store), 2, "PM+DFSPH has 2 configs",
+                  "dfsph.warm_start = ", "true (", "false (", "--select CONFIG_HASH")
+    first = re.search(r"run config hashes ([0-9a-f]{12})", text).group(1)
+    picked = invoke("score", "--weights", "shallow", "--runs", store, "--select", first, "--json")
+    assert picked.exit_code == 0 and json.loads(picked.stdout)["runs"]["no_motion_single"]["PM+DFSPH"].startswith(first)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -85,19 +85,25 @@ def test_bad_weights_are_clear_errors(tmp_path, text, message):
     assert out.exit_code == 2 and "Traceback" not in out.output
 
 
-def test_score_measure_ranks_ties_and_unreasonable_values():
+def test_score_measure_mean_rank_ranks_ties_and_unreasonable_values():
+    # the former default rule, kept as an option (tests/test_rating_rule.py covers the dense default)
     # smaller is better; C and D tie within 1 %; N = 4 methods
-    s = score_measure({"A": 3.0, "B": 1.0, "C": 2.0, "D": 2.01}, "min", 4, tie_tolerance=0.01)
+    s = score_measure({"A": 3.0, "B": 1.0, "C": 2.0, "D": 2.01}, "min", 4, tie_tolerance=0.01, rule="mean_rank")
     assert s == {"A": 1.0, "C": 2.5, "D": 2.5, "B": 4.0}
     # closer to zero is better; positive values are unreasonable and score in [-N, -1]
-    s = score_measure({"A": -0.5, "B": -0.1, "C": 0.2, "D": 0.8}, "zero", 4, unreasonable="positive")
+    s = score_measure({"A": -0.5, "B": -0.1, "C": 0.2, "D": 0.8}, "zero", 4, unreasonable="positive",
+                      rule="mean_rank")
     assert s["B"] == 4.0 and s["A"] == 1.0
     assert s["C"] == -1.0 and s["D"] == -4.0
     # larger is better, a single reasonable value scores N, a missing one nothing, an unstable one -N
-    s = score_measure({"A": 2.0, "B": None, "C": 5.0}, "max", 3, unstable={"C"})
+    s = score_measure({"A": 2.0, "B": None, "C": 5.0}, "max", 3, unstable={"C"}, rule="mean_rank")
     assert s == {"A": 3.0, "C": -3.0}
-    s = score_measure({"A": 2.0, "C": 5.0}, "max", 3, unstable={"C"}, unstable_policy="missing")
+    s = score_measure({"A": 2.0, "C": 5.0}, "max", 3, unstable={"C"}, unstable_policy="missing", rule="mean_rank")
     assert s == {"A": 3.0}
+    # three tied values: mean_rank shares the mean of their ranks, dense gives the group one score
+    tied = {"A": 1.0, "B": 1.005, "C": 1.008, "D": 9.0}
+    assert score_measure(tied, "min", 4, 0.01, rule="mean_rank")["A"] == 3.0
+    assert score_measure(tied, "min", 4, 0.01, rule="dense")["A"] == 4.0
 
 
 def test_ratings_from_runs_average_measures_and_leave_missing_rows_missing():
@@ -160,3 +166,24 @@ def test_ratings_command_from_a_run_store(tmp_path):
     assert doc["winner"] is None and any("missing" in w for w in doc["warnings"])
     empty = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(tmp_path / "nothing")])
     assert empty.exit_code == 2 and "does not exist" in empty.output
+
+
+def test_selection_counts_one_config_on_two_devices_once_and_keeps_the_newest():
+    from sphbench.selection import Selection, matches, select_runs
+
+    def rec(method, solver, boundary, created, config_hash, device="cpu", dt=0.001):
+        config = {"solver": solver, "boundary": boundary, "experiment": "no_motion_single", "variant": "",
+                  "device": device, "physics": {"time_step": dt}, solver: {}, boundary: {}, "no_motion_single": {}}
+        return RunRecord("no_motion_single", "", method, "ok", created, {}, Path("x"), config, config_hash,
+                         solver, boundary)
+
+    cpu = rec("PM+DFSPH", "dfsph", "pm", "2026-01-01", "aaaa1111", "cpu")
+    gpu = rec("PM+DFSPH", "dfsph", "pm", "2026-02-01", "bbbb2222", "cuda:0")
+    other = rec("PM+IISPH", "iisph", "pm", "2026-01-01", "cccc3333")
+    chosen = select_runs([cpu, gpu, other])
+    assert sorted(r.config_hash for r in chosen) == ["bbbb2222", "cccc3333"]
+    assert len({r.setup for r in chosen}) == 1  # the method tables and the device are not part of the setup
+    picked = select_runs([cpu, gpu, other], Selection(prefixes=["aaaa"]))  # one run of PM+DFSPH; IISPH stays
+    assert sorted(r.config_hash for r in picked) == ["aaaa1111", "cccc3333"]
+    assert matches(cpu, {"physics": {"time_step": 0.001}, "iisph": {"omega": 0.5}})  # unused plugin tables: ignored
+    assert not matches(cpu, {"physics": {"time_step": 0.002}})
