@@ -95,3 +95,18 @@ def test_the_shipped_rule_is_dense_at_5_percent_and_mean_rank_stays_available():
     assert dict(zip(order, by_rule["mean_rank"].row("no_motion.single"), strict=True)) == {
         "A": 1.0, "B": 3.0, "C": 3.0, "D": 3.0}
     assert "rule dense" in by_rule["dense"].description
+
+
+@pytest.mark.parametrize("row", ["no_motion.single", "corner.single", "normal.single"])
+def test_dense_ranking_reproduces_the_papers_two_group_rows(row):
+    # In the published Table 8 these rows hold two tie groups of the six methods (scores 1 and 6 only).
+    # One measure with the same split gives exactly the published row under dense ranking, and not
+    # under shared mean ranks (which would give 2.5 and 5.5 for a 4-2 split).
+    from sphbench.ratings import reference_ratings
+
+    ref = reference_ratings()
+    published = dict(zip(ref.methods, ref.row(row), strict=True))
+    assert set(published.values()) == {1.0, 6.0}
+    values = {m: (0.0 if s == 6.0 else 1.0) for m, s in published.items()}  # best group: value 0 (min)
+    assert dense(values) == published
+    assert set(mean_rank(values).values()) != {1.0, 6.0}
