@@ -1,8 +1,9 @@
 """Command-line interface (typer + rich). Thin: parses, calls library functions, renders.
 
-Every user error (unknown name, invalid value, unreadable file) ends in a one-paragraph message and
-exit code 2, never a traceback, and writes nothing. One module per group of commands; importing them
-registers their commands on :data:`app`.
+Every user error (unknown name, invalid value, unreadable file) ends in a one-paragraph message printed
+literally and exit code 2, never a traceback (unless ``--debug``), and writes nothing; the other exit
+codes are in :mod:`sphbench.cli.common` and the README. One module per group of commands; importing
+them registers their commands on :data:`app`.
 """
 
 from sphbench.cli import matrix, plugins, runs, scoring  # noqa: F401  (registers the commands)
