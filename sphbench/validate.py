@@ -210,8 +210,8 @@ def check_memory(est: MemoryEstimate, cfg: RunConfig, scene: Scene, device: str,
     what = (f"{scene.n_fluid} fluid particles, {scene.n_boundary} boundary samples, neighbour lists of "
             f"{cfg.numerics.max_fluid_neighbors} + {cfg.numerics.max_boundary_neighbors}, {est.steps} steps, "
             f"{est.frames} snapshot frames")
-    hint = ("reduce the particle count, numerics.max_fluid_neighbors / max_boundary_neighbors, or the number "
-            "of steps (physics.time_step, relaxation.max_time)")
+    hint = ("reduce the particle count, numerics.max_fluid_neighbors / max_boundary_neighbors / log_interval, "
+            "or the number of steps (physics.time_step, relaxation.max_time, the experiment's durations)")
     if device.startswith("cuda"):
         device_free = device_free_memory(device) if device_free is None else device_free
         if device_free is not None and est.device > MEMORY_HEADROOM * device_free:

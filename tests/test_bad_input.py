@@ -108,7 +108,13 @@ RUN_CASES_RAW = [
      "no_motion_bulk.container = [100000.0, 100000.0, 100000.0] m", "GiB of host memory just to build"),
     (BULK + ["--set", "no_motion_bulk.container=[1.0, 1.0, inf]"], "no_motion_bulk.container.2: Input should be "
      "a finite number"),
+    (BULK + ["--set", "physics.particle_radius=1e-6"], "no_motion_bulk.block_side = 0.75 m at particle_radius = "
+     "1e-06 m (375000 x 375000 x 1 lattice)", "just to build"),
+    (BULK + ["--set", "no_motion_bulk.histogram_bins=100000000"], "no_motion_bulk.histogram_bins: Input should be "
+     "less than or equal to 4096"),
     # memory against the host (the CPU device)
+    (BULK + ["--set", "numerics.log_interval=1000000000000"], "GiB of host memory", "log_interval"),
+    (BULK + ["--set", "physics.time_step=1e-9"], "10200000000 steps", "GiB of host memory"),
     (SHEET + ["--set", "numerics.max_fluid_neighbors=100000000000"], "GiB of host memory",
      "neighbour lists of 100000000000 + 96"),
     # the time step against the protocol

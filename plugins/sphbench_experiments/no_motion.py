@@ -158,7 +158,7 @@ class BulkConfig(PluginConfig):
     measure_time: float = Field(10.0, gt=0, description="evaluated time after relaxation [s]")
     near_boundary_factor: float = Field(1.5, gt=0, description="near-boundary particles: closer than this x h")
     wasserstein_order: Literal[1, 2] = Field(1, description="order of the Wasserstein distance W(p)")
-    histogram_bins: int = Field(64, ge=4, description="value bins of the 2D time histograms")
+    histogram_bins: int = Field(64, ge=4, le=4096, description="value bins of the 2D time histograms")
 
     @model_validator(mode="after")
     def _column_fits(self, info: ValidationInfo) -> BulkConfig:
@@ -195,8 +195,9 @@ class BulkConfig(PluginConfig):
 
         spacing = physics.boundary_spacing
         samples = (lx / spacing + 1) * (ly / spacing + 1) + 2 * (lx + ly) / spacing * (lz / spacing + 1)
-        check_buildable(samples + layers * per_layer,
-                        f"container = {list(self.container)} m (sampled at {spacing!r} m)")
+        check_buildable(samples, f"container = {list(self.container)} m (walls sampled at {spacing!r} m)")
+        check_buildable(float(layers) * per_layer, f"block_side = {self.block_side!r} m at particle_radius = {r!r} m "
+                        f"({n_side} x {n_side} x {layers} lattice)")
         return self
 
 
