@@ -247,7 +247,7 @@ def check_output_dir(folder: Path, what: str = "run store") -> None:
             raise ConfigError(f"{what} {folder} cannot be created: {probe_at} is a broken symbolic link")
         probe_at = probe_at.parent
     if not probe_at.is_dir():
-        where = "is a file" if probe_at == folder.absolute() else f"lies under {probe_at}, which is a file"
+        where = "is a file" if probe_at == folder.absolute() else f"cannot be created: {probe_at} is a file"
         raise ConfigError(f"{what} {folder} {where}, not a folder; choose another --out")
     try:
         probe = tempfile.mkdtemp(prefix=".sphbench-probe-", dir=probe_at)
@@ -272,5 +272,5 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
     est = estimate_memory(scene, cfg, phases, experiment.snapshot_fields, experiment.default_snapshot_interval,
                           log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
     check_memory(est, cfg, scene, device)
-    check_output_dir(run_file.parent)
+    check_output_dir(run_file.parent, "run folder")
     return warnings

@@ -189,17 +189,17 @@ def test_run_config_folder(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-@pytest.mark.parametrize("make_out, message", [
-    (lambda tmp: write(tmp, "a_file", "x"), "is a file, not a folder"),
-    (lambda tmp: write(tmp, "a_file", "x") / "runs", "which is a file, not a folder"),
-    (lambda tmp: Path("/proc/sphbench-runs"), "is not writable"),
+@pytest.mark.parametrize("make_out, message, detail", [
+    (lambda tmp: write(tmp, "a_file", "x"), "cannot be created:", "a_file is a file, not a folder"),
+    (lambda tmp: write(tmp, "a_file", "x") / "runs", "cannot be created:", "a_file is a file, not a folder"),
+    (lambda tmp: Path("/proc/sphbench-runs"), "is not writable", "/proc"),
 ])
-def test_run_output_folder_is_checked_before_work(tmp_path, make_out, message):
+def test_run_output_folder_is_checked_before_work(tmp_path, make_out, message, detail):
     if not Path("/proc").is_dir():
         pytest.skip("needs /proc")
     out = make_out(tmp_path)
     before = files_under(tmp_path)
-    expect(invoke("run", *SINGLE, "--out", out, *FAST), 2, message, str(out))
+    expect(invoke("run", *SINGLE, "--out", out, *FAST), 2, "run folder", message, detail, str(out))
     assert files_under(tmp_path) == before
 
 
