@@ -2,10 +2,17 @@
 combinations at several scene sizes, with and without graph capture, side by side in one process.
 
     python benchmarks/bench_step.py --device cuda:0 --sizes bulk,dambreak --steps 300 --out results.json
+    python benchmarks/bench_step.py --device cuda:0 --sizes collapse --graph on --out collapse.json
+
+Sizes: resting blocks in open boxes (``bulk``, ``dambreak``, ``million``; a block settling from its
+lattice) and the dam-break collapse of ``benchmarks/dambreak.py`` (``collapse_small``, ``collapse``,
+``collapse_large``, and ``--radius R`` for any radius), each collapse with its own physics (h = 4 r,
+boundary grid 1.6 r, surface tension off) and tolerances (0.01 % / 0.1 %).
 
 Each case: build, compile and capture (excluded from timing), run ``--warmup`` steps, then time
-``--steps`` steps between two device synchronisations. Prints a Markdown table and writes JSON with the
-device name, Warp version and date.
+``--steps`` steps between two device synchronisations. Defaults: a resting block warms up 50 steps and
+times 200; a collapse warms up 10 and times steps 11-300 (290 steps), from the block's release. Prints a
+Markdown table and writes JSON with the device name, Warp version, CPU, command and date.
 """
 
 from __future__ import annotations
@@ -13,7 +20,11 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import os
+import platform
+import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
@@ -24,6 +35,9 @@ from sphbench.config import NumericsConfig, PhysicsConfig
 from sphbench.core.simulation import Simulation
 from sphbench.registry import Registry
 from sphbench.scene import Scene, cubic_lattice, sample_open_box
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import dambreak  # noqa: E402  (benchmarks/dambreak.py, next to this script)
 
 
 def resting_block(n_target: int, n_side: int, physics: PhysicsConfig, gap: float = 0.15) -> Scene:
@@ -48,22 +62,81 @@ SIZES = {
 }
 
 
+@dataclass(frozen=True)
+class Case:
+    """One benchmark size: its scene, its physics and its default warm-up and timed steps."""
+
+    scene: Scene
+    physics: PhysicsConfig
+    kind: str  # "resting_block" or "dambreak_collapse"
+    warmup: int
+    steps: int
+    radius: float
+
+
+#: the dam-break collapse sizes (benchmarks/dambreak.py), name -> particle radius [m]
+COLLAPSE_SIZES = dict(dambreak.RADII)
+#: the collapse's defaults: warm up with the first 10 steps, time steps 11-300
+COLLAPSE_WARMUP, COLLAPSE_STEPS = 10, 290
+RESTING_WARMUP, RESTING_STEPS = 50, 200
+
+
+def radius_size_name(radius: float) -> str:
+    """The size name under which ``--radius R`` runs the collapse at radius R [m]."""
+    return f"collapse_r{radius:g}"
+
+
+def build_case(size: str, radii: dict[str, float] | None = None) -> Case:
+    """The scene and physics of a size name (``radii`` adds collapse sizes, name -> radius)."""
+    radii = {**COLLAPSE_SIZES, **(radii or {})}
+    if size in radii:
+        scene, physics = dambreak.dambreak_scene(radii[size])
+        return Case(scene, physics, "dambreak_collapse", COLLAPSE_WARMUP, COLLAPSE_STEPS, radii[size])
+    if size in SIZES:
+        physics = PhysicsConfig()
+        return Case(SIZES[size](physics), physics, "resting_block", RESTING_WARMUP, RESTING_STEPS,
+                    physics.particle_radius)
+    raise ValueError(f"unknown size {size!r}; known: {', '.join([*SIZES, *radii])}")
+
+
+def make_solver(solver_cls, case: Case):
+    """A collapse sets the benchmark's tolerances explicitly; a resting block uses the solver's defaults."""
+    return solver_cls(dambreak.solver_config(solver_cls)) if case.kind == "dambreak_collapse" else solver_cls()
+
+
+def density_error_stats(sim: Simulation, log: np.ndarray) -> dict[str, float]:
+    """The measured density error over the timed steps: mean and maximum of the per-step mean, and the
+    largest per-particle value (sphbench's log: max(rho - rho0, 0) / rho0 by summation at the step's
+    start) [-]."""
+    cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
+    out: dict[str, float] = {}
+    if "density_error_mean" in cols:
+        out["mean_of_mean"] = float(cols["density_error_mean"].mean())
+        out["max_of_mean"] = float(cols["density_error_mean"].max())
+    if "density_error_max" in cols:
+        out["max"] = float(cols["density_error_max"].max())
+    return out
+
+
 def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, int]]:
     """Mean and max solver iterations per step, per solve, from the step log."""
     cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
     return {k: (float(v.mean()), int(v.max())) for k, v in cols.items() if k.endswith("_iterations")}
 
 
-def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int, warmup: int,
-              registry: Registry) -> dict:
-    physics = PhysicsConfig()
-    scene = SIZES[size](physics)
+def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int | None,
+              warmup: int | None, registry: Registry, radii: dict[str, float] | None = None) -> dict:
+    case = build_case(size, radii)
+    scene, physics = case.scene, case.physics
+    steps = case.steps if steps is None else steps
+    warmup = case.warmup if warmup is None else warmup
     solver_cls = registry.load("solvers", solver)
     boundary_cls = registry.load("boundaries", boundary)
     # "on" is asked as "auto": a failed capture then falls back to eager launches and is reported
     # (graph_error) instead of ending the whole sweep.
     numerics = NumericsConfig(graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1))
-    sim = Simulation(scene, physics, numerics, solver_cls(), boundary_cls(), device)
+    solver_obj = make_solver(solver_cls, case)
+    sim = Simulation(scene, physics, numerics, solver_obj, boundary_cls(), device)
     t0 = time.perf_counter()
     sim.prepare()
     sim.reset_log()
@@ -84,6 +157,13 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
         "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
+        # added with the dam-break collapse (issue 12); the fields above keep their names and meaning
+        "scene": case.kind, "particle_radius": case.radius, "support_radius": physics.support_radius,
+        "boundary_spacing": physics.boundary_spacing, "time_step": physics.time_step,
+        "surface_tension": physics.surface_tension, "viscosity": physics.viscosity,
+        "warmup": warmup, "timed_steps": [warmup + 1, warmup + steps],
+        "density_error": density_error_stats(sim, log), "neighbor_overflow": sim.neighbor_overflow(),
+        "solver_config": solver_obj.config.model_dump(mode="json"),
     }
 
 
@@ -119,11 +199,12 @@ def _timed_sections(sim: Simulation, wrap) -> None:
 
 
 def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
-               registry: Registry) -> tuple[Simulation, Scene]:
-    physics = PhysicsConfig()
-    scene = SIZES[size](physics)
+               registry: Registry, radii: dict[str, float] | None = None) -> tuple[Simulation, Scene]:
+    case = build_case(size, radii)
+    scene, physics = case.scene, case.physics
     sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1)),
-                     registry.load("solvers", solver)(), registry.load("boundaries", boundary)(), device)
+                     make_solver(registry.load("solvers", solver), case), registry.load("boundaries", boundary)(),
+                     device)
     sim.step(warmup)
     wp.synchronize_device(sim.device)
     sim.reset_log()
@@ -142,11 +223,11 @@ def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundar
 
 
 def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-               registry: Registry) -> dict:
+               registry: Registry, radii: dict[str, float] | None = None) -> dict:
     """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
     pressure solve, measured eagerly with a synchronisation around each part (wall clock; used on the
     CPU, where every kernel runs synchronously anyway)."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii)
     timer = SectionTimer(sim.device)
     _timed_sections(sim, timer.wrap)
     t0 = time.perf_counter()
@@ -217,11 +298,11 @@ def split_by_markers(results: list, sequence: list[str], marker: str = KernelPha
 
 
 def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-                       registry: Registry) -> dict:
+                       registry: Registry, radii: dict[str, float] | None = None) -> dict:
     """Per-step GPU time of each part (CUDA only): the summed device time of the activities each part
     launched, from Warp's activity timing, eager launches with no added synchronisation. Idle gaps
     (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii)
     tracker = KernelPhaseTracker(sim.device)
     _timed_sections(sim, tracker.wrap)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
@@ -240,30 +321,87 @@ def _iters(r: dict) -> str:
     return ", ".join(f"{k.split('_')[0]} {m:.1f}/{x}" for k, (m, x) in r["iterations"].items())
 
 
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _parse_radii(text: str | None) -> dict[str, float]:
+    """``--radius 0.02,0.015`` -> {"collapse_r0.02": 0.02, ...}; bad values are errors before any work."""
+    radii: dict[str, float] = {}
+    for item in (text or "").split(","):
+        if not item.strip():
+            continue
+        try:
+            r = float(item)
+            dambreak.check_radius(r)
+        except ValueError as exc:
+            raise SystemExit(f"error: --radius {item!r}: {exc}") from None
+        radii[radius_size_name(r)] = r
+    return radii
+
+
+def _write_json_atomically(path: str, data: dict) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2)
+    os.replace(tmp, path)
+
+
+def _density_error(r: dict) -> str:
+    d = r.get("density_error") or {}
+    if "mean_of_mean" not in d:
+        return "-"
+    return f"{100 * d['mean_of_mean']:.4f}/{100 * d['max_of_mean']:.4f}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="auto")
-    ap.add_argument("--sizes", default="bulk,dambreak")
+    ap.add_argument("--sizes", default="bulk,dambreak",
+                    help=f"comma-separated: {', '.join([*SIZES, *COLLAPSE_SIZES])}")
+    ap.add_argument("--radius", default=None,
+                    help="also run the dam-break collapse at these particle radii [m], comma-separated "
+                         "(size name collapse_r<R>)")
     ap.add_argument("--solvers", default="iisph,dfsph")
     ap.add_argument("--boundaries", default="pm,pb,mls")
     ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
-    ap.add_argument("--steps", type=int, default=200)
-    ap.add_argument("--warmup", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=None,
+                    help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)")
+    ap.add_argument("--warmup", type=int, default=None,
+                    help=f"untimed steps first (default: {RESTING_WARMUP} resting, {COLLAPSE_WARMUP} collapse)")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     ap.add_argument("--split", action="store_true", help="also measure the per-part time split (eager, synced)")
     ap.add_argument("--split-sizes", default=None, help="sizes for the split (default: --sizes)")
     args = ap.parse_args()
+    radii = _parse_radii(args.radius)
+    sizes = [s for s in args.sizes.split(",") if s] + [n for n in radii if n not in args.sizes.split(",")]
+    split_sizes = [s for s in (args.split_sizes or ",".join(sizes)).split(",") if s]
+    known = {*SIZES, *COLLAPSE_SIZES, *radii}
+    unknown = [s for s in {*sizes, *split_sizes} if s not in known]
+    if unknown:
+        ap.error(f"unknown size(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+    for name, value in (("--steps", args.steps), ("--warmup", args.warmup)):
+        if value is not None and value < (1 if name == "--steps" else 0):
+            ap.error(f"{name} must be {'at least 1' if name == '--steps' else 'non-negative'}, got {value}")
     from sphbench.core.simulation import resolve_device
 
     device = resolve_device(args.device)
     registry = Registry()
     results = []
-    for size in args.sizes.split(","):
+    for size in sizes:
         for solver in args.solvers.split(","):
             for boundary in args.boundaries.split(","):
                 for graph in args.graph.split(","):
                     try:
-                        r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry)
+                        r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry,
+                                      radii)
                     except Exception as exc:  # one broken case must not end the sweep
                         print(f"FAILED {size} {solver}+{boundary} graph={graph}: {type(exc).__name__}: {exc}",
                               flush=True)
@@ -273,32 +411,45 @@ def main() -> None:
     splits = []
     if args.split:
         split = time_split_kernels if wp.get_device(device).is_cuda else time_split
-        for size in (args.split_sizes or args.sizes).split(","):
+        for size in split_sizes:
+            default = build_case(size, radii)
+            steps = default.steps if args.steps is None else args.steps
+            warmup = default.warmup if args.warmup is None else args.warmup
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
                     try:
                         # the same timed window as the cases above
-                        r = split(size, solver, boundary, device, args.steps, args.warmup, registry)
+                        r = split(size, solver, boundary, device, steps, warmup, registry, radii)
                     except Exception as exc:
                         print(f"FAILED split {size} {solver}+{boundary}: {type(exc).__name__}: {exc}", flush=True)
                         continue
+                    r["timed_steps"] = [warmup + 1, warmup + steps]
                     splits.append(r)
                     print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
     meta = {"device": device, "device_name": dev.name, "warp": wp.config.version, "sphbench": sphbench.__version__,
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}
+            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+            # added with issue 12: the host, for side-by-side runs with CPU codes
+            "host": platform.node(), "cpu_model": _cpu_model(), "cpu_count": os.cpu_count(),
+            # Warp's CPU device runs a kernel's threads one after another on one core
+            "cpu_threads_used": 1 if dev.is_cpu else None,
+            "python": platform.python_version(), "command": " ".join([os.path.basename(sys.executable), *sys.argv])}
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "results": results, "splits": splits}, f, indent=2)
+        _write_json_atomically(args.out, {"meta": meta, "results": results, "splits": splits})
     print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
-    print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
+          "| density error % (mean/max of per-step mean) |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
-              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} |")
+              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
+              f"{_density_error(r)} |")
     for r in results:
         if r.get("graph_error"):
             print(f"capture failed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): {r['graph_error']}")
+        if r.get("neighbor_overflow"):
+            print(f"neighbour lists overflowed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): "
+                  f"{r['neighbor_overflow']} entries dropped")
     if splits:
         print(f"\nsplit: {splits[0]['method']}, ms per step")
         print("\n| particles | method | eager wall ms/step | busy | neighbours | boundary | non-pressure "
