@@ -118,6 +118,12 @@ def density_error_stats(sim: Simulation, log: np.ndarray) -> dict[str, float]:
     return out
 
 
+def last_step_stats(sim: Simulation, log: np.ndarray) -> dict[str, float]:
+    """Mean and largest speed at the last timed step [m/s]: to compare the flow with another code's."""
+    row = dict(zip(sim.log_names, log[-1], strict=True))
+    return {k: float(row[k]) for k in ("v_avg", "v_max") if k in row}
+
+
 def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, int]]:
     """Mean and max solver iterations per step, per solve, from the step log."""
     cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
@@ -163,6 +169,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "surface_tension": physics.surface_tension, "viscosity": physics.viscosity,
         "warmup": warmup, "timed_steps": [warmup + 1, warmup + steps],
         "density_error": density_error_stats(sim, log), "neighbor_overflow": sim.neighbor_overflow(),
+        "last_step": last_step_stats(sim, log),
         "solver_config": solver_obj.config.model_dump(mode="json"),
     }
 
