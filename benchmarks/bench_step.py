@@ -155,7 +155,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     sim.step(steps)
     wp.synchronize_device(sim.device)
     elapsed = time.perf_counter() - t0
-    log = sim.read_log(steps)
+    log = sim.read_log(steps)[:, 0, :]  # one world
     return {
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
@@ -222,7 +222,7 @@ def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundar
                   steps: int, wall_s: float, parts_ms: dict[str, float]) -> dict:
     """One split row; ``parts_ms`` holds each part's own (exclusive) time per step [ms]."""
     row = {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary, "method": method,
-           "iterations": iteration_stats(sim, sim.read_log(steps)), "ms_total_synced": 1e3 * wall_s / steps}
+           "iterations": iteration_stats(sim, sim.read_log(steps)[:, 0, :]), "ms_total_synced": 1e3 * wall_s / steps}
     for key, part in (("neighbors", "neighbors"), ("boundary", "boundary"), ("forces", "forces"),
                       ("pressure_solve", "solver"), ("other", "other")):
         row[f"ms_{key}"] = parts_ms.get(part, 0.0)

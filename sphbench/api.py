@@ -49,7 +49,7 @@ if TYPE_CHECKING:
     from sphbench.core.neighbors import NeighborLists
     from sphbench.core.params import SphParams
     from sphbench.core.sph_terms import Neighborhood
-    from sphbench.protocol import Phase
+    from sphbench.protocol import Protocol
     from sphbench.scene import Scene
 
 
@@ -91,6 +91,8 @@ class SimulationContext:
         neighbors: the neighbour-list builder (counts, capacities, overflow flag).
         forces: the non-pressure forces (gravity, external and body forces, XSPH, surface tension),
             which a solver applies where its algorithm places them.
+        frozen: per world, 1 once the world has finished its protocol (or failed): its particles no longer
+            move, and solves leave it out.
     """
 
     device: wp.context.Device
@@ -101,6 +103,7 @@ class SimulationContext:
     nb: Neighborhood
     neighbors: NeighborLists
     forces: NonPressureForces
+    frozen: wp.array
 
     @property
     def n_fluid(self) -> int:
@@ -109,6 +112,10 @@ class SimulationContext:
     @property
     def n_boundary(self) -> int:
         return self.model.n_boundary
+
+    @property
+    def n_worlds(self) -> int:
+        return self.model.n_worlds
 
 
 @dataclass
@@ -188,6 +195,11 @@ class Boundary(Plugin):
         """The set of active boundary samples changed (a wall was removed) and the boundary volumes Psi_b
         were recomputed: refresh anything derived from the boundary at :meth:`bind`."""
 
+    def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
+        """Arrays that carry over between steps (warm-start iterates): name -> ("boundary" or "fluid",
+        array). A saved relaxed state restores them."""
+        return {}
+
     def versions(self) -> dict[str, str]:
         return {}
 
@@ -212,6 +224,11 @@ class Solver(Plugin):
     def step(self) -> None:
         """One time step's launches: no allocation, no host synchronisation."""
 
+    def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
+        """Arrays that carry over between steps besides the state (warm-start iterates): name -> ("fluid",
+        array). A saved relaxed state restores them."""
+        return {}
+
     @abstractmethod
     def convergence_limits(self) -> dict[str, tuple[float, int]]:
         """Solve name -> (tolerance, max iterations); the stats hold ``<name>_iterations`` and ``<name>_error``."""
@@ -231,14 +248,9 @@ class Experiment(Plugin):
     def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
         """The initial particle configuration."""
 
-    #: per-particle fields recorded in snapshot frames (see sphbench.runner.SNAPSHOT_FIELDS)
-    snapshot_fields: ClassVar[tuple[str, ...]] = ("position", "velocity")
-    #: default time between snapshot frames [s]
-    default_snapshot_interval: ClassVar[float] = 0.01
-
     @abstractmethod
-    def phases(self, physics: PhysicsConfig, variant: str) -> list[Phase]:
-        """The protocol, in order."""
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        """The phases (end conditions, actions), the per-step probes and what frames record, as data."""
 
     @abstractmethod
     def metrics(self, run: xr.Dataset) -> xr.Dataset:

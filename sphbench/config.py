@@ -88,6 +88,9 @@ class RelaxationConfig(_Strict):
     sign: Literal["abs", "signed"] = Field(
         "abs", description="abs: |rel| < delta (default); signed: rel < delta, as the paper writes it"
     )
+    check_interval: float = Field(
+        0.1, gt=0, description="the criterion ends the phase only on this grid of times from the phase start [s], "
+        "so that a relaxed state does not depend on how often frames are taken")
 
 
 class RecordingConfig(_Strict):
@@ -145,8 +148,12 @@ class RunConfig(_Strict):
         d["device"] = resolved_device.split(":")[0]
         return d
 
-    def config_hash(self, resolved_device: str) -> str:
-        blob = json.dumps(self.identity(resolved_device), sort_keys=True, separators=(",", ":"))
+    def config_hash(self, resolved_device: str, extra: dict[str, Any] | None = None) -> str:
+        """Hash of the identity, plus ``extra`` (the experiment's protocol as data)."""
+        ident = self.identity(resolved_device)
+        if extra:
+            ident["_extra"] = extra
+        blob = json.dumps(ident, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()
 
 

@@ -42,7 +42,7 @@ def _check_plugin(registry: Registry, group: str, name: str) -> str:
         if not all(isinstance(v, str) and v for v in variants):
             return f"variants must be non-empty names, got {variants!r}"
         for variant in variants or ("",):
-            plugin.phases(physics, variant)
+            plugin.protocol(physics, variant)
             scene = plugin.build_scene(physics, variant)
             check_scene(scene, RunConfig(solver="-", boundary="-", experiment=name, variant=variant))
     return ""

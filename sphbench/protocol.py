@@ -1,52 +1,179 @@
-"""Protocol phases and the relaxation stopping criterion (experiments.md, "Relaxation stopping criterion").
+"""The protocol of an experiment as data: phases, their end conditions and actions, the per-step probes and
+the recorded frame fields, plus the relaxation stopping criterion (evaluated on the host, per world).
 
-With per-step mean speeds v_avg(t):
+Everything here is plain data (pydantic models): it is recorded in the run file and part of the run's
+hash. ``sphbench.core.phases`` runs the device side (phase changes inside the captured step); the runner
+wires host-ended phases (relaxation) and host actions (removing a wall) in between chunks of steps.
+
+Relaxation criterion (Akhunov et al. 2023, section 4): with per-step mean speeds v_avg(t),
     v5(t)  = mean of v_avg over the last ``window`` seconds,
     rel(t) = (v5(t) - v5(t - lag)) / v5(t - lag),
-and the fluid is relaxed at the first t0 with |rel(t0 - tau)| < delta for every tau in [0, hold]
-(default |rel|; ``sign="signed"`` uses rel < delta as the paper writes it). Relaxation is capped at
-``max_time``. With the defaults it lasts at least 11 s.
+the fluid is relaxed at the first t0 with |rel(t0 - tau)| < delta for every tau in [0, hold] (default
+|rel|; ``sign="signed"`` uses rel < delta as the paper writes it), capped at ``max_time``. With the
+defaults it lasts at least 11 s. The decision is taken on a fixed grid of ``check_interval`` steps from
+the phase start, so that a relaxed state does not depend on how often frames are recorded.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from sphbench.config import RelaxationConfig
-
-if TYPE_CHECKING:
-    from sphbench.core.simulation import Simulation
 
 Vec3 = tuple[float, float, float]
 
 
-@dataclass
-class Phase:
-    """One protocol phase.
+class _Data(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Action(_Data):
+    """Something a phase does when it starts.
+
+    - ``set_acceleration``: the external acceleration every fluid particle feels from now on [m/s^2];
+    - ``set_gravity``: the gravity from now on [m/s^2];
+    - ``remove_boundary``: deactivate a boundary group (a wall, a barrel), which needs the host: only at the
+      start of a phase that follows a host-ended one (or of the first phase).
+    """
+
+    kind: Literal["set_acceleration", "set_gravity", "remove_boundary"]
+    vector: Vec3 | None = None
+    group: str | None = None
+
+    @model_validator(mode="after")
+    def _operands(self) -> Action:
+        if self.kind == "remove_boundary" and not self.group:
+            raise ValueError("remove_boundary needs a group")
+        if self.kind != "remove_boundary" and self.vector is None:
+            raise ValueError(f"{self.kind} needs a vector")
+        return self
+
+
+class Trigger(_Data):
+    """End a phase on the step at which a probe (this step's value, per world) satisfies ``op value``."""
+
+    probe: str
+    op: Literal[">=", "<=", ">", "<"]
+    value: float
+
+
+class Phase(_Data):
+    """One phase of a protocol. Exactly one end condition: ``duration``, ``until_relaxed`` or ``until``.
 
     Attributes:
-        name: shown in the progress bar and stored in the run file.
-        duration: fixed length [s]; None for a phase that ends by ``until_relaxed`` (or ``until``).
-        until_relaxed: end at the relaxation criterion (capped at ``relaxation.max_time``).
-        record: whether snapshot frames are recorded during this phase.
-        external_acceleration: acceleration applied to every fluid particle during the phase [m/s^2].
-        on_enter: action at the phase start (e.g. remove a wall).
+        duration: fixed length [s].
+        until_relaxed: ends by the relaxation criterion (host-evaluated, capped at relaxation.max_time).
+        until: ends by a device trigger; ``max_duration`` caps it [s] (reached: recorded as capped).
+        actions: applied when the phase starts.
+        record: whether snapshot frames are taken during the phase.
     """
 
     name: str
-    duration: float | None = None
+    duration: float | None = Field(None, gt=0)
     until_relaxed: bool = False
+    until: Trigger | None = None
+    max_duration: float | None = Field(None, gt=0)
+    actions: tuple[Action, ...] = ()
     record: bool = True
-    external_acceleration: Vec3 = (0.0, 0.0, 0.0)
-    on_enter: Callable[[Simulation], None] | None = field(default=None, repr=False)
 
-    def __post_init__(self) -> None:
-        if (self.duration is None) == (not self.until_relaxed):
-            raise ValueError(f"phase {self.name!r} needs exactly one of duration or until_relaxed")
+    @model_validator(mode="after")
+    def _one_end(self) -> Phase:
+        ends = (self.duration is not None) + bool(self.until_relaxed) + (self.until is not None)
+        if ends != 1:
+            raise ValueError(f"phase {self.name!r} needs exactly one of duration, until_relaxed or until")
+        return self
+
+    @property
+    def host_ended(self) -> bool:
+        return self.until_relaxed
+
+
+class Probe(_Data):
+    """A per-step reduction over each world of a per-particle quantity (sphbench.core.probes.QUANTITIES)."""
+
+    name: str
+    quantity: str
+    reduction: Literal["mean", "sum", "max", "min"]
+    units: str
+    long_name: str
+    group: str = ""
+
+
+class FrameField(_Data):
+    """A per-particle field recorded whole: ``position``, ``velocity``, ``speed``, ``pressure``, ``density``
+    or ``boundary_distance`` (to the nearest active boundary sample, within ``boundary_distance_range``
+    support radii; farther counts as that range).
+
+    Attributes:
+        mode: ``instant`` records the value at the frame; ``mean`` the average over the steps since the
+            previous frame (no aliasing of a quantity that changes from step to step; pressure, density).
+        phase, at: if ``at`` is given, the field is recorded only once per listed time [s] after the start
+            of ``phase`` (the first frame at or after it), in its own ``snapshot`` dimension (a picture of
+            a large scene without whole frames all along).
+    """
+
+    name: str
+    mode: Literal["instant", "mean"] = "instant"
+    phase: str = ""
+    at: tuple[float, ...] = ()
+
+
+class FrameStat(_Data):
+    """Per-frame statistics of one per-particle scalar, computed on the device so that a large scene
+    keeps no whole frames: quantiles, mean, standard deviation and a histogram over fixed bins.
+
+    Attributes:
+        quantity: a probe quantity (sphbench.core.probes.QUANTITIES), e.g. ``velocity_z`` or ``speed``.
+        absolute: take |value| first.
+        quantiles: in [0, 1], linear interpolation between order statistics (numpy's default).
+        bins: (low, high, count) of the histogram [units of the quantity].
+    """
+
+    name: str
+    quantity: str
+    absolute: bool = False
+    quantiles: tuple[float, ...] = (0.05, 0.5, 0.95)
+    bins: tuple[float, float, int] = (0.0, 1.0, 64)
+
+
+class Protocol(_Data):
+    """Phases in order, the probes the phases' triggers and the metrics need, and what frames hold."""
+
+    phases: tuple[Phase, ...]
+    probes: tuple[Probe, ...] = ()
+    frame_fields: tuple[FrameField, ...] = ()
+    frame_stats: tuple[FrameStat, ...] = ()
+    snapshot_interval: float = Field(0.01, gt=0)
+    boundary_distance_range: float = Field(2.0, gt=0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Protocol:
+        if not self.phases:
+            raise ValueError("a protocol needs at least one phase")
+        probe_names = {p.name for p in self.probes}
+        for k, ph in enumerate(self.phases):
+            if ph.until is not None and ph.until.probe not in probe_names and ph.until.probe not in CORE_PROBE_NAMES:
+                raise ValueError(f"phase {ph.name!r} triggers on unknown probe {ph.until.probe!r}")
+            host_actions = [a for a in ph.actions if a.kind == "remove_boundary"]
+            if host_actions and k > 0 and not self.phases[k - 1].host_ended:
+                raise ValueError(f"phase {ph.name!r} removes a boundary group but follows a phase that the device "
+                                 "ends; removal needs the host, so the previous phase must end on the host")
+        names = [ph.name for ph in self.phases]
+        for f in self.frame_fields:
+            if f.at and f.phase not in names:
+                raise ValueError(f"frame field {f.name!r} is recorded after phase {f.phase!r}, which is not a phase")
+        return self
+
+    def phase_index(self, name: str) -> int:
+        return [ph.name for ph in self.phases].index(name)
+
+
+#: names of the driver's own probes (sphbench.core.simulation.CORE_PROBES)
+CORE_PROBE_NAMES = ("v_avg", "v_max", "e_kin", "density_error_mean", "density_error_max", "n_outside",
+                    "v_mean_x", "v_mean_y", "v_mean_z")
 
 
 class RelaxationMonitor:
@@ -60,6 +187,7 @@ class RelaxationMonitor:
         self._cum = np.zeros(1)  # cumulative sums, _cum[k] = sum of the first k values
         self._run = 0  # consecutive steps (so far) whose rel is below delta
         self.relaxed_step: int | None = None  # index of the step at which the criterion first held
+        self.last_rel = float("nan")  # the latest |rel| (or rel), for progress reports
 
     @property
     def n(self) -> int:
@@ -85,7 +213,10 @@ class RelaxationMonitor:
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(before > 0, (now - before) / np.where(before > 0, before, 1.0),
                            np.where(now > 0, np.inf, 0.0))  # v5 = 0: a perfectly still fluid is relaxed
-        ok = (np.abs(rel) if self.cfg.sign == "abs" else rel) < self.cfg.delta
+        measure = np.abs(rel) if self.cfg.sign == "abs" else rel
+        if measure.size:
+            self.last_rel = float(measure[-1])
+        ok = measure < self.cfg.delta
         for idx, good in zip(k, ok, strict=True):
             self._run = self._run + 1 if good else 0
             if self._run >= self.hold + 1:

@@ -282,6 +282,8 @@ def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRe
         raise ConfigError(f"run store {runs_dir} {what}; run experiments first or pass --ratings FILE")
     records: list[RunRecord] = []
     for path in sorted(runs_dir.rglob("*.nc")):
+        if any(part.startswith("_") for part in path.relative_to(runs_dir).parts[:-1]):
+            continue  # _states/ and other internal folders of a run store hold no run files
         try:
             with xr.open_dataset(path, engine="netcdf4") as ds:
                 a = dict(ds.attrs)
@@ -310,7 +312,7 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
         exp_records = [r for r in records if r.experiment == spec.experiment]
         for variant in sorted({r.variant for r in exp_records}):
             by_method = {r.method: r for r in exp_records if r.variant == variant}
-            unstable = {m for m, r in by_method.items() if r.status != "ok"}
+            unstable = {m for m, r in by_method.items() if r.status == "unstable"}
             for metric in spec.metrics:
                 values = {m: by_method[m].metrics.get(metric) if m in by_method else None for m in methods}
                 scores = score_measure(values, spec.direction, n, measures.tolerance, spec.unreasonable,

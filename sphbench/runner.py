@@ -1,15 +1,23 @@
-"""One run, end to end: config -> plugins -> scene -> simulation -> protocol phases -> run file.
+"""One run (or a batch of runs that share a solver, boundary method and protocol), end to end:
+config -> plugins -> scene(s) -> simulation -> protocol -> run file(s) -> metrics.
 
-The recorder reads the device log every ``numerics.log_interval`` steps (or every snapshot interval
-in recording phases) and takes snapshot frames of only the fields the experiment declares. A run
-that blows up (non-finite values, density error past a bound, a particle leaving the domain, too
-fast a particle, a neighbour list overflow) is stopped and stored as unstable with the reason and
-the step; the caller goes on.
+The runner only wires things: the protocol (sphbench.protocol) says what the phases, probes and frames
+are, the simulation advances them on the device (sphbench.core.simulation), and the recorder
+(sphbench.recorder) appends to the run files chunk by chunk. Between chunks the host does what only it
+can: the relaxation criterion, actions that need it (removing a wall), instability checks per world,
+frames. A world that blows up (non-finite values, density error or speed past a bound, a particle
+leaving its domain, a neighbour-list overflow) is frozen and recorded as unstable; the others go on.
+
+A batch puts the worlds of several runs into one simulation (independent worlds, one launch for all);
+each run still gets its own file, and the result is the same as running them one by one, to float
+tolerance (neighbour order in sums may differ).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,29 +29,34 @@ import xarray as xr
 
 import sphbench
 from sphbench.config import RunConfig
-from sphbench.protocol import Phase, RelaxationMonitor
+from sphbench.errors import SphbenchError
+from sphbench.protocol import Protocol, RelaxationMonitor
+from sphbench.recorder import FRAME_FIELDS, RunWriter, partial_path
 from sphbench.registry import Registry
-from sphbench.store import SCHEMA_VERSION, is_up_to_date, read_run, run_path, write_run
-
-#: per-particle fields an experiment can ask to record: name -> (units, long name, components)
-SNAPSHOT_FIELDS = {
-    "position": ("m", "particle position", 3),
-    "velocity": ("m/s", "particle velocity", 3),
-    "pressure": ("Pa", "pressure of the pressure solve", 1),
-    "speed": ("m/s", "particle speed |v|", 1),
-    "boundary_distance": ("m", "distance to the nearest active boundary sample", 1),
-}
+from sphbench.scene import Scene
+from sphbench.store import SCHEMA_VERSION, claim_run, is_up_to_date, read_run, release_run, run_path
 
 
 @dataclass
 class Progress:
-    """What a progress view is told after every chunk."""
+    """What a progress view is told after every chunk.
+
+    Attributes:
+        phase: name of the phase the first unfinished world is in.
+        sim_time: simulated time [s]; phase_time: time in that phase [s]; phase_limit: its length or cap [s].
+        relaxation: the current relaxation measure |rel| (or rel) and its threshold, while relaxing.
+        worlds_done, n_worlds: how many worlds have finished their protocol.
+    """
 
     phase: str
     sim_time: float
     phase_time: float
     phase_limit: float
     steps: int
+    relaxation: float | None = None
+    relaxation_threshold: float | None = None
+    worlds_done: int = 0
+    n_worlds: int = 1
 
 
 @dataclass
@@ -69,6 +82,12 @@ class ResolvedRun:
     path: Path
     warnings: list[str] = field(default_factory=list)
 
+    def experiment(self):
+        return self.experiment_cls(self.experiment_cls.Config(**self.config.experiment_params))
+
+    def protocol(self) -> Protocol:
+        return self.experiment().protocol(self.config.physics, self.config.variant)
+
 
 def plugin_versions(registry: Registry, cfg: RunConfig) -> dict[str, str]:
     import warp as wp
@@ -83,7 +102,9 @@ def plugin_versions(registry: Registry, cfg: RunConfig) -> dict[str, str]:
 
 
 def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedRun:
-    """Validate a raw (TOML-layout) config and find its run file path. Imports only the selected plugins."""
+    """Validate a raw (TOML-layout) config and find its run file path. Imports only the selected plugins.
+    The experiment's own physics (e.g. no gravity) applies on top of the defaults and under the user's
+    settings, before the hash is taken."""
     from sphbench.config import build_run_config, check_top_level_keys
     from sphbench.errors import ConfigError
     from sphbench.validate import preflight
@@ -104,6 +125,12 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
         raise ConfigError(f"unknown variant {raw['variant']!r} of {exp_cls.name}; allowed: {allowed}")
     if not exp_cls.variants and raw["variant"]:
         raise ConfigError(f"experiment {exp_cls.name} has no variants (got {raw['variant']!r})")
+    overrides = exp_cls().physics_overrides(raw["variant"])
+    if overrides:
+        user = raw.get("physics", {})
+        if not isinstance(user, dict):
+            raise ConfigError(f"[physics] must be a table, got {user!r}")
+        raw["physics"] = {**overrides, **user}
     cfg = build_run_config(raw, solver_cls, boundary_cls, exp_cls, registry.all_names())
     from sphbench.core.simulation import resolve_device
 
@@ -111,232 +138,634 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
         device = resolve_device(cfg.device)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    h = cfg.config_hash(device)
+    protocol = exp_cls(exp_cls.Config(**cfg.experiment_params)).protocol(cfg.physics, cfg.variant)
+    h = cfg.config_hash(device, extra={"protocol": protocol.model_dump(mode="json")})
     versions = plugin_versions(registry, cfg)
     path = run_path(out_dir, cfg.experiment, cfg.variant, cfg.solver, cfg.boundary, h)
     warnings = preflight(raw, cfg, registry, solver_cls, boundary_cls, exp_cls, device, path)
     return ResolvedRun(cfg, solver_cls, boundary_cls, exp_cls, device, h, versions, path, warnings)
 
 
-class _Recorder:
-    """Collects the per-step log and the snapshot frames on the host."""
+# -- the step plan of a protocol ---------------------------------------------------------------------
+def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
+    """Device tables of a protocol: probes, per-phase end conditions and accelerations, averaged fields."""
+    from sphbench.core.phases import END_DURATION, END_HOST, END_TRIGGER, OPS
+    from sphbench.core.simulation import CORE_PROBES, ProbeSpec, StepPlan
 
-    def __init__(self, sim, fields: tuple[str, ...], boundary_x: np.ndarray) -> None:
-        self.sim = sim
-        self.fields = fields
-        self.rows: list[np.ndarray] = []
-        self.step_phase: list[np.ndarray] = []
-        self.frames: dict[str, list[np.ndarray]] = {f: [] for f in fields}
-        self.frame_time: list[float] = []
-        self.frame_phase: list[int] = []
-        self._tree = None
-        if "boundary_distance" in fields and boundary_x.size:
-            from scipy.spatial import cKDTree
-
-            self._tree = cKDTree(boundary_x)
-
-    def refresh_boundary(self, boundary_x: np.ndarray) -> None:
-        if self._tree is not None:
-            from scipy.spatial import cKDTree
-
-            self._tree = cKDTree(boundary_x)
-
-    def log(self, rows: np.ndarray, phase: int) -> None:
-        self.rows.append(rows)
-        self.step_phase.append(np.full(rows.shape[0], phase, dtype=np.int32))
-
-    def snapshot(self, t: float, phase: int) -> None:
-        st = self.sim.state
-        x = st.x64.numpy()
-        v = st.v.numpy()
-        for f in self.fields:
-            if f == "position":
-                val = x
-            elif f == "velocity":
-                val = v
-            elif f == "pressure":
-                val = st.pressure.numpy()
-            elif f == "speed":
-                val = np.linalg.norm(v, axis=1)
-            elif f == "boundary_distance":
-                val = self._tree.query(x)[0] if self._tree is not None else np.full(x.shape[0], np.inf)
-            else:
-                raise ValueError(f"unknown snapshot field {f!r}; allowed: {sorted(SNAPSHOT_FIELDS)}")
-            self.frames[f].append(np.asarray(val, dtype=np.float32).copy())
-        self.frame_time.append(t)
-        self.frame_phase.append(phase)
+    probes = [ProbeSpec(p.name, p.quantity, p.reduction, p.units, p.long_name, p.group) for p in protocol.probes]
+    names = [p[0] for p in CORE_PROBES] + [p.name for p in probes]
+    n = len(protocol.phases)
+    accel = np.zeros((n + 1, 3))
+    gravity = np.tile(np.asarray(physics.gravity, dtype=np.float64), (n + 1, 1))
+    plan = StepPlan(probes=probes, end_kind=[], duration=[], cap=[], trigger_probe=[], trigger_op=[],
+                    trigger_value=[], mean_fields=tuple(sorted({f.name for f in protocol.frame_fields
+                                                                if f.mode == "mean"})))
+    a = np.zeros(3)
+    g = np.asarray(physics.gravity, dtype=np.float64)
+    for k, ph in enumerate(protocol.phases):
+        for act in ph.actions:
+            if act.kind == "set_acceleration":
+                a = np.asarray(act.vector, dtype=np.float64)
+            elif act.kind == "set_gravity":
+                g = np.asarray(act.vector, dtype=np.float64)
+        accel[k], gravity[k] = a, g
+        steps = lambda seconds: max(1, int(round(seconds / dt)))  # noqa: E731
+        if ph.duration is not None:
+            plan.end_kind.append(END_DURATION)
+            plan.duration.append(steps(ph.duration))
+        elif ph.until is not None:
+            plan.end_kind.append(END_TRIGGER)
+            plan.duration.append(0)
+        else:
+            plan.end_kind.append(END_HOST)
+            plan.duration.append(0)
+        plan.cap.append(steps(ph.max_duration) if ph.until is not None and ph.max_duration else 0)
+        plan.trigger_probe.append(names.index(ph.until.probe) if ph.until is not None else 0)
+        plan.trigger_op.append(OPS[ph.until.op] if ph.until is not None else 0)
+        plan.trigger_value.append(ph.until.value if ph.until is not None else 0.0)
+    accel[n], gravity[n] = a, g
+    plan.accel, plan.gravity = accel, gravity
+    return plan
 
 
-def _instability(sim, rows: np.ndarray, names: list[str], cfg: RunConfig) -> str | None:
-    col = {n: i for i, n in enumerate(names)}
-    if not np.all(np.isfinite(rows)):
-        return "non-finite values (NaN or inf) in particle data"
-    if sim.neighbor_overflow() > 0:
-        return f"neighbour list overflow ({sim.neighbor_overflow()} neighbours; extreme compression)"
-    if rows[:, col["n_outside"]].max() > 0:
-        return f"{int(rows[:, col['n_outside']].max())} particle(s) left the domain"
-    if rows[:, col["v_max"]].max() > cfg.numerics.max_speed:
-        return f"particle speed {rows[:, col['v_max']].max():.3g} m/s exceeds numerics.max_speed"
-    if rows[:, col["density_error_mean"]].max() > cfg.numerics.unstable_density_error:
-        return f"mean density error {rows[:, col['density_error_mean']].max():.3g} exceeds the bound"
-    return None
-
-
+# -- execution -----------------------------------------------------------------------------------------
 def execute(run: ResolvedRun, redo: bool = False, on_progress: Callable[[Progress], None] | None = None,
-            on_phase: Callable[[Phase, float], None] | None = None) -> RunResult:
+            on_phase: Callable[[str, float], None] | None = None) -> RunResult:
     """Run (or reuse) one resolved run and write its file."""
-    if not redo and is_up_to_date(run.path, run.config_hash, run.versions):
-        ds = read_run(run.path)
-        return RunResult(run.path, ds, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
+    return execute_batch([run], redo=redo, on_progress=on_progress, on_phase=on_phase)[0]
 
+
+def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Callable[[Progress], None] | None = None,
+                  on_phase: Callable[[str, float], None] | None = None) -> list[RunResult]:
+    """Run (or reuse) several runs that can share one simulation: same experiment, solver, boundary method
+    and parameters except the variant (see :func:`batch_key`). Up-to-date runs are reused; the others are
+    claimed (so that a second sweep into the same store does not run them too) and simulated together."""
+    results: dict[int, RunResult] = {}
+    todo: list[int] = []
+    for k, run in enumerate(runs):
+        if not redo and is_up_to_date(run.path, run.config_hash, run.versions):
+            ds = read_run(run.path)
+            results[k] = RunResult(run.path, ds, skipped=True, status=ds.attrs.get("status", "ok"),
+                                   summary=summarize(ds))
+        else:
+            todo.append(k)
+    keys = {batch_key(runs[k]) for k in todo}
+    if len(keys) > 1:
+        raise SphbenchError("runs of one batch must share experiment, solver, boundary method and parameters")
+    claimed = []
+    try:
+        for k in todo:
+            claim = claim_run(runs[k].path)
+            if claim is None:
+                raise SphbenchError(f"{runs[k].path} is being computed by another sphbench process "
+                                    f"(lock {runs[k].path}.lock); wait for it or remove a stale lock")
+            claimed.append(claim)
+        if todo:
+            for k, res in zip(todo, _simulate([runs[k] for k in todo], on_progress, on_phase), strict=True):
+                results[k] = res
+    finally:
+        for c in claimed:
+            release_run(c)
+    return [results[k] for k in range(len(runs))]
+
+
+def batch_key(run: ResolvedRun) -> str:
+    """Runs with equal keys can be worlds of one simulation (their configs differ in the variant only)."""
+    d = run.config.identity(run.device)
+    d.pop("variant", None)
+    d.pop("recording", None)
+    return json.dumps(d, sort_keys=True)
+
+
+@dataclass
+class _World:
+    status: str = "ok"
+    reason: str = ""
+    unstable_step: int = -1
+    monitor: RelaxationMonitor | None = None
+    relax_phase: int = -1
+
+
+@dataclass
+class _File:
+    run: ResolvedRun
+    worlds: range
+    particles: tuple[int, int]
+    writer: RunWriter
+    done_step: int | None = None
+    last_logged: int = 0
+    snapshots_taken: set = field(default_factory=set)
+
+
+def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]:
     from sphbench.core.simulation import Simulation
 
-    cfg = run.config
-    dt = cfg.physics.time_step
-    experiment = run.experiment_cls(run.experiment_cls.Config(**cfg.experiment_params))
-    solver = run.solver_cls(run.solver_cls.Config(**cfg.solver_params))
-    boundary = run.boundary_cls(run.boundary_cls.Config(**cfg.boundary_params))
-    scene = experiment.build_scene(cfg.physics, cfg.variant)
-    phases = experiment.phases(cfg.physics, cfg.variant)
-    interval = cfg.recording.snapshot_interval or experiment.default_snapshot_interval
-    snap_steps = max(1, int(round(interval / dt)))
-    numerics = cfg.numerics.model_copy(update={"log_interval": max(cfg.numerics.log_interval, snap_steps)})
-    sim = Simulation(scene, cfg.physics, numerics, solver, boundary, device=run.device)
+    cfg = runs[0].config
+    physics, numerics = cfg.physics, cfg.numerics
+    dt = physics.time_step
+    experiments = [r.experiment() for r in runs]
+    protocol = runs[0].protocol()
+    scenes = [e.build_scene(r.config.physics, r.config.variant) for e, r in zip(experiments, runs, strict=True)]
+    scene = scenes[0] if len(scenes) == 1 else Scene.concat(scenes, gap=3.0 * physics.support_radius)
+    world_offsets = np.cumsum([0] + [s.n_worlds for s in scenes])
+    plan = step_plan(protocol, physics, dt, cfg.relaxation.max_time)
+    snap_steps = max(1, int(round((cfg.recording.snapshot_interval or protocol.snapshot_interval) / dt)))
+    check_steps = max(1, int(round(cfg.relaxation.check_interval / dt)))
+    chunk_cap = max(numerics.log_interval, 1)
+    numerics = numerics.model_copy(update={"log_interval": chunk_cap})
+    solver = runs[0].solver_cls(runs[0].solver_cls.Config(**cfg.solver_params))
+    boundary = runs[0].boundary_cls(runs[0].boundary_cls.Config(**cfg.boundary_params))
+    sim = Simulation(scene, physics, numerics, solver, boundary, device=runs[0].device, plan=plan)
     t_prepare = time.perf_counter()
     sim.prepare()
     prepare_s = time.perf_counter() - t_prepare
-    rec = _Recorder(sim, experiment.snapshot_fields, scene.boundary_x)
-    names = sim.log_names
-    phase_info: list[dict[str, Any]] = []
-    status, reason, unstable_step = "ok", "", -1
-    step = 0
+    stats = None
+    if protocol.frame_stats:
+        from sphbench.core.framestats import FrameStats
+
+        stats = FrameStats(protocol.frame_stats, sim._probe_inputs, sim.model.fluid_ranges, sim.device)
+    n_phases = len(protocol.phases)
+    worlds = [_World() for _ in range(sim.n_worlds)]
+    ranges = sim.model.fluid_ranges
+    files: list[_File] = []
+    for k, run in enumerate(runs):
+        w0, w1 = int(world_offsets[k]), int(world_offsets[k + 1])
+        p0, p1 = int(ranges[w0, 0]), int(ranges[w1 - 1, 1])
+        pw = scene.fluid_worlds()[p0:p1] - w0
+        attrs = _static_attrs(run, scene, scenes[k], sim, protocol)
+        writer = RunWriter(run.path, range(w0, w1), (p0, p1), pw, sim.log_names, sim.log_units, sim.log_long_names,
+                           protocol.frame_fields, protocol.frame_stats, attrs)
+        files.append(_File(run, range(w0, w1), (p0, p1), writer))
+    step = _reuse_relaxed_state(runs, experiments, files, sim, protocol, worlds)
+    for w in worlds:
+        w.monitor = RelaxationMonitor(cfg.relaxation, dt)
+    state = sim.phases.snapshot()
+    actions_done: set[tuple[int, int]] = set()
+    _host_actions(sim, protocol, state, actions_done)
+    max_steps = _global_cap(protocol, cfg, dt)
     wall = 0.0
-    for pi, phase in enumerate(phases):
-        if phase.on_enter is not None:
-            phase.on_enter(sim)
-            active = sim.model.b_active.numpy().astype(bool)
-            rec.refresh_boundary(scene.boundary_x[active])
-        sim.set_external_acceleration(phase.external_acceleration)
-        if on_phase:
-            on_phase(phase, step * dt)
-        limit = phase.duration if phase.duration is not None else cfg.relaxation.max_time
-        total_steps = int(round(limit / dt))
-        monitor = RelaxationMonitor(cfg.relaxation, dt) if phase.until_relaxed else None
-        info: dict[str, Any] = {"name": phase.name, "start_time": step * dt, "start_step": step}
-        if phase.record:
-            rec.snapshot(step * dt, pi)
-        done = 0
-        relaxed_at = None
-        while done < total_steps:
-            chunk = min(snap_steps if phase.record else numerics.log_interval, total_steps - done)
+    frames_taken = 0
+    announced: set[int] = set()
+    try:
+        if step == 0 and _recording(protocol, state["phase"], range(sim.n_worlds)):
+            _take_frame(sim, protocol, files, stats, state, step, dt)
+            frames_taken += 1
+        while True:
+            phase = state["phase"]
+            live = [w for w in range(sim.n_worlds) if phase[w] < n_phases and worlds[w].status == "ok"]
+            if not live or step >= max_steps:
+                break
+            first = min(live, key=lambda w: phase[w])
+            if on_phase and int(phase[first]) not in announced:
+                announced.add(int(phase[first]))
+                on_phase(protocol.phases[int(phase[first])].name, step * dt)
+            chunk = _plan_chunk(step, protocol, state, live, snap_steps, check_steps, chunk_cap, max_steps, dt,
+                                cfg.relaxation.max_time)
             sim.reset_log()
             t0 = time.perf_counter()
             sim.step(chunk)
             rows = sim.read_log(chunk)  # synchronises
             wall += time.perf_counter() - t0
-            rec.log(rows, pi)
+            first_step = step + 1
             step += chunk
-            done += chunk
-            bad = _instability(sim, rows, names, cfg)
-            if bad:
-                status, reason, unstable_step = "unstable", bad, step
-                break
-            if phase.record:
-                rec.snapshot(step * dt, pi)
-            if monitor is not None:
-                k = monitor.update(rows[:, names.index("v_avg")])
-                if k is not None:
-                    relaxed_at = k
-                    break
+            state = sim.phases.snapshot()
+            _check_worlds(sim, rows, first_step, state, worlds, cfg)
+            for f in files:
+                _append_rows(f, rows, first_step, state, dt, n_phases)
+            # the frame comes before a relaxation ends here, so that the relaxed state is the last frame of it
+            if step % snap_steps == 0 and _recording(protocol, state["phase"], range(sim.n_worlds), worlds):
+                _take_frame(sim, protocol, files, stats, state, step, dt)
+                frames_taken += 1
+            relaxed = _relaxation(protocol, state, rows, live, worlds, step, check_steps, cfg.relaxation.max_time, dt)
+            if relaxed:
+                sim.phases.end_phase(relaxed)
+                state = sim.phases.snapshot()
+                _save_relaxed_states(runs, experiments, files, sim, protocol, relaxed, state)
+            _host_actions(sim, protocol, state, actions_done)
+            for f in files:
+                f.writer.flush()
             if on_progress:
-                on_progress(Progress(phase.name, step * dt, done * dt, limit, step))
-        info["end_time"] = step * dt
-        info["end_step"] = step
-        if phase.until_relaxed:
-            info["relaxed"] = relaxed_at is not None
-            info["capped"] = relaxed_at is None and status == "ok"
-            info["relaxation_time"] = (relaxed_at + 1) * dt if relaxed_at is not None else done * dt
-        phase_info.append(info)
-        if status != "ok":
-            break
-    ds = _dataset(run, sim, rec, phase_info, scene)
-    ds.attrs.update({
-        "status": status,
-        "unstable_reason": reason,
-        "unstable_step": unstable_step,
-        "wall_time_s": wall,
-        "prepare_time_s": prepare_s,
-        "steps": step,
-        "simulated_time_s": step * dt,
-        "steps_per_second": step / wall if wall > 0 else 0.0,
-        "graph": "captured" if sim.graph is not None else f"eager ({sim.graph_error or 'graph off'})",
-    })
-    if status == "ok":
-        metrics = experiment.metrics(ds)
-        ds = ds.merge(metrics)
-    write_run(ds, run.path)
-    return RunResult(run.path, ds, skipped=False, status=status, summary=summarize(ds))
+                on_progress(_progress(protocol, state, worlds, step, dt, cfg))
+    except BaseException:
+        for f in files:
+            f.writer.set_attrs({"status": "incomplete", "steps": step, "simulated_time_s": step * dt})
+            f.writer.close()
+        raise
+    state = sim.phases.snapshot()
+    return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs) for f in files]
 
 
-def _dataset(run: ResolvedRun, sim, rec: _Recorder, phase_info, scene) -> xr.Dataset:
+def _global_cap(protocol: Protocol, cfg: RunConfig, dt: float) -> int:
+    """No protocol runs longer than the sum of its phases' lengths or caps (relaxation: max_time)."""
+    total = 0.0
+    for ph in protocol.phases:
+        if ph.duration is not None:
+            total += ph.duration
+        elif ph.until_relaxed:
+            total += cfg.relaxation.max_time
+        else:
+            total += ph.max_duration if ph.max_duration else cfg.relaxation.max_time
+    return int(round(total / dt)) + 1
+
+
+def _recording(protocol: Protocol, phase: np.ndarray, worlds, status: list[_World] | None = None) -> bool:
+    n = len(protocol.phases)
+    return any(phase[w] < n and protocol.phases[int(phase[w])].record and (status is None or status[w].status == "ok")
+               for w in worlds)
+
+
+def _plan_chunk(step: int, protocol: Protocol, state, live: list[int], snap_steps: int, check_steps: int,
+                cap: int, max_steps: int, dt: float, relax_max: float) -> int:
+    """Steps until the next thing the host must do: a frame, a relaxation check, the end of a phase whose
+    length the host knows, the log's capacity or the protocol's end."""
+    limit = min(cap, max_steps - step, snap_steps - step % snap_steps)
+    phase, start = state["phase"], state["phase_start"]
+    for w in live:
+        ph = protocol.phases[int(phase[w])]
+        elapsed = step - int(start[w])
+        if ph.until_relaxed:
+            limit = min(limit, check_steps - elapsed % check_steps)
+        elif ph.duration is not None:
+            remaining = max(1, int(round(ph.duration / dt))) - elapsed
+            if remaining > 0:
+                limit = min(limit, remaining)
+    return max(1, limit)
+
+
+def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_World], cfg: RunConfig) -> None:
+    """Mark worlds that blew up in this chunk: frozen, recorded as unstable with the reason and the step."""
+    names = sim.log_names
+    col = {n: i for i, n in enumerate(names)}
+    overflow = sim.neighbor_overflow()
+    failed = state["failed"]
+    bad = []
+    for w, info in enumerate(worlds):
+        if info.status != "ok":
+            continue
+        r = rows[:, w, :]
+        reason, at = "", -1
+        if failed[w] > 0:
+            reason, at = "non-finite values (NaN or inf) in particle data", int(failed[w])
+        elif not np.all(np.isfinite(r)):
+            reason, at = "non-finite values (NaN or inf) in the step log", first_step + int(
+                np.argmax(~np.all(np.isfinite(r), axis=1)))
+        elif overflow[w] > 0:
+            reason, at = f"neighbour list overflow ({int(overflow[w])} neighbours; extreme compression)", first_step
+        else:
+            num = cfg.numerics
+            for name, bound, text in (
+                    ("n_outside", 0.5, "{v:.0f} particle(s) left the domain"),
+                    ("v_max", num.max_speed, f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = "
+                                             f"{num.max_speed:g} m/s"),
+                    ("density_error_mean", num.unstable_density_error,
+                     f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = "
+                     f"{num.unstable_density_error:g}")):
+                over = np.nonzero(r[:, col[name]] > bound)[0]
+                if over.size:
+                    reason = text.format(v=r[over[0], col[name]])
+                    at = first_step + int(over[0])
+                    break
+        if reason:
+            info.status, info.reason, info.unstable_step = "unstable", reason, at
+            bad.append(w)
+    sim.phases.mark_failed(bad)
+
+
+def _append_rows(f: _File, rows: np.ndarray, first_step: int, state, dt: float, n_phases: int) -> None:
+    """Append the chunk's rows up to the step at which the file's last world finished."""
+    if f.done_step is not None:
+        return
+    ended = state["ended_at"][f.worlds.start:f.worlds.stop, n_phases - 1]
+    phase = state["phase"][f.worlds.start:f.worlds.stop]
+    failed = state["failed"][f.worlds.start:f.worlds.stop]
+    upto = rows.shape[0]
+    finished = (phase >= n_phases) | (failed > 0)
+    if np.all(finished):
+        last = max([int(e) for e in ended if e >= 0] + [int(s) for s in failed if s > 0] + [first_step - 1])
+        upto = max(0, min(upto, last - first_step + 1))
+        f.done_step = last
+    f.writer.append_steps(rows[:upto, f.worlds.start:f.worlds.stop, :], first_step, dt)
+
+
+def _relaxation(protocol: Protocol, state, rows: np.ndarray, live: list[int], worlds: list[_World], step: int,
+                check_steps: int, max_time: float, dt: float) -> list[int]:
+    """Feed the relaxation monitors; return the worlds whose relaxation phase ends now (criterion met, at a
+    check step of the phase, or cap reached)."""
+    out = []
+    phase, start = state["phase"], state["phase_start"]
+    for w in live:
+        p = int(phase[w])
+        if p >= len(protocol.phases) or not protocol.phases[p].until_relaxed or worlds[w].status != "ok":
+            continue
+        info = worlds[w]
+        if info.relax_phase != p:
+            info.relax_phase = p
+            info.monitor = RelaxationMonitor(info.monitor.cfg, dt)
+        info.monitor.update(rows[:, w, 0])
+        elapsed = step - int(start[w])
+        if elapsed % check_steps == 0 and info.monitor.relaxed_step is not None:
+            out.append(w)
+        elif elapsed >= int(round(max_time / dt)):
+            out.append(w)
+    return out
+
+
+def _host_actions(sim, protocol: Protocol, state, done: set[tuple[int, int]]) -> None:
+    """Apply each world's host actions (removing boundary groups) once, when it enters the phase."""
+    phase = state["phase"]
+    for w in range(sim.n_worlds):
+        p = int(phase[w])
+        if p >= len(protocol.phases) or (w, p) in done:
+            continue
+        done.add((w, p))
+        for act in protocol.phases[p].actions:
+            if act.kind == "remove_boundary":
+                sim.remove_boundary_group(act.group, [w])
+
+
+def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step: int, dt: float) -> None:
+    fields = _frame_arrays(sim, protocol)
+    phase = state["phase"]
+    for f in files:
+        if f.done_step is not None and f.done_step < step:
+            continue
+        a, b = f.particles
+        per = {k: v[a:b] for k, v in fields.items()}
+        st = {}
+        if stats is not None:
+            blocks = [stats.compute(w) for w in f.worlds]
+            st = {s.name: np.stack([blk[s.name] for blk in blocks]) for s in protocol.frame_stats}
+        f.writer.append_frame(step * dt, phase[f.worlds.start:f.worlds.stop], per, st)
+        _take_snapshots(f, protocol, fields, state, step, dt)
+
+
+def _take_snapshots(f: _File, protocol: Protocol, fields, state, step: int, dt: float) -> None:
+    """Whole fields recorded once per listed time after a phase's start (first frame at or after it)."""
+    w = f.worlds.start
+    for fld in [x for x in protocol.frame_fields if x.at]:
+        p = protocol.phase_index(fld.phase)
+        started = 0 if p == 0 else int(state["ended_at"][w, p - 1])
+        if p > 0 and started < 0:
+            continue
+        for t in fld.at:
+            key = (fld.phase, t)
+            if key not in f.snapshots_taken and step >= started + int(round(t / dt)):
+                f.snapshots_taken.add(key)
+                a, b = f.particles
+                f.writer.append_snapshot(step * dt, {k: v[a:b] for k, v in fields.items()})
+
+
+def _frame_arrays(sim, protocol: Protocol) -> dict[str, np.ndarray]:
+    """Host copies of the fields frames and snapshots record (one synchronisation)."""
+    wanted = {f.name for f in protocol.frame_fields}
+    means = sim.take_means() if any(f.mode == "mean" for f in protocol.frame_fields) else {}
+    st = sim.state
+    out: dict[str, np.ndarray] = {}
+    v = st.v.numpy() if wanted & {"velocity", "speed"} else None
+    for f in protocol.frame_fields:
+        if f.name in out:
+            continue
+        if f.name == "position":
+            out[f.name] = st.x64.numpy()
+        elif f.name == "velocity":
+            out[f.name] = v
+        elif f.name == "speed":
+            out[f.name] = np.linalg.norm(v, axis=1)
+        elif f.name in ("pressure", "density"):
+            out[f.name] = means[f.name] if f.mode == "mean" else (st.pressure if f.name == "pressure"
+                                                                   else st.rho).numpy()
+        elif f.name == "boundary_distance":
+            out[f.name] = _boundary_distance(sim, protocol.boundary_distance_range * sim.physics.support_radius)
+        else:
+            raise ValueError(f"unknown frame field {f.name!r}; allowed: {sorted(FRAME_FIELDS)}")
+    return out
+
+
+def _boundary_distance(sim, limit: float) -> np.ndarray:
+    """Distance of every fluid particle to the nearest active boundary sample of its world, capped at
+    ``limit`` [m] (positions placed at the world origins, which keep worlds farther apart than that)."""
+    from scipy.spatial import cKDTree
+
+    m = sim.model
+    x = sim.state.x64.numpy() + sim.scene.origins()[sim.scene.fluid_worlds()]
+    if m.n_boundary == 0:
+        return np.full(x.shape[0], limit)
+    active = m.b_active.numpy().astype(bool)
+    xb = sim.scene.boundary_x[active] + sim.scene.origins()[m.boundary_world_host[active]]
+    if xb.shape[0] == 0:
+        return np.full(x.shape[0], limit)
+    d, _ = cKDTree(xb).query(x, distance_upper_bound=limit)
+    return np.minimum(d, limit)
+
+
+def _progress(protocol: Protocol, state, worlds: list[_World], step: int, dt: float, cfg: RunConfig) -> Progress:
+    n = len(protocol.phases)
+    phase, start = state["phase"], state["phase_start"]
+    live = [w for w in range(len(worlds)) if phase[w] < n and worlds[w].status == "ok"]
+    done = len(worlds) - len(live)
+    if not live:
+        return Progress("done", step * dt, 0.0, 0.0, step, worlds_done=done, n_worlds=len(worlds))
+    w = min(live, key=lambda k: phase[k])
+    ph = protocol.phases[int(phase[w])]
+    limit = ph.duration or (cfg.relaxation.max_time if ph.until_relaxed else (ph.max_duration or 0.0))
+    rel = worlds[w].monitor.last_rel if ph.until_relaxed and worlds[w].monitor else None
+    return Progress(ph.name, step * dt, (step - int(start[w])) * dt, limit, step,
+                    relaxation=None if rel is None or not np.isfinite(rel) else rel,
+                    relaxation_threshold=cfg.relaxation.delta if ph.until_relaxed else None,
+                    worlds_done=done, n_worlds=len(worlds))
+
+
+# -- relaxed states --------------------------------------------------------------------------------------
+def _state_keys(runs, experiments, protocol: Protocol):
+    from sphbench.states import state_key
+
+    if not protocol.phases[0].until_relaxed:
+        return None
+    keys = []
+    for run, exp in zip(runs, experiments, strict=True):
+        sk = exp.scene_key(run.config.physics, run.config.variant)
+        if sk is None:
+            return None
+        keys.append(state_key(sk, run.config, run.device.split(":")[0], run.versions))
+    return keys
+
+
+def _reuse_relaxed_state(runs, experiments, files: list[_File], sim, protocol: Protocol, worlds) -> int:
+    """If every run of the batch has a stored relaxed state, load them and start after the relaxation;
+    returns the step to continue from (0 if nothing was reused)."""
+    from sphbench.states import load_state, state_path
+
+    keys = _state_keys(runs, experiments, protocol)
+    if keys is None:
+        return 0
+    loaded = [load_state(state_path(r.path.parent.parent, k)) for r, k in zip(runs, keys, strict=True)]
+    if any(s is None for s in loaded) or len({int(s[1]["step"]) for s in loaded}) != 1:
+        return 0
+    step = int(loaded[0][1]["step"])
+    arrays = sim.persistent_arrays()
+    host = {name: arr.numpy() for name, (_, arr) in arrays.items()}
+    branges = sim.model.boundary_ranges
+    for f, (data, attrs) in zip(files, loaded, strict=True):
+        a, b = f.particles
+        c, d = int(branges[f.worlds.start, 0]), int(branges[f.worlds.stop - 1, 1])
+        for name, (index, _) in arrays.items():
+            if name not in data:
+                return 0
+            if index == "fluid":
+                host[name][a:b] = data[name]
+            elif d > c:
+                host[name][c:d] = data[name]
+        f.writer.set_attrs({"relaxed_state": attrs.get("key", ""), "relaxed_state_from": attrs.get("source", "")})
+    for name, (_, arr) in arrays.items():
+        arr.assign(host[name])
+    sim.restore_positions()
+    sim.phases.step.assign(np.array([step], dtype=np.int32))
+    sim.phases.end_phase(list(range(sim.n_worlds)))
+    for f, (_, attrs) in zip(files, loaded, strict=True):
+        f.writer.set_attrs({"reused_relaxation": attrs.get("relaxation", {})})
+        f.last_logged = step
+    return step
+
+
+def _save_relaxed_states(runs, experiments, files: list[_File], sim, protocol: Protocol, relaxed: list[int],
+                         state) -> None:
+    from sphbench.states import save_state, state_path
+
+    keys = _state_keys(runs, experiments, protocol)
+    if keys is None:
+        return
+    arrays = sim.persistent_arrays()
+    host = None
+    branges = sim.model.boundary_ranges
+    for f, key in zip(files, keys, strict=True):
+        if not any(w in relaxed for w in f.worlds) or int(state["phase"][f.worlds.start]) != 1:
+            continue
+        if any(int(state["phase"][w]) < 1 for w in f.worlds):
+            continue
+        host = host or {name: arr.numpy() for name, (_, arr) in arrays.items()}
+        a, b = f.particles
+        c, d = int(branges[f.worlds.start, 0]), int(branges[f.worlds.stop - 1, 1])
+        data = {name: (host[name][a:b] if index == "fluid" else host[name][c:d])
+                for name, (index, _) in arrays.items()}
+        w = f.worlds.start
+        ended = int(state["ended_at"][w, 0])
+        attrs = {"step": ended, "key": key, "source": str(f.run.path),
+                 "relaxation": {"relaxation_time": ended * sim.physics.time_step,
+                                "capped": bool(ended >= int(round(f.run.config.relaxation.max_time
+                                                                  / sim.physics.time_step)))}}
+        save_state(state_path(f.run.path.parent.parent, key), data, attrs)
+
+
+# -- finishing a file ----------------------------------------------------------------------------------
+def _static_attrs(run: ResolvedRun, scene: Scene, own: Scene, sim, protocol: Protocol) -> dict[str, Any]:
     cfg = run.config
-    dt = cfg.physics.time_step
-    rows = np.concatenate(rec.rows) if rec.rows else np.zeros((0, len(sim.log_names)))
-    n_steps = rows.shape[0]
-    data: dict[str, xr.DataArray] = {}
-    data["step_time"] = xr.DataArray((np.arange(n_steps) + 1) * dt, dims=("step",),
-                                     attrs={"units": "s", "long_name": "simulated time at the end of the step"})
-    data["step_phase"] = xr.DataArray(np.concatenate(rec.step_phase) if rec.step_phase else np.zeros(0, np.int32),
-                                      dims=("step",), attrs={"units": "1", "long_name": "protocol phase index"})
-    for i, name in enumerate(sim.log_names):
-        data[name] = xr.DataArray(rows[:, i].astype(np.float32 if name not in ("v_avg",) else np.float64),
-                                  dims=("step",),
-                                  attrs={"units": sim.log_units[i], "long_name": name.replace("_", " ")})
-    data["cfl"] = xr.DataArray((rows[:, sim.log_names.index("v_max")] * dt / cfg.physics.fluid_spacing
-                                ).astype(np.float32), dims=("step",),
-                               attrs={"units": "1", "long_name": "CFL number v_max dt / (2 r) (diagnostic)"})
-    data["frame_time"] = xr.DataArray(np.asarray(rec.frame_time), dims=("frame",),
-                                      attrs={"units": "s", "long_name": "simulated time of the snapshot frame"})
-    data["frame_phase"] = xr.DataArray(np.asarray(rec.frame_phase, dtype=np.int32), dims=("frame",),
-                                       attrs={"units": "1", "long_name": "protocol phase index"})
-    for f in rec.fields:
-        units, long_name, comps = SNAPSHOT_FIELDS[f]
-        empty = np.zeros((0, scene.n_fluid) + ((3,) if comps == 3 else ()))
-        stack = np.stack(rec.frames[f]) if rec.frames[f] else empty
-        dims = ("frame", "particle", "component") if comps == 3 else ("frame", "particle")
-        data[f] = xr.DataArray(stack, dims=dims, attrs={"units": units, "long_name": long_name})
-    ds = xr.Dataset(data, coords={"component": ["x", "y", "z"]} if any(
-        SNAPSHOT_FIELDS[f][2] == 3 for f in rec.fields) else None)
-    iters = {}
-    for name in sim.solver.stats_names:
-        if name.endswith("_iterations") and n_steps:
-            col = rows[:, sim.log_names.index(name)]
-            iters[name] = {"mean": float(col.mean()), "max": int(col.max())}
-    ds.attrs.update({
+    return {
         "schema_version": SCHEMA_VERSION,
         "title": f"sphbench run: {cfg.experiment} {cfg.variant} with {cfg.solver}+{cfg.boundary}".replace("  ", " "),
+        "source": f"sphbench {sphbench.__version__}",
         "solver": cfg.solver,
         "boundary": cfg.boundary,
         "experiment": cfg.experiment,
         "variant": cfg.variant,
         "method": f"{cfg.boundary.upper()}+{cfg.solver.upper()}",
         "config": json.dumps(cfg.normalized(), sort_keys=True),
+        "protocol": json.dumps(protocol.model_dump(mode="json"), sort_keys=True),
         "config_hash": run.config_hash,
         "versions": json.dumps(run.versions, sort_keys=True),
         "citations": json.dumps({"solver": run.solver_cls.citation, "boundary": run.boundary_cls.citation,
                                  "experiment": run.experiment_cls.citation}),
         "device": run.device,
         "device_name": sim.device_name(),
-        "n_fluid": scene.n_fluid,
-        "n_boundary": scene.n_boundary,
-        "phases": json.dumps(phase_info),
-        "solver_iterations": json.dumps(iters),
-        "scene_info": json.dumps(scene.info),
+        "n_fluid": own.n_fluid,
+        "n_boundary": own.n_boundary,
+        "n_worlds": own.n_worlds,
+        "batched_with": scene.n_worlds - own.n_worlds,
+        "scene_info": json.dumps(own.info),
         "particle_mass": cfg.physics.fluid_mass,
         "support_radius": cfg.physics.support_radius,
+        "time_step": cfg.physics.time_step,
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def _phase_info(protocol: Protocol, state, w: int, dt: float, relax_cap_steps: int,
+                reused: bool) -> list[dict[str, Any]]:
+    out = []
+    start = 0
+    for p, ph in enumerate(protocol.phases):
+        ended = int(state["ended_at"][w, p])
+        info: dict[str, Any] = {"name": ph.name, "start_step": start, "start_time": start * dt}
+        if ended >= 0:
+            info.update(end_step=ended, end_time=ended * dt, duration=(ended - start) * dt)
+        if ph.until_relaxed and ended >= 0:
+            info["relaxation_time"] = (ended - start) * dt
+            info["capped"] = bool(ended - start >= relax_cap_steps)
+            info["reused"] = reused
+        if ph.until is not None and ended >= 0:
+            info["capped"] = bool(state["capped"][w, p])
+        out.append(info)
+        if ended < 0:
+            break
+        start = ended
+    return out
+
+
+def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step: int, dt: float, wall: float,
+            prepare_s: float, runs) -> RunResult:
+    run = f.run
+    cfg = run.config
+    relax_cap = int(round(cfg.relaxation.max_time / dt))
+    reused = bool(f.last_logged)
+    infos = [_phase_info(protocol, state, w, dt, relax_cap, reused) for w in f.worlds]
+    statuses = [worlds[w].status for w in f.worlds]
+    unstable = [w for w in f.worlds if worlds[w].status != "ok"]
+    status = "unstable" if len(unstable) == len(f.worlds) else "ok"
+    capped = any(i.get("capped") for info in infos for i in info)
+    if status == "ok" and capped:
+        status = "capped"
+    steps = f.done_step if f.done_step is not None else step
+    first = worlds[unstable[0]] if unstable else None
+    iters = {}
+    for name in sim.solver.stats_names:
+        if name.endswith("_iterations") and f.writer.n_steps:
+            col = f.writer.ds[name][:]
+            iters[name] = {"mean": float(np.mean(col)), "max": int(np.max(col))}
+    f.writer.set_attrs({
+        "status": status,
+        "unstable_reason": first.reason if first else "",
+        "unstable_step": first.unstable_step if first else -1,
+        "unstable_worlds": len(unstable),
+        "world_status": statuses,
+        "phases": infos[0],
+        "world_phases": infos if len(infos) > 1 else [],
+        "relaxation_capped": int(capped),
+        "wall_time_s": wall,
+        "prepare_time_s": prepare_s,
+        "steps": steps,
+        "simulated_time_s": steps * dt,
+        "steps_per_second": step / wall if wall > 0 else 0.0,
+        "graph": "captured" if sim.graph is not None else f"eager ({sim.graph_error or 'graph off'})",
+        "solver_iterations": iters,
+        "frames": f.writer.n_frames,
     })
-    return ds
+    f.writer.close()
+    metrics_ok = status != "unstable"
+    if metrics_ok:
+        with xr.open_dataset(f.writer.partial, engine="netcdf4") as ds:
+            ds = ds.load()
+        metrics = run.experiment().metrics(ds)
+        write_metrics(f.writer.partial, metrics)
+    path = f.writer.publish()
+    ds = read_run(path)
+    return RunResult(path, ds, skipped=False, status=status, summary=summarize(ds))
+
+
+def write_metrics(path: Path, metrics: xr.Dataset) -> None:
+    """Add metric variables (and their coordinates) to a run file in place."""
+    if metrics.data_vars:
+        metrics.to_netcdf(path, mode="a", engine="netcdf4")
 
 
 def summarize(ds: xr.Dataset) -> dict[str, Any]:
@@ -351,13 +780,25 @@ def summarize(ds: xr.Dataset) -> dict[str, Any]:
         "boundary": a.get("boundary"),
         "status": a.get("status"),
         "unstable_reason": a.get("unstable_reason") or None,
+        "unstable_worlds": int(a.get("unstable_worlds", 0)),
+        "relaxation_capped": bool(a.get("relaxation_capped", 0)),
         "config_hash": a.get("config_hash"),
         "device": a.get("device_name"),
         "steps": int(a.get("steps", 0)),
         "simulated_time_s": float(a.get("simulated_time_s", 0.0)),
         "wall_time_s": float(a.get("wall_time_s", 0.0)),
         "steps_per_second": float(a.get("steps_per_second", 0.0)),
-        "solver_iterations": json.loads(a.get("solver_iterations", "{}")),
-        "phases": json.loads(a.get("phases", "[]")),
+        "solver_iterations": _json(a.get("solver_iterations", "{}")),
+        "phases": _json(a.get("phases", "[]")),
         "metrics": {k: {"value": v[0], "units": v[1]} for k, v in scalar_metrics(ds).items()},
     }
+
+
+def _json(value):
+    try:
+        return json.loads(value) if isinstance(value, str) else value
+    except ValueError:
+        return value
+
+
+__all__ = ["Progress", "ResolvedRun", "RunResult", "execute", "execute_batch", "partial_path", "resolve"]

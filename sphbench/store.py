@@ -1,8 +1,14 @@
-"""Run files: one NetCDF file per run (xarray), named by experiment, method and config hash,
-written atomically (temporary file + rename: an interrupted run leaves no half file).
+"""Run files: one NetCDF file per run, named by experiment, method and config hash.
 
-A stored run is reused only if its config hash, schema version, sphbench version and Warp version
-all match (asv-style result identity); anything else is stale and recomputed.
+A run is written as it goes to ``<name>.nc.partial`` (marked ``status = "incomplete"``, see
+sphbench.recorder) and renamed to ``<name>.nc`` only when it is complete, so an interrupted run leaves
+either nothing or a file marked incomplete, never one that looks complete; a rerun replaces it. A stored
+run is reused only if its config hash, schema version, sphbench version and Warp version all match
+(asv-style result identity); anything else is stale and recomputed.
+
+Before a run starts, it is claimed with an exclusive lock file ``<name>.nc.lock`` (created atomically,
+holding host, process id and time), so that two sweeps writing into one store never compute the same
+run twice or write the same file at once; a lock whose process has died on this host is taken over.
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +25,7 @@ import xarray as xr
 
 from sphbench.errors import RunFileError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: attribute marking metric variables
 METRIC_ROLE = "metric"
 
@@ -57,7 +64,7 @@ def read_run(path: Path) -> xr.Dataset:
     """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
     path = Path(path)
     if path.is_dir():
-        found = sorted(p.relative_to(path) for p in path.rglob("*.nc"))[:3]
+        found = sorted(p.relative_to(path) for p in path.rglob("*.nc") if "_states" not in p.parts)[:3]
         hint = f"; run files in it: {', '.join(map(str, found))}" if found else "; it holds no run file (.nc)"
         raise RunFileError(f"{path} is a folder, not a run file{hint}")
     if not path.is_file():
@@ -109,8 +116,58 @@ def is_up_to_date(path: Path, config_hash: str, versions: dict[str, str]) -> boo
     attrs = ds.attrs
     if int(attrs.get("schema_version", -1)) != SCHEMA_VERSION or attrs.get("config_hash") != config_hash:
         return False
+    if attrs.get("status") == "incomplete":
+        return False
     stored = json.loads(attrs.get("versions", "{}"))
     return stored == versions
+
+
+def lock_path(path: Path) -> Path:
+    return Path(str(path) + ".lock")
+
+
+def claim_run(path: Path) -> Path | None:
+    """Claim the run file ``path`` for this process: the lock file's path, or None if a live process
+    (on this host) holds it. A lock of a process that no longer exists is taken over."""
+    import socket
+
+    lock = lock_path(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    me = {"host": socket.gethostname(), "pid": os.getpid(), "time": time.time()}
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                other = json.loads(lock.read_text() or "{}")
+            except (OSError, ValueError):
+                other = {}
+            if other.get("host") == me["host"] and not _alive(int(other.get("pid", -1))):
+                lock.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            if other.get("host") == me["host"] and int(other.get("pid", -1)) == me["pid"]:
+                return lock
+            return None
+        with os.fdopen(fd, "w") as f:
+            json.dump(me, f)
+        return lock
+    return None
+
+
+def release_run(lock: Path) -> None:
+    Path(lock).unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def metric_names(ds: xr.Dataset) -> list[str]:

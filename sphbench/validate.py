@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,26 +83,26 @@ def check_other_plugin_tables(raw: dict[str, Any], registry: Registry, selected:
     return warnings
 
 
-def check_protocol(cfg: RunConfig, phases: list, default_snapshot_interval: float) -> None:
+def check_protocol(cfg: RunConfig, protocol) -> None:
     """The time step and recording interval against the protocol's phases."""
     dt = cfg.physics.time_step
     rel = cfg.relaxation
-    interval = cfg.recording.snapshot_interval or default_snapshot_interval
+    interval = cfg.recording.snapshot_interval or protocol.snapshot_interval
     if interval < dt:
         raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is shorter than physics.time_step "
                           f"({dt:g} s); allowed: snapshot_interval >= time_step")
-    for phase in phases:
-        if phase.duration is not None:
-            if phase.duration < dt:
+    for phase in protocol.phases:
+        for name, length in (("duration", phase.duration), ("max_duration", phase.max_duration)):
+            if length is not None and length < dt:
                 raise ConfigError(f"physics.time_step ({dt:g} s) is longer than the {phase.name!r} phase of "
-                                  f"{cfg.experiment} ({phase.duration:g} s), which would run no step; "
-                                  f"allowed: time_step <= {phase.duration:g} s")
-            if phase.record and interval > phase.duration:
-                raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is longer than the recorded "
-                                  f"{phase.name!r} phase of {cfg.experiment} ({phase.duration:g} s); "
-                                  f"allowed: snapshot_interval <= {phase.duration:g} s")
+                                  f"{cfg.experiment} ({name} {length:g} s), which would run no step; "
+                                  f"allowed: time_step <= {length:g} s")
+        if phase.duration is not None and phase.record and interval > phase.duration:
+            raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is longer than the recorded "
+                              f"{phase.name!r} phase of {cfg.experiment} ({phase.duration:g} s); "
+                              f"allowed: snapshot_interval <= {phase.duration:g} s")
         if phase.until_relaxed:
-            for name in ("window", "lag"):
+            for name in ("window", "lag", "check_interval"):
                 if getattr(rel, name) < dt:
                     raise ConfigError(f"relaxation.{name} ({getattr(rel, name):g} s) is shorter than "
                                       f"physics.time_step ({dt:g} s); allowed: {name} >= time_step")
@@ -112,6 +113,34 @@ def check_protocol(cfg: RunConfig, phases: list, default_snapshot_interval: floa
                                   f"run would stop at the cap; allowed: max_time >= {earliest:g} s")
 
 
+def check_protocol_against_scene(protocol, scene: Scene, cfg: RunConfig) -> None:
+    """The groups the protocol removes or probes exist in the scene; the probe quantities exist; the worlds
+    are well formed (indices in range, contiguous, none empty)."""
+    from sphbench.core.probes import MAX_PROBES, QUANTITIES
+    from sphbench.core.simulation import CORE_PROBES
+
+    where = f"experiment {cfg.experiment}"
+    groups = set(scene.boundary_groups)
+    for ph in protocol.phases:
+        for act in ph.actions:
+            if act.kind == "remove_boundary" and act.group not in groups:
+                raise ConfigError(f"{where}: phase {ph.name!r} removes boundary group {act.group!r}, which its scene "
+                                  f"does not have (groups: {', '.join(sorted(groups)) or 'none'})")
+    for p in protocol.probes:
+        if p.quantity not in QUANTITIES:
+            raise ConfigError(f"{where}: probe {p.name!r} has unknown quantity {p.quantity!r}; "
+                              f"allowed: {', '.join(sorted(QUANTITIES))}")
+        if p.quantity == "group_contact" and p.group not in groups:
+            raise ConfigError(f"{where}: probe {p.name!r} watches boundary group {p.group!r}, which its scene "
+                              f"does not have (groups: {', '.join(sorted(groups)) or 'none'})")
+    if len(CORE_PROBES) + len(protocol.probes) > MAX_PROBES:
+        raise ConfigError(f"{where} declares {len(protocol.probes)} probes; at most {MAX_PROBES - len(CORE_PROBES)}")
+    try:
+        scene.validate_worlds()
+    except ValueError as exc:
+        raise ConfigError(f"the {where} scene: {exc}") from None
+
+
 def check_scene(scene: Scene, cfg: RunConfig) -> None:
     """What every scene must satisfy for a run to start."""
     where = f"the {cfg.experiment}{' ' + cfg.variant if cfg.variant else ''} scene"
@@ -119,13 +148,15 @@ def check_scene(scene: Scene, cfg: RunConfig) -> None:
         raise ConfigError(f"{where} has no fluid particle; check the [{cfg.experiment}] parameters")
     if not (np.isfinite(scene.fluid_x).all() and np.isfinite(scene.boundary_x).all()):
         raise ConfigError(f"{where} has non-finite particle positions; check the [{cfg.experiment}] parameters")
-    lo, hi = np.asarray(scene.domain_lo), np.asarray(scene.domain_hi)
+    lo_w, hi_w = scene.domains()
+    world = scene.fluid_worlds()
+    lo, hi = lo_w[world], hi_w[world]
     outside = ~np.all((scene.fluid_x > lo) & (scene.fluid_x < hi), axis=1)
     if outside.any():
         first = scene.fluid_x[np.argmax(outside)]
         raise ConfigError(
             f"{int(outside.sum())} of {scene.n_fluid} fluid particles of {where} start outside its domain "
-            f"[{', '.join(f'{v:g}' for v in lo)}] - [{', '.join(f'{v:g}' for v in hi)}] m (e.g. at "
+            f"[{', '.join(f'{v:g}' for v in lo_w[0])}] - [{', '.join(f'{v:g}' for v in hi_w[0])}] m (e.g. at "
             f"({', '.join(f'{v:.3g}' for v in first)}) m), so the run would stop at once; check the "
             f"[{cfg.experiment}] geometry (container, start height, particle count) against "
             f"physics.particle_radius = {cfg.physics.particle_radius:g} m")
@@ -139,43 +170,47 @@ class MemoryEstimate:
     host: float
     steps: int
     frames: int
+    disk: float = 0.0
 
 
-def estimate_memory(scene: Scene, cfg: RunConfig, phases: list, snapshot_fields: tuple[str, ...],
-                    default_snapshot_interval: float, log_columns: int, boundary_lists: bool) -> MemoryEstimate:
+def estimate_memory(scene: Scene, cfg: RunConfig, protocol, log_columns: int, boundary_lists: bool) -> MemoryEstimate:
     """Device arrays of the core (state, neighbour lists at the configured capacities, hash grids, log
-    buffer) plus fixed allowances for solver and boundary scratch; host memory of the scene and of the
-    recording (per-step log and snapshot frames, each held twice while the run file is assembled)."""
+    buffer) plus fixed allowances for solver and boundary scratch; host memory of the scene and of one
+    chunk of recording (the run file is written chunk by chunk: one chunk of the per-step log and one
+    frame of the recorded fields are held at a time)."""
     from sphbench.core.neighbors import grid_dims_for
-    from sphbench.runner import SNAPSHOT_FIELDS
+    from sphbench.recorder import FRAME_FIELDS
 
     num = cfg.numerics
     n_f, n_b = scene.n_fluid, scene.n_boundary
     cap_f = num.max_fluid_neighbors if scene.fluid_pairs else 1
     cap_b = num.max_boundary_neighbors if n_b else 1
-    per_fluid = 3 * 12 + 2 * 4 + 12 + 4 * (cap_f + 1) + 4 * (cap_b + 1) + HASH_GRID_PER_POINT + SCRATCH_PER_FLUID
+    per_fluid = 3 * 12 + 24 + 2 * 4 + 12 + 4 * (cap_f + 1) + 4 * (cap_b + 1) + HASH_GRID_PER_POINT + SCRATCH_PER_FLUID
     per_boundary = 12 + 4 * 4 + HASH_GRID_PER_POINT + SCRATCH_PER_BOUNDARY
     if boundary_lists and n_b:
-        per_boundary += 4 * (num.max_fluid_neighbors + 1)
+        per_boundary += 8 * (num.max_fluid_neighbors + 1)
     h = cfg.physics.support_radius
-    extent = np.maximum(np.asarray(scene.domain_hi) - np.asarray(scene.domain_lo), h)
+    lo, hi = scene.domains()
+    extent = np.maximum((hi + scene.origins()).max(axis=0) - (lo + scene.origins()).min(axis=0), h)
     cells = float(np.prod(grid_dims_for(extent, h)))
     dt = cfg.physics.time_step
-    interval = cfg.recording.snapshot_interval or default_snapshot_interval
-    snap_steps = max(1, int(round(interval / dt)))
-    log_rows = max(num.log_interval, snap_steps)
-    device = float(n_f) * per_fluid + float(n_b) * per_boundary + 2 * cells * 8 + log_rows * log_columns * 8
+    log_rows = num.log_interval
+    worlds = scene.n_worlds
+    device = (float(n_f) * per_fluid + float(n_b) * per_boundary + 2 * cells * 8
+              + log_rows * worlds * log_columns * 8)
     steps = 0
-    frames = 0
-    for phase in phases:
-        length = phase.duration if phase.duration is not None else cfg.relaxation.max_time
+    for phase in protocol.phases:
+        length = phase.duration if phase.duration is not None else (phase.max_duration or cfg.relaxation.max_time)
         steps += int(round(length / dt))
-        if phase.record:
-            frames += int(length / interval) + 1
-    components = sum(SNAPSHOT_FIELDS[f][2] if f in SNAPSHOT_FIELDS else 3 for f in snapshot_fields)
-    host = (float(n_f + n_b) * SCENE_BUILD_PER_POINT + 3.0 * steps * (log_columns + 3) * 8
-            + 2.0 * frames * n_f * components * 4)
-    return MemoryEstimate(device, host, steps, frames)
+    interval = cfg.recording.snapshot_interval or protocol.snapshot_interval
+    frames = int(steps * dt / interval) + 1
+    components = sum(FRAME_FIELDS[f.name][2] for f in protocol.frame_fields if f.name in FRAME_FIELDS)
+    host = (float(n_f + n_b) * SCENE_BUILD_PER_POINT + 3.0 * log_rows * worlds * (log_columns + 3) * 8
+            + 4.0 * n_f * max(components, 1) * 8)
+    whole = [f for f in protocol.frame_fields if not f.at]
+    frame_bytes = n_f * sum(FRAME_FIELDS[f.name][2] * 8 for f in whole if f.name in FRAME_FIELDS)
+    disk = float(steps) * worlds * (log_columns + 2) * 8 + float(frames) * frame_bytes
+    return MemoryEstimate(device, host, steps, frames, disk)
 
 
 def host_available_memory() -> float | None:
@@ -225,6 +260,23 @@ def check_memory(est: MemoryEstimate, cfg: RunConfig, scene: Scene, device: str,
                           f"{host_free / GIB:.3g} GiB are available; {hint}")
 
 
+def check_disk(est: MemoryEstimate, folder: Path, scene: Scene) -> None:
+    """The run file's planned size (per-step log and whole frames, uncompressed) against the free disk where
+    it goes: a run that cannot be stored is not started."""
+    probe = Path(folder).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    try:
+        free = float(shutil.disk_usage(probe).free)
+    except OSError:
+        return
+    if est.disk > MEMORY_HEADROOM * free:
+        raise ConfigError(f"the run file would need about {est.disk / GIB:.3g} GiB of disk ({est.steps} steps of "
+                          f"{scene.n_worlds} world(s), {est.frames} frames), but {free / GIB:.3g} GiB are free at "
+                          f"{probe}; reduce the number of steps (physics.time_step, relaxation.max_time, the "
+                          "experiment's durations) or the frames (recording.snapshot_interval)")
+
+
 def check_buildable(points: float, what: str) -> None:
     """For geometry validators: a scene of about ``points`` particles and samples must fit in host
     memory to be built at all (checked before numpy allocates it)."""
@@ -262,15 +314,16 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
     """Every check of this module for one resolved run; returns warnings, raises ConfigError."""
     warnings = check_other_plugin_tables(raw, registry, {cfg.solver, cfg.boundary, cfg.experiment}, cfg)
     experiment = experiment_cls(experiment_cls.Config(**cfg.experiment_params))
-    phases = experiment.phases(cfg.physics, cfg.variant)
-    check_protocol(cfg, phases, experiment.default_snapshot_interval)
+    protocol = experiment.protocol(cfg.physics, cfg.variant)
+    check_protocol(cfg, protocol)
     scene = experiment.build_scene(cfg.physics, cfg.variant)
     check_scene(scene, cfg)
-    from sphbench.core.simulation import LOG_FIELDS
+    check_protocol_against_scene(protocol, scene, cfg)
+    from sphbench.core.simulation import CORE_PROBES
 
-    log_columns = len(LOG_FIELDS) + len(getattr(solver_cls, "stats_names", ()))
-    est = estimate_memory(scene, cfg, phases, experiment.snapshot_fields, experiment.default_snapshot_interval,
-                          log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
+    log_columns = len(CORE_PROBES) + len(protocol.probes) + len(getattr(solver_cls, "stats_names", ())) + 1
+    est = estimate_memory(scene, cfg, protocol, log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
     check_memory(est, cfg, scene, device)
     check_output_dir(run_file.parent, "run folder")
+    check_disk(est, run_file.parent, scene)
     return warnings

@@ -14,8 +14,10 @@ from sphbench.scene import Scene, cubic_lattice, sample_open_box
 
 wp.init()
 
-#: relaxation settings that end within a fraction of a second (the criterion's logic is unchanged)
-FAST_RELAXATION = {"window": 0.02, "lag": 0.01, "hold": 0.02, "max_time": 0.2}
+#: relaxation settings that end within a fraction of a second: short windows and a loose threshold (the
+#: criterion's logic is unchanged; tests/test_relaxation.py tests it with the real settings)
+FAST_RELAXATION = {"window": 0.02, "lag": 0.01, "hold": 0.02, "max_time": 0.2, "check_interval": 0.01,
+                   "delta": 10.0}
 
 
 @pytest.fixture(scope="session")

@@ -24,6 +24,7 @@ from sphbench.cli import app
 from sphbench.errors import ConfigError
 from sphbench.registry import Registry
 from sphbench.shipped import CONFIGS_DIR, RATINGS, WEIGHTS_DIR
+from sphbench.store import SCHEMA_VERSION
 
 runner = CliRunner()
 SINGLE = ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--device", "cpu"]
@@ -92,9 +93,9 @@ RUN_CASES_RAW = [
     (SINGLE + ["--set", "no_motion_single.start_height=5.0"],
      "no_motion_single.start_height = 5.0 m is above the domain, whose top is at plane_size = 3.0 m"),
     (SINGLE + ["--set", "no_motion_single.plane_size=1e-6"],
-     "no_motion_single.plane_size = 1e-06 m is too small", "allowed: >= 0.4 m"),
+     "no_motion_single.plane_size = 1e-06 m is too small", "allowed: >= 0.56 m"),
     (SHEET + ["--variant", "ring2", "--set", "no_motion_sheet.plane_size=0.7"],
-     "no_motion_sheet.plane_size = 0.7 m is too small", "allowed: >= 0.8 m"),
+     "no_motion_sheet.plane_size = 0.7 m is too small", "allowed: >= 0.96 m"),
     (BULK + ["--set", "no_motion_bulk.container=[1.0, -1.0, 20.0]"],
      "no_motion_bulk.container = [1.0, -1.0, 20.0] m: every side must be > 0 m"),
     (BULK + ["--set", "no_motion_bulk.container=[1.0, 1.0, 0.0]"], "every side must be > 0 m"),
@@ -114,7 +115,7 @@ RUN_CASES_RAW = [
      "less than or equal to 4096"),
     # memory against the host (the CPU device)
     (BULK + ["--set", "numerics.log_interval=1000000000000"], "GiB of host memory", "log_interval"),
-    (BULK + ["--set", "physics.time_step=1e-9"], "10200000000 steps", "GiB of host memory"),
+    (BULK + ["--set", "physics.time_step=1e-9"], "10200000000 steps", "GiB of disk"),
     (SHEET + ["--set", "numerics.max_fluid_neighbors=100000000000"], "GiB of host memory",
      "neighbour lists of 100000000000 + 96"),
     # the time step against the protocol
@@ -122,7 +123,7 @@ RUN_CASES_RAW = [
      "recording.snapshot_interval (0.01 s) is shorter than physics.time_step (1000 s)"),
     (SINGLE + ["--set", "recording.snapshot_interval=0.0001"], "allowed: snapshot_interval >= time_step"),
     (BULK + ["--set", "no_motion_bulk.measure_time=0.0005", "--set", "recording.snapshot_interval=0.001"],
-     "physics.time_step (0.001 s) is longer than the 'measure' phase of no_motion_bulk (0.0005 s)"),
+     "physics.time_step (0.001 s) is longer than the 'measure' phase of no_motion_bulk (duration 0.0005 s)"),
     (BULK + ["--set", "recording.snapshot_interval=20.0"],
      "recording.snapshot_interval (20 s) is longer than the recorded 'measure' phase"),
     (SINGLE + ["--set", "relaxation.max_time=0.03"],
@@ -144,7 +145,8 @@ RUN_CASES_RAW = [
     (["--solver", "[/x]", "--boundary", "pm", "--exp", "no_motion_single"], "unknown solver '[/x]'"),
     (["--solver", "dfsph", "--boundary", "[pm]", "--exp", "no_motion_single"], "unknown boundary '[pm]'"),
     (SHEET + ["--variant", "ring9"], "unknown variant 'ring9' of no_motion_sheet; allowed: ring1, ring2"),
-    (SINGLE + ["--variant", "ring1"], "experiment no_motion_single has no variants (got 'ring1')"),
+    (SINGLE + ["--variant", "ring1"], "unknown variant 'ring1' of no_motion_single; allowed: generic, cell_centre, "
+     "on_sample"),
     (SINGLE + ["--device", "cuda:7"], "unknown device 'cuda:7'"),
     (["--config", "run[v2].toml"], "config file 'run[v2].toml' does not exist"),
 ]
@@ -342,7 +344,7 @@ def test_one_broken_experiment_does_not_abort_a_matrix(tmp_path, monkeypatch):
     reg = fake_plugins(monkeypatch, tmp_path, {"sb_broken": BROKEN}, {"experiments": [("broken", "sb_broken:Exp")]})
     entries = plan(reg, {"device": "cpu", "relaxation": dict(FAST_RELAXATION)}, ["broken", "no_motion_single"],
                    ["dfsph"], ["pm", "mls"])
-    assert [e.status for e in entries] == ["error", "error", "pending", "pending"]
+    assert [e.status for e in entries] == ["error", "error"] + ["pending"] * 6  # 3 variants x 2 boundaries
     assert "failed to import" in entries[0].message
     prepare(entries, reg, tmp_path / "runs")
     assert all(e.resolved is not None for e in entries[2:])
@@ -354,8 +356,9 @@ def test_variants_that_fit_no_selected_experiment_are_errors(registry):
 
     with pytest.raises(ConfigError, match="names none of no_motion_sheet's variants"):
         plan(_with_variants(registry), {}, ["no_motion_sheet", "fake_variants"], ["dfsph"], ["pm"], ["a"])
-    entries = plan(registry, {}, ["no_motion_sheet", "no_motion_single"], ["dfsph"], ["pm"], ["ring1"])
-    assert [(e.experiment, e.variant) for e in entries] == [("no_motion_sheet", "ring1"), ("no_motion_single", "")]
+    entries = plan(registry, {}, ["no_motion_sheet", "no_motion_single"], ["dfsph"], ["pm"], ["ring1", "generic"])
+    assert [(e.experiment, e.variant) for e in entries] == [("no_motion_sheet", "ring1"),
+                                                            ("no_motion_single", "generic")]
 
 
 def _with_variants(registry):
@@ -386,8 +389,9 @@ def fake_run(root: Path, experiment: str, solver: str, boundary: str, metrics: d
     h = hashlib.sha256(digest.encode()).hexdigest()
     data = {k: xr.DataArray(np.float64(v), attrs={"role": "metric", "units": "1", "long_name": k})
             for k, v in metrics.items()}
-    a = {"schema_version": 1, "experiment": experiment, "variant": variant, "solver": solver, "boundary": boundary,
-         "status": status, "config": json.dumps(config), "config_hash": h, "versions": "{}", "created": created}
+    a = {"schema_version": SCHEMA_VERSION, "experiment": experiment, "variant": variant, "solver": solver,
+         "boundary": boundary, "status": status, "config": json.dumps(config), "config_hash": h, "versions": "{}",
+         "created": created}
     a.update(attrs)
     path = root / (f"{experiment}-{variant}" if variant else experiment) / f"{solver}-{boundary}-{h[:12]}.nc"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -566,10 +570,12 @@ def other_netcdf(path: Path, **attrs) -> Path:
     (lambda tmp: write(tmp, "b.nc", b"\x89HDF\r\n\x1a\n\x00\x00"), "cannot read run file"),
     (lambda tmp: other_netcdf(tmp / "c.nc", title="climate"), "is not an sphbench run file (no schema_version"),
     (lambda tmp: other_netcdf(tmp / "d.nc", schema_version=99), "has run-file schema version 99; this sphbench reads "
-     "version 1"),
+     f"version {SCHEMA_VERSION}"),
     (lambda tmp: other_netcdf(tmp / "e.nc", schema_version="one"), "schema version 'one'"),
-    (lambda tmp: other_netcdf(tmp / "f.nc", schema_version=1), "attribute(s) experiment, variant, solver"),
-    (lambda tmp: other_netcdf(tmp / "g.nc", sphbench_kind="ratings", schema_version=1), "is an sphbench ratings "
+    (lambda tmp: other_netcdf(tmp / "f.nc", schema_version=SCHEMA_VERSION), "attribute(s) experiment, variant, "
+     "solver"),
+    (lambda tmp: other_netcdf(tmp / "g.nc", sphbench_kind="ratings", schema_version=SCHEMA_VERSION),
+     "is an sphbench ratings "
      "table"),
     (lambda tmp: fake_run(tmp / "s", "no_motion_single", "dfsph", "pm", {}, phases="{not json"),
      "attribute 'phases' is not valid JSON"),

@@ -33,7 +33,7 @@ def stepped():
             sim.prepare()
             sim.reset_log()
             sim.step(300)
-            log = dict(zip(sim.log_names, sim.read_log(300).T, strict=True))
+            log = dict(zip(sim.log_names, sim.read_log(300)[:, 0, :].T, strict=True))
             cache[(solver, boundary)] = (scene, sim, log)
         return cache[(solver, boundary)]
 

@@ -19,7 +19,7 @@ def compressed_block(spacing: float, jitter: float = 0.0) -> Scene:
 def log_of(sim, steps):
     sim.reset_log()
     sim.step(steps)
-    return dict(zip(sim.log_names, sim.read_log(steps).T, strict=True))
+    return dict(zip(sim.log_names, sim.read_log(steps)[:, 0, :].T, strict=True))
 
 
 def test_density_solve_reaches_its_tolerance_from_a_compressed_start():

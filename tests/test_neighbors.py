@@ -13,13 +13,16 @@ from sphbench_experiments.geometry import boundary_volumes
 H = 0.2
 
 
-def build(fluid: np.ndarray, boundary: np.ndarray, boundary_lists=True, cap=96):
-    scene = Scene(fluid, np.zeros_like(fluid), boundary, np.zeros(3), np.ones(3) * 2)
+def build(fluid: np.ndarray, boundary: np.ndarray, boundary_lists=True, cap=96, scene: Scene | None = None):
+    scene = scene or Scene(fluid, np.zeros_like(fluid), boundary, np.zeros(3), np.ones(3) * 2)
     model = make_model(scene, wp.get_device("cpu"))
-    nl = NeighborLists(len(fluid), model.x_b, model.b_active, H, np.array([2.0, 2.0, 2.0]), cap, cap, True,
-                       boundary_lists, wp.get_device("cpu"))
-    x = wp.array(fluid.astype(np.float32), dtype=wp.vec3, device="cpu")
-    nl.build(x)
+    lo, hi = scene.domains()
+    extent = (hi + scene.origins()).max(axis=0) - (lo + scene.origins()).min(axis=0)
+    nl = NeighborLists(model, H, extent, cap, cap, True, boundary_lists)
+    x = wp.array(scene.fluid_x.astype(np.float32), dtype=wp.vec3, device="cpu")
+    placed = scene.fluid_x + scene.origins()[scene.fluid_worlds()]
+    x_grid = wp.array(placed.astype(np.float32), dtype=wp.vec3, device="cpu")
+    nl.build(x, x_grid)
     return nl, model
 
 
@@ -56,7 +59,7 @@ def test_boundary_volume_of_a_flat_plane():
     plane = sample_rectangle((0, 0, 0.5), (1, 0, 0), (0, 1, 0), 1.6, 1.6, 0.08)
     fluid = np.array([[0.8, 0.8, 0.6]])
     nl, model = build(fluid, plane)
-    compute_boundary_volumes(model, nl.grid_b, H, 1.0)
+    compute_boundary_volumes(model, nl.grid_b, H, 1.0, 1000.0)
     vol = model.volume_b.numpy()
     assert np.allclose(vol, boundary_volumes(plane, H), rtol=1e-5)
     tree = cKDTree(plane)
@@ -71,3 +74,23 @@ def test_boundary_volume_of_a_flat_plane():
     r = np.linspace(0, H, 4001)
     integral = np.trapezoid(cubic_w_array(r, H) * 2 * np.pi * r, r)
     assert abs(vol[interior].mean() - 0.08**2 / integral) / vol[interior].mean() < 0.02
+
+
+def test_neighbours_never_cross_worlds():
+    # two copies of the same random scene as two worlds: each world's lists are those of the scene alone,
+    # with the second world's indices offset, although both sit at the same local coordinates
+    rng = np.random.default_rng(3)
+    fluid = rng.uniform(0.1, 1.1, size=(150, 3))
+    boundary = rng.uniform(0.0, 1.2, size=(100, 3))
+    one = Scene(fluid, np.zeros_like(fluid), boundary, np.zeros(3), np.ones(3) * 2)
+    two = Scene.concat([one, one], gap=3 * H)
+    nl1, _ = build(fluid, boundary)
+    nl2, _ = build(None, None, scene=two)
+    ff1 = lists(nl1.ff_idx.numpy(), nl1.ff_cnt.numpy())
+    ff2 = lists(nl2.ff_idx.numpy(), nl2.ff_cnt.numpy())
+    fb1 = lists(nl1.fb_idx.numpy(), nl1.fb_cnt.numpy())
+    fb2 = lists(nl2.fb_idx.numpy(), nl2.fb_cnt.numpy())
+    n, m = len(fluid), len(boundary)
+    for i in range(n):
+        assert ff2[i] == ff1[i] and ff2[n + i] == {j + n for j in ff1[i]}
+        assert fb2[i] == fb1[i] and fb2[n + i] == {b + m for b in fb1[i]}

@@ -99,7 +99,7 @@ def resting_particle_speed(solver: str, boundary: str) -> float:
     for _ in range(3):
         sim.reset_log()
         sim.step(1000)
-        speeds.append(sim.read_log(1000)[:, 0])
+        speeds.append(sim.read_log(1000)[:, 0, 0])
     return float(np.concatenate(speeds)[1000:].mean())
 
 

@@ -8,8 +8,9 @@ import pytest
 import xarray as xr
 
 from conftest import FAST_RELAXATION
+from sphbench.recorder import partial_path
 from sphbench.runner import execute, resolve
-from sphbench.store import read_run, scalar_metrics, write_run
+from sphbench.store import SCHEMA_VERSION, claim_run, lock_path, read_run, release_run, scalar_metrics, write_run
 
 
 def tiny(exp="no_motion_single", **extra):
@@ -25,11 +26,17 @@ def test_run_file_round_trip_and_skip(tmp_path, registry):
     assert not first.skipped and first.status == "ok"
     ds = read_run(first.path)
     a = ds.attrs
-    assert a["schema_version"] == 1 and a["config_hash"] == run.config_hash
+    assert a["schema_version"] == SCHEMA_VERSION and a["config_hash"] == run.config_hash
     assert json.loads(a["versions"])["warp"]
     assert json.loads(a["config"])["physics"]["time_step"] == 0.001
     assert a["steps"] > 0 and a["steps_per_second"] > 0 and a["wall_time_s"] > 0
-    assert json.loads(a["phases"])[0]["relaxed"] in (True, False)
+    relax = json.loads(a["phases"])[0]
+    assert relax["name"] == "relax" and relax["relaxation_time"] > 0 and relax["capped"] in (True, False)
+    # time is the coordinate of the step log, so a logged quantity plots against simulated time
+    assert ds["e_kin"].dims == ("time", "world") and ds["time"].attrs["units"] == "s"
+    assert np.allclose(np.diff(ds["time"].values), 0.001)
+    assert ds["density_iterations"].dtype.kind == "i"  # counts are integers
+    assert os.stat(first.path).st_mode & 0o040  # readable by the group
     for name, var in ds.data_vars.items():
         assert "units" in var.attrs, f"{name} has no units"
     metrics = scalar_metrics(ds)
@@ -80,3 +87,41 @@ def test_blown_up_run_is_stored_as_unstable(tmp_path, registry):
     assert result.status == "unstable"
     ds = read_run(result.path)
     assert ds.attrs["unstable_reason"] and ds.attrs["unstable_step"] > 0
+
+
+def test_interrupted_run_leaves_a_file_marked_incomplete_and_a_rerun_replaces_it(tmp_path, registry, monkeypatch):
+    from sphbench.core.simulation import Simulation
+
+    run = resolve(tiny(), registry, tmp_path)
+    real_step = Simulation.step
+    calls = {"n": 0}
+
+    def interrupted(self, n=1):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise KeyboardInterrupt
+        real_step(self, n)
+
+    monkeypatch.setattr(Simulation, "step", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        execute(run)
+    assert not run.path.exists() and partial_path(run.path).exists()
+    part = read_run(partial_path(run.path))
+    assert part.attrs["status"] == "incomplete" and part.sizes["time"] > 0  # what was recorded stays
+    assert not lock_path(run.path).exists()  # the claim is released
+    monkeypatch.setattr(Simulation, "step", real_step)
+    again = execute(resolve(tiny(), registry, tmp_path))
+    assert not again.skipped and again.status == "ok" and run.path.exists()
+    assert not partial_path(run.path).exists()
+
+
+def test_a_claimed_run_is_not_claimed_twice_and_a_dead_claim_is_taken_over(tmp_path):
+    target = tmp_path / "a" / "run.nc"
+    lock = claim_run(target)
+    assert lock is not None and claim_run(target) == lock  # the same process may hold it
+    lock.write_text(json.dumps({"host": json.loads(lock.read_text())["host"], "pid": 1, "time": 0}))
+    assert claim_run(target) is None  # pid 1 is alive: someone else's claim
+    lock.write_text(json.dumps({"host": json.loads(lock.read_text())["host"], "pid": 2**22 + 12345, "time": 0}))
+    assert claim_run(target) is not None  # that process is gone: taken over
+    release_run(lock)
+    assert not lock.exists()

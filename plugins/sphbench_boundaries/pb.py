@@ -129,8 +129,10 @@ def make_pb_kernels(gradient: str):
     def update_rows(x_f: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
                     nb: Neighborhood, prm: SphParams, rho_b: wp.array(dtype=float), a_bb: wp.array(dtype=float),
                     omega: float, omega_scale: wp.array(dtype=float), increments: int, eps: float,
-                    p_b: wp.array(dtype=float)):
+                    active: wp.array(dtype=wp.int32), p_b: wp.array(dtype=float)):
         b = wp.tid()
+        if active[nb.b_world[b]] == 0:  # the sample's world has converged: keep its pressure
+            return
         n = nb.bf_cnt[b]
         d = a_bb[b]
         if n == 0 or d > -eps:
@@ -228,6 +230,9 @@ class PressureBoundaries(Boundary):
                               ctx.physics.support_radius],
                       outputs=[self.static_part], device=ctx.device)
 
+    def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
+        return {f"pressure_{kind}": ("boundary", arr) for kind, arr in self.pressures.items()}
+
     def pressure_array(self, kind: str) -> wp.array:
         return self.pressures.get(kind, self.pressure)
 
@@ -257,5 +262,6 @@ class PressureBoundaries(Boundary):
             return
         wp.launch(self.update_rows, ctx.n_boundary,
                   inputs=[ctx.state.x, pctx.velocity, pctx.acceleration, ctx.nb, ctx.params, self.rho_b, self.a_bb,
-                          self._base_omega(pctx), self.omega_scale, int(pctx.increments), self.eps],
+                          self._base_omega(pctx), self.omega_scale, int(pctx.increments), self.eps,
+                          pctx.world_active],
                   outputs=[self.pressure_array(pctx.kind)], device=ctx.device)

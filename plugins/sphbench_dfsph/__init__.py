@@ -113,10 +113,12 @@ def kappa_kernels(gradient: str) -> SimpleNamespace:
 
     @wp.kernel(module="unique")
     def apply_pressure(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                       p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
+                       p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, active: wp.array(dtype=wp.int32),
                        v: wp.array(dtype=wp.vec3), p_total: wp.array(dtype=float)):
-        """v_i += dt a^p_i(p) and accumulate the applied pressure."""
+        """v_i += dt a^p_i(p) and accumulate the applied pressure (worlds still iterating only)."""
         i = wp.tid()
+        if active[nb.f_world[i]] == 0:
+            return
         v[i] = v[i] + prm.dt * t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
         p_total[i] = p_total[i] + p[i]
 
@@ -166,17 +168,17 @@ class _KappaSolves:
         self.stored = {"density": wp.zeros(n, dtype=float, device=dev),  # p dt^2: dt-independent
                        "divergence": wp.zeros(n, dtype=float, device=dev)}  # p dt
         self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.world_active = wp.ones(1, dtype=wp.int32, device=dev)
+        self.loops = {
+            "density": ConvergenceLoop(ctx.model, ctx.frozen, cfg.density_tolerance, cfg.density_min_iterations,
+                                       cfg.density_max_iterations),
+            "divergence": ConvergenceLoop(ctx.model, ctx.frozen, cfg.divergence_tolerance,
+                                          cfg.divergence_min_iterations, cfg.divergence_max_iterations),
+        }
         self.contexts = {
             kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
-                                       acceleration=self.no_acceleration, world_active=self.world_active, omega=1.0)
+                                       acceleration=self.no_acceleration, world_active=self.loops[kind].active,
+                                       omega=1.0)
             for kind, velocity in (("divergence", ctx.state.v), ("density", ctx.state.v_star))
-        }
-        self.loops = {
-            "density": ConvergenceLoop(n, cfg.density_tolerance, cfg.density_min_iterations,
-                                       cfg.density_max_iterations, dev),
-            "divergence": ConvergenceLoop(n, cfg.divergence_tolerance, cfg.divergence_min_iterations,
-                                          cfg.divergence_max_iterations, dev),
         }
 
     def solve(self, kind: str, total: wp.array) -> None:
@@ -202,7 +204,7 @@ class _KappaSolves:
 
         def correct() -> None:
             self.boundary.update_pressure(pctx)
-            wp.launch(self.k.apply_pressure, n, inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm],
+            wp.launch(self.k.apply_pressure, n, inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm, loop.active],
                       outputs=[velocity, total], device=dev)
 
         factor = cfg.warm_start_density_factor if kind == "density" else cfg.warm_start_divergence_factor
@@ -235,7 +237,7 @@ class DFSPHSolver(Solver):
         self.boundary = boundary
         dev = ctx.device
         ph = ctx.physics
-        self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=dev)
+        self.stats = wp.zeros((ctx.n_worlds, len(self.stats_names)), dtype=wp.float64, device=dev)
         self.diag = DensityAndDiagonal(ctx, boundary)
         if cfg.formulation == "total":
             warm = cfg.warm_start
@@ -255,6 +257,12 @@ class DFSPHSolver(Solver):
         else:
             self.kappa = _KappaSolves(ctx, boundary, self.diag, cfg, self.diag_eps(ph))
             self.loops = self.kappa.loops
+
+    def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
+        if self.config.formulation == "total":
+            return {"density_pressure": ("fluid", self.density.pressure),
+                    "divergence_pressure": ("fluid", self.divergence.pressure)}
+        return {f"stored_{k}": ("fluid", v) for k, v in self.kappa.stored.items()}
 
     @staticmethod
     def diag_eps(ph) -> float:

@@ -1,108 +1,71 @@
-"""The no-motion group (experiments.md): a lone particle, hexagonal sheets and a settling column.
+"""The no-motion group (Akhunov et al. 2023, section 5.1): a lone particle, hexagonal sheets and a settling
+column, all expected to come to rest.
 
 Scenes are generated from geometry with documented lattices; counts are recorded beside the paper's.
+What each metric depends on besides the boundary method is said in README.md ("What the numbers depend
+on").
 """
 
 from __future__ import annotations
 
 import json
-from typing import ClassVar, Literal
+from typing import Literal
 
 import numpy as np
 import xarray as xr
 from pydantic import Field, ValidationInfo, model_validator
+from scipy.stats import wasserstein_distance
 
 from sphbench.api import Experiment, PluginConfig
 from sphbench.config import PhysicsConfig
 from sphbench.metrics.bulk import percentile_std, time_histogram, wasserstein_to_uniform
 from sphbench.metrics.planar import average_kinetic_energy, mean_std, relative_height, tangential_displacement
-from sphbench.protocol import Phase
-from sphbench.scene import Scene, cubic_lattice, hex_sheet, sample_open_box, sample_rectangle
+from sphbench.protocol import FrameField, Phase, Probe, Protocol
+from sphbench.scene import Scene, box_inward_normals, cubic_lattice, sample_open_box
 from sphbench.store import metric
 from sphbench_experiments import CITATION
-from sphbench_experiments.geometry import rest_height
-
-RINGS = {"single": 0, "ring1": 1, "ring2": 2}
-PAPER_COUNTS = {"single": 1, "ring1": 7, "ring2": 19}
+from sphbench_experiments.planar import PlanarConfig, planar_scene, planar_scene_key
 
 
-class PlanarConfig(PluginConfig):
-    plane_size: float = Field(3.0, gt=0, description="side of the square boundary plane [m]")
-    start_height: float | Literal["rest"] = Field(
-        "rest", description="fluid height above the plane [m], or 'rest': where the summed density is rho0"
-    )
-
-    @model_validator(mode="after")
-    def _geometry_fits(self, info: ValidationInfo) -> PlanarConfig:
-        """Start above the plane and below the domain top (the plane size); with the run's physics in the
-        validation context: a plane reaching one support radius beyond the sheet on every side (a
-        smaller one leaves the fluid without the boundary's support), and a buildable sample count."""
-        if self.start_height != "rest":
-            if not self.start_height > 0:
-                raise ValueError(f"start_height = {self.start_height!r} m is not above the plane; "
-                                 "allowed: a height > 0 m, or 'rest'")
-            if self.start_height >= self.plane_size:
-                raise ValueError(f"start_height = {self.start_height!r} m is above the domain, whose top is at "
-                                 f"plane_size = {self.plane_size!r} m; allowed: 0 < start_height < plane_size")
-        context = info.context or {}
-        physics = context.get("physics")
-        if physics is not None:
-            rings = RINGS.get(context.get("variant") or "single", 0)
-            needed = 2.0 * (rings * physics.fluid_spacing + physics.support_radius)
-            if self.plane_size < needed:
-                raise ValueError(f"plane_size = {self.plane_size!r} m is too small: the plane must reach one "
-                                 f"support radius beyond the fluid on every side; allowed: >= {needed:.4g} m")
-            from sphbench.validate import check_buildable
-
-            check_buildable((self.plane_size / physics.boundary_spacing + 1.0) ** 2,
-                            f"plane_size = {self.plane_size!r} m (sampled at {physics.boundary_spacing!r} m)")
-        return self
-
-
-def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, rings: int, paper_count: int) -> Scene:
-    size = cfg.plane_size
-    centre = np.array([0.5 * size, 0.5 * size, 0.0])
-    plane = sample_rectangle((0.0, 0.0, 0.0), (1, 0, 0), (0, 1, 0), size, size, physics.boundary_spacing)
-    sheet = hex_sheet(rings, physics.fluid_spacing, centre)
-    z = rest_height(sheet[:, :2], plane, physics) if cfg.start_height == "rest" else float(cfg.start_height)
-    sheet[:, 2] = z
-    h = physics.support_radius
-    return Scene(
-        fluid_x=sheet,
-        fluid_v=np.zeros_like(sheet),
-        boundary_x=plane,
-        domain_lo=np.array([0.0, 0.0, -h]),
-        domain_hi=np.array([size, size, size]),
-        fluid_pairs=sheet.shape[0] > 1,
-        info={"paper_count": paper_count, "generated_count": int(sheet.shape[0]), "start_height_m": float(z),
-              "lattice": "hexagonal in-plane at 2 r"},
-    )
+def phase_frames(run: xr.Dataset, phase: int, world: int = 0, upto: float | None = None) -> xr.Dataset:
+    """The frames taken while ``world`` was in ``phase`` (up to time ``upto`` [s] if given)."""
+    fp = run["frame_phase"].values[:, world]
+    keep = fp == phase
+    if upto is not None:
+        keep &= run["frame_time"].values <= upto + 1e-9
+    return run.isel(frame_time=np.nonzero(keep)[0])
 
 
 def relaxation_frames(run: xr.Dataset) -> xr.Dataset:
-    """Frames of the relaxation phase up to the relaxation time t0."""
+    """Frames of the relaxation phase up to the relaxation time t0 (the initial frame included)."""
     phases = json.loads(run.attrs["phases"])
-    t0 = phases[0]["start_time"] + phases[0]["relaxation_time"]
-    keep = (run["frame_phase"].values == 0) & (run["frame_time"].values <= t0 + 1e-9)
-    return run.isel(frame=np.nonzero(keep)[0])
+    t0 = phases[0].get("end_time", float(run["frame_time"].values[-1]))
+    return phase_frames(run, 0, upto=t0)
 
 
 def planar_metrics(run: xr.Dataset) -> xr.Dataset:
+    """D_rel, H_rel and E_avg over the relaxation (Akhunov et al. 2023, eq. 9-11), their time means and
+    standard deviations. H_rel is relative to the mean height over all frames, so its time mean is 0 by
+    construction and not reported; H_shift is the height relative to the start (the series the paper
+    plots), whose time mean says how far the fluid sank or rose."""
     ev = relaxation_frames(run)
     pos = ev["position"].values.astype(np.float64)
     vel = ev["velocity"].values.astype(np.float64)
     mass = float(run.attrs["particle_mass"])
     t = ev["frame_time"].values
+    z = pos[:, :, 2].mean(axis=1)
     series = {
         "D_rel": (tangential_displacement(pos), "m", "relative tangential displacement"),
         "H_rel": (relative_height(pos), "m", "relative height"),
+        "H_shift": (z - z[0], "m", "height change from the start"),
         "E_avg": (average_kinetic_energy(vel, mass), "J", "average kinetic energy"),
     }
     out = {}
-    for name, (s, units, long_name) in series.items():
-        out[f"{name}_series"] = metric(s, units, f"{long_name} over time", dims=("eval_frame",))
-        mu, sd = mean_std(s)
-        out[f"{name}_mean"] = metric(mu, units, f"time mean of the {long_name}")
+    for name, (series_values, units, long_name) in series.items():
+        out[f"{name}_series"] = metric(series_values, units, f"{long_name} over time", dims=("eval_frame",))
+        mu, sd = mean_std(series_values)
+        if name != "H_rel":
+            out[f"{name}_mean"] = metric(mu, units, f"time mean of the {long_name}")
         out[f"{name}_std"] = metric(sd, units, f"time standard deviation of the {long_name}")
     ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
     ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time of the evaluated frame"}
@@ -112,18 +75,17 @@ def planar_metrics(run: xr.Dataset) -> xr.Dataset:
 class _Planar(Experiment):
     Config = PlanarConfig
     citation = CITATION
-    snapshot_fields: ClassVar[tuple[str, ...]] = ("position", "velocity")
-    default_snapshot_interval: ClassVar[float] = 0.01
-
-    def _rings(self, variant: str) -> str:
-        return "single"
 
     def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
-        key = self._rings(variant)
-        return planar_scene(physics, self.config, RINGS[key], PAPER_COUNTS[key])
+        return planar_scene(physics, self.config, variant)
 
-    def phases(self, physics: PhysicsConfig, variant: str) -> list[Phase]:
-        return [Phase("relax", until_relaxed=True, record=True)]
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        return Protocol(phases=(Phase(name="relax", until_relaxed=True, record=True),),
+                        frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
+                        snapshot_interval=0.01)
+
+    def scene_key(self, physics: PhysicsConfig, variant: str) -> dict:
+        return planar_scene_key(self.config, variant)
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
         return planar_metrics(run)
@@ -132,17 +94,17 @@ class _Planar(Experiment):
 class NoMotionSingle(_Planar):
     name = "no_motion_single"
     description = "one fluid particle resting on a horizontal boundary plane"
+    variants = ("generic", "cell_centre", "on_sample")
+    rated_variants = ("generic",)
     rating_rows = ("no_motion.single",)
 
 
 class NoMotionSheet(_Planar):
     name = "no_motion_sheet"
     description = "a hexagonal sheet (1 + 6 or 1 + 6 + 12 particles) resting on a plane"
-    variants = ("ring1", "ring2")
+    variants = ("ring1", "ring2", "ring1_cell_centre", "ring2_cell_centre")
+    rated_variants = ("ring1", "ring2")
     rating_rows = ("no_motion.sheet",)
-
-    def _rings(self, variant: str) -> str:
-        return variant
 
 
 class BulkConfig(PluginConfig):
@@ -159,6 +121,9 @@ class BulkConfig(PluginConfig):
     near_boundary_factor: float = Field(1.5, gt=0, description="near-boundary particles: closer than this x h")
     wasserstein_order: Literal[1, 2] = Field(1, description="order of the Wasserstein distance W(p)")
     histogram_bins: int = Field(64, ge=4, le=4096, description="value bins of the 2D time histograms")
+    pressure_frames: Literal["mean", "instant"] = Field(
+        "mean", description="frames hold the pressure averaged over the steps since the previous frame (mean: "
+        "no aliasing of step-to-step changes with the frame interval) or the value at the frame (instant)")
 
     @model_validator(mode="after")
     def _column_fits(self, info: ValidationInfo) -> BulkConfig:
@@ -207,8 +172,6 @@ class NoMotionBulk(Experiment):
     citation = CITATION
     Config = BulkConfig
     rating_rows = ("no_motion.bulk",)
-    snapshot_fields: ClassVar[tuple[str, ...]] = ("pressure", "speed", "boundary_distance")
-    default_snapshot_interval: ClassVar[float] = 0.02
 
     def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
         cfg: BulkConfig = self.config
@@ -235,32 +198,44 @@ class NoMotionBulk(Experiment):
             boundary_x=box,
             domain_lo=np.array([-h, -h, -h]),
             domain_hi=np.array([lx + h, ly + h, lz + h]),
+            boundary_normals=box_inward_normals(box, (0, 0, 0), (lx, ly, lz), 1e-6),
             info={"paper_count": cfg.paper_count, "generated_count": int(count), "count_mode": cfg.count_mode,
-                  "lattice": f"cubic at 2 r, {n_side} x {n_side} per layer, {layers} layers",
-                  "fluid_volume_m3": float(count * dx**3)},
+                  "lattice": f"cubic at the rest spacing, {n_side} x {n_side} per layer, {layers} layers",
+                  "fluid_volume_m3": float(count * physics.fluid_volume)},
         )
 
-    def phases(self, physics: PhysicsConfig, variant: str) -> list[Phase]:
-        return [Phase("relax", until_relaxed=True, record=False),
-                Phase("measure", duration=self.config.measure_time, record=True)]
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: BulkConfig = self.config
+        return Protocol(
+            phases=(Phase(name="relax", until_relaxed=True, record=False),
+                    Phase(name="measure", duration=cfg.measure_time, record=True)),
+            probes=(Probe(name="p_mean", quantity="pressure", reduction="mean", units="Pa",
+                          long_name="mean pressure over all particles"),),
+            frame_fields=(FrameField(name="position"), FrameField(name="pressure", mode=cfg.pressure_frames),
+                          FrameField(name="speed"), FrameField(name="boundary_distance")),
+            snapshot_interval=0.02,
+        )
 
     def reference_pressure(self, n_fluid: int, physics: PhysicsConfig) -> float:
-        """p_max = rho0 |g| V / A, V = N (2 r)^3 and A the container's floor area [Pa]."""
+        """p_max = rho0 |g| V / A, V = N V_particle and A the container's floor area [Pa] (the paper's)."""
         lx, ly, _ = self.config.container
-        volume = n_fluid * physics.fluid_spacing**3
+        volume = n_fluid * physics.fluid_volume
         return physics.rest_density * float(np.linalg.norm(physics.gravity)) * volume / (lx * ly)
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
         cfg: BulkConfig = self.config
         physics = PhysicsConfig(**json.loads(run.attrs["config"])["physics"])
-        keep = np.nonzero(run["frame_phase"].values == 1)[0]
-        ev = run.isel(frame=keep)
+        ev = phase_frames(run, 1)
         p = ev["pressure"].values.astype(np.float64)
         v = ev["speed"].values.astype(np.float64)
+        z = ev["position"].values[:, :, 2].astype(np.float64)
         near = ev["boundary_distance"].values < cfg.near_boundary_factor * physics.support_radius
         bulk = ~near
+        g = float(np.linalg.norm(physics.gravity))
+        rho0 = physics.rest_density
+        dx = physics.fluid_spacing
         p_max = self.reference_pressure(int(run.attrs["n_fluid"]), physics)
-        out = {"p_max": metric(p_max, "Pa", "hydrostatic reference pressure at the bottom")}
+        out = {"p_max": metric(p_max, "Pa", "the paper's reference bottom pressure rho0 |g| V / A")}
         for label, values, units in (("p", p, "Pa"), ("v", v, "m/s")):
             for region, mask in (("near", near), ("bulk", bulk)):
                 sigma, series = percentile_std(values, mask)
@@ -272,7 +247,38 @@ class NoMotionBulk(Experiment):
         w = np.array([wasserstein_to_uniform(p[f], p_max, cfg.wasserstein_order) for f in range(p.shape[0])])
         out["W_p"] = metric(float(w.mean()) if w.size else float("nan"), "Pa",
                             f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to U[0, p_max]")
-        out["W_p_series"] = metric(w, "Pa", "per-frame Wasserstein distance to the ideal", dims=("eval_frame",))
+        out["W_p_series"] = metric(w, "Pa", "per-frame Wasserstein distance to U[0, p_max]", dims=("eval_frame",))
+        # The measured column: its free surface half a spacing above the top layer, its depth to the bottom
+        # layer's centres, and the pressure hydrostatics gives each particle at its actual height.
+        w_h, depth, p_bot, p_bot_ref = (np.full(p.shape[0], np.nan) for _ in range(4))
+        for f in range(p.shape[0]):
+            zf = z[f]
+            top = zf > zf.max() - 0.5 * dx
+            bottom = zf < zf.min() + 0.5 * dx
+            surface = zf[top].mean() + 0.5 * dx
+            ideal = rho0 * g * np.maximum(surface - zf, 0.0)
+            w_h[f] = wasserstein_distance(p[f], ideal) if cfg.wasserstein_order == 1 else \
+                float(np.sqrt(np.mean((np.sort(p[f]) - np.sort(ideal)) ** 2)))
+            depth[f] = surface - zf[bottom].mean()
+            p_bot[f] = p[f][bottom].mean()
+            p_bot_ref[f] = rho0 * g * depth[f]
+        out["W_p_hydrostatic"] = metric(float(np.nanmean(w_h)) if w_h.size else float("nan"), "Pa",
+                                        f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to "
+                                        "the hydrostatic pressures of the particles' own depths")
+        out["W_p_hydrostatic_series"] = metric(w_h, "Pa", "per-frame Wasserstein distance to the measured column's "
+                                               "hydrostatic profile", dims=("eval_frame",))
+        out["column_depth"] = metric(float(np.nanmean(depth)), "m", "depth of the bottom layer below the free surface")
+        out["column_depth_paper"] = metric(p_max / (rho0 * g), "m", "column height V / A the paper's p_max implies")
+        out["p_bottom"] = metric(float(np.nanmean(p_bot)), "Pa", "mean pressure of the bottom layer")
+        out["p_bottom_hydrostatic"] = metric(float(np.nanmean(p_bot_ref)), "Pa",
+                                             "rho0 |g| column_depth: hydrostatic pressure at the bottom layer")
+        out["p_bottom_ratio"] = metric(float(np.nanmean(p_bot) / np.nanmean(p_bot_ref)), "1",
+                                       "measured over hydrostatic bottom pressure")
+        steps = run["phase"].values[:, 0] == 1
+        pm = run["p_mean"].values[steps, 0]
+        out["p_mean_rel_std"] = metric(float(pm.std() / pm.mean()) if pm.size and pm.mean() > 0 else float("nan"),
+                                       "1", "per-step standard deviation of the mean pressure over its mean, "
+                                       "measured phase (a steady solve gives well under 1 %)")
         p_edges = np.linspace(0.0, 1.5 * p_max, cfg.histogram_bins + 1)
         v_top = max(float(v.max()) if v.size else 0.0, 1e-6)
         v_edges = np.linspace(0.0, v_top, cfg.histogram_bins + 1)

@@ -61,7 +61,7 @@ class IISPHSolver(Solver):
         cfg: IISPHConfig = self.config
         self.ctx = ctx
         self.boundary = boundary
-        self.stats = wp.zeros(len(self.stats_names), dtype=wp.float64, device=ctx.device)
+        self.stats = wp.zeros((ctx.n_worlds, len(self.stats_names)), dtype=wp.float64, device=ctx.device)
         self.diag = DensityAndDiagonal(ctx, boundary)
         ph = ctx.physics
         # The iterate is the state's pressure itself: what the step reports is what it applied.

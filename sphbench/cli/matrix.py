@@ -23,6 +23,7 @@ from sphbench.cli.common import (
     console,
     err_console,
 )
+from sphbench.cli.progress import describe
 
 
 @command()
@@ -65,7 +66,9 @@ def matrix(
             bar.update(current, description=entry.label, completed=0.0, total=1.0, detail="")
 
         def on_progress(p) -> None:
-            bar.update(current, completed=p.phase_time, total=p.phase_limit, detail=f"{p.phase} t = {p.sim_time:.1f} s")
+            total, completed, detail = describe(p)
+            bar.update(current, completed=completed if total is not None else 0, total=total,
+                       detail=f"{p.phase} t = {p.sim_time:.1f} s {detail}".strip())
 
         def on_done(k, entry) -> None:
             bar.update(overall, advance=1, detail=f"last: {entry.label} {entry.status}")

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from sphbench.cli.common import (
@@ -20,6 +19,7 @@ from sphbench.cli.common import (
     command,
     console,
 )
+from sphbench.cli.progress import run_progress, update
 
 
 @command()
@@ -47,17 +47,14 @@ def run(
         _warn(warning)
     quiet = as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
-    with Progress(TextColumn("{task.fields[phase]}", style="bold", markup=False), BarColumn(),
-                  TextColumn("t = {task.fields[t]:.2f} s"), TimeElapsedColumn(), console=view,
-                  disable=quiet, transient=True) as bar:
-        task = bar.add_task("run", total=1.0, phase="prepare", t=0.0)
+    with run_progress(view, disable=quiet) as bar:
+        task = bar.add_task("run", total=None, phase="prepare", t=0.0, detail="compiling kernels")
 
         def on_progress(p) -> None:
-            bar.update(task, completed=p.phase_time, total=p.phase_limit, phase=p.phase, t=p.sim_time)
+            update(bar, task, p)
 
-        def on_phase(phase, t) -> None:
-            limit = phase.duration if phase.duration is not None else resolved.config.relaxation.max_time
-            bar.update(task, completed=0.0, total=limit, phase=phase.name, t=t)
+        def on_phase(name, t) -> None:
+            bar.update(task, completed=0, phase=name, t=t)
 
         result = execute(resolved, redo=redo, on_progress=on_progress, on_phase=on_phase)
     if as_json:

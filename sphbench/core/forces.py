@@ -1,10 +1,10 @@
 """Non-pressure accelerations and the predicted velocity v* = v + dt a_nonp.
 
-- gravity and a per-phase external acceleration (read from a one-element device array, so that a
-  protocol can switch it without rebuilding or recapturing the step);
-- XSPH artificial viscosity in acceleration form (Monaghan 1989; SPlisHSPlasH form, physics.md 5.2):
+- gravity and an external acceleration, per protocol phase of the particle's world (device tables, so
+  that a phase change on the device takes effect with the next step, with nothing recaptured);
+- XSPH artificial viscosity in acceleration form (Monaghan 1989, in SPlisHSPlasH's acceleration form):
   a_i += -(alpha/dt) sum_f (m/rho_f)(v_i - v_f) W_if;
-- Akinci et al. 2013 surface tension (eq. 1-6; physics.md 5.3): normals n_i = h sum_f (m/rho_f) gradW_if,
+- Akinci et al. 2013 surface tension (eq. 1-6): normals n_i = h sum_f (m/rho_f) gradW_if,
   then a_i += sum_f K_if [-gamma m C(r) x_if/r - gamma (n_i - n_f)], K_if = 2 rho0/(rho_i + rho_f).
 
 Which terms exist is structural (kernel factory): a scene without fluid pairs, or with XSPH or
@@ -20,6 +20,7 @@ import warp as wp
 
 from sphbench.core.kernels_sph import cohesion_c, cubic_grad, cubic_w
 from sphbench.core.params import SphParams
+from sphbench.core.phases import WorldPhases
 from sphbench.core.sph_terms import Neighborhood
 
 
@@ -51,13 +52,14 @@ def advection_kernel(with_xsph: bool, with_surface_tension: bool):
         v: wp.array(dtype=wp.vec3),
         rho: wp.array(dtype=float),
         normals: wp.array(dtype=wp.vec3),
-        ext_acc: wp.array(dtype=wp.vec3),
+        wph: WorldPhases,
         nb: Neighborhood,
         prm: SphParams,
         v_star: wp.array(dtype=wp.vec3),
     ):
         i = wp.tid()
-        a = prm.gravity + ext_acc[0]
+        ph = wph.phase[nb.f_world[i]]
+        a = wph.gravity[ph] + wph.accel[ph]
         if wp.static(with_xsph or with_surface_tension):
             xi = x[i]
             vi = v[i]
@@ -84,22 +86,19 @@ def advection_kernel(with_xsph: bool, with_surface_tension: bool):
 class NonPressureForces:
     """Computes v* from v with the terms the scene needs (allocated once)."""
 
-    def __init__(self, n_fluid: int, xsph: bool, surface_tension: bool, device: wp.context.Device) -> None:
+    def __init__(self, n_fluid: int, xsph: bool, surface_tension: bool, world_phases: WorldPhases,
+                 device: wp.context.Device) -> None:
         self.device = device
         self.xsph = xsph
         self.surface_tension = surface_tension
         self.n = n_fluid
+        self.world_phases = world_phases
         self.normals = wp.zeros(n_fluid if surface_tension else 1, dtype=wp.vec3, device=device)
-        self.ext_acc = wp.zeros(1, dtype=wp.vec3, device=device)
         self._advect = advection_kernel(xsph, surface_tension)
-
-    def set_external_acceleration(self, a: tuple[float, float, float]) -> None:
-        """Set the per-phase external acceleration [m/s^2] (a device copy; outside any capture)."""
-        self.ext_acc.assign([wp.vec3(*a)])
 
     def apply(self, x, v, rho, nb: Neighborhood, prm: SphParams, v_star) -> None:
         if self.surface_tension:
             wp.launch(surface_normals_kernel, self.n, inputs=[x, rho, nb, prm], outputs=[self.normals],
                       device=self.device)
-        wp.launch(self._advect, self.n, inputs=[x, v, rho, self.normals, self.ext_acc, nb, prm],
+        wp.launch(self._advect, self.n, inputs=[x, v, rho, self.normals, self.world_phases, nb, prm],
                   outputs=[v_star], device=self.device)

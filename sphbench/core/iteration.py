@@ -1,12 +1,16 @@
-"""Device-resident convergence control for iterative pressure solvers.
+"""Device-resident convergence control for iterative pressure solves, per world.
 
-One solve is: predict (kernel writing per-particle errors) -> reduce -> check, then
-``while flag: body -> predict -> reduce -> check``. The loop runs through ``wp.capture_while``:
-inside a CUDA graph the condition stays on the device (no host sync per iteration); outside a graph
-Warp reads the one-int flag on the host, which is the only sync a convergence check needs.
+A Jacobi solve is a do-while loop: every sweep updates the unknowns and writes per-particle error
+contributions of the iterate it started from; the errors are summed per world (float64), and each world
+stops on its own (after at least ``min_iterations`` sweeps once its mean error is within the tolerance,
+or after ``max_iterations``). The loop goes on while any world is still active; a world that has stopped
+keeps its pressures (the solvers' update kernels skip it). The loop runs through ``wp.capture_while``:
+inside a CUDA graph the condition stays on the device (no host sync per iteration); outside a graph Warp
+reads the one-int flag on the host, which is the only sync a convergence check needs.
 
-Error sums accumulate in float64 (physics.md 3.4) from strided per-thread partial sums, so a few
-thousand atomics replace one per particle.
+One world sums its errors in strided per-thread partial sums (a few thousand float64 atomics instead
+of one per particle); several worlds add each particle's error to its world's slot (worlds are small,
+so the atomics hardly contend).
 """
 
 from __future__ import annotations
@@ -30,127 +34,154 @@ def sum_strided_kernel(values: wp.array(dtype=float), n: int, stride: int, out: 
 
 
 @wp.kernel
-def check_convergence_kernel(
-    err_sum: wp.array(dtype=wp.float64),
-    inv_n: wp.float64,
-    tolerance: wp.float64,
-    min_iterations: int,
-    max_iterations: int,
-    iterations: wp.array(dtype=wp.int32),
-    flag: wp.array(dtype=wp.int32),
-    final_error: wp.array(dtype=wp.float64),
-):
-    """flag = 0 once (l >= l_min and err <= eta) or l >= l_max; otherwise count one more iteration."""
-    err = err_sum[0] * inv_n
-    final_error[0] = err
-    it = iterations[0]
-    if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
-        flag[0] = 0
-    else:
-        flag[0] = 1
-        iterations[0] = it + 1
+def sum_by_world_kernel(values: wp.array(dtype=float), world: wp.array(dtype=wp.int32),
+                        out: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    wp.atomic_add(out, world[i], wp.float64(values[i]))
 
 
 @wp.kernel
 def count_and_check_kernel(
     err_sum: wp.array(dtype=wp.float64),
-    inv_n: wp.float64,
+    counts: wp.array(dtype=wp.float64),
     tolerance: wp.float64,
     min_iterations: int,
     max_iterations: int,
     iterations: wp.array(dtype=wp.int32),
+    active: wp.array(dtype=wp.int32),
     flag: wp.array(dtype=wp.int32),
     final_error: wp.array(dtype=wp.float64),
 ):
-    """After a sweep: count it, then flag = 0 once (l >= l_min and err <= eta) or l >= l_max."""
-    err = err_sum[0] * inv_n
-    final_error[0] = err
-    it = iterations[0] + 1
-    iterations[0] = it
+    """After a sweep, per world: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max;
+    flag = 1 while any world goes on (flag is zeroed before this kernel)."""
+    w = wp.tid()
+    if active[w] == 0:
+        return
+    err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
+    final_error[w] = err
+    it = iterations[w] + 1
+    iterations[w] = it
     if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
-        flag[0] = 0
+        active[w] = 0
     else:
-        flag[0] = 1
+        wp.atomic_max(flag, 0, 1)
 
 
-def launch_sum(values: wp.array, n: int, out: wp.array, device) -> None:
-    """out[0] += sum(values[:n]) in float64 (out must be zeroed by the caller)."""
-    threads = max(1, min(n, REDUCE_THREADS))
-    wp.launch(sum_strided_kernel, threads, inputs=[values, n, threads], outputs=[out], device=device)
+@wp.kernel
+def predict_check_kernel(
+    err_sum: wp.array(dtype=wp.float64),
+    counts: wp.array(dtype=wp.float64),
+    tolerance: wp.float64,
+    min_iterations: int,
+    max_iterations: int,
+    iterations: wp.array(dtype=wp.int32),
+    active: wp.array(dtype=wp.int32),
+    flag: wp.array(dtype=wp.int32),
+    final_error: wp.array(dtype=wp.float64),
+):
+    """Predict-correct form: after a prediction, a world stops once (l >= l_min and err <= eta) or
+    l >= l_max; otherwise it counts one more correction."""
+    w = wp.tid()
+    if active[w] == 0:
+        return
+    err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
+    final_error[w] = err
+    it = iterations[w]
+    if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
+        active[w] = 0
+    else:
+        iterations[w] = it + 1
+        wp.atomic_max(flag, 0, 1)
+
+
+@wp.kernel
+def start_kernel(frozen: wp.array(dtype=wp.int32), iterations: wp.array(dtype=wp.int32),
+                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64)):
+    """Every world that has not finished its protocol takes part in the solve."""
+    w = wp.tid()
+    iterations[w] = 0
+    final_error[w] = wp.float64(0.0)
+    a = int(1)
+    if frozen[w] != 0:
+        a = 0
+    active[w] = a
 
 
 class ConvergenceLoop:
     """Scratch arrays and the loop of one iterative solve (density or divergence).
 
     Attributes:
-        error: per-particle error contributions written by the predict kernel [-].
-        iterations: iterations done in the last solve (device int).
-        final_error: mean error after the last solve [-].
+        error: per-particle error contributions written by the sweep or prediction kernel [-].
+        active: per world, 1 while the world still iterates (the solver's update kernels read it).
+        iterations: per world, iterations of the last solve.
+        final_error: per world, mean error at the end of the last solve [-].
     """
 
-    def __init__(self, n: int, tolerance: float, min_iterations: int, max_iterations: int, device) -> None:
-        self.n = n
-        self.device = device
+    def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int) -> None:
+        self.n = model.n_fluid
+        self.n_worlds = model.n_worlds
+        self.world = model.f_world
+        self.counts = model.world_counts
+        self.frozen = frozen
+        self.device = model.device
         self.tolerance = float(tolerance)
         self.min_iterations = int(min_iterations)
         self.max_iterations = int(max_iterations)
-        self.error = wp.zeros(n, dtype=float, device=device)
-        self.err_sum = wp.zeros(1, dtype=wp.float64, device=device)
-        self.iterations = wp.zeros(1, dtype=wp.int32, device=device)
-        self.flag = wp.zeros(1, dtype=wp.int32, device=device)
-        self.final_error = wp.zeros(1, dtype=wp.float64, device=device)
+        dev = self.device
+        self.error = wp.zeros(self.n, dtype=float, device=dev)
+        self.err_sum = wp.zeros(self.n_worlds, dtype=wp.float64, device=dev)
+        self.iterations = wp.zeros(self.n_worlds, dtype=wp.int32, device=dev)
+        self.active = wp.zeros(self.n_worlds, dtype=wp.int32, device=dev)
+        self.flag = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.final_error = wp.zeros(self.n_worlds, dtype=wp.float64, device=dev)
 
-    def _measure(self, predict: Callable[[], None]) -> None:
-        predict()
+    def _reduce(self) -> None:
         self.err_sum.zero_()
-        launch_sum(self.error, self.n, self.err_sum, self.device)
-        wp.launch(
-            check_convergence_kernel,
-            1,
-            inputs=[self.err_sum, wp.float64(1.0 / self.n), wp.float64(self.tolerance),
-                    self.min_iterations, self.max_iterations, self.iterations],
-            outputs=[self.flag, self.final_error],
-            device=self.device,
-        )
+        if self.n_worlds == 1:
+            threads = max(1, min(self.n, REDUCE_THREADS))
+            wp.launch(sum_strided_kernel, threads, inputs=[self.error, self.n, threads], outputs=[self.err_sum],
+                      device=self.device)
+        else:
+            wp.launch(sum_by_world_kernel, self.n, inputs=[self.error, self.world], outputs=[self.err_sum],
+                      device=self.device)
+
+    def _check(self, kernel) -> None:
+        self._reduce()
+        self.flag.zero_()
+        wp.launch(kernel, self.n_worlds,
+                  inputs=[self.err_sum, self.counts, wp.float64(self.tolerance), self.min_iterations,
+                          self.max_iterations, self.iterations, self.active],
+                  outputs=[self.flag, self.final_error], device=self.device)
+
+    def start(self) -> None:
+        wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen], outputs=[self.iterations, self.active,
+                                                                             self.final_error], device=self.device)
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
-        ``predict`` writes ``error`` and the unknowns of the current state, ``correct`` applies them. The
-        count is the number of corrections."""
-        self.iterations.zero_()
-        self._measure(predict)
+        ``predict`` writes ``error`` and the unknowns of the current state, ``correct`` applies them to
+        the active worlds. The count is the number of corrections."""
+        self.start()
+        predict()
+        self._check(predict_check_kernel)
+        wp.capture_while(self.flag, self._predict_correct_body, predict=predict, correct=correct)
 
-        def body() -> None:
-            correct()
-            self._measure(predict)
-
-        wp.capture_while(self.flag, body)
+    def _predict_correct_body(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
+        correct()
+        predict()
+        self._check(predict_check_kernel)
 
     def run_sweeps(self, first: Callable[[], None], later: Callable[[], None]) -> None:
-        """Do-while form of a Jacobi solve: every sweep updates the unknowns and writes the error of the
-        iterate it started from; the loop stops after at least ``min_iterations`` sweeps once that error
-        is within the tolerance, or after ``max_iterations`` sweeps. The count is the number of sweeps.
-        ``first`` is the first sweep, ``later`` every further one."""
-        self.iterations.zero_()
+        """Do-while form of a Jacobi solve: ``first`` is the first sweep, ``later`` every further one. The
+        count is the number of sweeps."""
+        self.start()
         first()
-        self._measure_sweep()
-        wp.capture_while(self.flag, self._later_body, later=later)
+        self._check(count_and_check_kernel)
+        wp.capture_while(self.flag, self._sweep_body, later=later)
 
-    def _later_body(self, later: Callable[[], None]) -> None:
+    def _sweep_body(self, later: Callable[[], None]) -> None:
         later()
-        self._measure_sweep()
-
-    def _measure_sweep(self) -> None:
-        self.err_sum.zero_()
-        launch_sum(self.error, self.n, self.err_sum, self.device)
-        wp.launch(
-            count_and_check_kernel,
-            1,
-            inputs=[self.err_sum, wp.float64(1.0 / self.n), wp.float64(self.tolerance),
-                    self.min_iterations, self.max_iterations, self.iterations],
-            outputs=[self.flag, self.final_error],
-            device=self.device,
-        )
+        self._check(count_and_check_kernel)
 
 
 @wp.kernel
@@ -158,13 +189,14 @@ def record_solve_kernel(
     iterations: wp.array(dtype=wp.int32),
     final_error: wp.array(dtype=wp.float64),
     offset: int,
-    stats: wp.array(dtype=wp.float64),
+    stats: wp.array2d(dtype=wp.float64),
 ):
-    """Copy one solve's iteration count and final error into a solver's per-step stats row."""
-    stats[offset] = wp.float64(iterations[0])
-    stats[offset + 1] = final_error[0]
+    """Copy one solve's iteration count and final error into a solver's per-world stats row."""
+    w = wp.tid()
+    stats[w, offset] = wp.float64(iterations[w])
+    stats[w, offset + 1] = final_error[w]
 
 
 def record_solve(loop: ConvergenceLoop, stats: wp.array, offset: int) -> None:
-    wp.launch(record_solve_kernel, 1, inputs=[loop.iterations, loop.final_error, offset], outputs=[stats],
-              device=loop.device)
+    wp.launch(record_solve_kernel, loop.n_worlds, inputs=[loop.iterations, loop.final_error, offset],
+              outputs=[stats], device=loop.device)

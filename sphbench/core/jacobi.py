@@ -114,13 +114,15 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                       source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
                       nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      err: wp.array(dtype=float), p: wp.array(dtype=float)):
+                      active: wp.array(dtype=wp.int32), err: wp.array(dtype=float), p: wp.array(dtype=float)):
         """(Ap)_i of the current iterate, its error and the relaxed update. The error is
         max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
         pressure is positive and 0 elsewhere (SPlisHSPlasH's IISPH); 0 for particles below
         ``min_neighbors``. Reads only neighbours' accelerations (written by the previous kernel), so p is
-        updated in place."""
+        updated in place. A world that has converged keeps its pressures."""
         i = wp.tid()
+        if active[nb.f_world[i]] == 0:
+            return
         xi = x[i]
         ai = acc[i]
         s = float(0.0)
@@ -214,18 +216,17 @@ class JacobiSolve:
         self.pressure = pressure if pressure is not None else wp.zeros(n, dtype=float, device=dev)
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.loop = ConvergenceLoop(n, tolerance, min_iterations, max_iterations, dev)
+        self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations)
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
-        self.world_active = wp.ones(1, dtype=wp.int32, device=dev)
         self._pctx: PressureSolveContext | None = None
 
     def context(self, velocity: wp.array) -> PressureSolveContext:
         if self._pctx is None or self._pctx.velocity is not velocity:
             self._pctx = PressureSolveContext(kind=self.kind, increments=False, pressure=self.pressure,
                                               velocity=velocity, acceleration=self.acceleration,
-                                              world_active=self.world_active, omega=self.omega)
+                                              world_active=self.loop.active, omega=self.omega)
         return self._pctx
 
     def _accelerations(self) -> None:
@@ -255,7 +256,8 @@ class JacobiSolve:
             self._accelerations()
             wp.launch(self.k.jacobi_update, n,
                       inputs=[st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
-                              self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error],
+                              self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error,
+                              self.loop.active],
                       outputs=[self.loop.error, self.pressure], device=dev)
 
         def later_sweep() -> None:

@@ -7,7 +7,7 @@ neighbouring threads read neighbouring addresses (coalesced on the GPU). The lis
 particle itself; density sums add the self term ``m W(0)`` explicitly.
 
 A list that would exceed its capacity is truncated and the overflow is reported through
-``overflow`` (the largest count seen), which the driver treats as an unstable run: it only
+``overflow`` (per world, the largest count seen), which the driver treats as an unstable world: it only
 happens under extreme compression.
 """
 
@@ -21,8 +21,11 @@ import warp as wp
 def _build_fluid_lists(
     grid_f: wp.uint64,
     grid_b: wp.uint64,
+    x_grid: wp.array(dtype=wp.vec3),
     x_f: wp.array(dtype=wp.vec3),
     x_b: wp.array(dtype=wp.vec3),
+    f_world: wp.array(dtype=wp.int32),
+    b_world: wp.array(dtype=wp.int32),
     b_active: wp.array(dtype=wp.int32),
     h: float,
     with_fluid: int,
@@ -36,33 +39,36 @@ def _build_fluid_lists(
     # Spatially coherent thread order: consecutive threads handle particles of the same cell.
     i = wp.hash_grid_point_id(grid_f, wp.tid())
     xi = x_f[i]
+    xg = x_grid[i]
+    wi = f_world[i]
     h2 = h * h
     cap_f = ff_idx.shape[0]
     cap_b = fb_idx.shape[0]
     c = int(0)
     if with_fluid != 0:
-        q = wp.hash_grid_query(grid_f, xi, h)
+        q = wp.hash_grid_query(grid_f, xg, h)
         j = int(0)
         while wp.hash_grid_query_next(q, j):
-            # The query returns candidates, not neighbours: the distance test is mandatory.
-            if j != i and wp.length_sq(xi - x_f[j]) < h2:
+            # The query returns candidates, not neighbours: the distance test is mandatory; neighbours
+            # never cross worlds, and distances are taken in world-local coordinates.
+            if j != i and f_world[j] == wi and wp.length_sq(xi - x_f[j]) < h2:
                 if c < cap_f:
                     ff_idx[c, i] = j
                 c += 1
     if c > cap_f:
-        wp.atomic_max(overflow, 0, c)
+        wp.atomic_max(overflow, wi, c)
     ff_cnt[i] = wp.min(c, cap_f)
     cb = int(0)
     if with_boundary != 0:
-        qb = wp.hash_grid_query(grid_b, xi, h)
+        qb = wp.hash_grid_query(grid_b, xg, h)
         b = int(0)
         while wp.hash_grid_query_next(qb, b):
-            if b_active[b] != 0 and wp.length_sq(xi - x_b[b]) < h2:
+            if b_active[b] != 0 and b_world[b] == wi and wp.length_sq(xi - x_b[b]) < h2:
                 if cb < cap_b:
                     fb_idx[cb, i] = b
                 cb += 1
     if cb > cap_b:
-        wp.atomic_max(overflow, 0, cb)
+        wp.atomic_max(overflow, wi, cb)
     fb_cnt[i] = wp.min(cb, cap_b)
 
 
@@ -86,14 +92,14 @@ def _invert_boundary_lists(
 
 @wp.kernel
 def _sort_boundary_lists(bf_idx: wp.array2d(dtype=wp.int32), bf_cnt: wp.array(dtype=wp.int32),
-                         overflow: wp.array(dtype=wp.int32)):
+                         b_world: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32)):
     """Clamp to capacity and sort each list, so that sums over it are deterministic (the inversion's
     atomics fill slots in any order)."""
     b = wp.tid()
     cap = bf_idx.shape[0]
     n = bf_cnt[b]
     if n > cap:
-        wp.atomic_max(overflow, 0, n)
+        wp.atomic_max(overflow, b_world[b], n)
         n = cap
         bf_cnt[b] = cap
     for k in range(1, n):
@@ -123,34 +129,32 @@ class NeighborLists:
 
     def __init__(
         self,
-        n_fluid: int,
-        x_b: wp.array,
-        b_active: wp.array,
+        model,
         h: float,
         extent: np.ndarray,
         fluid_capacity: int,
         boundary_capacity: int,
         fluid_pairs: bool,
         boundary_lists: bool,
-        device: wp.context.Device,
     ) -> None:
+        device = model.device
         self.device = device
+        self.model = model
         self.h = float(h)
+        n_fluid = model.n_fluid
         self.n_fluid = n_fluid
-        self.n_boundary = int(x_b.shape[0]) if x_b is not None else 0
+        self.n_boundary = model.n_boundary
         self.fluid_pairs = fluid_pairs
         dims = grid_dims_for(extent, h)
         self.grid_f = wp.HashGrid(*dims, device=device)
         self.grid_f.reserve(n_fluid)
-        self.x_b = x_b
-        self.b_active = b_active
         cap_f = fluid_capacity if fluid_pairs else 1
         self.ff_idx = wp.zeros((cap_f, n_fluid), dtype=wp.int32, device=device)
         self.ff_cnt = wp.zeros(n_fluid, dtype=wp.int32, device=device)
         nb_cols = n_fluid if self.n_boundary > 0 else 1
         self.fb_idx = wp.zeros((boundary_capacity, nb_cols), dtype=wp.int32, device=device)
         self.fb_cnt = wp.zeros(n_fluid, dtype=wp.int32, device=device)
-        self.overflow = wp.zeros(1, dtype=wp.int32, device=device)
+        self.overflow = wp.zeros(model.n_worlds, dtype=wp.int32, device=device)
         self.grid_b = wp.HashGrid(*dims, device=device)
         if self.n_boundary > 0:
             self.grid_b.reserve(self.n_boundary)
@@ -164,28 +168,22 @@ class NeighborLists:
             self.bf_cnt = wp.zeros(1, dtype=wp.int32, device=device)
 
     def rebuild_boundary_grid(self) -> None:
-        """Rebuild the static boundary grid (once, and after a wall is removed)."""
+        """Rebuild the static boundary grid (once; removing samples needs no rebuild: inactive samples
+        are skipped where the lists are built)."""
         if self.n_boundary > 0:
-            self.grid_b.build(self.x_b, self.h)
+            self.grid_b.build(self.model.x_grid_b, self.h)
 
-    def build(self, x_f: wp.array) -> None:
-        """Rebuild the fluid grid and all lists for the current fluid positions ``x_f`` [m]."""
-        self.grid_f.build(x_f, self.h)
-        x_b = self.x_b if self.n_boundary > 0 else x_f
-        active = self.b_active
+    def build(self, x_f: wp.array, x_grid: wp.array) -> None:
+        """Rebuild the fluid grid and all lists for the current fluid positions: ``x_f`` world-local,
+        ``x_grid`` at the world origins (the same array for one world) [m]."""
+        m = self.model
+        self.grid_f.build(x_grid, self.h)
+        x_b = m.x_b if self.n_boundary > 0 else x_f
         wp.launch(
             _build_fluid_lists,
             dim=self.n_fluid,
-            inputs=[
-                self.grid_f.id,
-                self.grid_b.id,
-                x_f,
-                x_b,
-                active,
-                self.h,
-                int(self.fluid_pairs),
-                int(self.n_boundary > 0),
-            ],
+            inputs=[self.grid_f.id, self.grid_b.id, x_grid, x_f, x_b, m.f_world, m.b_world, m.b_active, self.h,
+                    int(self.fluid_pairs), int(self.n_boundary > 0)],
             outputs=[self.ff_idx, self.ff_cnt, self.fb_idx, self.fb_cnt, self.overflow],
             device=self.device,
         )
@@ -193,5 +191,5 @@ class NeighborLists:
             self.bf_cnt.zero_()
             wp.launch(_invert_boundary_lists, dim=self.n_fluid, inputs=[self.fb_idx, self.fb_cnt],
                       outputs=[self.bf_idx, self.bf_cnt], device=self.device)
-            wp.launch(_sort_boundary_lists, dim=self.n_boundary, inputs=[self.bf_idx, self.bf_cnt],
+            wp.launch(_sort_boundary_lists, dim=self.n_boundary, inputs=[self.bf_idx, self.bf_cnt, m.b_world],
                       outputs=[self.overflow], device=self.device)

@@ -1,136 +1,130 @@
-"""The step driver: builds the device model from a scene, binds a solver and a boundary method,
-captures one time step as a graph, and keeps a per-step log on the device.
+"""The step driver: builds the device model from a scene, binds a solver and a boundary method, captures
+one time step as a graph, and keeps a per-step log of probes on the device.
 
 One step: rebuild the fluid neighbour lists -> ``solver.step()`` (densities, non-pressure forces,
-pressure solves; leaves the end-of-step velocity in ``state.v_star``) -> symplectic Euler position
-update -> per-step reductions into the log. The host reads the log every ``log_interval`` steps, not
-every step.
+pressure solves; leaves the end-of-step velocity in ``state.v_star``) -> symplectic Euler position update
+(frozen worlds stay as they are) -> per-world probes -> the protocol's device-side phase changes -> one
+row of the log. The host reads the log every chunk of steps, never inside one.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
 from sphbench.api import Boundary, SimulationContext, Solver
 from sphbench.config import NumericsConfig, PhysicsConfig
+from sphbench.core import probes as pr
 from sphbench.core.forces import NonPressureForces
 from sphbench.core.iteration import REDUCE_THREADS
 from sphbench.core.kernels_sph import cubic_w_numpy
 from sphbench.core.model import compute_boundary_volumes, make_model, make_state
 from sphbench.core.neighbors import NeighborLists
 from sphbench.core.params import SphParams
+from sphbench.core.phases import END_HOST, PhaseEngine
 from sphbench.core.sph_terms import Neighborhood
 from sphbench.scene import Scene
 
-#: per-step values the driver logs before the solver's own stats
-LOG_FIELDS = (
-    ("v_avg", "m/s", "mean particle speed"),
-    ("v_max", "m/s", "maximum particle speed"),
-    ("e_kin", "J", "mean kinetic energy per particle"),
-    ("density_error_mean", "1", "mean of max(rho - rho0, 0)/rho0 by summation at the step's start"),
-    ("density_error_max", "1", "maximum of max(rho - rho0, 0)/rho0 by summation at the step's start"),
-    ("n_outside", "1", "fluid particles outside the domain box"),
-    ("v_mean_x", "m/s", "mean x velocity"),
-    ("v_mean_y", "m/s", "mean y velocity"),
-    ("v_mean_z", "m/s", "mean z velocity"),
+#: the driver's own per-step diagnostics: (name, quantity, reduction, units, long name)
+CORE_PROBES = (
+    ("v_avg", "speed", "mean", "m/s", "mean particle speed"),
+    ("v_max", "speed", "max", "m/s", "largest particle speed"),
+    ("e_kin", "kinetic_energy", "mean", "J", "mean kinetic energy per particle"),
+    ("density_error_mean", "density_error", "mean", "1", "mean measured density error max(rho - rho0, 0)/rho0"),
+    ("density_error_max", "density_error", "max", "1", "largest measured density error max(rho - rho0, 0)/rho0"),
+    ("n_outside", "outside", "sum", "1", "fluid particles outside the domain box"),
+    ("v_mean_x", "velocity_x", "mean", "m/s", "mean x velocity"),
+    ("v_mean_y", "velocity_y", "mean", "m/s", "mean y velocity"),
+    ("v_mean_z", "velocity_z", "mean", "m/s", "mean z velocity"),
 )
-_N_ACC = 9
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    """One per-step reduction of a per-particle quantity (see sphbench.core.probes.QUANTITIES)."""
+
+    name: str
+    quantity: str
+    reduction: str
+    units: str
+    long_name: str
+    group: str = ""
+
+
+@dataclass
+class StepPlan:
+    """What the step computes besides the physics: the probes, the protocol's phases and the fields whose
+    time average between frames is accumulated on the device.
+
+    Attributes:
+        probes: experiment probes (the core's come first).
+        end_kind, duration, cap, trigger_probe, trigger_op, trigger_value: per phase (see core/phases.py).
+        accel, gravity: per phase, n_phases + 1 rows (the last one for finished worlds) [m/s^2].
+        mean_fields: per-particle scalar fields averaged over the steps between frames ("pressure").
+    """
+
+    probes: list[ProbeSpec] = field(default_factory=list)
+    end_kind: list[int] = field(default_factory=lambda: [END_HOST])
+    duration: list[int] = field(default_factory=lambda: [0])
+    cap: list[int] = field(default_factory=lambda: [0])
+    trigger_probe: list[int] = field(default_factory=lambda: [0])
+    trigger_op: list[int] = field(default_factory=lambda: [0])
+    trigger_value: list[float] = field(default_factory=lambda: [0.0])
+    accel: np.ndarray | None = None
+    gravity: np.ndarray | None = None
+    mean_fields: tuple[str, ...] = ()
 
 
 @wp.kernel
-def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), v: wp.array(dtype=wp.vec3),
-                     v_new: wp.array(dtype=wp.vec3), dt: wp.float64):
+def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), x_grid: wp.array(dtype=wp.vec3),
+                     v: wp.array(dtype=wp.vec3), v_new: wp.array(dtype=wp.vec3), f_world: wp.array(dtype=wp.int32),
+                     origin: wp.array(dtype=wp.vec3), frozen: wp.array(dtype=wp.int32), step: wp.array(dtype=wp.int32),
+                     many_worlds: int, dt: wp.float64, failed: wp.array(dtype=wp.int32)):
     """Symplectic Euler: v <- v_new, x <- x + dt v_new. Positions accumulate in float64 and the kernels
     read a float32 copy: a slow drift (1e-6 m/s moves a particle 1e-9 m per step, under the float32
-    spacing of coordinates of a few centimetres) is integrated instead of rounded away."""
+    spacing of coordinates of a few centimetres) is integrated instead of rounded away. A frozen world
+    keeps its state; a non-finite result is not written (it would corrupt the neighbour grid) and fails
+    the world at this step."""
     i = wp.tid()
+    w = f_world[i]
+    if frozen[w] != 0:
+        return
     vn = v_new[i]
-    v[i] = vn
     xn = x64[i] + dt * wp.vec3d(wp.float64(vn[0]), wp.float64(vn[1]), wp.float64(vn[2]))
+    if not (wp.isfinite(vn) and wp.isfinite(xn)):
+        wp.atomic_max(failed, w, step[0] + 1)
+        return
+    v[i] = vn
     x64[i] = xn
-    x[i] = wp.vec3(float(xn[0]), float(xn[1]), float(xn[2]))
+    xf = wp.vec3(float(xn[0]), float(xn[1]), float(xn[2]))
+    x[i] = xf
+    if many_worlds != 0:
+        x_grid[i] = xf + origin[w]
 
 
 @wp.kernel
-def psi_kernel(volume: wp.array(dtype=float), rho0: float, psi: wp.array(dtype=float)):
-    b = wp.tid()
-    psi[b] = rho0 * volume[b]
+def accumulate_kernel(src: wp.array(dtype=float), acc: wp.array(dtype=float)):
+    i = wp.tid()
+    acc[i] = acc[i] + src[i]
 
 
 @wp.kernel
-def particle_stats_kernel(
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    rho: wp.array(dtype=float),
-    n: int,
-    stride: int,
-    rho0: float,
-    mass: float,
-    lo: wp.vec3,
-    hi: wp.vec3,
-    acc: wp.array(dtype=wp.float64),
-):
-    t = wp.tid()
-    s_speed = wp.float64(0.0)
-    s_ekin = wp.float64(0.0)
-    s_err = wp.float64(0.0)
-    s_out = wp.float64(0.0)
-    s_vx = wp.float64(0.0)
-    s_vy = wp.float64(0.0)
-    s_vz = wp.float64(0.0)
-    m_speed = float(0.0)
-    m_err = float(0.0)
-    i = t
-    while i < n:
-        vi = v[i]
-        sp = wp.length(vi)
-        # A NaN speed would vanish from max(); it stays in the sum, which the host checks.
-        s_speed += wp.float64(sp)
-        s_ekin += wp.float64(0.5 * mass * sp * sp)
-        e = wp.max(rho[i] - rho0, 0.0) / rho0
-        s_err += wp.float64(e)
-        m_speed = wp.max(m_speed, sp)
-        m_err = wp.max(m_err, e)
-        xi = x[i]
-        if xi[0] < lo[0] or xi[1] < lo[1] or xi[2] < lo[2] or xi[0] > hi[0] or xi[1] > hi[1] or xi[2] > hi[2]:
-            s_out += wp.float64(1.0)
-        s_vx += wp.float64(vi[0])
-        s_vy += wp.float64(vi[1])
-        s_vz += wp.float64(vi[2])
-        i += stride
-    wp.atomic_add(acc, 0, s_speed)
-    wp.atomic_max(acc, 1, wp.float64(m_speed))
-    wp.atomic_add(acc, 2, s_ekin)
-    wp.atomic_add(acc, 3, s_err)
-    wp.atomic_max(acc, 4, wp.float64(m_err))
-    wp.atomic_add(acc, 5, s_out)
-    wp.atomic_add(acc, 6, s_vx)
-    wp.atomic_add(acc, 7, s_vy)
-    wp.atomic_add(acc, 8, s_vz)
-
-
-@wp.kernel
-def write_log_kernel(
-    acc: wp.array(dtype=wp.float64),
-    solver_stats: wp.array(dtype=wp.float64),
-    n_solver: int,
-    inv_n: wp.float64,
-    counter: wp.array(dtype=wp.int32),
-    log: wp.array2d(dtype=wp.float64),
-):
+def write_log_kernel(values: wp.array2d(dtype=wp.float64), n_probes: int, solver_stats: wp.array2d(dtype=wp.float64),
+                     n_solver: int, phase: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
+                     log: wp.array3d(dtype=wp.float64)):
+    w = wp.tid()
     slot = counter[0] % log.shape[0]
-    log[slot, 0] = acc[0] * inv_n
-    log[slot, 1] = acc[1]
-    log[slot, 2] = acc[2] * inv_n
-    log[slot, 3] = acc[3] * inv_n
-    log[slot, 4] = acc[4]
-    log[slot, 5] = acc[5]
-    log[slot, 6] = acc[6] * inv_n
-    log[slot, 7] = acc[7] * inv_n
-    log[slot, 8] = acc[8] * inv_n
+    for k in range(n_probes):
+        log[slot, w, k] = values[w, k]
     for k in range(n_solver):
-        log[slot, 9 + k] = solver_stats[k]
+        log[slot, w, n_probes + k] = solver_stats[w, k]
+    log[slot, w, n_probes + n_solver] = wp.float64(phase[w])
+
+
+@wp.kernel
+def count_kernel(counter: wp.array(dtype=wp.int32)):
     counter[0] = counter[0] + 1
 
 
@@ -168,33 +162,29 @@ def make_params(physics: PhysicsConfig, pair_factor: float, diagonal_factor: flo
 
 
 class Simulation:
-    """One scene on one device with one solver and one boundary method."""
+    """One scene (one or many worlds) on one device with one solver and one boundary method."""
 
     def __init__(self, scene: Scene, physics: PhysicsConfig, numerics: NumericsConfig, solver: Solver,
-                 boundary: Boundary, device: str = "cpu") -> None:
+                 boundary: Boundary, device: str = "cpu", plan: StepPlan | None = None) -> None:
         self.device = wp.get_device(device)
         self.physics = physics
         self.numerics = numerics
         self.scene = scene
+        self.plan = plan or StepPlan()
         self.model = make_model(scene, self.device)
         self.state = make_state(scene, self.device)
         self.solver = solver
         self.boundary = boundary
         self.n_fluid = scene.n_fluid
+        self.n_worlds = scene.n_worlds
         h = physics.support_radius
-        extent = np.maximum(scene.domain_hi - scene.domain_lo, h)
+        lo, hi = scene.domains()
+        placed_lo = (lo + scene.origins()).min(axis=0)
+        placed_hi = (hi + scene.origins()).max(axis=0)
         self.neighbors = NeighborLists(
-            n_fluid=scene.n_fluid,
-            x_b=self.model.x_b if self.model.n_boundary > 0 else None,
-            b_active=self.model.b_active,
-            h=h,
-            extent=extent,
-            fluid_capacity=numerics.max_fluid_neighbors,
-            boundary_capacity=numerics.max_boundary_neighbors,
-            fluid_pairs=scene.fluid_pairs,
-            boundary_lists=boundary.needs_boundary_lists,
-            device=self.device,
-        )
+            self.model, h=h, extent=np.maximum(placed_hi - placed_lo, h),
+            fluid_capacity=numerics.max_fluid_neighbors, boundary_capacity=numerics.max_boundary_neighbors,
+            fluid_pairs=scene.fluid_pairs, boundary_lists=boundary.needs_boundary_lists)
         self.psi_b = self.model.psi_b
         self._update_boundary_volumes()
         self.params = make_params(physics, boundary.pair_factor, boundary.diagonal_factor, scene.n_fluid,
@@ -204,71 +194,161 @@ class Simulation:
         nb.fb_idx, nb.fb_cnt = self.neighbors.fb_idx, self.neighbors.fb_cnt
         nb.bf_idx, nb.bf_cnt = self.neighbors.bf_idx, self.neighbors.bf_cnt
         nb.x_b, nb.psi_b = self.model.x_b, self.psi_b
+        nb.f_world, nb.b_world = self.model.f_world, self.model.b_world
         self.nb = nb
+        self._build_phases()
         self.forces = NonPressureForces(
             scene.n_fluid,
             xsph=scene.fluid_pairs and physics.viscosity > 0,
             surface_tension=scene.fluid_pairs and physics.surface_tension > 0,
+            world_phases=self.phases.world_phases,
             device=self.device,
         )
         self.context = SimulationContext(device=self.device, physics=physics, params=self.params, model=self.model,
-                                         state=self.state, nb=nb, neighbors=self.neighbors, forces=self.forces)
+                                         state=self.state, nb=nb, neighbors=self.neighbors, forces=self.forces,
+                                         frozen=self.phases.frozen)
         boundary.bind(self.context, solver.solves)
         solver.bind(self.context, boundary)
-        self.log_names = [f[0] for f in LOG_FIELDS] + list(solver.stats_names)
-        self.log_units = [f[1] for f in LOG_FIELDS] + list(solver.stats_units)
+        self._build_probes()
         self.log_capacity = numerics.log_interval
-        self._acc = wp.zeros(_N_ACC, dtype=wp.float64, device=self.device)
+        n_cols = len(self.log_names)
         self._counter = wp.zeros(1, dtype=wp.int32, device=self.device)
-        self._log = wp.zeros((self.log_capacity, len(self.log_names)), dtype=wp.float64, device=self.device)
-        self._solver_stats = solver.stats if len(solver.stats_names) else wp.zeros(1, dtype=wp.float64,
-                                                                                    device=self.device)
+        self._log = wp.zeros((self.log_capacity, self.n_worlds, n_cols), dtype=wp.float64, device=self.device)
+        self._solver_stats = (solver.stats if len(solver.stats_names)
+                              else wp.zeros((self.n_worlds, 1), dtype=wp.float64, device=self.device))
+        self._means = {name: wp.zeros(self.n_fluid, dtype=float, device=self.device) for name in self.plan.mean_fields}
+        self._mean_steps = 0
         self.graph = None
         self.graph_error: str | None = None
         self.steps_done = 0
 
-    # -- static boundary data -------------------------------------------------------------------
+    # -- set-up ---------------------------------------------------------------------------------------
+    def _build_phases(self) -> None:
+        plan = self.plan
+        n = len(plan.end_kind)
+        g = np.asarray(self.physics.gravity, dtype=np.float64)
+        accel = np.zeros((n + 1, 3)) if plan.accel is None else np.asarray(plan.accel, dtype=np.float64)
+        gravity = np.tile(g, (n + 1, 1)) if plan.gravity is None else np.asarray(plan.gravity, dtype=np.float64)
+        self.phases = PhaseEngine(self.n_worlds, plan.end_kind, plan.duration, plan.cap, plan.trigger_probe,
+                                  plan.trigger_op, plan.trigger_value, accel, gravity, self.device)
+
+    def _build_probes(self) -> None:
+        specs = [ProbeSpec(*p) for p in CORE_PROBES] + list(self.plan.probes)
+        if len(specs) > pr.MAX_PROBES:
+            raise ValueError(f"{len(specs)} probes; at most {pr.MAX_PROBES} (core ones included)")
+        group_ids = {name: k + 1 for k, name in enumerate(sorted(self.model.boundary_groups))}
+        codes = pr.ProbeCodes()
+        quantity, reduction, param = [], [], []
+        for p in specs:
+            if p.quantity not in pr.QUANTITIES:
+                raise ValueError(f"probe {p.name!r}: unknown quantity {p.quantity!r}; "
+                                 f"allowed: {sorted(pr.QUANTITIES)}")
+            if p.reduction not in pr.REDUCTIONS:
+                raise ValueError(f"probe {p.name!r}: unknown reduction {p.reduction!r}; "
+                                 f"allowed: {sorted(pr.REDUCTIONS)}")
+            if p.quantity == "group_contact" and p.group not in group_ids:
+                raise ValueError(f"probe {p.name!r}: unknown boundary group {p.group!r}; "
+                                 f"the scene has: {', '.join(group_ids) or 'none'}")
+            quantity.append(pr.QUANTITIES[p.quantity][0])
+            reduction.append(pr.REDUCTIONS[p.reduction])
+            param.append(group_ids.get(p.group, 0))
+        codes.quantity = wp.array(np.asarray(quantity, np.int32), dtype=wp.int32, device=self.device)
+        codes.reduction = wp.array(np.asarray(reduction, np.int32), dtype=wp.int32, device=self.device)
+        codes.param = wp.array(np.asarray(param, np.int32), dtype=wp.int32, device=self.device)
+        codes.n = len(specs)
+        self.probe_specs = specs
+        self._codes = codes
+        b_group = np.zeros(max(1, self.model.n_boundary), np.int32)
+        for name, idx in self.model.boundary_groups.items():
+            b_group[np.asarray(idx, dtype=np.int64)] = group_ids[name]
+        normals = np.zeros((max(1, self.model.n_boundary), 3), np.float32)
+        if self.scene.boundary_normals is not None and self.model.n_boundary:
+            normals[:] = self.scene.boundary_normals
+        inp = pr.ProbeInputs()
+        st = self.state
+        inp.x, inp.v, inp.rho, inp.p = st.x, st.v, st.rho, st.pressure
+        inp.f_world = self.model.f_world
+        inp.fb_idx, inp.fb_cnt = self.neighbors.fb_idx, self.neighbors.fb_cnt
+        inp.x_b = self.model.x_b
+        inp.b_group = wp.array(b_group, dtype=wp.int32, device=self.device)
+        inp.b_normal = wp.array(normals, dtype=wp.vec3, device=self.device)
+        inp.domain_lo, inp.domain_hi = self.model.domain_lo, self.model.domain_hi
+        inp.gravity = self.phases.world_phases.gravity
+        inp.phase = self.phases.phase
+        inp.mass = self.physics.fluid_mass
+        inp.rho0 = self.physics.rest_density
+        self._probe_inputs = inp
+        self._probe_raw = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
+        self.probe_values = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
+        self.log_names = [p.name for p in specs] + list(self.solver.stats_names) + ["phase"]
+        self.log_units = [p.units for p in specs] + list(self.solver.stats_units) + ["1"]
+        self.log_long_names = [p.long_name for p in specs] + [n.replace("_", " ") for n in self.solver.stats_names] \
+            + ["protocol phase of the world after the step"]
+
+    def probe_index(self, name: str) -> int:
+        return [p.name for p in self.probe_specs].index(name)
+
+    # -- static boundary data -------------------------------------------------------------------------
     def _update_boundary_volumes(self) -> None:
         if self.model.n_boundary == 0:
             return
         compute_boundary_volumes(self.model, self.neighbors.grid_b, self.physics.support_radius,
-                                 self.physics.boundary_volume_gamma)
-        wp.launch(psi_kernel, self.model.n_boundary, inputs=[self.model.volume_b, self.physics.rest_density],
-                  outputs=[self.psi_b], device=self.device)
+                                 self.physics.boundary_volume_gamma, self.physics.rest_density)
 
-    def deactivate_boundary_group(self, group: str) -> None:
-        """Remove a wall: deactivate its samples, rebuild the boundary grid and volumes once.
-        Array identities do not change, so a captured step stays valid."""
-        idx = self.model.boundary_groups[group]
+    def remove_boundary_group(self, group: str, worlds: list[int] | None = None) -> int:
+        """Remove a wall: deactivate the group's samples (of the given worlds, default all), recompute the
+        boundary volumes once and tell the boundary method. Array identities do not change, so a captured
+        step stays valid. Returns the number of samples removed."""
+        if group not in self.model.boundary_groups:
+            raise ValueError(f"unknown boundary group {group!r}; the scene has: "
+                             f"{', '.join(sorted(self.model.boundary_groups)) or 'none'}")
+        idx = np.asarray(self.model.boundary_groups[group], dtype=np.int64)
+        if worlds is not None:
+            idx = idx[np.isin(self.model.boundary_world_host[idx], worlds)]
         active = self.model.b_active.numpy()
+        removed = int(active[idx].sum())
         active[idx] = 0
         self.model.b_active.assign(active)
-        self.neighbors.rebuild_boundary_grid()
         self._update_boundary_volumes()
         self.boundary.boundary_changed()
+        return removed
 
-    def set_external_acceleration(self, a: tuple[float, float, float]) -> None:
-        self.forces.set_external_acceleration(a)
-
-    # -- stepping -------------------------------------------------------------------------------
+    # -- stepping -------------------------------------------------------------------------------------
     def _step_launches(self) -> None:
-        self.neighbors.build(self.state.x)
+        st, m, dev = self.state, self.model, self.device
+        self.neighbors.build(st.x, st.x_grid)
         self.solver.step()
         wp.launch(integrate_kernel, self.n_fluid,
-                  inputs=[self.state.x, self.state.x64, self.state.v, self.state.v_star,
-                          wp.float64(self.physics.time_step)], device=self.device)
-        self._acc.zero_()
-        threads = max(1, min(self.n_fluid, REDUCE_THREADS))
-        lo = wp.vec3(*self.model.domain_lo)
-        hi = wp.vec3(*self.model.domain_hi)
-        wp.launch(particle_stats_kernel, threads,
-                  inputs=[self.state.x, self.state.v, self.state.rho, self.n_fluid, threads,
-                          self.physics.rest_density, self.physics.fluid_mass, lo, hi],
-                  outputs=[self._acc], device=self.device)
-        wp.launch(write_log_kernel, 1,
-                  inputs=[self._acc, self._solver_stats, len(self.solver.stats_names),
-                          wp.float64(1.0 / self.n_fluid), self._counter],
-                  outputs=[self._log], device=self.device)
+                  inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
+                          self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step)],
+                  outputs=[self.phases.failed], device=dev)
+        for name, acc in self._means.items():
+            wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
+        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes], outputs=[self._probe_raw],
+                  device=dev)
+        if self.n_worlds == 1:
+            threads = max(1, min(self.n_fluid, REDUCE_THREADS))
+            wp.launch(pr.probes_one_world_kernel, threads,
+                      inputs=[self._probe_inputs, self._codes, self.n_fluid, threads], outputs=[self._probe_raw],
+                      device=dev)
+        else:
+            wp.launch(pr.probes_by_world_kernel, self.n_fluid, inputs=[self._probe_inputs, self._codes],
+                      outputs=[self._probe_raw], device=dev)
+        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes, m.world_counts,
+                                                                               self._probe_raw],
+                  outputs=[self.probe_values], device=dev)
+        self.phases.launch_advance(self.probe_values)
+        wp.launch(write_log_kernel, self.n_worlds,
+                  inputs=[self.probe_values, self._codes.n, self._solver_stats, len(self.solver.stats_names),
+                          self.phases.phase, self._counter],
+                  outputs=[self._log], device=dev)
+        wp.launch(count_kernel, 1, inputs=[self._counter], device=dev)
+
+    def _mean_source(self, name: str) -> wp.array:
+        sources = {"pressure": self.state.pressure, "density": self.state.rho}
+        if name not in sources:
+            raise ValueError(f"cannot average field {name!r} over frames; allowed: {', '.join(sources)}")
+        return sources[name]
 
     def prepare(self) -> None:
         """Compile every kernel and capture the step as a graph (numerics.graph), before any timing."""
@@ -294,18 +374,46 @@ class Simulation:
             else:
                 self._step_launches()
         self.steps_done += n
+        self._mean_steps += n
 
     def reset_log(self) -> None:
         self._counter.zero_()
 
     def read_log(self, n: int) -> np.ndarray:
-        """The last ``n`` (<= log capacity) step rows since :meth:`reset_log`, shape (n, fields)."""
+        """The last ``n`` (<= log capacity) step rows since :meth:`reset_log`, shape (n, worlds, fields)."""
         if n > self.log_capacity:
             raise ValueError(f"cannot read {n} log rows; capacity is {self.log_capacity}")
         return self._log.numpy()[:n].copy()
 
-    def neighbor_overflow(self) -> int:
-        return int(self.neighbors.overflow.numpy()[0])
+    def take_means(self) -> dict[str, np.ndarray]:
+        """Time averages of the mean fields since the last call, and restart them."""
+        steps = max(1, self._mean_steps)
+        out = {name: acc.numpy() / steps for name, acc in self._means.items()}
+        for acc in self._means.values():
+            acc.zero_()
+        self._mean_steps = 0
+        return out
+
+    def neighbor_overflow(self) -> np.ndarray:
+        """Per world, the largest neighbour count that exceeded a list's capacity (0: none)."""
+        return self.neighbors.overflow.numpy()
 
     def device_name(self) -> str:
         return self.device.name if self.device.is_cpu else f"{self.device.alias} ({self.device.name})"
+
+    # -- state save / restore (relaxed states shared between experiments) ----------------------------
+    def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
+        """Every array that carries over from one step to the next: name -> (indexing, array), indexing
+        "fluid" or "boundary"."""
+        st = self.state
+        out = {"x64": ("fluid", st.x64), "v": ("fluid", st.v), "pressure": ("fluid", st.pressure)}
+        out.update({f"solver.{k}": v for k, v in self.solver.persistent_arrays().items()})
+        out.update({f"boundary.{k}": v for k, v in self.boundary.persistent_arrays().items()})
+        return out
+
+    def restore_positions(self) -> None:
+        """After x64 was loaded: derive the float32 and neighbour-grid copies."""
+        x = self.state.x64.numpy()
+        self.state.x.assign(x.astype(np.float32))
+        if self.n_worlds > 1:
+            self.state.x_grid.assign((x + self.scene.origins()[self.scene.fluid_worlds()]).astype(np.float32))

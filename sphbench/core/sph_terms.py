@@ -29,8 +29,10 @@ class Neighborhood:
     fb_cnt: wp.array(dtype=wp.int32)
     bf_idx: wp.array2d(dtype=wp.int32)  # fluid neighbours of boundary sample b (if requested)
     bf_cnt: wp.array(dtype=wp.int32)
-    x_b: wp.array(dtype=wp.vec3)  # boundary positions [m]
+    x_b: wp.array(dtype=wp.vec3)  # boundary positions, world-local [m]
     psi_b: wp.array(dtype=float)  # boundary pseudo-masses Psi_b = rho0 V_b [kg]
+    f_world: wp.array(dtype=wp.int32)  # world of each fluid particle
+    b_world: wp.array(dtype=wp.int32)  # world of each boundary sample
 
 
 @wp.func

@@ -1,0 +1,208 @@
+"""Run files written as the run goes: the per-step log, frames, frame statistics and snapshots are
+appended to a NetCDF file chunk by chunk, so host memory stays bounded by one chunk and an interrupted
+run keeps what it had recorded, in a file marked incomplete.
+
+The file is written as ``<name>.nc.partial`` with ``status = "incomplete"``; only a finished run gets its
+metrics, its final status and the name ``<name>.nc`` (an atomic rename). Layout (CF conventions where
+they apply): ``time`` (per step, the coordinate of every logged quantity, so ``ds.e_kin.plot()`` plots
+against simulated time), ``frame_time`` (per frame), ``snapshot`` (whole fields at chosen times),
+``world`` and ``particle`` (with ``particle_world``); frame statistics are ``<stat>_quantile``,
+``<stat>_mean``, ``<stat>_std``, ``<stat>_min``, ``<stat>_max`` and ``<stat>_histogram``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import netCDF4
+import numpy as np
+
+from sphbench.core.framestats import stat_layout
+from sphbench.protocol import FrameField, FrameStat
+
+#: per-particle fields a frame can hold: name -> (units, long name, components, standard_name)
+FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
+    "position": ("m", "particle position", 3, ""),
+    "velocity": ("m/s", "particle velocity", 3, ""),
+    "speed": ("m/s", "particle speed", 1, ""),
+    "pressure": ("Pa", "pressure the step applied", 1, ""),
+    "density": ("kg/m^3", "density at the start of the step", 1, ""),
+    "boundary_distance": ("m", "distance to the nearest active boundary sample", 1, ""),
+}
+#: CF standard names of logged quantities where CF has one
+STANDARD_NAMES = {"time": "time"}
+COMPRESS = {"zlib": True, "complevel": 4}
+
+
+def partial_path(path: Path) -> Path:
+    return Path(str(path) + ".partial")
+
+
+class RunWriter:
+    """One run file being written.
+
+    Args:
+        path: the final path (``.nc``); the file is written at ``<path>.partial`` until :meth:`finish`.
+        worlds: global indices of the worlds this file holds (contiguous).
+        particles: (start, end) global indices of their fluid particles.
+        particle_world: world (0-based within this file) of each of those particles.
+        log_names, log_units, log_long_names: the per-step columns.
+        frame_fields, frame_stats: what frames hold.
+        attrs: global attributes (strings and numbers; dicts and lists are stored as JSON text).
+    """
+
+    def __init__(self, path: Path, worlds: range, particles: tuple[int, int], particle_world: np.ndarray,
+                 log_names: list[str], log_units: list[str], log_long_names: list[str],
+                 frame_fields: tuple[FrameField, ...], frame_stats: tuple[FrameStat, ...],
+                 attrs: dict[str, Any]) -> None:
+        self.path = Path(path)
+        self.partial = partial_path(self.path)
+        self.partial.parent.mkdir(parents=True, exist_ok=True)
+        self.worlds = worlds
+        self.particles = particles
+        self.log_names = log_names
+        self.n_steps = 0
+        self.n_frames = 0
+        self.n_snapshots = 0
+        ds = netCDF4.Dataset(self.partial, "w", format="NETCDF4")
+        self.ds = ds
+        n_p = particles[1] - particles[0]
+        ds.createDimension("time", None)
+        ds.createDimension("world", len(worlds))
+        ds.createDimension("frame_time", None)
+        ds.createDimension("snapshot", None)
+        ds.createDimension("particle", n_p)
+        ds.createDimension("component", 3)
+        t = ds.createVariable("time", "f8", ("time",))
+        t.setncatts({"units": "s", "long_name": "simulated time at the end of the step", "standard_name": "time",
+                     "axis": "T"})
+        s = ds.createVariable("step", "i4", ("time",))
+        s.setncatts({"units": "1", "long_name": "step number"})
+        w = ds.createVariable("world", "i4", ("world",))
+        w.setncatts({"units": "1", "long_name": "world index"})
+        w[:] = np.arange(len(worlds), dtype=np.int32)
+        comp = ds.createVariable("component", str, ("component",))
+        comp[:] = np.array(["x", "y", "z"], dtype=object)
+        comp.setncatts({"long_name": "vector component"})
+        pw = ds.createVariable("particle_world", "i4", ("particle",))
+        pw.setncatts({"units": "1", "long_name": "world of the particle"})
+        pw[:] = particle_world.astype(np.int32)
+        for name, units, long_name in zip(log_names, log_units, log_long_names, strict=True):
+            integer = name == "phase" or name.endswith("_iterations") or name.startswith("n_")
+            v = ds.createVariable(name, "i4" if integer else "f8", ("time", "world"), chunksizes=(1024, len(worlds)),
+                                  **COMPRESS)
+            v.setncatts({"units": units, "long_name": long_name})
+        ft = ds.createVariable("frame_time", "f8", ("frame_time",))
+        ft.setncatts({"units": "s", "long_name": "simulated time of the frame", "axis": "T"})
+        fp = ds.createVariable("frame_phase", "i4", ("frame_time", "world"))
+        fp.setncatts({"units": "1", "long_name": "protocol phase of the world at the frame"})
+        st = ds.createVariable("snapshot_time", "f8", ("snapshot",))
+        st.setncatts({"units": "s", "long_name": "simulated time of the snapshot"})
+        self.frame_fields = [f for f in frame_fields if not f.at]
+        self.snapshot_fields = [f for f in frame_fields if f.at]
+        for f, dim in [(f, "frame_time") for f in self.frame_fields] + [(f, "snapshot") for f in self.snapshot_fields]:
+            units, long_name, comps, _ = FRAME_FIELDS[f.name]
+            dims = (dim, "particle", "component") if comps == 3 else (dim, "particle")
+            dtype = "f8" if f.name == "position" else "f4"  # float64 keeps slow drift (1e-9 m/step) visible
+            chunks = (1, n_p, 3) if comps == 3 else (1, n_p)
+            v = ds.createVariable(f.name, dtype, dims, chunksizes=chunks, **COMPRESS)
+            note = " (mean over the steps since the previous frame)" if f.mode == "mean" else ""
+            v.setncatts({"units": units, "long_name": long_name + note, "frame_mode": f.mode})
+        self.frame_stats = list(frame_stats)
+        for spec in self.frame_stats:
+            q = f"{spec.name}_quantile_level"
+            ds.createDimension(q, len(spec.quantiles))
+            qv = ds.createVariable(q, "f8", (q,))
+            qv[:] = np.asarray(spec.quantiles)
+            qv.setncatts({"units": "1", "long_name": f"quantile levels of {spec.name}"})
+            b = f"{spec.name}_bin"
+            lo, hi, nb = float(spec.bins[0]), float(spec.bins[1]), int(spec.bins[2])
+            ds.createDimension(b, nb)
+            bv = ds.createVariable(b, "f8", (b,))
+            edges = np.linspace(lo, hi, nb + 1)
+            bv[:] = 0.5 * (edges[1:] + edges[:-1])
+            bv.setncatts({"long_name": f"bin centres of {spec.name}", "bin_low": lo, "bin_high": hi})
+            what = f"{'|' if spec.absolute else ''}{spec.quantity}{'|' if spec.absolute else ''}"
+            for suffix, dims, long_name in (
+                ("quantile", ("frame_time", "world", q), f"per-frame quantiles of {what}"),
+                ("mean", ("frame_time", "world"), f"per-frame mean of {what}"),
+                ("std", ("frame_time", "world"), f"per-frame standard deviation of {what}"),
+                ("min", ("frame_time", "world"), f"per-frame minimum of {what}"),
+                ("max", ("frame_time", "world"), f"per-frame maximum of {what}"),
+                ("histogram", ("frame_time", "world", b), f"per-frame fraction of particles per bin of {what}"),
+            ):
+                v = ds.createVariable(f"{spec.name}_{suffix}", "f8", dims, **COMPRESS)
+                v.setncatts({"long_name": long_name, "quantity": spec.quantity, "absolute": int(spec.absolute)})
+        self.set_attrs(dict(attrs, status="incomplete", Conventions="CF-1.10"))
+        ds.sync()
+
+    def set_attrs(self, attrs: dict[str, Any]) -> None:
+        for k, v in attrs.items():
+            if isinstance(v, dict | list | tuple):
+                v = json.dumps(v, sort_keys=True)
+            elif isinstance(v, bool):
+                v = int(v)
+            elif v is None:
+                v = ""
+            self.ds.setncattr(k, v)
+
+    def append_steps(self, rows: np.ndarray, first_step: int, dt: float) -> None:
+        """Rows of the log, shape (steps, worlds of this file, columns); ``first_step`` 1-based."""
+        n = rows.shape[0]
+        if n == 0:
+            return
+        a, b = self.n_steps, self.n_steps + n
+        steps = np.arange(first_step, first_step + n)
+        self.ds["time"][a:b] = steps * dt
+        self.ds["step"][a:b] = steps.astype(np.int32)
+        for k, name in enumerate(self.log_names):
+            col = rows[:, :, k]
+            var = self.ds[name]
+            var[a:b, :] = np.round(col).astype(np.int32) if var.dtype == np.int32 else col
+        self.n_steps = b
+
+    def append_frame(self, time: float, phase: np.ndarray, fields: dict[str, np.ndarray],
+                     stats: dict[str, np.ndarray]) -> None:
+        """One frame: whole fields for this file's particles and per-world statistics (world, layout)."""
+        k = self.n_frames
+        self.ds["frame_time"][k] = time
+        self.ds["frame_phase"][k, :] = phase.astype(np.int32)
+        for f in self.frame_fields:
+            self.ds[f.name][k] = fields[f.name]
+        for spec in self.frame_stats:
+            block = stats[spec.name]  # (worlds, layout)
+            nq = len(spec.quantiles)
+            self.ds[f"{spec.name}_quantile"][k, :, :] = block[:, :nq]
+            for j, suffix in enumerate(("mean", "std", "min", "max")):
+                self.ds[f"{spec.name}_{suffix}"][k, :] = block[:, nq + j]
+            self.ds[f"{spec.name}_histogram"][k, :, :] = block[:, nq + 4:]
+        self.n_frames = k + 1
+
+    def append_snapshot(self, time: float, fields: dict[str, np.ndarray]) -> None:
+        k = self.n_snapshots
+        self.ds["snapshot_time"][k] = time
+        for f in self.snapshot_fields:
+            if f.name in fields:
+                self.ds[f.name][k] = fields[f.name]
+        self.n_snapshots = k + 1
+
+    def flush(self) -> None:
+        self.ds.sync()
+
+    def close(self) -> None:
+        if self.ds.isopen():
+            self.ds.close()
+
+    def publish(self) -> Path:
+        """After the metrics were added: the file takes its final name (atomic), group-readable."""
+        self.close()
+        os.chmod(self.partial, 0o644)
+        os.replace(self.partial, self.path)
+        return self.path
+
+
+def stat_names(spec: FrameStat) -> list[str]:
+    return stat_layout(spec)
