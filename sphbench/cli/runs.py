@@ -89,3 +89,35 @@ def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
     _print_summary(summary, run_file, skipped=True)
 
 
+
+
+@command()
+def metrics(run_files: list[Path] = typer.Argument(..., help="run files (.nc) whose metrics to recompute"),
+            check: bool = typer.Option(False, "--check", help="only report stale metrics; rewrite nothing"),
+            as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
+    """Recompute the metrics of stored runs from their recorded data (no simulation) and rewrite the files;
+    says which stored values were stale. Exit code 1 with --check if any were."""
+    from sphbench.recompute import recompute
+
+    reg = _registry()
+    results = [recompute(p, reg, write=not check) for p in run_files]
+    if as_json:
+        print(json.dumps([{"path": str(r.path), "stale": r.stale, "changed": r.changed, "added": r.added,
+                           "removed": r.removed, "skipped": r.skipped or None} for r in results], indent=2,
+                         default=float))
+    else:
+        table = Table(title="metrics", header_style="bold")
+        for col in ("run file", "state", "what"):
+            table.add_column(col)
+        for r in results:
+            if r.skipped:
+                table.add_row(str(r.path), "skipped", r.skipped)
+            elif not r.stale:
+                table.add_row(str(r.path), "up to date", "")
+            else:
+                what = [f"{k}: {a:.6g} -> {b:.6g}" for k, (a, b) in r.changed.items()]
+                what += [f"new {k}" for k in r.added] + [f"dropped {k}" for k in r.removed]
+                table.add_row(str(r.path), "stale" if check else "rewritten", "; ".join(what[:8]))
+        console.print(table)
+    if check and any(r.stale for r in results):
+        raise typer.Exit(code=1)

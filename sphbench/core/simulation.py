@@ -38,6 +38,9 @@ CORE_PROBES = (
     ("v_mean_x", "velocity_x", "mean", "m/s", "mean x velocity"),
     ("v_mean_y", "velocity_y", "mean", "m/s", "mean y velocity"),
     ("v_mean_z", "velocity_z", "mean", "m/s", "mean z velocity"),
+    ("e_mech", "mechanical_energy", "mean", "J", "mean kinetic plus gravitational potential energy per particle"),
+    ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
+     "neighbour (penetration; needs the scene's boundary normals)"),
 )
 
 

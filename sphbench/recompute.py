@@ -1,0 +1,80 @@
+"""Metrics recomputed from a stored run, without simulating: a run file's metrics are pure functions of
+its recorded data, so an edited metric definition (or a new one) can be applied to old runs. The file is
+rewritten atomically with the new metric variables; the old ones are compared first, so that the caller
+can say which stored values were stale."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from sphbench.errors import RunFileError
+from sphbench.registry import Registry
+from sphbench.store import METRIC_ROLE, read_run
+
+
+@dataclass
+class Recomputed:
+    path: Path
+    changed: dict[str, tuple[float, float]] = field(default_factory=dict)  # scalar: (stored, new)
+    added: list[str] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    skipped: str = ""
+
+    @property
+    def stale(self) -> bool:
+        return bool(self.changed or self.added or self.removed)
+
+
+def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 1e-9) -> Recomputed:
+    """Recompute the metrics of one run file; rewrite it if ``write`` and anything differs."""
+    ds = read_run(path)
+    out = Recomputed(Path(path))
+    if ds.attrs.get("status") in ("unstable", "incomplete"):
+        out.skipped = f"status {ds.attrs.get('status')}: no metrics"
+        return out
+    exp_name = ds.attrs["experiment"]
+    exp_cls = registry.load("experiments", exp_name)
+    params = json.loads(ds.attrs["config"]).get(exp_name, {})
+    experiment = exp_cls(exp_cls.Config(**params))
+    old_names = [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
+    data = ds.drop_vars(old_names)
+    new = experiment.metrics(data)
+    for name in new.data_vars:
+        if name not in ds:
+            out.added.append(name)
+            continue
+        a, b = np.asarray(ds[name].values), np.asarray(new[name].values)
+        same = a.shape == b.shape and np.allclose(a, b, rtol=rtol, atol=0.0, equal_nan=True)
+        if not same:
+            out.changed[name] = (float(a) if a.ndim == 0 else float("nan"), float(b) if b.ndim == 0 else float("nan"))
+    out.removed = [n for n in old_names if n not in new.data_vars]
+    if write and out.stale:
+        merged = xr.merge([data.drop_vars([c for c in new.coords if c in data.coords], errors="ignore"), new],
+                          combine_attrs="override")
+        merged.attrs = dict(ds.attrs)
+        _replace(merged, Path(path))
+    return out
+
+
+def _replace(ds: xr.Dataset, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        encoding = {n: {"zlib": True, "complevel": 4} for n, v in ds.data_vars.items()
+                    if v.size > 1024 and v.dtype.kind in "fiu"}
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+__all__ = ["Recomputed", "RunFileError", "recompute"]
