@@ -6,8 +6,8 @@ The file is written as ``<name>.nc.partial`` with ``status = "incomplete"``; onl
 metrics, its final status and the name ``<name>.nc`` (an atomic rename). Layout (CF conventions where
 they apply): ``time`` (per step, the coordinate of every logged quantity, so ``ds.e_kin.plot()`` plots
 against simulated time), ``frame_time`` (per frame), ``snapshot`` (whole fields at chosen times),
-``world`` and ``particle`` (with ``particle_world``); frame statistics are ``<stat>_quantile``,
-``<stat>_mean``, ``<stat>_std``, ``<stat>_min``, ``<stat>_max`` and ``<stat>_histogram``.
+``world`` and ``particle`` (with ``particle_world``); frame statistics are ``<stat>_frame_quantile``,
+``<stat>_frame_mean``, ``_frame_std``, ``_frame_min``, ``_frame_max`` and ``_frame_histogram``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from typing import Any
 import netCDF4
 import numpy as np
 
-from sphbench.core.framestats import stat_layout
 from sphbench.protocol import FrameField, FrameStat
 
 #: per-particle fields a frame can hold: name -> (units, long name, components, standard_name)
@@ -32,8 +31,6 @@ FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
     "density": ("kg/m^3", "density at the start of the step", 1, ""),
     "boundary_distance": ("m", "distance to the nearest active boundary sample", 1, ""),
 }
-#: CF standard names of logged quantities where CF has one
-STANDARD_NAMES = {"time": "time"}
 COMPRESS = {"zlib": True, "complevel": 4}
 
 
@@ -134,7 +131,7 @@ class RunWriter:
                 ("max", ("frame_time", "world"), f"per-frame maximum of {what}"),
                 ("histogram", ("frame_time", "world", b), f"per-frame fraction of particles per bin of {what}"),
             ):
-                v = ds.createVariable(f"{spec.name}_{suffix}", "f8", dims, **COMPRESS)
+                v = ds.createVariable(f"{spec.name}_frame_{suffix}", "f8", dims, **COMPRESS)
                 v.setncatts({"long_name": long_name, "quantity": spec.quantity, "absolute": int(spec.absolute)})
         self.set_attrs(dict(attrs, status="incomplete", Conventions="CF-1.10"))
         ds.sync()
@@ -175,10 +172,10 @@ class RunWriter:
         for spec in self.frame_stats:
             block = stats[spec.name]  # (worlds, layout)
             nq = len(spec.quantiles)
-            self.ds[f"{spec.name}_quantile"][k, :, :] = block[:, :nq]
+            self.ds[f"{spec.name}_frame_quantile"][k, :, :] = block[:, :nq]
             for j, suffix in enumerate(("mean", "std", "min", "max")):
-                self.ds[f"{spec.name}_{suffix}"][k, :] = block[:, nq + j]
-            self.ds[f"{spec.name}_histogram"][k, :, :] = block[:, nq + 4:]
+                self.ds[f"{spec.name}_frame_{suffix}"][k, :] = block[:, nq + j]
+            self.ds[f"{spec.name}_frame_histogram"][k, :, :] = block[:, nq + 4:]
         self.n_frames = k + 1
 
     def append_snapshot(self, time: float, fields: dict[str, np.ndarray]) -> None:
@@ -203,6 +200,3 @@ class RunWriter:
         os.replace(self.partial, self.path)
         return self.path
 
-
-def stat_names(spec: FrameStat) -> list[str]:
-    return stat_layout(spec)

@@ -346,12 +346,15 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
                 f.writer.flush()
             if on_progress:
                 on_progress(_progress(protocol, state, worlds, step, dt, cfg))
+        state = sim.phases.snapshot()
+        if frames_taken and any(f.writer.n_frames and f.writer.ds["frame_time"][-1] < step * dt - 0.5 * dt
+                                for f in files):
+            _take_frame(sim, protocol, files, stats, state, step, dt, final=True)  # the final state, always
     except BaseException:
         for f in files:
             f.writer.set_attrs({"status": "incomplete", "steps": step, "simulated_time_s": step * dt})
             f.writer.close()
         raise
-    state = sim.phases.snapshot()
     return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs) for f in files]
 
 
@@ -483,11 +486,13 @@ def _host_actions(sim, protocol: Protocol, state, done: set[tuple[int, int]]) ->
                 sim.remove_boundary_group(act.group, [w])
 
 
-def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step: int, dt: float) -> None:
+def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step: int, dt: float,
+                final: bool = False) -> None:
+    """A frame for every file whose worlds are still running (``final``: for every file, at the end)."""
     fields = _frame_arrays(sim, protocol)
     phase = state["phase"]
     for f in files:
-        if f.done_step is not None and f.done_step < step:
+        if not final and f.done_step is not None and f.done_step < step:
             continue
         a, b = f.particles
         per = {k: v[a:b] for k, v in fields.items()}
@@ -722,7 +727,10 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
     statuses = [worlds[w].status for w in f.worlds]
     unstable = [w for w in f.worlds if worlds[w].status != "ok"]
     status = "unstable" if len(unstable) == len(f.worlds) else "ok"
-    capped = any(i.get("capped") for info in infos for i in info)
+    # only a relaxation that hit its cap changes the status; a capped trigger phase (an impact still in
+    # contact after its time, say) is part of the protocol and stays in the phase records
+    relax_names = {ph.name for ph in protocol.phases if ph.until_relaxed}
+    capped = any(i.get("capped") for info in infos for i in info if i["name"] in relax_names)
     if status == "ok" and capped:
         status = "capped"
     steps = f.done_step if f.done_step is not None else step

@@ -24,16 +24,8 @@ from sphbench.protocol import FrameField, Phase, Probe, Protocol
 from sphbench.scene import Scene, box_inward_normals, cubic_lattice, sample_open_box
 from sphbench.store import metric
 from sphbench_experiments import CITATION
+from sphbench_experiments.common import phase_frames
 from sphbench_experiments.planar import PlanarConfig, planar_scene, planar_scene_key
-
-
-def phase_frames(run: xr.Dataset, phase: int, world: int = 0, upto: float | None = None) -> xr.Dataset:
-    """The frames taken while ``world`` was in ``phase`` (up to time ``upto`` [s] if given)."""
-    fp = run["frame_phase"].values[:, world]
-    keep = fp == phase
-    if upto is not None:
-        keep &= run["frame_time"].values <= upto + 1e-9
-    return run.isel(frame_time=np.nonzero(keep)[0])
 
 
 def relaxation_frames(run: xr.Dataset) -> xr.Dataset:

@@ -30,6 +30,9 @@ class PlanarConfig(PluginConfig):
     start_height: float | Literal["rest"] = Field(
         "rest", description="fluid height above the plane [m], or 'rest': where the summed density is rho0"
     )
+    run_length: float = Field(
+        6.0, ge=0, description="the plane reaches this far beyond plane_size / 2 in +x [m]: room for the tangential "
+        "experiments, which coast 5 s at up to 1 m/s from the same relaxed scene")
     lattice_offset: tuple[float, float] = Field(
         (0.31, 0.17), description="generic site of the sheet's centre, from a boundary sample, in units of the "
         "boundary spacing (each in [0, 1)); not on a symmetry line of the square lattice")
@@ -87,6 +90,10 @@ def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, variant: str) -> Sce
     half = 0.5 * cfg.plane_size
     s = physics.boundary_spacing
     plane = centred_plane(half, s)
+    if cfg.run_length > 0:  # the plane continues in +x, on the same lattice
+        extra = centred_plane(half + cfg.run_length, s)
+        keep = (extra[:, 0] > plane[:, 0].max() + 1e-9) & (np.abs(extra[:, 1]) <= half + 1e-9)
+        plane = np.concatenate([plane, extra[keep]])
     centre = np.array([site[0] * s, site[1] * s, 0.0])
     sheet = hex_sheet(rings, physics.fluid_spacing, centre)
     z = rest_height(sheet[:, :2], plane, physics) if cfg.start_height == "rest" else float(cfg.start_height)
@@ -97,7 +104,7 @@ def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, variant: str) -> Sce
         fluid_v=np.zeros_like(sheet),
         boundary_x=plane,
         domain_lo=np.array([-half - h, -half - h, -h]),
-        domain_hi=np.array([half + h, half + h, cfg.plane_size]),
+        domain_hi=np.array([half + cfg.run_length + h, half + h, cfg.plane_size]),
         fluid_pairs=sheet.shape[0] > 1,
         boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
         info={"paper_count": PAPER_COUNTS[rings], "generated_count": int(sheet.shape[0]), "start_height_m": float(z),
@@ -108,4 +115,4 @@ def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, variant: str) -> Sce
 def planar_scene_key(cfg: PlanarConfig, variant: str) -> dict:
     """What defines a planar scene and its relaxation (shared by no_motion_* and tangential_*)."""
     return {"family": "planar", "rings": rings_of(variant), "site": list(site_of(variant, cfg)),
-            "plane_size": cfg.plane_size, "start_height": cfg.start_height}
+            "plane_size": cfg.plane_size, "run_length": cfg.run_length, "start_height": cfg.start_height}

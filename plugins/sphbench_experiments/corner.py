@@ -1,0 +1,344 @@
+"""The corner group (Akhunov et al. 2023, section 5.4): fluid driven into a concave corner where a floor
+meets a wall, from one particle to the classical dam break.
+
+- corner_single: a particle rests on the floor, is pushed along +x to 1 m/s and coasts into the wall;
+  ideal is that it stops at the corner, while artificial corner smoothing deflects it upward.
+- corner_sheet: a one-layer sheet in one half of a divided container; the divider is removed, the sheet
+  pushed to 1 m/s (within 5 %) toward the far wall; evaluated for 2 s after its first impact.
+- corner_bulk: the dam break: a column in the small section of a divided tank; the divider is removed
+  and the flow runs 11 s with three wave impacts. Whole frames of 113k particles over 11 s would not
+  fit in memory, so the frames hold device-computed statistics of the velocity components and one
+  whole snapshot at 5/6 s after the release.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from pydantic import Field
+
+from sphbench.api import Experiment, PluginConfig
+from sphbench.config import PhysicsConfig
+from sphbench.protocol import Action, FrameField, FrameStat, Phase, Probe, Protocol, Trigger
+from sphbench.scene import Scene, box_inward_normals, cubic_lattice, grid_points, hex_sheet, sample_open_box
+from sphbench.store import metric
+from sphbench_experiments import CITATION
+from sphbench_experiments.common import frames_between, phase_window
+from sphbench_experiments.geometry import rest_height
+
+
+def wall_contact_probe(group: str) -> Probe:
+    return Probe(name=f"{group}_contact", quantity="group_contact", reduction="max", units="1",
+                 long_name=f"1 once any particle has a neighbour in the {group} group", group=group)
+
+
+def divider_plane(x: float, ly: float, lz: float, spacing: float) -> np.ndarray:
+    """A removable wall across an open box at x: samples on the box's lattice, without the rows it would
+    share with the floor and the side walls [m]."""
+    y = grid_points(ly, spacing)[1:-1]
+    z = grid_points(lz, spacing)[1:]
+    yy, zz = np.meshgrid(y, z, indexing="ij")
+    return np.column_stack([np.full(yy.size, x), yy.ravel(), zz.ravel()])
+
+
+def tank(lo, hi, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """An open box's samples (floor and four walls, one layer) and their inward normals."""
+    box = sample_open_box(lo, hi, spacing)
+    return box, box_inward_normals(box, lo, hi, 1e-6 * spacing)
+
+
+# -- corner_single --------------------------------------------------------------------------------------
+class CornerSingleConfig(PluginConfig):
+    approach: float = Field(1.0, gt=0, description="start distance from the wall [m]")
+    width: float = Field(1.2, gt=0, description="floor and wall width along y [m]")
+    wall_height: float = Field(0.6, gt=0, description="wall height [m]")
+    acceleration: float = Field(10.0, gt=0, description="push along +x [m/s^2]")
+    target_speed: float = Field(1.0, gt=0, description="the push stops at this speed minus the tolerance [m/s]")
+    speed_tolerance: float = Field(0.01, ge=0, description="[m/s]")
+    window: float = Field(0.5, gt=0, description="evaluated time before and after the impact [s]")
+    lattice_offset: tuple[float, float] = Field((0.31, 0.17), description="start site in boundary-lattice units")
+
+
+class CornerSingle(Experiment):
+    name = "corner_single"
+    description = "one particle pushed along the floor into a concave corner"
+    citation = CITATION
+    Config = CornerSingleConfig
+    rating_rows = ("corner.single",)
+
+    def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
+        cfg: CornerSingleConfig = self.config
+        s, h = physics.boundary_spacing, physics.support_radius
+        # floor samples at (s i, s j), the wall a column of samples at x_wall = s n; the particle starts
+        # about ``approach`` before it, at a generic site of the floor's lattice
+        n = int(np.ceil(cfg.approach / s))
+        x_wall = n * s
+        m = int(np.ceil(0.5 * cfg.width / s))
+        i = np.arange(-int(np.ceil(0.5 / s)), n + 1)
+        j = np.arange(-m, m + 1)
+        ii, jj = np.meshgrid(i, j, indexing="ij")
+        floor = np.column_stack([s * ii.ravel(), s * jj.ravel(), np.zeros(ii.size)])
+        kk, zz = np.meshgrid(j, np.arange(1, int(np.ceil(cfg.wall_height / s)) + 1), indexing="ij")
+        wall = np.column_stack([np.full(kk.size, x_wall), s * kk.ravel(), s * zz.ravel()])
+        boundary = np.concatenate([floor, wall])
+        normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
+                                  np.tile([-1.0, 0.0, 0.0], (wall.shape[0], 1))])
+        x0 = s * (cfg.lattice_offset[0] + np.round((x_wall - cfg.approach) / s))
+        fluid = np.array([[x0, s * cfg.lattice_offset[1], 0.0]])
+        fluid[0, 2] = rest_height(fluid[:, :2], floor, physics)
+        return Scene(fluid, np.zeros_like(fluid), boundary,
+                     domain_lo=np.array([floor[:, 0].min() - h, -m * s - h, -h]),
+                     domain_hi=np.array([x_wall + h, m * s + h, cfg.wall_height + 1.0]),
+                     boundary_groups={"wall": np.arange(floor.shape[0], boundary.shape[0])},
+                     fluid_pairs=False, boundary_normals=normals,
+                     info={"paper_count": 1, "generated_count": 1, "start_x_m": float(x0), "wall_x_m": x_wall})
+
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: CornerSingleConfig = self.config
+        coast = cfg.approach / max(cfg.target_speed, 1e-6) * 3.0 + 1.0
+        return Protocol(
+            phases=(
+                Phase(name="relax", until_relaxed=True, record=False),
+                Phase(name="push", until=Trigger(probe="v_mean_x", op=">=",
+                                                 value=cfg.target_speed - cfg.speed_tolerance),
+                      max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0, record=True,
+                      actions=(Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),)),
+                Phase(name="coast", until=Trigger(probe="wall_contact", op=">=", value=0.5), max_duration=coast,
+                      record=True, actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),)),
+                Phase(name="impact", duration=cfg.window, record=True),
+            ),
+            probes=(wall_contact_probe("wall"),),
+            frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
+            snapshot_interval=0.002,
+        )
+
+    def metrics(self, run: xr.Dataset) -> xr.Dataset:
+        cfg: CornerSingleConfig = self.config
+        t_impact, _ = phase_window(run, "impact")
+        ev = frames_between(run, t_impact - cfg.window, t_impact + cfg.window)
+        t = ev["frame_time"].values - t_impact
+        pos = ev["position"].values[:, 0, :]
+        vel = ev["velocity"].values[:, 0, :]
+        after = t >= 0
+        vz_max = float(vel[after, 2].max()) if after.any() else float("nan")
+        out = {
+            "vz_max": metric(vz_max, "m/s", "largest upward velocity after reaching the wall (corner smoothing)"),
+            "vx_after": metric(float(np.abs(vel[after, 0]).mean()) if after.any() else float("nan"), "m/s",
+                               "mean |v_x| after reaching the wall (ideal: the particle stops)"),
+            "rise": metric(float(pos[after, 2].max() - pos[~after, 2].mean()) if after.any() and (~after).any()
+                           else float("nan"), "m", "largest rise above the approach height after the impact"),
+        }
+        for c, j in (("x", 0), ("z", 2)):
+            out[f"{c}_series"] = metric(pos[:, j], "m", f"{c} position around the impact", dims=("eval_frame",))
+            out[f"v{c}_series"] = metric(vel[:, j], "m/s", f"{c} velocity around the impact", dims=("eval_frame",))
+        ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
+        ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the particle reached the wall"}
+        return ds
+
+
+# -- corner_sheet ---------------------------------------------------------------------------------------
+class CornerSheetConfig(PluginConfig):
+    section: float = Field(1.0, gt=0, description="side of each of the two square sections [m]")
+    wall_height: float = Field(0.5, gt=0, description="container wall height [m]")
+    wall_gap: float | None = Field(None, gt=0, description="gap between the sheet and the walls [m] (default: one "
+                                   "rest spacing)")
+    acceleration: float = Field(10.0, gt=0, description="push toward the far wall [m/s^2]")
+    target_speed: float = Field(1.0, gt=0, description="[m/s]")
+    speed_tolerance: float = Field(0.05, ge=0, description="relative: the push stops at (1 - tol) target_speed")
+    evaluate_time: float = Field(2.0, gt=0, description="evaluated time after the first impact [s]")
+    histogram_bins: int = Field(64, ge=4, le=4096)
+    velocity_range: float = Field(2.0, gt=0, description="velocity histograms span +- this [m/s]")
+
+
+class CornerSheet(Experiment):
+    name = "corner_sheet"
+    description = "a one-layer sheet pushed from one section of a divided container into its far wall"
+    citation = CITATION
+    Config = CornerSheetConfig
+    rating_rows = ("corner.sheet",)
+
+    def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
+        cfg: CornerSheetConfig = self.config
+        s, h, dx = physics.boundary_spacing, physics.support_radius, physics.fluid_spacing
+        L, H = cfg.section, cfg.wall_height
+        lo, hi = np.array([0.0, 0.0, 0.0]), np.array([2 * L, L, H])
+        box, box_normals = tank(lo, hi, s)
+        divider = divider_plane(L, L, H, s)
+        boundary = np.concatenate([box, divider])
+        normals = np.concatenate([box_normals, np.tile([-1.0, 0.0, 0.0], (divider.shape[0], 1))])
+        gap = cfg.wall_gap if cfg.wall_gap is not None else dx
+        sheet = hex_sheet(int(np.ceil(L / dx)) + 2, dx, (0.5 * L, 0.5 * L, 0.0))
+        inside = np.all((sheet[:, :2] >= gap) & (sheet[:, :2] <= L - gap), axis=1)
+        sheet = sheet[inside]
+        sheet[:, 2] = rest_height(sheet[:, :2], box[box[:, 2] < 1e-9], physics)
+        far = np.nonzero(np.abs(boundary[:, 0] - 2 * L) < 1e-6)[0]
+        return Scene(sheet, np.zeros_like(sheet), boundary,
+                     domain_lo=lo - h, domain_hi=hi + np.array([h, h, 1.0]),
+                     boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
+                     boundary_normals=normals,
+                     info={"paper_count": 122, "generated_count": int(sheet.shape[0]),
+                           "lattice": "hexagonal in-plane at the rest spacing, one layer, one rest spacing from "
+                                      "the walls"})
+
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: CornerSheetConfig = self.config
+        v = cfg.target_speed * (1.0 - cfg.speed_tolerance)
+        return Protocol(
+            phases=(
+                Phase(name="relax", until_relaxed=True, record=False),
+                Phase(name="push", until=Trigger(probe="v_mean_x", op=">=", value=v),
+                      max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0, record=False,
+                      actions=(Action(kind="remove_boundary", group="divider"),
+                               Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)))),
+                Phase(name="coast", until=Trigger(probe="far_wall_contact", op=">=", value=0.5),
+                      max_duration=3.0 * cfg.section / cfg.target_speed + 1.0, record=False,
+                      actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),)),
+                Phase(name="evaluate", duration=cfg.evaluate_time, record=True),
+            ),
+            probes=(wall_contact_probe("far_wall"),),
+            frame_fields=(FrameField(name="velocity"),),
+            snapshot_interval=0.01,
+        )
+
+    def metrics(self, run: xr.Dataset) -> xr.Dataset:
+        cfg: CornerSheetConfig = self.config
+        t_impact, t_end = phase_window(run, "evaluate")
+        ev = frames_between(run, t_impact, t_end)
+        vel = ev["velocity"].values.astype(np.float64)
+        edges = np.linspace(-cfg.velocity_range, cfg.velocity_range, cfg.histogram_bins + 1)
+        out = {
+            "vz_p95": metric(float(np.percentile(vel[:, :, 2], 95)) if vel.size else float("nan"), "m/s",
+                             "95th percentile of v_z over the evaluated window (upward deflection)"),
+            "vx_std_mean": metric(float(vel[:, :, 0].std(axis=1).mean()) if vel.size else float("nan"), "m/s",
+                                  "time mean of the per-frame standard deviation of v_x"),
+            "vy_std_mean": metric(float(vel[:, :, 1].std(axis=1).mean()) if vel.size else float("nan"), "m/s",
+                                  "time mean of the per-frame standard deviation of v_y"),
+        }
+        for j, c in enumerate("xyz"):
+            hist = np.stack([np.histogram(np.clip(f, edges[0], edges[-1]), bins=edges)[0] / max(f.size, 1)
+                             for f in vel[:, :, j]]) if vel.size else np.zeros((0, cfg.histogram_bins))
+            out[f"hist_v{c}"] = metric(hist, "1", f"fraction of particles per v_{c} bin and frame",
+                                       dims=("eval_frame", "v_bin"))
+        ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", ev["frame_time"].values - t_impact),
+                                     "v_bin_center": ("v_bin", 0.5 * (edges[1:] + edges[:-1]))})
+        ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the first impact"}
+        ds["v_bin_center"].attrs = {"units": "m/s", "long_name": "velocity bin centre"}
+        return ds
+
+
+# -- corner_bulk (dam break) ------------------------------------------------------------------------------
+class DamBreakConfig(PluginConfig):
+    length: float = Field(12.0, gt=0, description="tank floor length along x [m]")
+    width: float = Field(4.0, gt=0, description="tank floor width along y [m]")
+    section: float = Field(4.0, gt=0, description="length of the small section holding the fluid [m]")
+    wall_height: float = Field(12.0, gt=0, description="tank wall height [m] (the 7 m column's wave climbs the "
+                               "far wall)")
+    paper_count: int = Field(113189, ge=1, description="particles in the small section (the paper's count)")
+    wall_gap: float | None = Field(None, gt=0, description="gap between the block and the walls [m] (default: "
+                                   "1.25 rest spacings)")
+    flow_time: float = Field(11.0, gt=0, description="simulated time after the divider is removed [s]")
+    impacts: tuple[float, float, float] = Field(
+        (2.25, 4.5, 10.0), description="nominal times of the three wave impacts after the release [s] (the "
+        "paper's): v_x decay compares the peaks before the first and between the second and third")
+    picture_time: float = Field(5.0 / 6.0, gt=0, description="whole snapshot this long after the release [s]")
+    velocity_range: float = Field(15.0, gt=0, description="velocity statistics' histograms span +- this [m/s]")
+    histogram_bins: int = Field(600, ge=8, le=8192, description="bins of the per-frame histograms")
+    scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
+
+
+class CornerBulk(Experiment):
+    name = "corner_bulk"
+    description = "the classical dam break: a column released from a divided tank for 11 s"
+    citation = CITATION
+    Config = DamBreakConfig
+    rating_rows = ("corner.bulk",)
+
+    def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
+        cfg: DamBreakConfig = self.config
+        k = cfg.scale
+        s, h, dx = physics.boundary_spacing, physics.support_radius, physics.fluid_spacing
+        lx, ly, lz, sec = cfg.length * k, cfg.width * k, cfg.wall_height * k, cfg.section * k
+        gap = cfg.wall_gap if cfg.wall_gap is not None else 1.25 * dx
+        lo, hi = np.zeros(3), np.array([lx, ly, lz])
+        box, box_normals = tank(lo, hi, s)
+        divider = divider_plane(sec, ly, lz, s)
+        boundary = np.concatenate([box, divider])
+        normals = np.concatenate([box_normals, np.tile([-1.0, 0.0, 0.0], (divider.shape[0], 1))])
+        nx = int(np.floor((sec - 2 * gap) / dx + 1e-9)) + 1
+        ny = int(np.floor((ly - 2 * gap) / dx + 1e-9)) + 1
+        count = max(1, int(round(cfg.paper_count * k**3)))
+        layers = int(np.ceil(count / (nx * ny)))
+        fluid = cubic_lattice((gap, gap, gap), (nx, ny, layers), dx)[:count]
+        far = np.nonzero(np.abs(boundary[:, 0] - lx) < 1e-6)[0]
+        return Scene(fluid, np.zeros_like(fluid), boundary, domain_lo=lo - h, domain_hi=hi + np.array([h, h, 2.0]),
+                     boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
+                     boundary_normals=normals,
+                     info={"paper_count": cfg.paper_count, "generated_count": int(fluid.shape[0]),
+                           "lattice": f"cubic at the rest spacing, {nx} x {ny} per layer, {layers} layers",
+                           "column_height_m": float(fluid[:, 2].max() + 0.5 * dx), "scale": k})
+
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: DamBreakConfig = self.config
+        vr, nb = cfg.velocity_range, cfg.histogram_bins
+        stats = tuple(FrameStat(name=name, quantity=q, absolute=absolute, quantiles=(0.05, 0.5, 0.95),
+                                bins=(lo, vr, nb))
+                      for name, q, absolute, lo in (("vx", "velocity_x", False, -vr), ("vy", "velocity_y", False, -vr),
+                                                    ("vz", "velocity_z", False, -vr), ("speed", "speed", False, 0.0)))
+        return Protocol(
+            phases=(Phase(name="relax", until_relaxed=True, record=False),
+                    Phase(name="flow", duration=cfg.flow_time, record=True,
+                          actions=(Action(kind="remove_boundary", group="divider"),))),
+            probes=(wall_contact_probe("far_wall"),),
+            frame_stats=stats,
+            frame_fields=(FrameField(name="position", phase="flow", at=(cfg.picture_time,)),
+                          FrameField(name="velocity", phase="flow", at=(cfg.picture_time,))),
+            snapshot_interval=0.01,
+        )
+
+    def metrics(self, run: xr.Dataset) -> xr.Dataset:
+        cfg: DamBreakConfig = self.config
+        t0, t_end = phase_window(run, "flow")
+        ev = frames_between(run, t0 + 1e-9, t_end)
+        t = ev["frame_time"].values - t0
+        out: dict = {}
+
+        def pooled_quantile(name: str, q: float) -> float:
+            """The q-quantile of all particle-frame values, from the per-frame histograms (resolution: one
+            bin, 2 velocity_range / histogram_bins)."""
+            hist = ev[f"{name}_frame_histogram"].values[:, 0, :].sum(axis=0)
+            centres = ev[f"{name}_bin"].values
+            if hist.sum() <= 0:
+                return float("nan")
+            cdf = np.cumsum(hist) / hist.sum()
+            return float(np.interp(q, cdf, centres))
+
+        out["vz_p95"] = metric(pooled_quantile("vz", 0.95), "m/s", "95th percentile of v_z over the whole flow "
+                               "(histogram resolution)")
+        out["vx_p95"] = metric(pooled_quantile("vx", 0.95), "m/s", "95th percentile of v_x over the whole flow "
+                               "(histogram resolution)")
+        mean = ev["vy_frame_mean"].values[:, 0]
+        std = ev["vy_frame_std"].values[:, 0]
+        pooled_var = float(np.mean(std**2 + mean**2) - np.mean(mean) ** 2) if mean.size else float("nan")
+        out["vy_std"] = metric(float(np.sqrt(max(pooled_var, 0.0))), "m/s", "standard deviation of v_y over the "
+                               "whole flow (pooled from the per-frame moments)")
+        p95 = ev["vx_frame_quantile"].values[:, 0, 2]
+        i1, i2, i3 = cfg.impacts
+        before = p95[t < i1]
+        between = p95[(t >= i2) & (t <= i3)]
+        decay = float(before.max() / between.max()) if before.size and between.size and between.max() > 0 else \
+            float("nan")
+        out["vx_decay"] = metric(decay, "1", "peak per-frame 95th-percentile v_x before the first impact over the "
+                                 "peak between the second and third impacts")
+        contact = run["far_wall_contact"].values[:, 0]
+        steps_t = run["time"].values - t0
+        hit = np.nonzero((contact > 0.5) & (steps_t > 0))[0]
+        out["first_impact_time"] = metric(float(steps_t[hit[0]]) if hit.size else float("nan"), "s",
+                                          "time from the release until the fluid first reached the far wall")
+        for c in ("vx", "vy", "vz", "speed"):
+            out[f"{c}_p95_series"] = metric(ev[f"{c}_frame_quantile"].values[:, 0, 2], "m/s",
+                                            f"per-frame 95th percentile of {c}", dims=("eval_frame",))
+            out[f"hist_{c}"] = metric(ev[f"{c}_frame_histogram"].values[:, 0, :], "1",
+                                      f"fraction of particles per {c} bin and frame", dims=("eval_frame", f"{c}_bin"))
+        ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
+        ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the release"}
+        return ds

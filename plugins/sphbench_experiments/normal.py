@@ -1,0 +1,251 @@
+"""The normal-motion group (Akhunov et al. 2023, section 5.3), gravity off: fluid shot at a plane at 10 m/s.
+Ideal: the fluid stops where it hits; a boundary that reflects, deflects or lets the fluid through is not.
+
+- normal_single: one particle from each point of a 31 x 31 grid of XY positions covering exactly one
+  cell of the boundary lattice, 961 impacts in one simulation (one world each: they never interact, and
+  each stops on its own when the particle has no boundary neighbour any more, or after 1 s in contact);
+  the metrics are over the final velocities, and the XY velocity field over the grid shows where the
+  lattice pushes a particle.
+- normal_sheet, normal_bulk: a hexagonal sheet (37 particles) and a ball, shot at the plane; the metric is
+  the mean |v_z| after the first contact.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import xarray as xr
+from pydantic import Field
+
+from sphbench.api import Experiment, PluginConfig
+from sphbench.config import PhysicsConfig
+from sphbench.protocol import FrameField, Phase, Probe, Protocol, Trigger
+from sphbench.scene import Scene, centred_plane, hex_sheet
+from sphbench.store import metric
+from sphbench_experiments import CITATION
+from sphbench_experiments.common import phase_window, steps_between
+
+CONTACT = Probe(name="contact", quantity="boundary_contact", reduction="max", units="1",
+                long_name="1 while any particle has a boundary neighbour")
+SPEED_XY = Probe(name="v_xy_mean", quantity="speed_xy", reduction="mean", units="m/s", long_name="mean |v_xy|")
+
+
+class _Normal(Experiment):
+    citation = CITATION
+
+    def physics_overrides(self, variant: str) -> dict:
+        return {"gravity": (0.0, 0.0, 0.0)}
+
+
+# -- normal_single ----------------------------------------------------------------------------------------
+class NormalSingleConfig(PluginConfig):
+    grid: int = Field(31, ge=1, le=101, description="start positions per axis over one boundary cell")
+    height: float = Field(0.3, gt=0, description="start height above the plane [m]")
+    speed: float = Field(10.0, gt=0, description="speed toward the plane [m/s]")
+    contact_time: float = Field(1.0, gt=0, description="an impact still in contact after this long stops [s]")
+    patch: float | None = Field(None, gt=0, description="half side of each impact's plane patch [m] (default: "
+                                "support radius + 0.2 m)")
+
+
+class NormalSingle(_Normal):
+    name = "normal_single"
+    description = "one particle shot at the plane from each of 31 x 31 positions over a boundary cell (batched)"
+    Config = NormalSingleConfig
+    rating_rows = ("normal.single",)
+
+    def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
+        cfg: NormalSingleConfig = self.config
+        s, h = physics.boundary_spacing, physics.support_radius
+        half = cfg.patch if cfg.patch is not None else h + 0.2
+        plane = centred_plane(half, s)
+        step = s / cfg.grid
+        worlds = []
+        for j in range(cfg.grid):
+            for i in range(cfg.grid):
+                x = np.array([[i * step, j * step, cfg.height]])
+                worlds.append(Scene(x, np.array([[0.0, 0.0, -cfg.speed]]), plane.copy(),
+                                    domain_lo=np.array([-half - h, -half - h, -h]),
+                                    domain_hi=np.array([half + h, half + h, cfg.height + 1.0]), fluid_pairs=False,
+                                    boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1))))
+        scene = Scene.concat(worlds, gap=3.0 * h)
+        scene.info = {"paper_count": 961, "generated_count": cfg.grid**2, "grid": cfg.grid, "grid_step_m": step,
+                      "worlds": cfg.grid**2}
+        return scene
+
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: NormalSingleConfig = self.config
+        reach = cfg.height / cfg.speed
+        return Protocol(
+            phases=(Phase(name="approach", until=Trigger(probe="contact", op=">=", value=0.5),
+                          max_duration=3.0 * reach + 0.1, record=False),
+                    Phase(name="contact", until=Trigger(probe="contact", op="<", value=0.5),
+                          max_duration=cfg.contact_time, record=True)),
+            probes=(CONTACT,),
+            frame_fields=(FrameField(name="velocity"), FrameField(name="position")),
+            snapshot_interval=0.01,
+        )
+
+    def metrics(self, run: xr.Dataset) -> xr.Dataset:
+        cfg: NormalSingleConfig = self.config
+        n = cfg.grid
+        vel = run["velocity"].values[-1].astype(np.float64)  # the last frame: every impact has stopped
+        world = run["particle_world"].values
+        v = np.zeros((n * n, 3))
+        v[world] = vel
+        status = np.asarray(_status(run))
+        ok = status == "ok"
+        vz = np.abs(v[:, 2])
+        vxy = np.linalg.norm(v[:, :2], axis=1)
+        grid_v = v.reshape(n, n, 3)  # [j (y), i (x)]
+        step = _grid_step(run, n)
+        if n >= 2:
+            dvx = np.gradient(grid_v[:, :, 0], step, axis=1)
+            dvy = np.gradient(grid_v[:, :, 1], step, axis=0)
+            div = dvx + dvy
+        else:
+            div = np.zeros((n, n))
+        out = {
+            "vz_mean": metric(float(vz[ok].mean()) if ok.any() else float("nan"), "m/s",
+                              "mean |v_z| of the final velocities (ideal 0: the particle stops)"),
+            "vz_max": metric(float(vz[ok].max()) if ok.any() else float("nan"), "m/s", "largest final |v_z|"),
+            "vxy_mean": metric(float(vxy[ok].mean()) if ok.any() else float("nan"), "m/s",
+                               "mean final |v_xy| (deflection along the plane)"),
+            "vxy_max": metric(float(vxy[ok].max()) if ok.any() else float("nan"), "m/s", "largest final |v_xy|"),
+            "div_xy": metric(float(div.mean()), "1/s", "mean divergence of the final XY velocity field over the grid"),
+            "div_xy_abs": metric(float(np.abs(div).mean()), "1/s", "mean |divergence| of the final XY velocity field"),
+            "unstable_impacts": metric(int((~ok).sum()), "1", "impacts that blew up"),
+            "final_velocity": metric(grid_v, "m/s", "final velocity of each impact (the arrow map's data)",
+                                     dims=("grid_y", "grid_x", "component")),
+        }
+        coords = {"grid_x_offset": ("grid_x", np.arange(n) * step), "grid_y_offset": ("grid_y", np.arange(n) * step)}
+        ds = xr.Dataset(out, coords=coords)
+        ds["grid_x_offset"].attrs = {"units": "m", "long_name": "start x offset from a boundary sample"}
+        ds["grid_y_offset"].attrs = {"units": "m", "long_name": "start y offset from a boundary sample"}
+        return ds
+
+
+def _status(run: xr.Dataset) -> list[str]:
+    import json
+
+    return json.loads(run.attrs.get("world_status") or "[]") or ["ok"] * int(run.sizes.get("world", 1))
+
+
+def _grid_step(run: xr.Dataset, n: int) -> float:
+    import json
+
+    return float(json.loads(run.attrs["scene_info"]).get("grid_step_m", 0.08 / n))
+
+
+# -- normal_sheet and normal_bulk ---------------------------------------------------------------------------
+class NormalConfig(PluginConfig):
+    height: float = Field(0.3, gt=0, description="gap between the fluid's lowest point and the plane [m]")
+    speed: float = Field(10.0, gt=0, description="speed toward the plane [m/s]")
+    after_time: float = Field(1.0, gt=0, description="simulated time after the first contact [s]")
+    plane_size: float = Field(4.0, gt=0, description="side of the square plane [m]")
+
+
+def impact_metrics(run: xr.Dataset) -> xr.Dataset:
+    """Mean |v_z| after the first contact (the time mean of |mean_i v_z| over the after phase), with the
+    time series of mean v_z and mean |v_xy| over the whole run."""
+    t0, t1 = phase_window(run, "after")
+    idx = steps_between(run, t0, t1)
+    vz = run["v_mean_z"].values[:, 0]
+    vxy = run["v_xy_mean"].values[:, 0]
+    out = {
+        "vz_after": metric(float(np.abs(vz[idx]).mean()) if idx.size else float("nan"), "m/s",
+                           "time mean of |mean v_z| after the first contact (ideal 0: the fluid stops)"),
+        "vxy_after": metric(float(vxy[idx].mean()) if idx.size else float("nan"), "m/s",
+                            "time mean of the mean |v_xy| after the first contact (spreading)"),
+        "vz_series": metric(vz, "m/s", "mean v_z over time", dims=("eval_step",)),
+        "vxy_series": metric(vxy, "m/s", "mean |v_xy| over time", dims=("eval_step",)),
+    }
+    ds = xr.Dataset(out, coords={"eval_step_time": ("eval_step", run["time"].values - t0)})
+    ds["eval_step_time"].attrs = {"units": "s", "long_name": "time since the first contact"}
+    return ds
+
+
+class _NormalShape(_Normal):
+    Config = NormalConfig
+
+    def shape(self, physics: PhysicsConfig) -> tuple[np.ndarray, int]:
+        """The fluid's positions around its own centre and the paper's particle count."""
+        raise NotImplementedError
+
+    def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
+        cfg: NormalConfig = self.config
+        s, h = physics.boundary_spacing, physics.support_radius
+        fluid, paper = self.shape(physics)
+        fluid[:, 2] += cfg.height - fluid[:, 2].min()
+        half = 0.5 * cfg.plane_size
+        plane = centred_plane(half, s)
+        v = np.tile([0.0, 0.0, -cfg.speed], (fluid.shape[0], 1))
+        return Scene(fluid, v, plane, domain_lo=np.array([-half - h, -half - h, -h]),
+                     domain_hi=np.array([half + h, half + h, float(fluid[:, 2].max()) + 1.0]),
+                     boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
+                     info={"paper_count": paper, "generated_count": int(fluid.shape[0])})
+
+    def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
+        cfg: NormalConfig = self.config
+        return Protocol(
+            phases=(Phase(name="approach", until=Trigger(probe="contact", op=">=", value=0.5),
+                          max_duration=3.0 * cfg.height / cfg.speed + 0.1, record=True),
+                    Phase(name="after", duration=cfg.after_time, record=True)),
+            probes=(CONTACT, SPEED_XY),
+            frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
+            snapshot_interval=0.01,
+        )
+
+    def metrics(self, run: xr.Dataset) -> xr.Dataset:
+        return impact_metrics(run)
+
+
+class NormalSheet(_NormalShape):
+    name = "normal_sheet"
+    description = "a flat hexagonal sheet of 37 particles shot at the plane"
+    rating_rows = ("normal.sheet",)
+
+    def shape(self, physics: PhysicsConfig):
+        s = physics.boundary_spacing
+        return hex_sheet(3, physics.fluid_spacing, (0.31 * s, 0.17 * s, 0.0)), 37
+
+
+class BallConfig(NormalConfig):
+    radius: float = Field(0.5, gt=0, description="ball radius [m]")
+    height: float = Field(1.3, gt=0, description="gap between the ball's lowest point and the plane [m]")
+    count_mode: Literal["geometry", "paper"] = Field(
+        "geometry", description="geometry: every lattice point within the radius; paper: the paper's 359 points "
+        "nearest the centre")
+
+
+def close_packed_ball(radius: float, volume: float) -> np.ndarray:
+    """Points of a hexagonal close-packed lattice within ``radius`` of the origin, at the spacing that makes
+    one particle per ``volume`` (d^3 / sqrt 2 = volume, so the ball starts at rest density) [m]."""
+    d = (np.sqrt(2.0) * volume) ** (1.0 / 3.0)
+    dz = d * np.sqrt(2.0 / 3.0)
+    n = int(np.ceil(radius / d)) + 2
+    pts = []
+    for k in range(-n, n + 1):
+        shift = (0.0, 0.0) if k % 2 == 0 else (0.5 * d, d * np.sqrt(3.0) / 6.0)
+        for j in range(-2 * n, 2 * n + 1):
+            for i in range(-n, n + 1):
+                x = (i + 0.5 * (j % 2)) * d + shift[0]
+                y = j * d * np.sqrt(3.0) / 2.0 + shift[1]
+                pts.append((x, y, k * dz))
+    pts = np.asarray(pts)
+    return pts[np.linalg.norm(pts, axis=1) <= radius + 1e-9]
+
+
+class NormalBulk(_NormalShape):
+    name = "normal_bulk"
+    description = "a ball of close-packed particles shot at the plane"
+    Config = BallConfig
+    rating_rows = ("normal.bulk",)
+
+    def shape(self, physics: PhysicsConfig):
+        cfg: BallConfig = self.config
+        pts = close_packed_ball(cfg.radius, physics.fluid_volume)
+        if cfg.count_mode == "paper":
+            pts = pts[np.argsort(np.linalg.norm(pts, axis=1), kind="stable")[:359]]
+        s = physics.boundary_spacing
+        return pts + np.array([0.31 * s, 0.17 * s, 0.0]), 359
