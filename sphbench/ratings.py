@@ -52,6 +52,7 @@ class MeasureSpec(BaseModel):
     direction: Literal["min", "max", "zero"]
     rows: list[str] = Field(min_length=1)
     unreasonable: Literal["none", "positive"] = "none"
+    variants: list[str] | None = Field(None, description="the variants rated (default: every variant stored)")
 
 
 class MeasuresConfig(BaseModel):
@@ -311,6 +312,8 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
     for spec in measures.measure:
         exp_records = [r for r in records if r.experiment == spec.experiment]
         for variant in sorted({r.variant for r in exp_records}):
+            if spec.variants is not None and variant not in spec.variants:
+                continue  # e.g. the symmetric control sites of the planar scenes
             by_method = {r.method: r for r in exp_records if r.variant == variant}
             unstable = {m for m, r in by_method.items() if r.status == "unstable"}
             for metric in spec.metrics:

@@ -601,7 +601,7 @@ def _reuse_relaxed_state(runs, experiments, files: list[_File], sim, protocol: P
     from sphbench.states import load_state, state_path
 
     keys = _state_keys(runs, experiments, protocol)
-    if keys is None:
+    if keys is None or protocol.phases[0].record:  # a recorded relaxation is itself the measurement
         return 0
     loaded = [load_state(state_path(r.path.parent.parent, k)) for r, k in zip(runs, keys, strict=True)]
     if any(s is None for s in loaded) or len({int(s[1]["step"]) for s in loaded}) != 1:

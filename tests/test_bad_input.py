@@ -290,7 +290,7 @@ def test_doctor_reports_each_plugin_and_fails_on_broken_ones(tmp_path, monkeypat
     fake_plugins(monkeypatch, tmp_path, {"sb_broken": BROKEN, "sb_nocite": NO_CITATION},
                  {"solvers": [("broken", "sb_broken:Solver"), ("iisph", "somebody_else:IISPH")],
                   "boundaries": [("nocite", "sb_nocite:NoCite")]})
-    text = expect(invoke("doctor"), 1, "3 of 18 checks failed", "solvers broken (broken): solver plugin 'broken'",
+    text = expect(invoke("doctor"), 1, "3 of 27 checks failed", "solvers broken (broken): solver plugin 'broken'",
                   "ModuleNotFoundError", "boundaries nocite (broken): boundary plugin 'nocite'", "declares no citation",
                   "solvers iisph (duplicate): registered by sphbench (sphbench_iisph:IISPHSolver)",
                   "somebody_else:IISPH")

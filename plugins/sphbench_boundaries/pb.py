@@ -59,10 +59,10 @@ class PBConfig(PluginConfig):
     initial_pressure_factor: float = Field(0.5, ge=0, le=1, description="p_b^0 = factor * p_b(t - dt)")
     diagonal: Literal["collective", "exact"] = Field(
         "collective",
-        description="boundary-row diagonal: exact d(Ap)_b/dp_b (9.3), or the response to raising all samples "
-        "near b together, -dt^2 sum_f (m/rho_f^2) G_f.gradW_fb with G_f = sum_b' Psi_b' gradW_fb'. Boundary "
-        "samples are denser than fluid, so with the exact diagonal the Jacobi sweep over-corrects by the "
-        "number of samples a fluid particle sees and diverges on a resting column",
+        description="boundary-row diagonal: exact d(Ap)_b/dp_b, or the response to raising all samples near b "
+        "together, -dt^2 sum_f (m/rho_f^2) G_f.gradW_fb with G_f = sum_b' Psi_b' gradW_fb', never below the "
+        "exact one. Boundary samples are denser than fluid, so with the exact diagonal the Jacobi sweep "
+        "over-corrects by the number of samples a fluid particle sees and diverges on a resting column",
     )
 
 
@@ -103,15 +103,20 @@ def make_pb_kernels(gradient: str):
         xb = nb.x_b[b]
         fluid_w = float(0.0)
         diag = float(0.0)
+        exact = float(0.0)
         for k in range(n):
             f = nb.bf_idx[k, b]
             xbf = xb - x_f[f]
             fluid_w += cubic_w(wp.length(xbf), prm.h)
             g = grad(xbf, prm.h)  # gradW_bf = -gradW_fb
+            exact += nb.psi_b[b] * prm.fluid_mass / (rho[f] * rho[f]) * wp.dot(g, g)
             if collective != 0:
                 diag += prm.fluid_mass / (rho[f] * rho[f]) * wp.dot(g_f[f], -g)
-            else:
-                diag += nb.psi_b[b] * prm.fluid_mass / (rho[f] * rho[f]) * wp.dot(g, g)
+        # The collective response is larger than the exact diagonal on a flat wetted wall (where the exact one
+        # over-corrects), but at an edge or a thin sheet it can shrink toward 0 or change sign, which the
+        # relaxed Jacobi sweep cannot take: never below the exact diagonal.
+        if collective == 0 or diag < exact:
+            diag = exact
         dens = prm.rho0
         if divergence == 0:
             if mode == 0:
