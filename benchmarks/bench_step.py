@@ -99,9 +99,29 @@ def build_case(size: str, radii: dict[str, float] | None = None) -> Case:
     raise ValueError(f"unknown size {size!r}; known: {', '.join([*SIZES, *radii])}")
 
 
-def make_solver(solver_cls, case: Case):
-    """A collapse sets the benchmark's tolerances explicitly; a resting block uses the solver's defaults."""
-    return solver_cls(dambreak.solver_config(solver_cls)) if case.kind == "dambreak_collapse" else solver_cls()
+#: the solver and boundary settings of sphbench 0.1 (before steady-pressure solves), to time the cost of
+#: the new defaults side by side: DFSPH's kappa increments without warm start, SPlisHSPlasH's minimum
+#: iterations (2 density, 1 divergence), MLS with the diagonal factor 1
+LEGACY = {"dfsph": {"formulation": "kappa", "warm_start": False, "density_min_iterations": 2,
+                    "divergence_min_iterations": 1},
+          "iisph": {"min_iterations": 2},
+          "mls": {"diagonal_factor": 1}}
+#: SPlisHSPlasH's IISPH stopping rule (signed error of the particles with pressure, at least 2 sweeps),
+#: to compare iteration counts with it
+SPLISHSPLASH_ERROR = {"iisph": {"error": "signed_pressurized", "min_iterations": 2}}
+SETTINGS = {"default": {}, "legacy": LEGACY, "signed_error": SPLISHSPLASH_ERROR}
+
+
+def make_solver(solver_cls, case: Case, behaviour: str = "default"):
+    """A collapse sets the benchmark's tolerances explicitly; a resting block uses the solver's defaults;
+    ``behaviour`` names settings applied on top (SETTINGS)."""
+    values = dambreak.solver_config(solver_cls).model_dump() if case.kind == "dambreak_collapse" else {}
+    values.update(SETTINGS[behaviour].get(solver_cls.name, {}))
+    return solver_cls(solver_cls.Config(**values))
+
+
+def make_boundary(boundary_cls, behaviour: str = "default"):
+    return boundary_cls(boundary_cls.Config(**SETTINGS[behaviour].get(boundary_cls.name, {})))
 
 
 def density_error_stats(sim: Simulation, log: np.ndarray) -> dict[str, float]:
@@ -131,7 +151,8 @@ def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, 
 
 
 def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int | None,
-              warmup: int | None, registry: Registry, radii: dict[str, float] | None = None) -> dict:
+              warmup: int | None, registry: Registry, radii: dict[str, float] | None = None,
+              behaviour: str = "default") -> dict:
     case = build_case(size, radii)
     scene, physics = case.scene, case.physics
     steps = case.steps if steps is None else steps
@@ -141,8 +162,8 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     # "on" is asked as "auto": a failed capture then falls back to eager launches and is reported
     # (graph_error) instead of ending the whole sweep.
     numerics = NumericsConfig(graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1))
-    solver_obj = make_solver(solver_cls, case)
-    sim = Simulation(scene, physics, numerics, solver_obj, boundary_cls(), device)
+    solver_obj = make_solver(solver_cls, case, behaviour)
+    sim = Simulation(scene, physics, numerics, solver_obj, make_boundary(boundary_cls, behaviour), device)
     t0 = time.perf_counter()
     sim.prepare()
     sim.reset_log()
@@ -156,10 +177,18 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     wp.synchronize_device(sim.device)
     elapsed = time.perf_counter() - t0
     log = sim.read_log(steps)[:, 0, :]  # one world
+    gpu_mem = None
+    if sim.device.is_cuda:  # the mempool's high-water mark: what this case's arrays and graph needed
+        try:
+            gpu_mem = int(wp.get_mempool_used_mem_high(sim.device))
+        except Exception:
+            gpu_mem = None
     return {
+        "gpu_memory_high_bytes": gpu_mem,
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
         "graph_error": sim.graph_error,
+        "behaviour": behaviour,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
         "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
@@ -168,7 +197,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "boundary_spacing": physics.boundary_spacing, "time_step": physics.time_step,
         "surface_tension": physics.surface_tension, "viscosity": physics.viscosity,
         "warmup": warmup, "timed_steps": [warmup + 1, warmup + steps],
-        "density_error": density_error_stats(sim, log), "neighbor_overflow": sim.neighbor_overflow(),
+        "density_error": density_error_stats(sim, log), "neighbor_overflow": int(sim.neighbor_overflow().max()),
         "last_step": last_step_stats(sim, log),
         "solver_config": solver_obj.config.model_dump(mode="json"),
     }
@@ -379,6 +408,9 @@ def main() -> None:
     ap.add_argument("--solvers", default="iisph,dfsph")
     ap.add_argument("--boundaries", default="pm,pb,mls")
     ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
+    ap.add_argument("--behaviour", default="default",
+                    help="solver settings to compare, comma-separated: default, legacy (sphbench 0.1's), "
+                         "signed_error (IISPH with SPlisHSPlasH's stopping error)")
     ap.add_argument("--steps", type=int, default=None,
                     help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)")
     ap.add_argument("--warmup", type=int, default=None,
@@ -406,15 +438,16 @@ def main() -> None:
         for solver in args.solvers.split(","):
             for boundary in args.boundaries.split(","):
                 for graph in args.graph.split(","):
-                    try:
-                        r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry,
-                                      radii)
-                    except Exception as exc:  # one broken case must not end the sweep
-                        print(f"FAILED {size} {solver}+{boundary} graph={graph}: {type(exc).__name__}: {exc}",
-                              flush=True)
-                        continue
-                    results.append(r)
-                    print(json.dumps(r), flush=True)
+                    for behaviour in args.behaviour.split(","):
+                        try:
+                            r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup, registry,
+                                          radii, behaviour)
+                        except Exception as exc:  # one broken case must not end the sweep
+                            print(f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour}: "
+                                  f"{type(exc).__name__}: {exc}", flush=True)
+                            continue
+                        results.append(r)
+                        print(json.dumps(r), flush=True)
     splits = []
     if args.split:
         split = time_split_kernels if wp.get_device(device).is_cuda else time_split
@@ -444,11 +477,11 @@ def main() -> None:
     if args.out:
         _write_json_atomically(args.out, {"meta": meta, "results": results, "splits": splits})
     print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
-    print("| particles | method | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
+    print("| particles | method | settings | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
           "| density error % (mean/max of per-step mean) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['graph']} | "
+        print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
               f"{_density_error(r)} |")
     for r in results:

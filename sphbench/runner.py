@@ -305,6 +305,8 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
     max_steps = _global_cap(protocol, cfg, dt)
     wall = 0.0
     frames_taken = 0
+    phase_wall: dict[str, float] = {}
+    phase_steps: dict[str, int] = {}
     announced: set[int] = set()
     try:
         if step == 0 and _recording(protocol, state["phase"], range(sim.n_worlds)):
@@ -321,6 +323,8 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
                 on_phase(protocol.phases[int(phase[first])].name, step * dt)
             chunk = _plan_chunk(step, protocol, state, live, snap_steps, check_steps, chunk_cap, max_steps, dt,
                                 cfg.relaxation.max_time)
+            t_chunk = time.perf_counter()
+            chunk_phase = protocol.phases[int(phase[first])].name
             sim.reset_log()
             t0 = time.perf_counter()
             sim.step(chunk)
@@ -344,6 +348,9 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
             _host_actions(sim, protocol, state, actions_done)
             for f in files:
                 f.writer.flush()
+            # wall time per phase, recording and host work included (what a phase costs end to end)
+            phase_wall[chunk_phase] = phase_wall.get(chunk_phase, 0.0) + time.perf_counter() - t_chunk
+            phase_steps[chunk_phase] = phase_steps.get(chunk_phase, 0) + chunk
             if on_progress:
                 on_progress(_progress(protocol, state, worlds, step, dt, cfg))
         state = sim.phases.snapshot()
@@ -355,7 +362,10 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
             f.writer.set_attrs({"status": "incomplete", "steps": step, "simulated_time_s": step * dt})
             f.writer.close()
         raise
-    return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs) for f in files]
+    timing = {name: {"wall_s": phase_wall[name], "steps": phase_steps[name],
+                     "steps_per_second": phase_steps[name] / phase_wall[name] if phase_wall[name] > 0 else 0.0}
+              for name in phase_wall}
+    return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs, timing) for f in files]
 
 
 def _global_cap(protocol: Protocol, cfg: RunConfig, dt: float) -> int:
@@ -718,7 +728,7 @@ def _phase_info(protocol: Protocol, state, w: int, dt: float, relax_cap_steps: i
 
 
 def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step: int, dt: float, wall: float,
-            prepare_s: float, runs) -> RunResult:
+            prepare_s: float, runs, timing: dict[str, dict[str, float]]) -> RunResult:
     run = f.run
     cfg = run.config
     relax_cap = int(round(cfg.relaxation.max_time / dt))
@@ -755,6 +765,7 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
         "simulated_time_s": steps * dt,
         "steps_per_second": step / wall if wall > 0 else 0.0,
         "graph": "captured" if sim.graph is not None else f"eager ({sim.graph_error or 'graph off'})",
+        "phase_timing": timing,
         "solver_iterations": iters,
         "frames": f.writer.n_frames,
     })

@@ -95,11 +95,12 @@ def predict_check_kernel(
 
 
 @wp.kernel
-def start_kernel(frozen: wp.array(dtype=wp.int32), iterations: wp.array(dtype=wp.int32),
+def start_kernel(frozen: wp.array(dtype=wp.int32), done: int, iterations: wp.array(dtype=wp.int32),
                  active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64)):
-    """Every world that has not finished its protocol takes part in the solve."""
+    """Every world that has not finished its protocol takes part in the solve; ``done`` sweeps are counted
+    before the first check (those that run unconditionally)."""
     w = wp.tid()
-    iterations[w] = 0
+    iterations[w] = done
     final_error[w] = wp.float64(0.0)
     a = int(1)
     if frozen[w] != 0:
@@ -153,9 +154,9 @@ class ConvergenceLoop:
                           self.max_iterations, self.iterations, self.active],
                   outputs=[self.flag, self.final_error], device=self.device)
 
-    def start(self) -> None:
-        wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen], outputs=[self.iterations, self.active,
-                                                                             self.final_error], device=self.device)
+    def start(self, done: int = 0) -> None:
+        wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen, done],
+                  outputs=[self.iterations, self.active, self.final_error], device=self.device)
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
@@ -173,9 +174,13 @@ class ConvergenceLoop:
 
     def run_sweeps(self, first: Callable[[], None], later: Callable[[], None]) -> None:
         """Do-while form of a Jacobi solve: ``first`` is the first sweep, ``later`` every further one. The
-        count is the number of sweeps."""
-        self.start()
-        first()
+        count is the number of sweeps. The first ``min_iterations - 1`` sweeps run without a convergence
+        check (no world can stop before the minimum), which saves a reduction and a check per sweep."""
+        unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
+        self.start(unchecked)
+        for k in range(unchecked):
+            (first if k == 0 else later)()
+        (first if unchecked == 0 else later)()
         self._check(count_and_check_kernel)
         wp.capture_while(self.flag, self._sweep_body, later=later)
 
