@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The measurements of the GPU campaign, one section per device call, results under $OUT (at most 8 files
+# come back). On the lent machine, after the three Warp staging calls (../shared/gpu/README.md) and with
+# the project wheel carried (.whl-proj; gpu_session.sh installs it and checks it matches the tree):
+#   source /tmp/gpu-stage/install.sh && bash benchmarks/gpu_campaign.sh <section>
+# Sections:
+#   bench      bench_step: the dam-break-size resting block and the collapse, all six combinations,
+#              default and legacy (sphbench 0.1) solver settings side by side; the collapse at three
+#              resolutions (scaling); IISPH with SPlisHSPlasH's stopping error
+#   bulk       no_motion_bulk, all six, default and legacy settings, 12 processes on the one GPU
+#   catalogue  tangential_bulk and normal_single (all six), corner_bulk (DFSPH+PM, IISPH+PM), as processes
+#   batch      benchmarks/batch_worlds.py (961 impacts against one; planar variants batched against one
+#              at a time)
+#   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
+# Every run store is packed without frames (benchmarks/pack_store.py) into $OUT.
+set -uo pipefail
+: "${OUT:?OUT must name the folder whose files come back}"
+cd "$(dirname "$0")/.."
+section=${1:?section: bench, bulk, catalogue, batch or peer}
+LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
+        --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
+session() { bash benchmarks/gpu_session.sh "$@"; }
+case "$section" in
+  bench)
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes dambreak,collapse --graph on \
+      --behaviour default,legacy --out $OUT/bench.json > $OUT/bench.txt 2>&1; tail -32 $OUT/bench.txt" \
+      "python benchmarks/bench_step.py --device cuda:0 --sizes collapse_small,collapse_large --solvers dfsph,iisph \
+      --boundaries pm --graph on --out $OUT/scaling.json > $OUT/scaling.txt 2>&1; tail -8 $OUT/scaling.txt" \
+      "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers iisph --boundaries pm,pb,mls \
+      --graph on --behaviour signed_error --out $OUT/signed.json > $OUT/signed.txt 2>&1; tail -6 $OUT/signed.txt"
+    ;;
+  bulk)
+    session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store \
+      --json $OUT/bulk_default.json" \
+      "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store_legacy \
+      --json $OUT/bulk_legacy.json ${LEGACY[*]}" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store_bulk.tar.gz" \
+      "python benchmarks/pack_store.py /tmp/store_legacy $OUT/store_bulk_legacy.tar.gz"
+    ;;
+  catalogue)
+    session "python benchmarks/run_catalogue.py --exp tangential_bulk,normal_single --device cuda:0 --jobs 12 \
+      --out /tmp/store --json $OUT/catalogue.json" \
+      "python benchmarks/run_catalogue.py --exp corner_bulk --solvers dfsph,iisph --boundaries pm --device cuda:0 \
+      --jobs 2 --out /tmp/store --json $OUT/corner_bulk.json" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store.tar.gz"
+    ;;
+  batch)
+    session "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --out $OUT/batch.json"
+    ;;
+  peer)
+    for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+    python3 -m pip install -q --no-index --no-deps --target /tmp/sph .sphw/pysplishsplash-*-cp312-*.whl
+    PYTHONPATH=/tmp/sph:/tmp/proj:${PYTHONPATH:-} LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 \
+      OMP_NUM_THREADS=$(nproc) PYTHONUNBUFFERED=1 timeout 540 python3 benchmarks/splishsplash_dambreak.py \
+      --radius 0.0115 --methods dfsph,iisph --steps 300 --warmup 10 --workdir /tmp/sph-work \
+      --out "$OUT/splishsplash.json" > "$OUT/splishsplash.txt" 2>&1
+    tail -20 "$OUT/splishsplash.txt"
+    ;;
+  *)
+    echo "unknown section $section" >&2; exit 2 ;;
+esac
