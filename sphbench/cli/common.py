@@ -127,10 +127,11 @@ def _print_summary(summary: dict[str, Any], path: Path, skipped: bool) -> None:
     console.print(table)
     status = summary["status"]
     reason = f": {summary['unstable_reason']}" if summary.get("unstable_reason") else ""
+    # soft_wrap: one line each, also when piped (rich would break them at 80 columns, inside the path)
     console.print(Text.assemble(_status_text(status), f"{reason}  {summary['steps']} steps, "
                                 f"{summary['simulated_time_s']:.3f} s simulated, "
-                                f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}"))
-    console.print(f"{'reused' if skipped else 'wrote'} {path}")
+                                f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}"), soft_wrap=True)
+    console.print(f"{'reused' if skipped else 'wrote'} {path}", soft_wrap=True)
 
 
 def _split(value: str | None, option: str) -> list[str] | None:

@@ -38,6 +38,8 @@ def matrix(
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON on stdout"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress view and no summary table (warnings, errors "
+                               "and the counts of failed or unstable runs still go to stderr; --json still prints)"),
 ) -> None:
     """Run experiments x solvers x boundaries; skip up-to-date runs, record unstable ones and go on.
 
@@ -53,12 +55,13 @@ def matrix(
                    _split(variants, "--variants"))
     for warning in prepare(entries, reg, out):
         _warn(warning)
-    quiet = as_json or not sys.stderr.isatty()
+    # no progress view where nobody watches it: with --quiet or --json, or when stderr is not a terminal
+    no_view = quiet or as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
     with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
                   TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TextColumn("{task.fields[detail]}", markup=False), TimeElapsedColumn(), console=view,
-                  disable=quiet) as bar:
+                  disable=no_view) as bar:
         overall = bar.add_task("matrix", total=len(entries), detail="")
         current = bar.add_task("", total=1.0, detail="")
 
@@ -80,7 +83,7 @@ def matrix(
                  "steps_per_second": e.summary.get("steps_per_second"),
                  "metrics": e.summary.get("metrics", {})} for e in entries]
         print(json.dumps(rows, indent=2, default=float))
-    else:
+    elif not quiet:
         _matrix_table(entries)
     failed = sum(e.status == "error" for e in entries)
     unstable = sum(e.status.endswith("unstable") for e in entries)
@@ -95,7 +98,8 @@ def matrix(
 def _matrix_table(entries) -> None:
     table = Table(title="run matrix", header_style="bold")
     for col in ("experiment", "method", "status", "steps/s", "note"):
-        table.add_column(col)
+        # fold, never cut: piped into a file (80 columns), a run file's path must survive whole
+        table.add_column(col, overflow="fold")
     for e in entries:
         sps = e.summary.get("steps_per_second")
         table.add_row(f"{e.experiment} {e.variant}".strip(), f"{e.boundary.upper()}+{e.solver.upper()}",

@@ -18,6 +18,7 @@ from sphbench.cli.common import (
     _warn,
     command,
     console,
+    err_console,
 )
 from sphbench.cli.progress import run_progress, update
 
@@ -35,6 +36,8 @@ def run(
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute even if an identical run is stored"),
     as_json: bool = typer.Option(False, "--json", help="print a machine-readable summary on stdout"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress view and no summary table (warnings, errors "
+                               "and an unstable run's reason still go to stderr; --json still prints)"),
 ) -> None:
     """Run one experiment with one solver and one boundary method and store the run file.
 
@@ -45,9 +48,10 @@ def run(
     resolved = resolve(raw, _registry(), out)
     for warning in resolved.warnings:
         _warn(warning)
-    quiet = as_json or not sys.stderr.isatty()
+    # no progress view where nobody watches it: with --quiet or --json, or when stderr is not a terminal
+    no_view = quiet or as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
-    with run_progress(view, disable=quiet) as bar:
+    with run_progress(view, disable=no_view) as bar:
         task = bar.add_task("run", total=None, phase="prepare", t=0.0, detail="compiling kernels")
 
         def on_progress(p) -> None:
@@ -60,9 +64,12 @@ def run(
     if as_json:
         summary = dict(result.summary, path=str(result.path), skipped=result.skipped)
         print(json.dumps(summary, indent=2, default=float))
-    else:
+    elif not quiet:
         _print_summary(result.summary, result.path, result.skipped)
     if result.status == "unstable":
+        if quiet:
+            reason = result.summary.get("unstable_reason") or "see the run file"
+            err_console.print(f"unstable: {reason} (recorded in {result.path})", soft_wrap=True)
         raise typer.Exit(code=EXIT_UNSTABLE)
 
 
