@@ -50,3 +50,24 @@ def filled_column(n_side: int, layers: int, physics: PhysicsConfig, gap: float =
     fluid = cubic_lattice((gap, gap, gap), (n_side, n_side, layers), dx)
     lo, hi = np.full(3, -0.5), np.array([side + 0.5, side + 0.5, height + 0.5])
     return Scene(fluid, np.zeros_like(fluid), box, lo, hi), side
+
+
+@pytest.fixture(scope="session")
+def small_store(tmp_path_factory):
+    """A run store made once per test session on the CPU at tiny scales: the planar no-motion scenes
+    (single, one sheet) and the settling column, each with DFSPH and PM or PB (what the report and
+    export tests read)."""
+    from typer.testing import CliRunner
+
+    from sphbench.cli import app
+
+    store = tmp_path_factory.mktemp("small_store") / "runs"
+    fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
+    runner = CliRunner()
+    common = ["--solvers", "dfsph", "--boundaries", "pm,pb", "--device", "cpu", "--out", str(store), "--quiet", *fast]
+    for exp, variants, extra in (("no_motion_single,no_motion_sheet", "generic,ring1", []),
+                                 ("no_motion_bulk", None, ["--set", "no_motion_bulk.measure_time=0.06"])):
+        args = ["matrix", "--exp", exp, *(["--variants", variants] if variants else []), *common, *extra]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+    return store

@@ -1,0 +1,301 @@
+"""`sphbench report` on a small store made in the session: every figure file, valid HTML whose images all
+exist, the tables the page promises, figure caching by the runs' content, the generic fallback for an
+experiment nobody wrote figures for, and bad input that writes nothing."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from sphbench.cli import app
+
+runner = CliRunner()
+
+#: the figures the no-motion experiments and the overview must have (beside the generic ones)
+EXPECTED = [
+    "overview/ratings", "overview/speed", "overview/use_cases",
+    "no_motion_single-generic/D_rel", "no_motion_single-generic/height", "no_motion_single-generic/E_avg",
+    "no_motion_sheet-ring1/D_rel", "no_motion_sheet-ring1/height", "no_motion_sheet-ring1/E_avg",
+    "no_motion_bulk/hist_p", "no_motion_bulk/hist_v", "no_motion_bulk/p95", "no_motion_bulk/v95",
+    "no_motion_bulk/W_p", "no_motion_bulk/log_v_avg", "no_motion_single-generic/log_density_error_mean",
+]
+VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr"}
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+class PageParser(HTMLParser):
+    """Collects images, links, ids and captions, and checks that every element is closed in order."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.stack: list[str] = []
+        self.errors: list[str] = []
+        self.images: list[str] = []
+        self.links: list[str] = []
+        self.ids: list[str] = []
+        self.captions: list[str] = []
+        self.tags: dict[str, int] = {}
+        self._in_caption = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        self.tags[tag] = self.tags.get(tag, 0) + 1
+        if "id" in a:
+            self.ids.append(a["id"])
+        if tag == "img":
+            self.images.append(a.get("src", ""))
+            if not a.get("alt"):
+                self.errors.append(f"img {a.get('src')} without alt text")
+        if tag == "a" and "href" in a:
+            self.links.append(a["href"])
+        if tag == "script":
+            self.errors.append("a script element")
+        if tag == "figcaption":
+            self._in_caption = True
+            self.captions.append("")
+        if tag not in VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag == "figcaption":
+            self._in_caption = False
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"</{tag}> closes {self.stack[-1] if self.stack else 'nothing'}")
+            return
+        self.stack.pop()
+
+    def handle_data(self, data):
+        if self._in_caption:
+            self.captions[-1] += data
+
+
+@pytest.fixture(scope="session")
+def stress_result(small_store):
+    """A result file of the shape `sphbench stress` may write (any NetCDF with sphbench_kind)."""
+    path = small_store / "_stress" / "dfsph-pm.nc"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    dt = np.array([0.5e-3, 1e-3, 2e-3, 4e-3])
+    ds = xr.Dataset({"stable": ("time_step", np.array([1.0, 1.0, 1.0, 0.0]), {"long_name": "run stayed stable"}),
+                     "error": (("time_step", "scale"), np.arange(8.0).reshape(4, 2), {"units": "1"}),
+                     "largest_stable_step": ((), 2e-3, {"units": "s"})},
+                    coords={"time_step": ("time_step", dt, {"units": "s"}), "scale": [1.0, 2.0]},
+                    attrs={"sphbench_kind": "stress", "method": "PM+DFSPH"})
+    ds.to_netcdf(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def weights_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("weights") / "resting.toml"
+    path.write_text('name = "resting water"\ndescription = "a still tank"\n[weights]\n'
+                    '"no_motion.bulk" = 0.5\n"no_motion.sheet" = 0.5\n')
+    return path
+
+
+@pytest.fixture(scope="session")
+def report(small_store, stress_result, weights_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("reports")
+    result = invoke("report", "--runs", small_store, "--out", out, "--name", "small", "--compare", "reference",
+                    "--weights", weights_file)
+    assert result.exit_code == 0, result.output
+    return out / "small", result.output
+
+
+def parse(page: Path) -> PageParser:
+    parser = PageParser()
+    parser.feed(page.read_text(encoding="utf-8"))
+    parser.close()
+    return parser
+
+
+def test_report_writes_every_figure_and_valid_html(report):
+    folder, _ = report
+    page = parse(folder / "index.html")
+    assert not page.errors and not page.stack, (page.errors, page.stack)
+    assert page.tags.get("h1") == 1 and page.tags.get("html") == 1
+    assert len(page.ids) == len(set(page.ids)), "section ids must be unique"
+    for href in page.links:
+        if href.startswith("#"):
+            assert href[1:] in page.ids, f"dangling anchor {href}"
+        else:
+            assert (folder / href).is_file(), href
+    images = set(page.images)
+    on_disk = {str(p.relative_to(folder)) for p in (folder / "figures").rglob("*.png")}
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert images == on_disk == set(manifest["figures"]), "page, folder and manifest list the same figures"
+    for slug in EXPECTED:
+        assert f"figures/{slug}.png" in images, slug
+    for rel in images:
+        assert (folder / rel).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(page.captions) == len(images)
+    assert all("Ideal:" in c for c in page.captions)
+    markdown = (folder / "index.md").read_text()
+    for rel in images:
+        assert f"]({rel})" in markdown, f"{rel} missing from index.md"
+
+
+def test_report_page_holds_ratings_use_cases_comparison_and_run_times(report, small_store):
+    folder, output = report
+    text = (folder / "index.html").read_text()
+    md = (folder / "index.md").read_text()
+    assert "from 6 runs" in output
+    # the rating table: rows run have a best mark, rows not run say so
+    row = next(line for line in md.splitlines() if line.startswith("| no_motion.single |"))
+    assert "★" in row
+    assert "| *tangential.single* | *not run* |" in md
+    for case in ("pouring", "shallow water", "resting water"):
+        assert f"Use case: {case}" in md
+    assert "Winner in akhunov2023: MLS+DFSPH" in md  # pouring, from the reference
+    assert "ordering" in text and ("agrees" in text or "differs" in text)
+    for path in small_store.rglob("*.nc"):
+        if "_" in path.parent.name[:1]:
+            continue
+        with xr.open_dataset(path) as ds:
+            assert ds.attrs["config_hash"][:12] in md
+            assert f"{float(ds.attrs['steps_per_second']):.0f}" in md
+    assert "Not run: no bench results" in md
+    assert "_stress/dfsph-pm.nc" in md and "largest_stable_step" in md
+    assert "figures/stress/dfsph-pm.png" in md
+    not_run = re.search(r"no run in this selection \(not run\): ([^.]*)\.", md)
+    listed = not_run.group(1).split(", ") if not_run else []
+    assert not {"no_motion_single", "no_motion_sheet", "no_motion_bulk"} & set(listed)
+
+
+def test_rerun_on_unchanged_store_draws_nothing_and_a_changed_run_redraws_only_its_figures(report, small_store,
+                                                                                            weights_file, tmp_path):
+    folder, _ = report
+    store = tmp_path / "runs"
+    shutil.copytree(small_store, store)
+    out = tmp_path / "reports"
+    shutil.copytree(folder, out / "small")
+    before = {p: p.stat().st_mtime_ns for p in (out / "small" / "figures").rglob("*.png")}
+    options = ["--runs", store, "--out", out, "--name", "small", "--compare", "reference", "--weights", weights_file]
+    again = invoke("report", *options, "--weights", tmp_path / "missing.toml")
+    assert again.exit_code == 2  # a bad option first: nothing written, the old report stays
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+    again = invoke("report", *options)
+    assert again.exit_code == 0, again.output
+    counts = re.search(r"(\d+) figures \((\d+) drawn, (\d+) unchanged\)", again.output)
+    manifest = json.loads((out / "small" / "manifest.json").read_text())
+    assert counts and int(counts[2]) == 0 and int(counts[1]) == int(counts[3]) == len(manifest["figures"])
+    after = {p: p.stat().st_mtime_ns for p in (out / "small" / "figures").rglob("*.png")}
+    assert after == before
+    # rewrite one run file's content (as `sphbench metrics` would): only the figures that show it change
+    changed = next((store / "no_motion_sheet-ring1").glob("dfsph-pb-*.nc"))
+    with netCDF4.Dataset(changed, "a") as nc:
+        nc["E_avg_series"][0] = 1e-3
+    third = invoke("report", *options)
+    assert third.exit_code == 0, third.output
+    redrawn = {str(p.relative_to(out / "small")) for p, t in
+               ((p, p.stat().st_mtime_ns) for p in (out / "small" / "figures").rglob("*.png")) if t != before[p]}
+    assert redrawn == {str(p.relative_to(out / "small")) for p in before
+                       if "no_motion_sheet-ring1" in str(p) or p.name == "speed.png"}
+    assert "figures/no_motion_sheet-ring1/E_avg.png" in redrawn
+
+
+def test_generic_fallback_draws_an_unknown_experiment(small_store, tmp_path):
+    """A new experiment's *_series and hist_* metrics and frame-statistic histograms appear without code."""
+    from sphbench.report.cache import Manifest
+    from sphbench.report.makers import group_figures
+    from sphbench.report.runs import load_store
+    from sphbench.report.style import save_png
+    from sphbench.selection import Selection
+
+    store = tmp_path / "runs"
+    for k, source in enumerate(sorted((small_store / "no_motion_sheet-ring1").glob("*.nc"))):
+        with xr.open_dataset(source) as ds:
+            ds = ds.load()
+        frames = ds.sizes["frame_time"]
+        ds = ds.assign({
+            "wobble_series": xr.DataArray(np.linspace(0, 1, frames) * (k + 1), dims="eval_frame",
+                                          attrs={"role": "metric", "units": "m", "long_name": "wobble",
+                                                 "ideal": "a straight line through zero"}),
+            "hist_tilt": xr.DataArray(np.full((frames, 5), 0.2), dims=("eval_frame", "tilt_bin"),
+                                      attrs={"role": "metric", "units": "1", "long_name": "tilt histogram"}),
+            "spin_histogram": xr.DataArray(np.full((frames, 1, 4), 0.25), dims=("frame_time", "world", "spin_bin"),
+                                           attrs={"long_name": "spin fractions"}),
+        }).assign_coords(tilt_bin_center=("tilt_bin", np.linspace(0, 1, 5)), spin_bin=np.arange(4.0))
+        ds.attrs["experiment"] = "tangential_sheet"
+        path = store / "tangential_sheet-ring1" / source.name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ds.to_netcdf(path)
+    view = load_store(store, Selection(), Manifest(tmp_path / "rep").file_digest)
+    try:
+        (group,) = view.groups
+        specs = {s.slug.split("/")[1]: s for s in group_figures(group)}
+        assert {"wobble_series", "hist_tilt", "spin_histogram", "log_v_avg"} <= set(specs)
+        assert "Ideal: a straight line through zero." in specs["wobble_series"].caption
+        assert "Ideal: not declared" in specs["hist_tilt"].caption
+        assert "mean over the run's worlds" in specs["spin_histogram"].caption
+        for name in ("wobble_series", "hist_tilt", "spin_histogram"):
+            save_png(specs[name].draw(), tmp_path / f"{name}.png", 60)
+            assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    finally:
+        view.close()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--weights", "nosuch"], "weights file 'nosuch' does not exist"),
+    (["--name", "a/b"], "--name 'a/b'"),
+    (["--compare", "nosuch.toml"], "ratings file 'nosuch.toml' does not exist"),
+    (["--select", "zz"], "--select 'zz'"),
+    (["--select", "abcdef"], "no stored run has a setup or config hash starting so"),
+])
+def test_bad_input_is_a_clear_error_and_writes_nothing(small_store, tmp_path, args, message):
+    out = tmp_path / "reports"
+    result = invoke("report", "--runs", small_store, "--out", out, *args)
+    assert result.exit_code == 2, result.output
+    assert message in " ".join(result.output.split())
+    assert not out.exists()
+
+
+def test_report_of_an_empty_store_is_an_error(tmp_path):
+    (tmp_path / "runs").mkdir()
+    result = invoke("report", "--runs", tmp_path / "runs", "--out", tmp_path / "reports")
+    assert result.exit_code == 2 and "no run files in" in result.output
+    assert not (tmp_path / "reports").exists()
+
+
+def test_report_modules_do_not_import_warp():
+    code = ("import sys; import sphbench.report.build, sphbench.report.makers, sphbench.report.no_motion, "
+            "sphbench.report.overview, sphbench.report.sweeps, sphbench.report.html, sphbench.report.markdown, "
+            "sphbench.cli.report; assert 'warp' not in sys.modules, 'warp imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _browser() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        if path := shutil.which(name):
+            return path
+    return None
+
+
+@pytest.mark.skipif(_browser() is None, reason="no headless browser on PATH (chromium, chromium-browser, "
+                    "google-chrome); install one to run the rendering smoke test")
+def test_report_renders_in_a_headless_browser(report, tmp_path):
+    folder, _ = report
+    shot = tmp_path / "page.png"
+    url = (folder / "index.html").absolute().as_uri()
+    common = [_browser(), "--headless", "--disable-gpu", "--no-sandbox", "--allow-file-access-from-files"]
+    dom = subprocess.run([*common, "--dump-dom", url], capture_output=True, text=True, timeout=120, check=True)
+    assert "Rating table" in dom.stdout and dom.stdout.count("<img") == parse(folder / "index.html").tags["img"]
+    subprocess.run([*common, f"--screenshot={shot}", "--window-size=1280,2400", url], capture_output=True,
+                   timeout=120, check=True)
+    from matplotlib.image import imread
+
+    pixels = imread(shot)
+    assert pixels.shape[0] > 1000 and float(pixels[..., :3].std()) > 0.05  # not a blank page
