@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import kendalltau
 
 from sphbench.errors import ConfigError
 from sphbench.ratings import ALL_ROWS, RatingsTable, _read_toml
@@ -139,6 +138,8 @@ def compare(ours: RatingsTable, reference: RatingsTable, rows: list[str]) -> lis
                     swapped.append((m, n))
         tau = None
         if len(both) >= 2:
+            from scipy.stats import kendalltau  # here: importing scipy.stats costs about a second
+
             t = kendalltau([a[m] for m in both], [b[m] for m in both]).statistic
             tau = None if not np.isfinite(t) else float(t)
         out.append(RowComparison(row, a, b, tau, bool(both) and not swapped, swapped, missing=not both))
