@@ -58,5 +58,6 @@ def ideal_of(experiment: str, name: str, var: xr.DataArray | None = None) -> str
 
 def caption(what: str, ideal: str, note: str = "") -> str:
     """'<what>. Ideal: <ideal>.' with an optional note."""
-    text = f"{what.rstrip('.')}. Ideal: {ideal.rstrip('.')}."
+    what = what.rstrip(".")
+    text = f"{what[:1].upper()}{what[1:]}. Ideal: {ideal.rstrip('.')}."
     return f"{text} {note}" if note else text
