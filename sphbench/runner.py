@@ -29,7 +29,7 @@ import xarray as xr
 
 import sphbench
 from sphbench.config import RunConfig
-from sphbench.errors import SphbenchError
+from sphbench.errors import RunClaimedError, SphbenchError
 from sphbench.protocol import Protocol, RelaxationMonitor
 from sphbench.recorder import FRAME_FIELDS, RunWriter, partial_path
 from sphbench.registry import Registry
@@ -217,8 +217,8 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
         for k in todo:
             claim = claim_run(runs[k].path)
             if claim is None:
-                raise SphbenchError(f"{runs[k].path} is being computed by another sphbench process "
-                                    f"(lock {runs[k].path}.lock); wait for it or remove a stale lock")
+                raise RunClaimedError(f"{runs[k].path} is being computed by another sphbench process "
+                                      f"(lock {runs[k].path}.lock); wait for it or remove a stale lock", runs[k].path)
             claimed.append(claim)
         if todo:
             for k, res in zip(todo, _simulate([runs[k] for k in todo], on_progress, on_phase), strict=True):
