@@ -64,7 +64,8 @@ def read_run(path: Path) -> xr.Dataset:
     """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
     path = Path(path)
     if path.is_dir():
-        found = sorted(p.relative_to(path) for p in path.rglob("*.nc") if "_states" not in p.parts)[:3]
+        found = sorted(p.relative_to(path) for p in path.rglob("*.nc")
+                       if not any(part.startswith("_") for part in p.relative_to(path).parts[:-1]))[:3]
         hint = f"; run files in it: {', '.join(map(str, found))}" if found else "; it holds no run file (.nc)"
         raise RunFileError(f"{path} is a folder, not a run file{hint}")
     if not path.is_file():
@@ -84,6 +85,9 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
     a = ds.attrs
     if a.get("sphbench_kind") == "ratings":
         raise RunFileError(f"{path} is an sphbench ratings table (written by 'sphbench ratings'), not a run file")
+    if a.get("sphbench_kind") == "stress":
+        raise RunFileError(f"{path} is an sphbench stress map (written by 'sphbench stress'), not a run file; its "
+                           "variable run_file names the run file of each point")
     if "schema_version" not in a:
         raise RunFileError(f"{path} is not an sphbench run file (no schema_version attribute)")
     try:
@@ -152,6 +156,24 @@ def claim_run(path: Path) -> Path | None:
             json.dump(me, f)
         return lock
     return None
+
+
+def lock_holder(path: Path) -> dict[str, Any] | None:
+    """Who holds the run file ``path``: the lock's content (host, pid, time) while it is held by a live
+    process, or by a process on another host (whose life cannot be checked from here); None if the run
+    is not claimed or its lock is stale (its process on this host is gone)."""
+    import socket
+
+    lock = lock_path(path)
+    try:
+        other = json.loads(lock.read_text() or "{}")
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        other = {}  # being written right now, or damaged: treat as held
+    if other.get("host") == socket.gethostname() and not _alive(int(other.get("pid", -1))):
+        return None
+    return other
 
 
 def release_run(lock: Path) -> None:
