@@ -24,7 +24,7 @@ class MatrixEntry:
     solver: str
     boundary: str
     raw: dict[str, Any]
-    status: str = "pending"  # ok | unstable | skipped-ok | skipped-unstable | error
+    status: str = "pending"  # ok | capped | unstable | skipped-<those> | error | claimed
     path: Path | None = None
     message: str = ""
     summary: dict[str, Any] = field(default_factory=dict)
@@ -103,28 +103,49 @@ def prepare(entries: list[MatrixEntry], registry: Registry, out_dir: Path) -> li
 
 
 def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, redo: bool = False,
-               on_start: Callable[[int, MatrixEntry], None] | None = None,
-               on_progress: Callable[[Any], None] | None = None,
-               on_done: Callable[[int, MatrixEntry], None] | None = None) -> list[MatrixEntry]:
-    from sphbench.runner import execute, resolve
+               on_start: Callable[[int, MatrixEntry, str], None] | None = None,
+               on_progress: Callable[[int, Any], None] | None = None,
+               on_done: Callable[[int, MatrixEntry], None] | None = None,
+               executor: dict[str, Any] | None = None) -> list[MatrixEntry]:
+    """Run every prepared entry on a :class:`sphbench.executor.Executor` (``executor``: its options, e.g.
+    ``{"workers": 2}``). Callbacks get the entry's index: ``on_start(k, entry, worker)``,
+    ``on_progress(k, runner Progress)``, ``on_done(k, entry)`` (in the order runs finish)."""
+    from sphbench.executor import Executor
+    from sphbench.runner import resolve
 
+    todo = []
     for k, entry in enumerate(entries):
         if entry.status == "error":  # could not be prepared: already reported
             if on_done:
                 on_done(k, entry)
             continue
-        if on_start:
-            on_start(k, entry)
         try:
-            run = entry.resolved if entry.resolved is not None else resolve(entry.raw, registry, out_dir)
-            result = execute(run, redo=redo, on_progress=on_progress)
-            entry.path = result.path
-            entry.summary = result.summary
-            entry.status = ("skipped-" if result.skipped else "") + result.status
-            entry.message = result.summary.get("unstable_reason") or ""
+            todo.append((k, entry.resolved if entry.resolved is not None else resolve(entry.raw, registry, out_dir)))
         except SphbenchError as exc:  # a bad combination or a broken plugin: report it, go on
-            entry.status = "error"
-            entry.message = str(exc)
-        if on_done:
-            on_done(k, entry)
+            entry.status, entry.message = "error", str(exc)
+            if on_done:
+                on_done(k, entry)
+    options = dict(executor or {})
+    options.setdefault("expected", len(todo))
+    with Executor(redo=redo, on_start=(lambda k, worker: on_start(k, entries[k], worker)) if on_start else None,
+                  on_progress=on_progress, **options) as ex:
+        for k, run in todo:
+            ex.submit(k, run)
+        for outcome in ex.as_completed():
+            entry = entries[outcome.key]
+            apply_outcome(entry, outcome)
+            if on_done:
+                on_done(outcome.key, entry)
     return entries
+
+
+def apply_outcome(entry: MatrixEntry, outcome) -> None:
+    """An executor's outcome as the entry's status: ok, capped, unstable (``skipped-`` before it when the
+    file was reused), error, or claimed (another process holds the run and it was not waited for)."""
+    entry.path = outcome.path
+    entry.summary = outcome.summary
+    if outcome.status in ("error", "claimed"):
+        entry.status = outcome.status
+    else:
+        entry.status = ("skipped-" if outcome.reused else "") + outcome.status
+    entry.message = outcome.message

@@ -148,3 +148,33 @@ def _fmt(v: float) -> str:
     import math
 
     return "missing" if not math.isfinite(v) else f"{v:.2f}"
+
+
+# -- the executor's options, shared by every sweep command ----------------------------------------------
+def workers_option():
+    return typer.Option(None, "--workers", min=1, help="worker processes (default: one per CPU core for CPU runs, "
+                        "one per GPU for CUDA runs; more than the GPUs put several on a card; 1: in this process). "
+                        "With --dask: the LocalCluster's workers")
+
+
+def scheduler_option():
+    return typer.Option(None, "--scheduler", help="run on a Dask cluster: address of its running scheduler, e.g. "
+                        "tcp://host:8786 (the run store must be a folder every worker can write)")
+
+
+def dask_option():
+    return typer.Option(False, "--dask", help="run on a Dask LocalCluster of --workers processes started here "
+                        "(needs pip install 'sphbench[dask]')")
+
+
+def claimed_option():
+    return typer.Option("wait", "--claimed", help="a run another sphbench process is computing: wait for its file "
+                        "and reuse it (wait), or report it as claimed and go on (skip)")
+
+
+def executor_options(workers: int | None, scheduler: str | None, dask: bool, claimed: str) -> dict[str, Any]:
+    """The options as :class:`sphbench.executor.Executor` keywords, checked before any work."""
+    from sphbench.executor import check_options
+
+    check_options(workers, scheduler, dask, claimed)
+    return {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}

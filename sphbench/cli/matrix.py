@@ -8,7 +8,6 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from sphbench.cli.common import (
@@ -19,11 +18,16 @@ from sphbench.cli.common import (
     _split,
     _status_text,
     _warn,
+    claimed_option,
     command,
     console,
+    dask_option,
     err_console,
+    executor_options,
+    scheduler_option,
+    workers_option,
 )
-from sphbench.cli.progress import describe
+from sphbench.cli.progress import SweepView
 
 
 @command()
@@ -38,13 +42,23 @@ def matrix(
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON on stdout"),
+    workers: int = workers_option(),
+    scheduler: str = scheduler_option(),
+    dask: bool = dask_option(),
+    claimed: str = claimed_option(),
+    batch: bool = typer.Option(False, "--batch", help="simulate runs that differ only in the variant together, "
+                               "as worlds of one simulation (one launch for all)"),
 ) -> None:
     """Run experiments x solvers x boundaries; skip up-to-date runs, record unstable ones and go on.
 
-    Every entry is validated before the first run. Exit code 0: all ran ok; 1: some entries could not
-    start (unknown or broken plugin); 3: none failed to start but some run was unstable; 2: bad input."""
+    Runs go to a pool of worker processes (or a Dask cluster); a second matrix into the same store waits
+    for the runs the first one is computing and reuses their files. Every entry is validated before the
+    first run. Exit code 0: all ran ok; 1: some entries could not start (unknown or broken plugin, an
+    error while running, or claimed elsewhere with --claimed skip); 3: none of that, but some run was
+    unstable; 2: bad input."""
     from sphbench.matrix import plan, prepare, run_matrix
 
+    options = dict(executor_options(workers, scheduler, dask, claimed), batch=batch)
     reg = _registry()
     base = _raw_config(config, None, None, None, None, device, sets)
     for key in ("solver", "boundary", "experiment", "variant"):
@@ -55,25 +69,10 @@ def matrix(
         _warn(warning)
     quiet = as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
-    with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
-                  TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TextColumn("{task.fields[detail]}", markup=False), TimeElapsedColumn(), console=view,
-                  disable=quiet) as bar:
-        overall = bar.add_task("matrix", total=len(entries), detail="")
-        current = bar.add_task("", total=1.0, detail="")
-
-        def on_start(k, entry) -> None:
-            bar.update(current, description=entry.label, completed=0.0, total=1.0, detail="")
-
-        def on_progress(p) -> None:
-            total, completed, detail = describe(p)
-            bar.update(current, completed=completed if total is not None else 0, total=total,
-                       detail=f"{p.phase} t = {p.sim_time:.1f} s {detail}".strip())
-
-        def on_done(k, entry) -> None:
-            bar.update(overall, advance=1, detail=f"last: {entry.label} {entry.status}")
-
-        run_matrix(entries, reg, out, redo=redo, on_start=on_start, on_progress=on_progress, on_done=on_done)
+    with SweepView(view, "matrix", len(entries), disable=quiet) as bar:
+        run_matrix(entries, reg, out, redo=redo, executor=options,
+                   on_start=lambda k, entry, worker: bar.start(k, entry.label, worker),
+                   on_progress=bar.update, on_done=lambda k, entry: bar.done(k, entry.label, entry.status))
     if as_json:
         rows = [{"experiment": e.experiment, "variant": e.variant, "solver": e.solver, "boundary": e.boundary,
                  "status": e.status, "message": e.message or None, "path": str(e.path) if e.path else None,
@@ -82,10 +81,10 @@ def matrix(
         print(json.dumps(rows, indent=2, default=float))
     else:
         _matrix_table(entries)
-    failed = sum(e.status == "error" for e in entries)
+    failed = sum(e.status in ("error", "claimed") for e in entries)
     unstable = sum(e.status.endswith("unstable") for e in entries)
     if failed:
-        err_console.print(f"{failed} of {len(entries)} runs could not be started (see the summary)")
+        err_console.print(f"{failed} of {len(entries)} runs could not be started or failed (see the summary)")
         raise typer.Exit(code=EXIT_NOT_STARTED)
     if unstable:
         err_console.print(f"{unstable} of {len(entries)} runs were unstable (recorded in their run files)")

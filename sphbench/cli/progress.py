@@ -32,3 +32,50 @@ def update(bar: Progress, task, p) -> None:
     total, completed, detail = describe(p)
     bar.update(task, total=total, completed=completed if total is not None else 0, phase=p.phase, t=p.sim_time,
                detail=detail)
+
+
+class SweepView:
+    """The progress view of a sweep on a terminal: one bar for the sweep (runs answered of all planned)
+    and one line per run in progress (its worker, phase and simulated time). Disabled, it prints nothing."""
+
+    def __init__(self, console: Console, title: str, total: int, disable: bool) -> None:
+        self.bar = Progress(TextColumn("{task.description}", markup=False), BarColumn(),
+                            TextColumn("{task.fields[count]}", markup=False),
+                            TextColumn("{task.fields[detail]}", markup=False), TimeElapsedColumn(),
+                            console=console, disable=disable)
+        self.total = total
+        self.answered = 0
+        self.overall = self.bar.add_task(title, total=max(total, 1), count=f"0/{total}", detail="")
+        self.rows: dict = {}
+
+    def __enter__(self) -> SweepView:
+        self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.__exit__(*exc)
+
+    def grow(self, n: int) -> None:
+        """More runs planned (bisection points)."""
+        self.total += n
+        self.bar.update(self.overall, total=max(self.total, 1), count=f"{self.answered}/{self.total}")
+
+    def start(self, key, label: str, worker: str) -> None:
+        if key in self.rows:
+            return
+        self.rows[key] = self.bar.add_task(f"  {label}", total=None, count="", detail=f"on {worker}")
+
+    def update(self, key, p) -> None:
+        if key not in self.rows:
+            return
+        total, completed, detail = describe(p)
+        self.bar.update(self.rows[key], total=total, completed=completed if total is not None else 0,
+                        detail=f"{p.phase} t = {p.sim_time:.2f} s {detail}".strip())
+
+    def done(self, key, label: str, status: str) -> None:
+        row = self.rows.pop(key, None)
+        if row is not None:
+            self.bar.remove_task(row)
+        self.answered += 1
+        self.bar.update(self.overall, completed=self.answered, count=f"{self.answered}/{self.total}",
+                        detail=f"last: {label} {status}")

@@ -1,0 +1,720 @@
+"""Sweep execution: many runs on a pool of local worker processes or on a Dask cluster, resumable and
+safe to run twice into one store.
+
+Every sweep (``matrix``, ``stress``) hands its resolved runs to an :class:`Executor`:
+
+- **Reuse first.** A run whose file is up to date (same config hash and versions, see
+  :func:`sphbench.store.is_up_to_date`) is answered from the file in the calling process, without a
+  worker: a sweep killed at any point and started again computes only what is missing.
+- **Local pool (default).** Worker processes (started with ``spawn``: Warp and CUDA are not fork-safe),
+  one per CPU core for CPU runs, one per GPU for CUDA runs whose config asks for ``auto`` or ``cuda``;
+  a run that names ``cuda:K`` stays on that card. ``workers=N`` chooses the number; for CUDA, more
+  workers than GPUs put several processes on a card (round robin), which pays for small launch-bound
+  scenes. ``workers=1`` runs everything in the calling process (no worker start-up).
+- **Dask distributed.** ``scheduler=ADDRESS`` connects to a running cluster; ``dask=True`` starts a
+  ``LocalCluster`` of ``workers`` single-threaded worker processes. Each worker that sees GPUs is given
+  one (round robin over the cards of its host, by the order of the workers' addresses), unless its
+  environment says which (``SPHBENCH_DEVICE=cuda:K``, or ``CUDA_VISIBLE_DEVICES`` naming one card).
+  The run store must be a folder every worker can write (a shared file system across machines), and
+  the workers need the same packages as the client: a worker whose sphbench, Warp or plugin versions
+  differ answers with an error instead of writing a file that would claim the client's versions.
+- **Claims.** A worker claims each run with its lock file (:func:`sphbench.store.claim_run`). A run
+  held by another live process (a second sweep into the same store) is not a failure: with
+  ``claimed="wait"`` (default) the executor goes on with other runs, checks back every
+  ``poll_interval`` seconds and reuses the other sweep's file once it is there (or computes the run if
+  the other process died without finishing it); with ``claimed="skip"`` it reports the run as
+  ``claimed`` at once. ``claim_timeout`` bounds the wait.
+- **Failures stay local.** An unstable run is a result (``status = "unstable"``); a run that raises
+  (a bad combination, a plugin bug) is reported as ``error`` with the message; a worker process that
+  dies is replaced and its runs are tried once more, then reported as ``error``. Nothing stops the sweep
+  except Ctrl-C.
+- **Batches.** With ``batch=True`` runs that share :func:`sphbench.runner.batch_key` (they differ in the
+  variant only) are simulated together as worlds of one simulation (:func:`sphbench.runner.execute_batch`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import multiprocessing as mp
+import os
+import socket
+import time
+import traceback
+from collections.abc import Callable, Hashable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from sphbench.errors import ConfigError, RunClaimedError, SphbenchError
+
+#: statuses an :class:`Outcome` can have: a finished run's ("ok", "capped", "unstable"), or
+#: "error" (it raised or its worker died) and "claimed" (another process holds it; not waited for)
+OUTCOME_STATUSES = ("ok", "capped", "unstable", "error", "claimed")
+#: a worker sends at most this many progress updates per second and run
+PROGRESS_RATE = 2.0
+#: tries of a run whose worker process died (the pool is restarted in between)
+MAX_ATTEMPTS = 2
+
+
+@dataclass
+class Outcome:
+    """What became of one submitted run.
+
+    Attributes:
+        key: the caller's key for the run.
+        path: its run file.
+        status: see :data:`OUTCOME_STATUSES`.
+        reused: the file was up to date already, or another sweep computed it meanwhile.
+        summary: :func:`sphbench.runner.summarize` of the file (empty for errors and claims).
+        message: the error, the unstable reason, or who holds a claimed run.
+        worker: which worker computed it ("" if reused), e.g. ``local-1 (cuda:1)``.
+        wall_s: wall-clock time of the task on the worker [s].
+    """
+
+    key: Hashable
+    path: Path
+    status: str
+    reused: bool = False
+    summary: dict[str, Any] = field(default_factory=dict)
+    message: str = ""
+    worker: str = ""
+    wall_s: float = 0.0
+
+
+# -- worker side ---------------------------------------------------------------------------------------
+#: per worker process: its name, its device (None: the run's own), the progress queue
+_WORKER: dict[str, Any] = {"name": "main", "device": None, "progress": None}
+
+
+def _init_local_worker(slots, progress) -> None:
+    """Initializer of a local pool process: take a (name, device) slot; remember the progress queue."""
+    name, device = slots.get()
+    _WORKER.update(name=name, device=device, progress=progress)
+
+
+def _set_worker_device(name: str, device: str | None) -> str:
+    """Run on a Dask worker by the client (``Client.run``): this worker's name and device."""
+    _WORKER.update(name=name, device=device, progress=None)
+    return device or ""
+
+
+def _worker_facts() -> dict[str, Any]:
+    """Run on a Dask worker by the client: its host and the CUDA devices it sees."""
+    import warp as wp
+
+    import sphbench.core  # noqa: F401  (sets Warp's log level)
+
+    wp.init()
+    return {"host": socket.gethostname(), "cuda": wp.get_cuda_device_count(),
+            "sphbench_device": os.environ.get("SPHBENCH_DEVICE", ""),
+            "cuda_visible": os.environ.get("CUDA_VISIBLE_DEVICES", "")}
+
+
+def _on_worker_device(run, device: str | None):
+    """The run moved to the worker's device: only a CUDA run moves, and only to another CUDA device (the
+    config hash depends on the device kind, not the card, so its file stays the same)."""
+    if device and run.device.startswith("cuda") and device.startswith("cuda") and device != run.device:
+        return dataclasses.replace(run, device=device)
+    return run
+
+
+def _version_mismatch(run) -> str:
+    """'' if this process has the versions the run was resolved with, else what differs."""
+    from sphbench.registry import Registry
+    from sphbench.runner import plugin_versions
+
+    here = plugin_versions(Registry(), run.config)
+    diff = [f"{k} {here.get(k)} here, {v} on the client" for k, v in run.versions.items() if here.get(k) != v]
+    return "; ".join(diff)
+
+
+def run_task(task_id: int, runs: list, redo: bool, batch: bool) -> list[Outcome]:
+    """Compute (or reuse) ``runs`` on this worker; never raises for a run's failure (KeyboardInterrupt
+    excepted): each run's outcome says what happened. Keys are filled in by the client."""
+    device = _WORKER["device"]
+    runs = [_on_worker_device(r, device) for r in runs]
+    where = f"{_WORKER['name']} ({runs[0].device})" if runs else _WORKER["name"]
+    progress = _WORKER["progress"]
+    if progress is not None:
+        progress.put((task_id, "start", where))
+    t0 = time.perf_counter()
+    last = [0.0]
+
+    def on_progress(p) -> None:
+        now = time.perf_counter()
+        if progress is not None and now - last[0] >= 1.0 / PROGRESS_RATE:
+            last[0] = now
+            progress.put((task_id, "progress", p))
+
+    if _WORKER["name"] != "main":  # a worker of another process: its packages may differ from the client's
+        mismatch = _version_mismatch(runs[0]) if runs else ""
+        if mismatch:
+            return [Outcome(None, r.path, "error", message=f"the worker's packages differ: {mismatch}; install "
+                            "the same versions on every worker", worker=where) for r in runs]
+    if batch and len(runs) > 1:
+        try:
+            return _outcomes(runs, _execute(runs, redo, on_progress), where, t0)
+        except RunClaimedError:
+            pass  # one of them is held elsewhere: do the others one by one
+    out = []
+    for run in runs:
+        out.append(_one(run, redo, on_progress, where))
+    return out
+
+
+def _execute(runs: list, redo: bool, on_progress):
+    from sphbench.runner import execute_batch
+
+    return execute_batch(runs, redo=redo, on_progress=on_progress)
+
+
+def _one(run, redo: bool, on_progress, where: str) -> Outcome:
+    t0 = time.perf_counter()
+    try:
+        return _outcomes([run], _execute([run], redo, on_progress), where, t0)[0]
+    except RunClaimedError:
+        from sphbench.store import lock_holder
+
+        return Outcome(None, run.path, "claimed", message=_holder_text(lock_holder(run.path)), worker=where)
+    except SphbenchError as exc:
+        return Outcome(None, run.path, "error", message=str(exc), worker=where, wall_s=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - a plugin bug must not stop the sweep; say where it came from
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        return Outcome(None, run.path, "error", worker=where, wall_s=time.perf_counter() - t0,
+                       message=f"internal error: {type(exc).__name__}: {exc} (at {Path(frame.filename).name}:"
+                               f"{frame.lineno}; rerun it alone with sphbench --debug run for the traceback)")
+
+
+def _outcomes(runs: list, results: list, where: str, t0: float) -> list[Outcome]:
+    wall = time.perf_counter() - t0
+    return [Outcome(None, res.path, res.status, reused=res.skipped, summary=res.summary,
+                    message=res.summary.get("unstable_reason") or "", worker="" if res.skipped else where,
+                    wall_s=wall) for res in results]
+
+
+def _holder_text(holder: dict[str, Any] | None) -> str:
+    if not holder:
+        return "claimed by another sphbench process"
+    since = holder.get("time")
+    age = f", for {time.time() - float(since):.0f} s" if isinstance(since, int | float) else ""
+    return f"claimed by process {holder.get('pid', '?')} on {holder.get('host', '?')}{age}"
+
+
+# -- backends --------------------------------------------------------------------------------------------
+class _InProcess:
+    """Runs tasks one at a time in the calling process (``workers=1``)."""
+
+    name = "in-process"
+
+    def __init__(self, on_message: Callable[[int, str, Any], None]) -> None:
+        self._on_message = on_message
+        self._queue: list[tuple[int, tuple]] = []
+        self.size = 1
+
+    def submit(self, task_id: int, args: tuple) -> int:
+        self._queue.append((task_id, args))
+        return task_id
+
+    def wait(self, handles: list, timeout: float) -> list:
+        if not self._queue:
+            time.sleep(timeout)
+            return []
+        task_id, args = self._queue.pop(0)
+        self._on_message(task_id, "start", "main")
+        _WORKER["progress"] = None
+        runs, redo, batch = args
+        self._results = {task_id: _run_in_process(task_id, runs, redo, batch, self._on_message)}
+        return [task_id]
+
+    def result(self, handle) -> list[Outcome]:
+        return self._results.pop(handle)
+
+    def close(self, cancel: bool = False) -> None:
+        self._queue.clear()
+
+
+def _run_in_process(task_id: int, runs: list, redo: bool, batch: bool, on_message) -> list[Outcome]:
+    class _Direct:  # the progress "queue" of the calling process: straight to the callbacks
+        @staticmethod
+        def put(item) -> None:
+            if item[1] == "progress":
+                on_message(*item)
+
+    _WORKER["progress"] = _Direct()
+    try:
+        return run_task(task_id, runs, redo, batch)
+    finally:
+        _WORKER["progress"] = None
+
+
+class _LocalPool:
+    """A pool of spawned worker processes, each bound to one device slot."""
+
+    name = "local"
+
+    def __init__(self, slots: list[str | None], on_message: Callable[[int, str, Any], None]) -> None:
+        self._ctx = mp.get_context("spawn")
+        self.slots = slots
+        self.size = len(slots)
+        self._on_message = on_message
+        self._messages = self._ctx.Queue()
+        self._start()
+
+    def _start(self) -> None:
+        slot_queue = self._ctx.Queue()
+        for k, device in enumerate(self.slots):
+            slot_queue.put((f"local-{k + 1}", device))
+        self._pool = cf.ProcessPoolExecutor(len(self.slots), mp_context=self._ctx, initializer=_init_local_worker,
+                                            initargs=(slot_queue, self._messages))
+
+    def restart(self) -> None:
+        self.close(cancel=True)
+        self._start()
+
+    def submit(self, task_id: int, args: tuple) -> cf.Future:
+        return self._pool.submit(run_task, task_id, *args)
+
+    def wait(self, handles: list, timeout: float) -> list:
+        done, _ = cf.wait(handles, timeout=timeout, return_when=cf.FIRST_COMPLETED) if handles else (set(), None)
+        if not handles:
+            time.sleep(timeout)
+        self._drain()
+        return list(done)
+
+    def _drain(self) -> None:
+        import queue
+
+        while True:
+            try:
+                item = self._messages.get_nowait()
+            except queue.Empty:
+                return
+            self._on_message(*item)
+
+    def result(self, handle: cf.Future) -> list[Outcome]:
+        return handle.result()
+
+    def close(self, cancel: bool = False) -> None:
+        pool = self._pool
+        if cancel:
+            # Ctrl-C or a broken pool: stop the workers now (a run cut short leaves a .partial file marked
+            # incomplete and a stale lock, both of which the next sweep handles)
+            procs = list(getattr(pool, "_processes", {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()
+            for p in procs:
+                p.join(timeout=10)
+        else:
+            pool.shutdown(wait=True)
+
+
+class _DaskPool:
+    """Tasks on a Dask distributed cluster: one given by its scheduler address, or a LocalCluster."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None, n_workers: int | None, pin_device: str | None) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError("the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
+                              "(or pip install \"dask[distributed]\")") from None
+        self.cluster = None
+        if scheduler:
+            try:
+                self.client = Client(scheduler, timeout=30)
+            except (OSError, TimeoutError) as exc:
+                raise ConfigError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({exc})") \
+                    from None
+        else:
+            n = n_workers or _cpu_count()
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        self.client.wait_for_workers(1, timeout=120)
+        self.devices = self._assign_devices(pin_device)
+        self.size = max(1, len(self.devices))
+
+    def _assign_devices(self, pin_device: str | None) -> dict[str, str | None]:
+        """One GPU per worker where its host has GPUs (round robin per host); pinned runs keep their card."""
+        facts = self.client.run(_worker_facts)
+        by_host: dict[str, int] = {}
+        devices: dict[str, str | None] = {}
+        for k, addr in enumerate(sorted(facts)):
+            f = facts[addr]
+            if f["sphbench_device"]:
+                device = f["sphbench_device"]
+            elif pin_device or f["cuda"] == 0:
+                device = pin_device
+            elif f["cuda_visible"] and "," not in f["cuda_visible"]:
+                device = "cuda:0"
+            else:
+                slot = by_host.get(f["host"], 0)
+                by_host[f["host"]] = slot + 1
+                device = f"cuda:{slot % f['cuda']}"
+            self.client.run(_set_worker_device, f"dask-{k + 1}@{f['host']}", device, workers=[addr])
+            devices[addr] = device
+        return devices
+
+    def submit(self, task_id: int, args: tuple):
+        return self.client.submit(run_task, task_id, *args, pure=False, key=f"sphbench-run-{task_id}-{os.getpid()}")
+
+    def wait(self, handles: list, timeout: float) -> list:
+        from distributed import wait
+
+        if not handles:
+            time.sleep(timeout)
+            return []
+        try:
+            done, _ = wait(handles, timeout=timeout, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return []
+        return list(done)
+
+    def result(self, handle) -> list[Outcome]:
+        return handle.result()
+
+    def close(self, cancel: bool = False) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _cpu_count() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _cuda_count() -> int:
+    import warp as wp
+
+    import sphbench.core  # noqa: F401  (sets Warp's log level)
+
+    return wp.get_cuda_device_count()
+
+
+def local_slots(run, workers: int | None, expected: int | None) -> list[str | None]:
+    """The device of each local worker process for runs like ``run``: CPU runs get ``workers`` (default one
+    per core) slots without a device; CUDA runs whose config says ``auto`` or ``cuda`` spread over every
+    GPU (default one process per GPU, ``workers`` round robin); a run pinned to ``cuda:K`` keeps its card.
+    Never more slots than ``expected`` tasks."""
+    spread = run.device.startswith("cuda") and run.config.device in ("auto", "cuda")
+    if not run.device.startswith("cuda"):
+        n = workers or _cpu_count()
+        slots: list[str | None] = [None] * n
+    elif spread:
+        cards = max(1, _cuda_count())
+        n = workers or cards
+        slots = [f"cuda:{k % cards}" for k in range(n)]
+    else:
+        n = workers or 1
+        slots = [run.device] * n
+    if expected is not None and workers is None:
+        slots = slots[:max(1, expected)]
+    return slots
+
+
+# -- the executor ------------------------------------------------------------------------------------------
+@dataclass
+class _Pending:
+    task_id: int
+    keys: list[Hashable]
+    runs: list
+    attempts: int = 0
+    waiting_since: float | None = None  # set while the run is claimed elsewhere
+    next_check: float = 0.0
+
+
+class Executor:
+    """Runs submitted :class:`sphbench.runner.ResolvedRun` s and yields their :class:`Outcome` s as they
+    finish. Use as a context manager; see the module docstring for the options.
+
+    Args:
+        workers: worker processes (default: one per CPU core, or one per GPU); 1 runs in this process.
+        scheduler: address of a running Dask scheduler (``tcp://host:8786``).
+        dask: start a Dask LocalCluster of ``workers`` processes instead of the local pool.
+        redo: recompute runs that are up to date.
+        batch: simulate runs that differ only in the variant together.
+        claimed: ``"wait"`` for runs another process holds, or ``"skip"`` them (outcome ``claimed``).
+        claim_timeout: longest wait for a claimed run [s] (None: as long as its holder lives).
+        poll_interval: how often a claimed run is checked again [s].
+        expected: how many runs the caller will submit (caps the number of auto-chosen workers).
+        on_start, on_progress, on_done: callbacks (key, worker), (key, runner Progress), (Outcome).
+    """
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, dask: bool = False,
+                 redo: bool = False, batch: bool = False, claimed: Literal["wait", "skip"] = "wait",
+                 claim_timeout: float | None = None, poll_interval: float = 1.0, expected: int | None = None,
+                 on_start: Callable[[Hashable, str], None] | None = None,
+                 on_progress: Callable[[Hashable, Any], None] | None = None,
+                 on_done: Callable[[Outcome], None] | None = None) -> None:
+        check_options(workers, scheduler, dask, claimed)
+        self.workers, self.scheduler, self.dask = workers, scheduler, dask
+        self.redo, self.batch, self.claimed = redo, batch, claimed
+        self.claim_timeout, self.poll_interval, self.expected = claim_timeout, poll_interval, expected
+        self.on_start, self.on_progress, self.on_done = on_start, on_progress, on_done
+        self._backend: Any = None
+        self._queued: list[tuple[Hashable, Any]] = []
+        self._ready: list[Outcome] = []
+        self._running: dict[Any, _Pending] = {}  # backend handle -> task
+        self._tasks: dict[int, _Pending] = {}
+        self._deferred: list[_Pending] = []
+        self._by_path: dict[Path, list[Hashable]] = {}  # runs in flight, by file: later duplicates wait on them
+        self._next_id = 0
+        self.description = ""
+
+    # -- public API
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(cancel=exc_type is not None)
+
+    def close(self, cancel: bool = False) -> None:
+        if self._backend is not None:
+            self._backend.close(cancel=cancel)
+            self._backend = None
+
+    def submit(self, key: Hashable, run) -> None:
+        """Queue one resolved run under ``key`` (any hashable the caller chooses)."""
+        self._queued.append((key, run))
+
+    def map(self, runs: list) -> list[Outcome]:
+        """Every run, in order (keys are the positions)."""
+        if self.expected is None:
+            self.expected = len(runs)
+        for k, run in enumerate(runs):
+            self.submit(k, run)
+        out: dict[Hashable, Outcome] = {o.key: o for o in self.as_completed()}
+        return [out[k] for k in range(len(runs))]
+
+    def pending(self) -> int:
+        return len(self._queued) + len(self._ready) + len(self._tasks)
+
+    def as_completed(self) -> Iterator[Outcome]:
+        """Outcomes as runs finish, until everything submitted (also while iterating) is answered."""
+        while self._queued or self._ready or self._tasks:
+            self._dispatch()
+            while self._ready:
+                yield self._deliver(self._ready.pop(0))
+            if not self._tasks:
+                continue
+            self._check_deferred()
+            handles = list(self._running)
+            timeout = self.poll_interval if self._deferred else 0.2
+            for handle in self._backend.wait(handles, timeout) if (handles or self._deferred) else []:
+                self._finished(handle)
+            while self._ready:
+                yield self._deliver(self._ready.pop(0))
+
+    # -- internals
+    def _deliver(self, outcome: Outcome) -> Outcome:
+        if self.on_done:
+            self.on_done(outcome)
+        return outcome
+
+    def _dispatch(self) -> None:
+        """Answer up-to-date runs from their files; group the rest into tasks and hand them to the backend."""
+        from sphbench.runner import batch_key
+
+        queued, self._queued = self._queued, []
+        todo: list[tuple[Hashable, Any]] = []
+        for key, run in queued:
+            if run.path in self._by_path:  # the same file is already being computed for another key
+                self._by_path[run.path].append(key)
+                continue
+            reused = None if self.redo else reuse(key, run)
+            if reused is not None:
+                self._ready.append(reused)
+                continue
+            self._by_path[run.path] = [key]
+            todo.append((key, run))
+        groups: dict[str, list[tuple[Hashable, Any]]] = {}
+        for key, run in todo:
+            group = batch_key(run) if self.batch else f"{len(groups)}"
+            groups.setdefault(group, []).append((key, run))
+        for members in groups.values():
+            task = _Pending(self._next_id, [k for k, _ in members], [r for _, r in members])
+            self._next_id += 1
+            self._tasks[task.task_id] = task
+            self._launch(task)
+
+    def _launch(self, task: _Pending) -> None:
+        if self._backend is None:
+            self._backend = self._make_backend(task.runs[0])
+        handle = self._backend.submit(task.task_id, (task.runs, self.redo, self.batch))
+        self._running[handle] = task
+
+    def _make_backend(self, run):
+        if self.scheduler or self.dask:
+            pin = run.device if run.device.startswith("cuda") and run.config.device not in ("auto", "cuda") else None
+            backend = _DaskPool(self.scheduler, self.workers, pin)
+            where = self.scheduler or "a LocalCluster"
+            self.description = f"Dask on {where}: {backend.size} worker(s)"
+            return backend
+        remaining = self.expected if self.expected is not None else None
+        slots = local_slots(run, self.workers, remaining)
+        if len(slots) == 1 and self.workers in (None, 1) and slots[0] in (None, run.device):
+            self.description = f"in this process ({run.device})"
+            return _InProcess(self._message)
+        devices = sorted({s or run.device for s in slots})
+        self.description = f"{len(slots)} local worker process(es) on {', '.join(devices)}"
+        return _LocalPool(slots, self._message)
+
+    def _message(self, task_id: int, kind: str, payload: Any) -> None:
+        task = self._tasks.get(task_id)
+        if task is None:
+            return
+        for key in task.keys:
+            if kind == "start" and self.on_start:
+                self.on_start(key, payload)
+            elif kind == "progress" and self.on_progress:
+                self.on_progress(key, payload)
+
+    def _finished(self, handle) -> None:
+        task = self._running.pop(handle, None)
+        if task is None:  # a task of a pool that broke meanwhile: relaunched already
+            return
+        try:
+            outcomes = self._backend.result(handle)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a dead worker process (or a cluster failure)
+            self._worker_lost(task, exc)
+            return
+        for key, run, outcome in zip(task.keys, task.runs, outcomes, strict=True):
+            if outcome.status == "claimed" and self.claimed == "wait":
+                self._defer(key, run, outcome)
+                continue
+            self._answer(key, run, outcome)
+        self._tasks.pop(task.task_id, None)
+
+    def _answer(self, key: Hashable, run, outcome: Outcome) -> None:
+        for k in self._by_path.pop(run.path, [key]):
+            self._ready.append(dataclasses.replace(outcome, key=k))
+
+    def _defer(self, key: Hashable, run, outcome: Outcome) -> None:
+        task = _Pending(self._next_id, [key], [run], waiting_since=time.monotonic(),
+                        next_check=time.monotonic() + self.poll_interval)
+        self._next_id += 1
+        self._tasks[task.task_id] = task
+        self._deferred.append(task)
+
+    def _check_deferred(self) -> None:
+        """Runs another process held: reuse its file once there, compute it if the holder died without
+        finishing it, give up after claim_timeout."""
+        from sphbench.store import lock_holder
+
+        now = time.monotonic()
+        for task in [t for t in self._deferred if t.next_check <= now]:
+            key, run = task.keys[0], task.runs[0]
+            done = reuse(key, run, message="computed by another sweep meanwhile")
+            if done is not None:
+                self._deferred.remove(task)
+                self._tasks.pop(task.task_id, None)
+                self._answer(key, run, done)
+                continue
+            holder = lock_holder(run.path)
+            if holder is None:  # released without a finished file (or stale): compute it here
+                self._deferred.remove(task)
+                task.waiting_since = None
+                self._launch(task)
+                continue
+            if self.claim_timeout is not None and now - task.waiting_since > self.claim_timeout:
+                self._deferred.remove(task)
+                self._tasks.pop(task.task_id, None)
+                self._answer(key, run, Outcome(key, run.path, "claimed",
+                                               message=f"{_holder_text(holder)}; not waited longer than "
+                                                       f"{self.claim_timeout:g} s"))
+                continue
+            task.next_check = now + self.poll_interval
+
+    def _worker_lost(self, task: _Pending, exc: BaseException) -> None:
+        """A worker died (or the cluster failed the task): restart a local pool, try the task again once."""
+        task.attempts += 1
+        if isinstance(self._backend, _LocalPool):
+            finished = [h for h in self._running if h.done() and h.exception() is None]
+            for handle in finished:  # results that came back before the pool broke
+                self._finished(handle)
+            lost = list(self._running.values())
+            self._running.clear()
+            self._backend.restart()
+            for other in lost:  # every other task in flight died with the pool
+                other.attempts += 1
+                self._retry_or_fail(other, exc)
+        self._retry_or_fail(task, exc)
+
+    def _retry_or_fail(self, task: _Pending, exc: BaseException) -> None:
+        if task.attempts < MAX_ATTEMPTS:
+            self._launch(task)
+            return
+        self._tasks.pop(task.task_id, None)
+        for key, run in zip(task.keys, task.runs, strict=True):
+            self._answer(key, run, Outcome(key, run.path, "error",
+                                           message=f"the worker process died while computing it, {task.attempts} "
+                                                   f"times ({type(exc).__name__}: {exc}); out of memory, or a crash "
+                                                   "in a kernel? run it alone with sphbench run"))
+
+
+def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
+    """The outcome of an up-to-date run file, read here (no worker needed); None if it must be computed."""
+    import xarray as xr
+
+    from sphbench.runner import summarize
+    from sphbench.store import is_up_to_date
+
+    if not is_up_to_date(run.path, run.config_hash, run.versions):
+        return None
+    with xr.open_dataset(run.path, engine="netcdf4") as ds:
+        summary = summarize(ds)
+    return Outcome(key, run.path, summary.get("status") or "ok", reused=True, summary=summary,
+                   message=message or summary.get("unstable_reason") or "")
+
+
+def check_options(workers: int | None, scheduler: str | None, dask: bool, claimed: str) -> None:
+    """The executor's options, before anything starts."""
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ConfigError(f"--workers {workers!r}: must be a whole number >= 1")
+    if scheduler is not None and not str(scheduler).strip():
+        raise ConfigError("--scheduler '': give a Dask scheduler address such as tcp://host:8786")
+    if scheduler and dask:
+        raise ConfigError("--scheduler and --dask exclude each other: --scheduler connects to a running cluster, "
+                          "--dask starts a local one")
+    if scheduler and workers is not None:
+        raise ConfigError("--workers does not apply with --scheduler: the cluster's workers are the ones it has")
+    if claimed not in ("wait", "skip"):
+        raise ConfigError(f"--claimed {claimed!r}: allowed: wait, skip")
+    if dask or scheduler:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ConfigError("the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
+                              "(or pip install \"dask[distributed]\")") from None
+
+
+def run_configs(raws: list[dict[str, Any]], registry, out_dir: Path, **options: Any) -> list[Outcome]:
+    """Resolve raw (TOML-layout) run configs and run what is missing. Every config is resolved before the
+    first run: any bad one raises one ConfigError naming each config it affects (nothing is run). The
+    options are :class:`Executor`'s."""
+    from sphbench.runner import resolve
+
+    resolved, problems = [], {}
+    for k, raw in enumerate(raws):
+        try:
+            resolved.append(resolve(raw, registry, out_dir))
+        except SphbenchError as exc:
+            problems.setdefault(str(exc), []).append(k)
+    if problems:
+        raise ConfigError("the sweep was not started: " + " | ".join(
+            f"{msg} [configs {', '.join(map(str, idx[:6]))}{', ...' if len(idx) > 6 else ''}]"
+            for msg, idx in problems.items()))
+    with Executor(**options) as ex:
+        return ex.map(resolved)
+
+
+__all__ = ["Executor", "OUTCOME_STATUSES", "Outcome", "check_options", "local_slots", "reuse", "run_configs",
+           "run_task"]
