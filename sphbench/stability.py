@@ -1,0 +1,224 @@
+"""Classify a finished run as stable, degraded or unstable from its run file (the per-step log the
+device probes wrote and the attributes the runner set).
+
+**unstable**: the runner stopped at least one world (attribute ``unstable_worlds`` > 0): non-finite
+values, mean density error above ``numerics.unstable_density_error``, a particle faster than
+``numerics.max_speed``, a particle leaving the domain, or a neighbour-list overflow. The detector is
+read from ``unstable_reason`` (``non_finite``, ``density_blowup``, ``max_speed``, ``left_domain``,
+``neighbour_overflow``).
+
+**degraded**: the run finished, but one of these fired (bounds in :class:`Bounds`; every world is checked
+and the worst one counts):
+
+- ``penetration``: ``n_behind`` > 0 (a fluid particle behind the wall plane of its nearest boundary
+  sample) on more than ``penetration_fraction`` of the steps. Scenes without boundary normals report no
+  penetration (the probe needs the normals).
+- ``energy_growth``: the mechanical energy ``e_mech`` (kinetic plus gravitational potential, per
+  particle) rises above its running minimum by more than ``0.5 m u^2`` with ``u = energy_growth``
+  [m/s], within a phase in which no external acceleration acts. Gravity does no net work on
+  ``e_mech`` (its potential is part of it), so a falling or sloshing fluid keeps or loses ``e_mech``;
+  with no work done, viscosity and the pressure solve can only take energy away (or store it briefly
+  as compression), so a rise above the lowest value reached so far is energy the method created. The
+  running minimum restarts at each phase change (a new gravity or a removed wall starts a new
+  balance); phases with an external acceleration (``set_acceleration``) are not checked. The bound as
+  a speed makes it independent of the particle mass and the height origin: it fires when the
+  spurious energy equals every particle gaining ``u`` of speed.
+- ``iteration_cap``: a pressure solve stopped at the solver's iteration cap without reaching its
+  tolerance (``<solve>_iterations`` >= the cap and ``<solve>_error`` > the tolerance) on more than
+  ``cap_fraction`` of the steps. The cap and tolerance come from the solver's
+  ``convergence_limits()`` for the run's config.
+- ``density_error``: the time mean of the measured mean density error ``density_error_mean``
+  (compression by summation at the step's start) exceeds ``density_error``.
+- ``relaxation_capped``: a relaxation phase hit its cap (status ``capped``): the fluid never came to
+  rest (only while ``relaxation_capped`` is on).
+
+**stable**: none of them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from pydantic import BaseModel, ConfigDict, Field
+
+STATES = ("stable", "degraded", "unstable")
+#: degraded detectors, in the order they are reported
+DEGRADED_DETECTORS = ("penetration", "energy_growth", "iteration_cap", "density_error", "relaxation_capped")
+#: the runner's instability reasons (attribute unstable_reason) -> detector names
+UNSTABLE_DETECTORS = (("non-finite", "non_finite"), ("neighbour list overflow", "neighbour_overflow"),
+                      ("left the domain", "left_domain"), ("max_speed", "max_speed"),
+                      ("unstable_density_error", "density_blowup"))
+
+
+class Bounds(BaseModel):
+    """The bounds of the degraded detectors (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    energy_growth: float = Field(0.1, gt=0, description="energy created with no work done, as the speed every "
+                                 "particle would gain from it [m/s]")
+    penetration_fraction: float = Field(0.01, ge=0, lt=1, description="largest fraction of steps with a fluid "
+                                        "particle behind a wall [-]")
+    cap_fraction: float = Field(0.05, ge=0, lt=1, description="largest fraction of steps whose pressure solve stops "
+                                "at the iteration cap unconverged [-]")
+    density_error: float = Field(0.01, gt=0, description="largest time mean of the measured mean density error [-]")
+    relaxation_capped: bool = Field(True, description="a relaxation that hits its cap counts as degraded")
+
+
+@dataclass
+class Classification:
+    """A run's stability class and what decided it.
+
+    Attributes:
+        state: stable, degraded or unstable.
+        detector: the detector that decided it ('' if stable): the first of ``fired``.
+        fired: every detector that fired.
+        reason: one line for people.
+        measures: the measured values behind the degraded detectors (worst world): ``energy_growth``
+            [m/s], ``penetration_fraction``, ``cap_fraction``, ``density_error`` [-]; nan if not measurable.
+    """
+
+    state: str
+    detector: str = ""
+    fired: list[str] = field(default_factory=list)
+    reason: str = ""
+    measures: dict[str, float] = field(default_factory=dict)
+
+
+def unstable_detector(reason: str) -> str:
+    for text, name in UNSTABLE_DETECTORS:
+        if text in reason:
+            return name
+    return "unstable"
+
+
+def external_work_phases(protocol: dict[str, Any]) -> list[bool]:
+    """Per phase of a protocol (as recorded in a run file): whether an external acceleration acts in it
+    (set by a ``set_acceleration`` action and kept until another one changes it)."""
+    accel = np.zeros(3)
+    out = []
+    for phase in protocol.get("phases", []):
+        for act in phase.get("actions", []):
+            if act.get("kind") == "set_acceleration":
+                accel = np.asarray(act.get("vector") or (0.0, 0.0, 0.0), dtype=np.float64)
+        out.append(bool(np.any(accel != 0.0)))
+    return out
+
+
+def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass: float) -> tuple[float, int]:
+    """Largest rise of e_mech [J] above its running minimum within phases without external work, as the
+    speed sqrt(2 rise / m) [m/s], and the row where it happens (-1 if none). ``e_mech`` and ``phase`` are
+    one world's columns of the step log."""
+    best, at = 0.0, -1
+    n = len(work)
+    if e_mech.size == 0:
+        return 0.0, -1
+    change = np.flatnonzero(np.diff(phase)) + 1
+    for start, stop in zip(np.r_[0, change], np.r_[change, phase.size], strict=True):
+        p = int(phase[start])
+        if p < 0 or p >= n or work[p]:
+            continue
+        seg = e_mech[start:stop]
+        finite = np.isfinite(seg)
+        if not finite.all():
+            seg = seg[finite]
+            if seg.size == 0:
+                continue
+        rise = seg - np.minimum.accumulate(seg)
+        k = int(np.argmax(rise))
+        if rise[k] > best:
+            best, at = float(rise[k]), start + k
+    return float(np.sqrt(2.0 * best / mass)) if mass > 0 else float("nan"), at
+
+
+def solver_limits(ds: xr.Dataset, registry) -> dict[str, tuple[float, int]]:
+    """The solver's {solve: (tolerance, iteration cap)} for the run's config (from its plugin)."""
+    config = json.loads(ds.attrs["config"])
+    cls = registry.load("solvers", ds.attrs["solver"])
+    return cls(cls.Config(**config.get(ds.attrs["solver"], {}))).convergence_limits()
+
+
+def classify(run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[float, int]] | None = None,
+             registry=None) -> Classification:
+    """The class of one run file (see the module docstring). ``limits`` defaults to the solver's, looked up
+    through ``registry``."""
+    if isinstance(run, xr.Dataset):
+        return _classify(run, bounds, limits, registry)
+    with xr.open_dataset(run, engine="netcdf4") as ds:
+        return _classify(ds, bounds, limits, registry)
+
+
+def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classification:
+    a = ds.attrs
+    measures = {name: float("nan") for name in ("energy_growth", "penetration_fraction", "cap_fraction",
+                                                "density_error")}
+    n_unstable = int(a.get("unstable_worlds", 0))
+    if a.get("status") == "unstable" or n_unstable > 0:
+        reason = str(a.get("unstable_reason", "")) or "unstable"
+        worlds = int(a.get("n_worlds", 1))
+        where = f" ({n_unstable} of {worlds} worlds)" if worlds > 1 else ""
+        step = int(a.get("unstable_step", -1))
+        det = unstable_detector(reason)
+        return Classification("unstable", det, [det], f"{reason} at step {step}{where}", measures)
+    if limits is None:
+        if registry is None:
+            raise ValueError("classify needs the solver's limits or a registry to look them up")
+        limits = solver_limits(ds, registry)
+    fired: dict[str, str] = {}
+    rows = ds.sizes.get("time", 0)
+    if rows:
+        if "n_behind" in ds:
+            frac = float(np.max(np.mean(ds["n_behind"].values > 0, axis=0)))
+            measures["penetration_fraction"] = frac
+            if frac > bounds.penetration_fraction:
+                fired["penetration"] = (f"a fluid particle behind a wall on {100 * frac:.3g} % of the steps "
+                                        f"(bound {100 * bounds.penetration_fraction:g} %)")
+        if "e_mech" in ds and "phase" in ds:
+            work = external_work_phases(json.loads(a.get("protocol", "{}")))
+            mass = float(a.get("particle_mass", 0.0))
+            e = ds["e_mech"].values
+            ph = ds["phase"].values
+            growth = [energy_growth(e[:, w], ph[:, w], work, mass) for w in range(e.shape[1])]
+            u, row = max(growth, key=lambda g: g[0] if np.isfinite(g[0]) else -1.0)
+            measures["energy_growth"] = u
+            if u > bounds.energy_growth:
+                step = int(ds["step"].values[row]) if "step" in ds else row
+                fired["energy_growth"] = (f"mechanical energy rose with no work done by the equivalent of "
+                                          f"{u:.3g} m/s per particle (bound {bounds.energy_growth:g} m/s), "
+                                          f"by step {step}")
+        caps = []
+        for solve, (tol, cap) in limits.items():
+            it_name, err_name = f"{solve}_iterations", f"{solve}_error"
+            if it_name not in ds:
+                continue
+            hit = ds[it_name].values >= cap
+            if err_name in ds:
+                hit &= ds[err_name].values > tol
+            caps.append((float(np.max(np.mean(hit, axis=0))), solve, cap))
+        if caps:
+            frac, solve, cap = max(caps)
+            measures["cap_fraction"] = frac
+            if frac > bounds.cap_fraction:
+                fired["iteration_cap"] = (f"the {solve} solve stopped at its cap of {cap} iterations unconverged on "
+                                          f"{100 * frac:.3g} % of the steps (bound {100 * bounds.cap_fraction:g} %)")
+        if "density_error_mean" in ds:
+            err = float(np.max(np.nanmean(ds["density_error_mean"].values, axis=0)))
+            measures["density_error"] = err
+            if err > bounds.density_error:
+                fired["density_error"] = (f"mean measured density error {100 * err:.3g} % over the run "
+                                          f"(bound {100 * bounds.density_error:g} %)")
+    if bounds.relaxation_capped and a.get("status") == "capped":
+        fired["relaxation_capped"] = "a relaxation phase hit its cap (relaxation.max_time) without coming to rest"
+    if fired:
+        order = [d for d in DEGRADED_DETECTORS if d in fired]
+        return Classification("degraded", order[0], order, "; ".join(fired[d] for d in order), measures)
+    return Classification("stable", "", [], "", measures)
+
+
+__all__ = ["Bounds", "Classification", "DEGRADED_DETECTORS", "STATES", "classify", "energy_growth",
+           "external_work_phases", "solver_limits", "unstable_detector"]

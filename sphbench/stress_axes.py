@@ -1,0 +1,312 @@
+"""Stress axes: what each axis sets in a run config, and the checks of an axis before any run.
+
+| axis | sets | harder |
+|---|---|---|
+| ``dt`` | ``physics.time_step`` [s] | up |
+| ``jitter`` | ``<experiment>.jitter``: the experiment's own parameter (one without it is an error) | up |
+| ``radius`` | ``physics.particle_radius`` [m]; ``support_radius`` and ``boundary_spacing`` scaled with it | down |
+| ``tolerance`` | the solver's density tolerance (dfsph ``density_tolerance``, iisph ``tolerance``) | up |
+| ``max_iterations`` | the solver's cap (dfsph ``density_max_iterations``, iisph ``max_iterations``) | down |
+| ``table.field`` | any numeric config field, e.g. ``physics.viscosity``, ``normal_bulk.speed`` | none |
+
+"Harder" is the direction in which a method is expected to break sooner; an axis with a direction is
+monotone (early stop and bisection use it); ``--harder AXIS=up|down|none`` overrides it. Values are
+``v1,v2,...``, ``start:stop:count`` or ``start:stop:count:log``. Another solver's tolerance fields
+(dfsph's ``divergence_tolerance``) are swept by path. A solver the table does not know is swept by its
+fields named ``tolerance`` / ``max_iterations`` if it has them.
+"""
+
+from __future__ import annotations
+
+import math
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from sphbench.errors import ConfigError
+
+#: named axes: the path they set (templated), units, long name, default harder direction
+NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
+    "dt": ("physics.time_step", "s", "time step", "up"),
+    "jitter": ("<experiment>.jitter", "", "initial position jitter (as the experiment defines it)", "up"),
+    "radius": ("physics.particle_radius", "m", "particle radius (support radius and boundary spacing scaled "
+               "with it)", "down"),
+    "tolerance": ("<solver>.<tolerance>", "1", "pressure solver tolerance", "up"),
+    "max_iterations": ("<solver>.<iteration cap>", "1", "pressure solver iteration cap", "down"),
+}
+#: the solver fields the named solver axes set
+SOLVER_FIELDS = {"dfsph": {"tolerance": "density_tolerance", "max_iterations": "density_max_iterations"},
+                 "iisph": {"tolerance": "tolerance", "max_iterations": "max_iterations"}}
+CORE_TABLES = ("physics", "relaxation", "recording", "numerics")
+
+
+
+@dataclass
+class Combination:
+    experiment: str
+    variant: str
+    solver: str
+    boundary: str
+    raw: dict[str, Any]
+    error: str = ""
+    classes: dict[str, type] = field(default_factory=dict)  # group -> plugin class
+
+    @property
+    def method(self) -> str:
+        return f"{self.boundary.upper()}+{self.solver.upper()}"
+
+    @property
+    def label(self) -> str:
+        exp = f"{self.experiment}/{self.variant}" if self.variant else self.experiment
+        return f"{exp} {self.method}"
+
+
+
+# -- axes --------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Axis:
+    """One stress axis: its values (ascending), the direction in which runs get harder (None: not monotone),
+    whether its field takes integers, units and a long name."""
+
+    name: str
+    values: tuple[float, ...]
+    harder: Literal["up", "down"] | None
+    integer: bool = False
+    units: str = ""
+    long_name: str = ""
+    log: bool = False
+
+    @property
+    def monotone(self) -> bool:
+        return self.harder is not None
+
+    def order(self) -> list[int]:
+        """Indices of the values from the easiest to the hardest (ascending if not monotone)."""
+        idx = list(range(len(self.values)))
+        return idx[::-1] if self.harder == "down" else idx
+
+    def fmt(self, v: float) -> str:
+        return str(int(v)) if self.integer else f"{v:g}"
+
+
+def parse_values(spec: str, option: str) -> tuple[tuple[float, ...], bool]:
+    """``v1,v2,...`` or ``start:stop:count[:log]`` -> ascending values, and whether they were spaced
+    geometrically. Non-numbers, non-finite values, repeats and bad ranges are ConfigErrors."""
+    text = spec.strip()
+    if not text:
+        raise ConfigError(f"{option}: no values; give v1,v2,... or start:stop:count[:log]")
+    log = False
+    if ":" in text:
+        parts = [p.strip() for p in text.split(":")]
+        if len(parts) == 4 and parts[3] in ("log", "lin"):
+            log = parts[3] == "log"
+            parts = parts[:3]
+        if len(parts) != 3:
+            raise ConfigError(f"{option}: range {text!r} must be start:stop:count or start:stop:count:log")
+        start, stop = (_number(p, option) for p in parts[:2])
+        try:
+            count = int(parts[2])
+        except ValueError:
+            raise ConfigError(f"{option}: the count {parts[2]!r} of range {text!r} must be a whole number") from None
+        if count < 1:
+            raise ConfigError(f"{option}: range {text!r} needs a count >= 1")
+        if log and not (start > 0 and stop > 0):
+            raise ConfigError(f"{option}: a log range needs positive ends (got {start:g} and {stop:g})")
+        values = np.geomspace(start, stop, count) if log else np.linspace(start, stop, count)
+        out = [float(v) for v in values]
+    else:
+        out = [_number(p, option) for p in text.split(",") if p.strip()]
+        if not out:
+            raise ConfigError(f"{option}: no values in {text!r}")
+        log = len(out) > 2 and all(v > 0 for v in out) and max(out) / min(out) >= 10.0
+    seen = set()
+    for v in out:
+        key = float(f"{v:.12g}")
+        if key in seen:
+            raise ConfigError(f"{option}: value {v:g} is given twice")
+        seen.add(key)
+    return tuple(sorted(out)), log
+
+
+def _number(text: str, option: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(f"{option}: {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{option}: {text!r} is not a finite number")
+    return v
+
+
+def split_axis(spec: str) -> tuple[str, str]:
+    if "=" not in spec:
+        raise ConfigError(f"--axis {spec!r} must look like NAME=VALUES, e.g. dt=0.0005,0.001,0.002 or "
+                          f"physics.viscosity=0:0.2:5; named axes: {', '.join(NAMED_AXES)}")
+    name, values = spec.split("=", 1)
+    name = name.strip()
+    if not name:
+        raise ConfigError(f"--axis {spec!r} has no axis name")
+    return name, values
+
+
+def _numeric(annotation) -> tuple[bool, bool]:
+    """(accepts numbers, integers only) of a pydantic field annotation."""
+    args = typing.get_args(annotation)
+    kinds = set()
+    for a in (args if args else (annotation,)):
+        if a is bool:
+            continue
+        if a in (int, float):
+            kinds.add(a)
+        elif typing.get_args(a) and typing.get_origin(a) is not typing.Literal:
+            ok, only_int = _numeric(a)
+            if ok:
+                kinds.add(int if only_int else float)
+    return bool(kinds), kinds == {int}
+
+
+# -- applying an axis to a config -------------------------------------------------------------------------
+def apply_axis(raw: dict[str, Any], axis: Axis, value: float, combo: Combination) -> None:
+    """Set ``axis = value`` in a raw config of ``combo`` (in place)."""
+    v: float | int = int(round(value)) if axis.integer else float(value)
+    physics = raw.setdefault("physics", {})
+    if axis.name == "dt":
+        physics["time_step"] = v
+    elif axis.name == "radius":
+        base = base_physics(combo)
+        factor = float(value) / base.particle_radius
+        physics.update(particle_radius=float(value), support_radius=base.support_radius * factor,
+                       boundary_spacing=base.boundary_spacing * factor)
+    elif axis.name == "jitter":
+        raw.setdefault(combo.experiment, {})["jitter"] = v
+    elif axis.name in ("tolerance", "max_iterations"):
+        raw.setdefault(combo.solver, {})[solver_field(combo, axis.name)] = v
+    else:
+        table, name = axis.name.split(".", 1)
+        raw.setdefault(table, {})[name] = v
+
+
+def base_physics(combo: Combination):
+    """The physics a point of ``combo`` starts from: defaults, the experiment's own, the user's."""
+    from sphbench.config import PhysicsConfig
+
+    exp = combo.classes["experiments"]
+    user = combo.raw.get("physics", {}) or {}
+    return PhysicsConfig(**{**exp().physics_overrides(combo.variant), **user})
+
+
+def solver_field(combo: Combination, axis: str) -> str:
+    fields = combo.classes["solvers"].Config.model_fields
+    known = SOLVER_FIELDS.get(combo.solver, {}).get(axis)
+    if known and known in fields:
+        return known
+    if axis in fields:
+        return axis
+    raise ConfigError(f"axis {axis}: solver {combo.solver} has no known {axis.replace('_', ' ')} field (known: "
+                      f"{', '.join(f'{s}.{f[axis]}' for s, f in SOLVER_FIELDS.items())}); sweep its field by path, "
+                      f"e.g. --axis {combo.solver}.<field>=...")
+
+
+def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], registry) -> tuple[bool, str, str]:
+    """An axis name against every combination, and its values against what the field allows: (integer
+    field, units, long name). ConfigError otherwise."""
+    from sphbench.config import NumericsConfig, PhysicsConfig, RecordingConfig, RelaxationConfig
+
+    live = [c for c in combos if not c.error]
+    if name in NAMED_AXES:
+        _, units, long_name, _ = NAMED_AXES[name]
+        positive = {"dt": "a time step", "radius": "a particle radius", "tolerance": "a tolerance"}
+        if name in positive and any(v <= 0 for v in values):
+            bad = next(v for v in values if v <= 0)
+            raise ConfigError(f"axis {name}: value {bad:g} cannot run; {positive[name]} must be > 0")
+        if name == "jitter":
+            if any(v < 0 for v in values):
+                raise ConfigError(f"axis jitter: value {min(values):g} cannot run; a jitter must be >= 0")
+            missing = sorted({c.experiment for c in live
+                              if "jitter" not in c.classes["experiments"].Config.model_fields})
+            if missing:
+                have = ", ".join(sorted(live[0].classes["experiments"].Config.model_fields)) if live else ""
+                raise ConfigError(f"axis jitter: experiment {', '.join(missing)} has no jitter parameter (the jitter "
+                                  f"axis sets <experiment>.jitter, which each experiment declares itself; "
+                                  f"[{missing[0]}] has: {have})")
+            return False, units, long_name
+        if name == "max_iterations":
+            if any(v != int(v) or v < 1 for v in values):
+                bad = next(v for v in values if v != int(v) or v < 1)
+                raise ConfigError(f"axis max_iterations: value {bad:g} cannot run; an iteration cap is a whole "
+                                  "number >= 1")
+        if name in ("tolerance", "max_iterations"):
+            for c in live:
+                solver_field(c, name)
+        return name == "max_iterations", units, long_name
+    if "." not in name:
+        raise ConfigError(f"unknown axis {name!r}; named axes: {', '.join(NAMED_AXES)}, or a config path "
+                          "table.field such as physics.viscosity or normal_bulk.speed")
+    table, fld = name.split(".", 1)
+    if "." in fld:
+        raise ConfigError(f"axis {name!r}: a config path is table.field (one level), e.g. physics.viscosity")
+    core = {"physics": PhysicsConfig, "relaxation": RelaxationConfig, "recording": RecordingConfig,
+            "numerics": NumericsConfig}
+    models = []
+    for c in live:
+        if table in core:
+            models.append(core[table])
+            continue
+        own = {c.experiment: "experiments", c.solver: "solvers", c.boundary: "boundaries"}
+        if table not in own:
+            kind = "an installed plugin not selected for" if table in registry.all_names() else "not a table of"
+            raise ConfigError(f"axis {name!r}: [{table}] is {kind} {c.label}, so it would not change its runs; "
+                              f"allowed tables: {', '.join(CORE_TABLES)}, {c.experiment}, {c.solver}, {c.boundary}")
+        models.append(c.classes[own[table]].Config)
+    integer = False
+    for model in models or [core.get(table)]:
+        if model is None:
+            continue
+        fields = model.model_fields
+        if fld not in fields:
+            import difflib
+
+            close = difflib.get_close_matches(fld, list(fields), n=2, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(f'{table}.{m}' for m in close)}?" if close else ""
+            raise ConfigError(f"axis {name!r}: [{table}] has no field {fld!r}{hint} (its fields: "
+                              f"{', '.join(fields)})")
+        ok, only_int = _numeric(fields[fld].annotation)
+        if not ok:
+            raise ConfigError(f"axis {name!r}: {name} is not a number field ({fields[fld].annotation}); an axis "
+                              "sweeps numbers")
+        if only_int:
+            integer = True
+            bad = [v for v in values if v != int(v)]
+            if bad:
+                raise ConfigError(f"axis {name!r}: {name} takes whole numbers, got {bad[0]:g}")
+    return integer, "", name
+
+
+def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combination], registry) -> list[Axis]:
+    if not specs:
+        raise ConfigError("no --axis given; e.g. --axis dt=0.0005,0.001,0.002,0.004 (named axes: "
+                          f"{', '.join(NAMED_AXES)}, or a config path such as physics.viscosity)")
+    if len(specs) > 2:
+        raise ConfigError(f"{len(specs)} axes given; a stress map has one or two")
+    axes = []
+    for spec in specs:
+        name, text = split_axis(spec)
+        if name in [a.name for a in axes]:
+            raise ConfigError(f"axis {name} is given twice")
+        values, log = parse_values(text, f"--axis {name}")
+        integer, units, long_name = check_axis(name, values, combos, registry)
+        direction = NAMED_AXES[name][3] if name in NAMED_AXES else None
+        axes.append(Axis(name, values, direction, integer, units, long_name, log))  # type: ignore[arg-type]
+    for name, direction in harder.items():
+        match = [k for k, a in enumerate(axes) if a.name == name]
+        if not match:
+            swept = ", ".join(a.name for a in axes)
+            raise ConfigError(f"--harder {name}={direction}: {name} is not a swept axis ({swept})")
+        if direction not in ("up", "down", "none"):
+            raise ConfigError(f"--harder {name}={direction!r}: allowed: up, down, none")
+        a = axes[match[0]]
+        axes[match[0]] = Axis(a.name, a.values, None if direction == "none" else direction,  # type: ignore[arg-type]
+                              a.integer, a.units, a.long_name, a.log)
+    return axes
