@@ -220,6 +220,12 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
                 raise RunClaimedError(f"{runs[k].path} is being computed by another sphbench process "
                                       f"(lock {runs[k].path}.lock); wait for it or remove a stale lock", runs[k].path)
             claimed.append(claim)
+        # another process may have finished a run between the check above and its claim: reuse that file
+        for k in [k for k in todo if not redo and is_up_to_date(runs[k].path, runs[k].config_hash, runs[k].versions)]:
+            ds = read_run(runs[k].path)
+            results[k] = RunResult(runs[k].path, ds, skipped=True, status=ds.attrs.get("status", "ok"),
+                                   summary=summarize(ds))
+            todo.remove(k)
         if todo:
             for k, res in zip(todo, _simulate([runs[k] for k in todo], on_progress, on_phase), strict=True):
                 results[k] = res
