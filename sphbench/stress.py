@@ -213,15 +213,19 @@ class StressSweep:
             self._finish(point, outcome.status, outcome.message)
             return
         try:
-            if point.combo not in self._limits:
-                with xr.open_dataset(outcome.path, engine="netcdf4") as ds:
-                    self._limits[point.combo] = solver_limits(ds, self.registry)
-            cls = classify(outcome.path, self.spec.bounds, self._limits[point.combo])
+            cls = self.classify_run(point, outcome.path)
         except (OSError, KeyError, ValueError, SphbenchError) as exc:
             self._finish(point, "error", f"cannot classify {outcome.path}: {exc}")
             return
         point.classification = cls
         self._finish(point, cls.state, cls.reason)
+
+    def classify_run(self, point: Point, path: Path) -> Classification:
+        """The class of a point's run file (the solver's limits are looked up once per combination)."""
+        if point.combo not in self._limits:
+            with xr.open_dataset(path, engine="netcdf4") as ds:
+                self._limits[point.combo] = solver_limits(ds, self.registry)
+        return classify(path, self.spec.bounds, self._limits[point.combo])
 
     def _finish(self, point: Point, result: str, message: str = "") -> None:
         point.result, point.message = result, message

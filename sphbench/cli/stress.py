@@ -138,7 +138,7 @@ def stress(
     if total > limit and not yes:
         what = (f"{todo} run(s) to compute for {len(sweep.grid_points())} grid points"
                 + (f" and up to {probes} bisection run(s)" if probes else ""))
-        if not sys.stdin.isatty():
+        if not _interactive():
             _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
                   "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
         if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False,
@@ -169,6 +169,11 @@ def stress(
     if failed:
         err_console.print(f"{len(failed)} point(s) could not run (see the map's reason column); the others are mapped")
         raise typer.Exit(code=EXIT_NOT_STARTED)
+
+
+def _interactive() -> bool:
+    """Whether a person can answer the confirmation (standard input is a terminal)."""
+    return sys.stdin.isatty()
 
 
 def _plain(value):

@@ -1,0 +1,177 @@
+"""The sweep executor: a local pool of worker processes, reuse of finished runs, two sweeps into one store,
+runs claimed by another process, errors that stay with their run, and a Dask LocalCluster."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import FAST_RELAXATION
+from sphbench.executor import Executor, local_slots
+from sphbench.matrix import plan, prepare, run_matrix
+from sphbench.store import claim_run, lock_path, read_run, release_run
+
+FAST = {"device": "cpu", "relaxation": dict(FAST_RELAXATION)}
+
+
+def run_files(out: Path) -> list[Path]:
+    return sorted(f for f in out.rglob("*.nc") if "_states" not in f.parts)
+
+
+def tiny_matrix(registry, out: Path, boundaries=("pm", "mls"), solvers=("dfsph",)):
+    entries = plan(registry, dict(FAST), ["no_motion_single"], list(solvers), list(boundaries), ["generic"])
+    prepare(entries, registry, out)
+    return entries
+
+
+def test_local_pool_of_two_runs_a_matrix_and_a_rerun_computes_nothing(registry, tmp_path):
+    out = tmp_path / "runs"
+    entries = tiny_matrix(registry, out)
+    workers: dict[int, str] = {}
+    run_matrix(entries, registry, out, executor={"workers": 2},
+               on_start=lambda k, entry, worker: workers.setdefault(k, worker))
+    assert [e.status for e in entries] == ["ok", "ok"], [e.message for e in entries]
+    assert {w.split(" ")[0] for w in workers.values()} <= {"local-1", "local-2"} and len(workers) == 2
+    files = run_files(out)
+    assert len(files) == 2 and not list(out.rglob("*.partial")) and not list(out.rglob("*.lock"))
+    stamps = {f: f.stat().st_mtime_ns for f in files}
+    assert os.getpid() not in {read_run(f).attrs["pid"] for f in files}  # computed in the worker processes
+
+    again = tiny_matrix(registry, out)
+    started = []
+    run_matrix(again, registry, out, executor={"workers": 2}, on_start=lambda *a: started.append(a))
+    assert [e.status for e in again] == ["skipped-ok", "skipped-ok"]
+    assert started == []  # answered from the files: no worker was started
+    assert {f: f.stat().st_mtime_ns for f in files} == stamps
+
+
+def test_two_sweeps_into_one_store_compute_every_run_once(tmp_path):
+    out = tmp_path / "runs"
+    fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
+    cmd = [sys.executable, "-m", "sphbench", "matrix", "--exp", "no_motion_single", "--variants", "generic",
+           "--solvers", "dfsph,iisph", "--boundaries", "pm,mls", "--device", "cpu", "--out", str(out),
+           "--workers", "1", "--json", *fast]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+             for _ in range(2)]
+    docs = []
+    for p in procs:
+        stdout, stderr = p.communicate(timeout=600)
+        assert p.returncode == 0, stderr
+        docs.append({r["path"]: r["status"] for r in json.loads(stdout)})
+    assert docs[0].keys() == docs[1].keys() and len(docs[0]) == 4
+    for path in docs[0]:
+        # one sweep computed it, the other reused it (found it up to date, or waited for its claim)
+        assert sorted([docs[0][path], docs[1][path]]) == ["ok", "skipped-ok"], path
+        ds = read_run(Path(path))
+        assert ds.attrs["status"] == "ok" and ds.attrs["pid"] in {p.pid for p in procs}
+    assert list(map(str, run_files(out))) == sorted(docs[0])  # no duplicate, nothing else
+    assert not list(out.rglob("*.partial")) and not list(out.rglob("*.lock"))
+
+
+def _hold_claim(path: Path, seconds: float | None) -> None:
+    """A lock on ``path`` held by a live process other than this one (the test runner's parent)."""
+    lock = lock_path(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    lock.write_text(json.dumps({"host": socket.gethostname(), "pid": os.getppid(), "time": time.time()}))
+    if seconds is not None:
+        threading.Timer(seconds, lambda: release_run(lock)).start()
+
+
+def test_a_run_claimed_elsewhere_is_waited_for_or_reported(registry, tmp_path):
+    out = tmp_path / "runs"
+    (entry,) = tiny_matrix(registry, out, boundaries=("pm",))
+    run = entry.resolved
+    _hold_claim(run.path, None)
+    assert claim_run(run.path) is None  # the test's premise: someone else holds it
+    with Executor(workers=1, claimed="skip") as ex:
+        (skip,) = ex.map([run])
+    assert skip.status == "claimed" and f"process {os.getppid()}" in skip.message
+    with Executor(workers=1, claim_timeout=0.5, poll_interval=0.1) as ex:
+        (timed_out,) = ex.map([run])
+    assert timed_out.status == "claimed" and "not waited longer than 0.5 s" in timed_out.message
+    assert not run.path.exists()
+    release_run(lock_path(run.path))
+    _hold_claim(run.path, 1.0)  # released after a second without a file: the waiting sweep computes it
+    t0 = time.monotonic()
+    with Executor(workers=1, poll_interval=0.1) as ex:
+        (waited,) = ex.map([run])
+    assert waited.status == "ok" and not waited.reused and time.monotonic() - t0 >= 1.0
+    assert read_run(run.path).attrs["status"] == "ok"
+
+
+def test_an_error_in_one_run_does_not_stop_the_others(registry, tmp_path, monkeypatch):
+    import sphbench.executor as executor
+
+    out = tmp_path / "runs"
+    entries = tiny_matrix(registry, out)
+    real = executor._execute
+    bad = entries[0].resolved.path
+
+    def flaky(runs, redo, on_progress):
+        if runs[0].path == bad:
+            raise RuntimeError("a plugin bug")
+        return real(runs, redo, on_progress)
+
+    monkeypatch.setattr(executor, "_execute", flaky)
+    run_matrix(entries, registry, out, executor={"workers": 1})
+    assert entries[0].status == "error" and "internal error: RuntimeError: a plugin bug" in entries[0].message
+    assert entries[1].status == "ok" and entries[1].path.is_file()
+    assert not lock_path(bad).exists()
+
+
+def test_device_slots_follow_the_runs_device(registry, tmp_path, monkeypatch):
+    import dataclasses
+
+    import sphbench.executor as executor
+
+    (entry,) = tiny_matrix(registry, tmp_path / "runs", boundaries=("pm",))
+    cpu = entry.resolved
+    assert local_slots(cpu, 3, None) == [None] * 3 and len(local_slots(cpu, None, 1)) == 1
+    monkeypatch.setattr(executor, "_cuda_count", lambda: 2)
+    auto = dataclasses.replace(cpu, device="cuda:0", config=cpu.config.model_copy(update={"device": "auto"}))
+    assert local_slots(auto, None, None) == ["cuda:0", "cuda:1"]  # one process per GPU
+    assert local_slots(auto, 4, None) == ["cuda:0", "cuda:1", "cuda:0", "cuda:1"]  # several per GPU
+    pinned = dataclasses.replace(auto, device="cuda:1", config=cpu.config.model_copy(update={"device": "cuda:1"}))
+    assert local_slots(pinned, 2, None) == ["cuda:1", "cuda:1"]  # an explicit card is kept
+    moved = executor._on_worker_device(auto, "cuda:1")
+    assert moved.device == "cuda:1" and moved.path == auto.path  # the file does not depend on the card
+    assert executor._on_worker_device(cpu, "cuda:1").device == "cpu"
+
+
+def test_executor_options_are_checked_before_any_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from sphbench.cli import app
+
+    out = tmp_path / "runs"
+    for args, message in ((["--workers", "0"], "--workers"),
+                          (["--scheduler", "tcp://x:1", "--dask"], "exclude each other"),
+                          (["--claimed", "maybe"], "allowed: wait, skip"),
+                          (["--scheduler", "tcp://x:1", "--workers", "2"], "does not apply with --scheduler")):
+        res = CliRunner().invoke(app, ["matrix", "--exp", "no_motion_single", "--device", "cpu", "--out", str(out),
+                                       *args])
+        assert res.exit_code == 2 and message in " ".join(res.output.split()), res.output
+    assert not out.exists()
+
+
+def test_dask_local_cluster_runs_a_sweep(registry, tmp_path):
+    pytest.importorskip("distributed", reason="dask[distributed] is not installed (it is in the test extra)")
+    out = tmp_path / "runs"
+    runs = [e.resolved for e in tiny_matrix(registry, out)]
+    with Executor(dask=True, workers=2) as ex:
+        outcomes = ex.map(runs)
+        assert "Dask on a LocalCluster: 2 worker(s)" == ex.description
+    assert [o.status for o in outcomes] == ["ok", "ok"], [o.message for o in outcomes]
+    assert all(o.worker.startswith("dask-") and not o.reused for o in outcomes)
+    assert all(read_run(r.path).attrs["status"] == "ok" for r in runs)
+    with Executor(dask=True, workers=2) as ex:
+        again = ex.map(runs)
+    assert [(o.status, o.reused) for o in again] == [("ok", True), ("ok", True)]
