@@ -38,6 +38,7 @@ import concurrent.futures as cf
 import dataclasses
 import multiprocessing as mp
 import os
+import signal
 import socket
 import time
 import traceback
@@ -87,10 +88,12 @@ class Outcome:
 _WORKER: dict[str, Any] = {"name": "main", "device": None, "progress": None}
 
 
-def _init_local_worker(slots, progress) -> None:
-    """Initializer of a local pool process: take a (name, device) slot; remember the progress queue."""
-    name, device = slots.get()
-    _WORKER.update(name=name, device=device, progress=progress)
+def _init_local_worker(slots, progress, busy, pids) -> None:
+    """Initializer of a local pool process: take a (slot, name, device) slot; remember the progress queue
+    and the shared array in which it marks the task it is running; note its process id in ``pids``."""
+    slot, name, device = slots.get()
+    pids[slot] = os.getpid()
+    _WORKER.update(name=name, device=device, progress=progress, busy=busy, slot=slot)
 
 
 def _set_worker_device(name: str, device: str | None) -> str:
@@ -132,6 +135,17 @@ def _version_mismatch(run) -> str:
 def run_task(task_id: int, runs: list, redo: bool, batch: bool) -> list[Outcome]:
     """Compute (or reuse) ``runs`` on this worker; never raises for a run's failure (KeyboardInterrupt
     excepted): each run's outcome says what happened. Keys are filled in by the client."""
+    busy = _WORKER.get("busy")
+    if busy is not None:  # shared memory, written at once: survives this process dying in the run
+        busy[_WORKER["slot"]] = task_id
+    try:
+        return _run_task(task_id, runs, redo, batch)
+    finally:
+        if busy is not None:
+            busy[_WORKER["slot"]] = -1
+
+
+def _run_task(task_id: int, runs: list, redo: bool, batch: bool) -> list[Outcome]:
     device = _WORKER["device"]
     runs = [_on_worker_device(r, device) for r in runs]
     where = f"{_WORKER['name']} ({runs[0].device})" if runs else _WORKER["name"]
@@ -259,14 +273,28 @@ class _LocalPool:
         self.size = len(slots)
         self._on_message = on_message
         self._messages = self._ctx.Queue()
+        self._busy = self._ctx.Array("q", len(slots), lock=False)  # the task each worker runs, -1: none
+        self._pids = self._ctx.Array("q", len(slots), lock=False)  # each worker's process id
         self._start()
 
     def _start(self) -> None:
         slot_queue = self._ctx.Queue()
         for k, device in enumerate(self.slots):
-            slot_queue.put((f"local-{k + 1}", device))
+            slot_queue.put((k, f"local-{k + 1}", device))
+            self._busy[k], self._pids[k] = -1, 0
         self._pool = cf.ProcessPoolExecutor(len(self.slots), mp_context=self._ctx, initializer=_init_local_worker,
-                                            initargs=(slot_queue, self._messages))
+                                            initargs=(slot_queue, self._messages, self._busy, self._pids))
+
+    def culprit_tasks(self) -> set[int]:
+        """After the pool broke: the tasks whose worker died by itself (a crash, out of memory), not the
+        ones the pool then terminated (SIGTERM); all busy tasks if that cannot be told."""
+        busy = {k: int(t) for k, t in enumerate(self._busy) if t >= 0}
+        procs = list(getattr(self._pool, "_processes", {}).values())  # the pool's processes (no public API)
+        for p in procs:
+            p.join(timeout=5)
+        died = {p.pid for p in procs if p.exitcode is not None and p.exitcode != -signal.SIGTERM}
+        culprits = {t for k, t in busy.items() if self._pids[k] in died}
+        return culprits or set(busy.values())
 
     def restart(self) -> None:
         self.close(cancel=True)
@@ -634,19 +662,24 @@ class Executor:
             task.next_check = now + self.poll_interval
 
     def _worker_lost(self, task: _Pending, exc: BaseException) -> None:
-        """A worker died (or the cluster failed the task): restart a local pool, try the task again once."""
-        task.attempts += 1
-        if isinstance(self._backend, _LocalPool):
-            finished = [h for h in self._running if h.done() and h.exception() is None]
-            for handle in finished:  # results that came back before the pool broke
-                self._finished(handle)
-            lost = list(self._running.values())
-            self._running.clear()
-            self._backend.restart()
-            for other in lost:  # every other task in flight died with the pool
-                other.attempts += 1
-                self._retry_or_fail(other, exc)
-        self._retry_or_fail(task, exc)
+        """A worker died (or the cluster failed the task). Local pool: every task in flight fails with it;
+        restart the pool and relaunch them, charging an attempt only to the task whose worker died (the
+        others did nothing wrong). Dask has retried the task on other workers already."""
+        if not isinstance(self._backend, _LocalPool):
+            task.attempts = MAX_ATTEMPTS
+            self._retry_or_fail(task, exc)
+            return
+        for handle in [h for h in self._running if h.done() and h.exception() is None]:
+            self._finished(handle)  # results that came back before the pool broke
+        culprits = self._backend.culprit_tasks()
+        lost = [task, *self._running.values()]
+        self._running.clear()
+        self._backend.restart()
+        charged = [t for t in lost if t.task_id in culprits] or lost  # none marked (died starting up): all
+        for t in lost:
+            if t in charged:
+                t.attempts += 1
+            self._retry_or_fail(t, exc)
 
     def _retry_or_fail(self, task: _Pending, exc: BaseException) -> None:
         if task.attempts < MAX_ATTEMPTS:

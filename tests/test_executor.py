@@ -127,6 +127,24 @@ def test_an_error_in_one_run_does_not_stop_the_others(registry, tmp_path, monkey
     assert not lock_path(bad).exists()
 
 
+def test_a_dying_worker_fails_only_its_own_run(registry, tmp_path, monkeypatch):
+    import executor_helpers
+
+    import sphbench.executor as executor
+
+    out = tmp_path / "runs"
+    entries = tiny_matrix(registry, out, solvers=("dfsph", "iisph"))  # pm, mls for each solver
+    monkeypatch.setattr(executor, "run_task", executor_helpers.crash_in_pm_runs)
+    run_matrix(entries, registry, out, executor={"workers": 2})
+    status = {(e.solver, e.boundary): e for e in entries}
+    for solver in ("dfsph", "iisph"):
+        assert status[(solver, "pm")].status == "error"
+        assert "worker process died while computing it, 2 times" in status[(solver, "pm")].message
+        # the others are relaunched without blame (one that had finished its file finds it there)
+        assert status[(solver, "mls")].status in ("ok", "skipped-ok") and status[(solver, "mls")].path.is_file()
+    assert not list(out.rglob("*.lock"))
+
+
 def test_device_slots_follow_the_runs_device(registry, tmp_path, monkeypatch):
     import dataclasses
 
