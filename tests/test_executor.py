@@ -193,3 +193,12 @@ def test_dask_local_cluster_runs_a_sweep(registry, tmp_path):
     with Executor(dask=True, workers=2) as ex:
         again = ex.map(runs)
     assert [(o.status, o.reused) for o in again] == [("ok", True), ("ok", True)]
+
+
+def test_batch_puts_variants_into_one_simulation(registry, tmp_path):
+    out = tmp_path / "runs"
+    entries = plan(registry, dict(FAST), ["no_motion_single"], ["dfsph"], ["pm"], ["generic", "cell_centre"])
+    prepare(entries, registry, out)
+    run_matrix(entries, registry, out, executor={"workers": 1, "batch": True})
+    assert [e.status for e in entries] == ["ok", "ok"]
+    assert [int(read_run(e.path).attrs["batched_with"]) for e in entries] == [1, 1]  # each saw the other's world
