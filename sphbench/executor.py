@@ -235,7 +235,7 @@ class _InProcess:
             time.sleep(timeout)
             return []
         task_id, args = self._queue.pop(0)
-        self._on_message(task_id, "start", "main")
+        self._on_message(task_id, "start", f"this process ({args[0][0].device})")
         _WORKER["progress"] = None
         runs, redo, batch = args
         self._results = {task_id: _run_in_process(task_id, runs, redo, batch, self._on_message)}
@@ -326,15 +326,21 @@ class _LocalPool:
     def close(self, cancel: bool = False) -> None:
         pool = self._pool
         if cancel:
-            # Ctrl-C or a broken pool: stop the workers now (a run cut short leaves a .partial file marked
-            # incomplete and a stale lock, both of which the next sweep handles)
-            procs = list(getattr(pool, "_processes", {}).values())
+            # Ctrl-C or a broken pool: stop the workers. A worker interrupted in a run marks its file
+            # incomplete and releases its claim; give it time (a terminal's Ctrl-C reached it already,
+            # otherwise it is sent one), then terminate what is left (its .partial file and its stale lock
+            # are handled by the next sweep).
+            procs = list(getattr(pool, "_processes", {}).values())  # the pool's processes (no public API)
             pool.shutdown(wait=False, cancel_futures=True)
+            for grace, stop in ((3.0, lambda p: os.kill(p.pid, signal.SIGINT)), (5.0, lambda p: p.terminate())):
+                deadline = time.monotonic() + grace
+                for p in procs:
+                    p.join(timeout=max(0.0, deadline - time.monotonic()))
+                for p in procs:
+                    if p.is_alive():
+                        stop(p)
             for p in procs:
-                if p.is_alive():
-                    p.terminate()
-            for p in procs:
-                p.join(timeout=10)
+                p.join(timeout=5)
         else:
             pool.shutdown(wait=True)
 
