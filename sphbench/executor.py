@@ -704,10 +704,11 @@ def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
     import xarray as xr
 
     from sphbench.runner import summarize
-    from sphbench.store import is_up_to_date
+    from sphbench.store import clear_stale_lock, is_up_to_date
 
     if not is_up_to_date(run.path, run.config_hash, run.versions):
         return None
+    clear_stale_lock(run.path)
     with xr.open_dataset(run.path, engine="netcdf4") as ds:
         summary = summarize(ds)
     return Outcome(key, run.path, summary.get("status") or "ok", reused=True, summary=summary,

@@ -176,6 +176,15 @@ def lock_holder(path: Path) -> dict[str, Any] | None:
     return other
 
 
+def clear_stale_lock(path: Path) -> None:
+    """Remove the lock of the run file ``path`` if its process on this host is gone: a worker killed
+    after publishing its file but before releasing its claim leaves one behind, and a later sweep that
+    reuses the finished file must not leave it lying in the store."""
+    lock = lock_path(path)
+    if lock.exists() and lock_holder(path) is None:
+        lock.unlink(missing_ok=True)
+
+
 def release_run(lock: Path) -> None:
     Path(lock).unlink(missing_ok=True)
 
