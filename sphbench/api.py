@@ -37,7 +37,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 if TYPE_CHECKING:
     import warp as wp
@@ -63,6 +63,21 @@ class PluginConfig(BaseModel):
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class JitteredConfig(PluginConfig):
+    """Base of an experiment's parameters whose initial fluid positions may be perturbed (a stress axis:
+    how robust is a method to fluid that does not start on a lattice?).
+
+    With ``jitter`` > 0 every fluid particle is displaced by an independent offset drawn uniformly from
+    [-a, a] on each axis, a = ``jitter`` x the fluid spacing, after the experiment built its scene and
+    before anything runs; ``jitter_seed`` makes the draw reproducible. The offsets are part of the
+    config hash and of the relaxed-state key, and the run file records them (``jitter_m``).
+    """
+
+    jitter: float = Field(0.0, ge=0.0, lt=0.5, description="initial fluid position jitter, as a fraction of "
+                          "the fluid spacing (uniform in [-jitter, jitter] x spacing per axis); 0: none")
+    jitter_seed: int = Field(0, ge=0, description="seed of the jitter's random draw")
 
 
 class Plugin(ABC):

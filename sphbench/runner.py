@@ -33,8 +33,16 @@ from sphbench.errors import RunClaimedError, SphbenchError
 from sphbench.protocol import Protocol, RelaxationMonitor
 from sphbench.recorder import FRAME_FIELDS, RunWriter, partial_path
 from sphbench.registry import Registry
-from sphbench.scene import Scene
-from sphbench.store import SCHEMA_VERSION, claim_run, is_up_to_date, read_run, release_run, run_path
+from sphbench.scene import Scene, jittered
+from sphbench.store import (
+    SCHEMA_VERSION,
+    claim_run,
+    clear_stale_lock,
+    is_up_to_date,
+    read_run,
+    release_run,
+    run_path,
+)
 
 
 @dataclass
@@ -204,6 +212,7 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
     todo: list[int] = []
     for k, run in enumerate(runs):
         if not redo and is_up_to_date(run.path, run.config_hash, run.versions):
+            clear_stale_lock(run.path)
             ds = read_run(run.path)
             results[k] = RunResult(run.path, ds, skipped=True, status=ds.attrs.get("status", "ok"),
                                    summary=summarize(ds))
@@ -271,7 +280,7 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
     dt = physics.time_step
     experiments = [r.experiment() for r in runs]
     protocol = runs[0].protocol()
-    scenes = [e.build_scene(r.config.physics, r.config.variant) for e, r in zip(experiments, runs, strict=True)]
+    scenes = [_initial_scene(e, r) for e, r in zip(experiments, runs, strict=True)]
     scene = scenes[0] if len(scenes) == 1 else Scene.concat(scenes, gap=3.0 * physics.support_radius)
     world_offsets = np.cumsum([0] + [s.n_worlds for s in scenes])
     plan = step_plan(protocol, physics, dt, cfg.relaxation.max_time)
@@ -372,6 +381,23 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
                      "steps_per_second": phase_steps[name] / phase_wall[name] if phase_wall[name] > 0 else 0.0}
               for name in phase_wall}
     return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs, timing) for f in files]
+
+
+def _initial_scene(exp, run: ResolvedRun) -> Scene:
+    """The experiment's scene, with its fluid jittered where the experiment's config asks for it."""
+    scene = exp.build_scene(run.config.physics, run.config.variant)
+    jitter = _jitter_of(exp)
+    if jitter is not None and jitter[0] > 0:
+        scene = jittered(scene, jitter[0] * run.config.physics.fluid_spacing, jitter[1])
+    return scene
+
+
+def _jitter_of(exp) -> tuple[float, int] | None:
+    """(jitter as a fraction of the fluid spacing, seed) of an experiment with jittered starts, else None."""
+    from sphbench.api import JitteredConfig
+
+    cfg = getattr(exp, "config", None)
+    return (float(cfg.jitter), int(cfg.jitter_seed)) if isinstance(cfg, JitteredConfig) else None
 
 
 def _global_cap(protocol: Protocol, cfg: RunConfig, dt: float) -> int:
@@ -607,6 +633,9 @@ def _state_keys(runs, experiments, protocol: Protocol):
         sk = exp.scene_key(run.config.physics, run.config.variant)
         if sk is None:
             return None
+        jitter = _jitter_of(exp)
+        if jitter is not None and jitter[0] > 0:  # a jittered start relaxes to a state of its own
+            sk = dict(sk, jitter=jitter[0], jitter_seed=jitter[1])
         keys.append(state_key(sk, run.config, run.device.split(":")[0], run.versions))
     return keys
 

@@ -6,7 +6,7 @@ with named groups (e.g. a removable wall), and the domain box that a particle mu
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -141,6 +141,16 @@ class Scene:
             world_origin=origin,
             boundary_normals=normals,
         )
+
+
+def jittered(scene: Scene, amplitude: float, seed: int) -> Scene:
+    """A copy of ``scene`` whose fluid positions are displaced by independent offsets drawn uniformly
+    from [-amplitude, amplitude] on each axis [m] (numpy's PCG64 with ``seed``: the same draw on every
+    machine); boundary samples, velocities and worlds are unchanged."""
+    rng = np.random.default_rng(seed)
+    offsets = rng.uniform(-amplitude, amplitude, size=scene.fluid_x.shape)
+    info = dict(scene.info, jitter_m=float(amplitude), jitter_seed=int(seed))
+    return replace(scene, fluid_x=scene.fluid_x + offsets, info=info)
 
 
 def _ranges(world: np.ndarray, n_worlds: int) -> np.ndarray:

@@ -264,7 +264,7 @@ BASE = ["stress", "--exp", "no_motion_single", "--variants", "generic", "--solve
     (["--axis", "bogus=1,2"], "unknown axis 'bogus'"),
     (["--axis", "physics.viscosty=0,0.1"], "did you mean physics.viscosity?"),
     (["--axis", "physics.pressure_gradient=1,2"], "is not a number field"),
-    (["--axis", "jitter=0,0.1"], "experiment no_motion_single has no jitter parameter"),
+    (["--axis", "jitter=0,0.6"], "no_motion_single.jitter: Input should be less than 0.5 (got 0.6)"),
     (["--axis", "no_motion_bulk.measure_time=1,2"], "[no_motion_bulk] is an installed plugin not selected"),
     (["--axis", "max_iterations=10,20.5"], "an iteration cap is a whole number"),
     (["--axis", "dt=0.001:0.002:0"], "needs a count >= 1"),

@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 from pydantic import Field
 
-from sphbench.api import Experiment, PluginConfig
+from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.protocol import Action, FrameField, FrameStat, Phase, Probe, Protocol, Trigger
 from sphbench.scene import Scene, box_inward_normals, cubic_lattice, grid_points, hex_sheet, sample_open_box
@@ -48,7 +48,7 @@ def tank(lo, hi, spacing: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- corner_single --------------------------------------------------------------------------------------
-class CornerSingleConfig(PluginConfig):
+class CornerSingleConfig(JitteredConfig):
     approach: float = Field(1.0, gt=0, description="start distance from the wall [m]")
     width: float = Field(1.2, gt=0, description="floor and wall width along y [m]")
     wall_height: float = Field(0.6, gt=0, description="wall height [m]")
@@ -137,7 +137,7 @@ class CornerSingle(Experiment):
 
 
 # -- corner_sheet ---------------------------------------------------------------------------------------
-class CornerSheetConfig(PluginConfig):
+class CornerSheetConfig(JitteredConfig):
     section: float = Field(1.0, gt=0, description="side of each of the two square sections [m]")
     wall_height: float = Field(0.5, gt=0, description="container wall height [m]")
     wall_gap: float | None = Field(None, gt=0, description="gap between the sheet and the walls [m] (default: one "
@@ -227,7 +227,7 @@ class CornerSheet(Experiment):
 
 
 # -- corner_bulk (dam break) ------------------------------------------------------------------------------
-class DamBreakConfig(PluginConfig):
+class DamBreakConfig(JitteredConfig):
     length: float = Field(12.0, gt=0, description="tank floor length along x [m]")
     width: float = Field(4.0, gt=0, description="tank floor width along y [m]")
     section: float = Field(4.0, gt=0, description="length of the small section holding the fluid [m]")

@@ -16,7 +16,7 @@ import xarray as xr
 from pydantic import Field, ValidationInfo, model_validator
 from scipy.stats import wasserstein_distance
 
-from sphbench.api import Experiment, PluginConfig
+from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.metrics.bulk import percentile_std, time_histogram, wasserstein_to_uniform
 from sphbench.metrics.planar import average_kinetic_energy, mean_std, relative_height, tangential_displacement
@@ -99,7 +99,7 @@ class NoMotionSheet(_Planar):
     rating_rows = ("no_motion.sheet",)
 
 
-class BulkConfig(PluginConfig):
+class BulkConfig(JitteredConfig):
     container: tuple[float, float, float] = Field((1.0, 1.0, 20.0), description="box interior [m]")
     block_side: float = Field(0.75, gt=0, description="fluid block cross-section side [m]")
     paper_count: int = Field(1478, ge=1, description="the paper's particle count")

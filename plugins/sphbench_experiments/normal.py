@@ -18,7 +18,7 @@ import numpy as np
 import xarray as xr
 from pydantic import Field
 
-from sphbench.api import Experiment, PluginConfig
+from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.protocol import FrameField, Phase, Probe, Protocol, Trigger
 from sphbench.scene import Scene, centred_plane, hex_sheet
@@ -39,7 +39,7 @@ class _Normal(Experiment):
 
 
 # -- normal_single ----------------------------------------------------------------------------------------
-class NormalSingleConfig(PluginConfig):
+class NormalSingleConfig(JitteredConfig):
     grid: int = Field(31, ge=1, le=101, description="start positions per axis over one boundary cell")
     height: float = Field(0.3, gt=0, description="start height above the plane [m]")
     speed: float = Field(10.0, gt=0, description="speed toward the plane [m/s]")
@@ -138,7 +138,7 @@ def _grid_step(run: xr.Dataset, n: int) -> float:
 
 
 # -- normal_sheet and normal_bulk ---------------------------------------------------------------------------
-class NormalConfig(PluginConfig):
+class NormalConfig(JitteredConfig):
     height: float = Field(0.3, gt=0, description="gap between the fluid's lowest point and the plane [m]")
     speed: float = Field(10.0, gt=0, description="speed toward the plane [m/s]")
     after_time: float = Field(1.0, gt=0, description="simulated time after the first contact [s]")

@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from sphbench.api import PluginConfig
+from sphbench.api import JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.scene import Scene, centred_plane, hex_sheet
 from sphbench_experiments.geometry import rest_height
@@ -25,7 +25,7 @@ SITES = {"cell_centre": (0.5, 0.5), "on_sample": (0.0, 0.0)}
 PAPER_COUNTS = {0: 1, 1: 7, 2: 19}
 
 
-class PlanarConfig(PluginConfig):
+class PlanarConfig(JitteredConfig):
     plane_size: float = Field(3.0, gt=0, description="side of the square boundary plane [m]")
     start_height: float | Literal["rest"] = Field(
         "rest", description="fluid height above the plane [m], or 'rest': where the summed density is rho0"

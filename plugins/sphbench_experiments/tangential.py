@@ -18,7 +18,7 @@ import xarray as xr
 from pydantic import Field, ValidationInfo, model_validator
 from scipy.optimize import curve_fit
 
-from sphbench.api import Experiment, PluginConfig
+from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.metrics.planar import average_kinetic_energy, mean_std, relative_height
 from sphbench.protocol import Action, FrameField, Phase, Protocol, Trigger
@@ -134,7 +134,7 @@ class TangentialSheet(_TangentialPlanar):
 
 
 # -- the cylinder ----------------------------------------------------------------------------------------
-class CylinderConfig(PluginConfig):
+class CylinderConfig(JitteredConfig):
     radius: float = Field(1.0, gt=0, description="cylinder radius [m]")
     paper_count: int = Field(3876, ge=1, description="particles (the paper's count; the height follows)")
     barrel_gap: float | None = Field(None, gt=0, description="barrel radius minus cylinder radius [m] "
