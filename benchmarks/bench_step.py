@@ -55,7 +55,7 @@ def resting_block(n_target: int, n_side: int, physics: PhysicsConfig, gap: float
 SIZES = {
     # the no_motion_bulk column's size
     "bulk": lambda ph: resting_block(1478, 7, ph),
-    # the dam break's particle count (experiments.md: 113189) as one resting block
+    # the dam break's particle count (Akhunov et al. 2023, corner_bulk: 113189) as one resting block
     "dambreak": lambda ph: resting_block(113189, 40, ph),
     # the size of shared/gpu/README.md's second reference figure
     "million": lambda ph: resting_block(1_000_000, 100, ph),

@@ -28,7 +28,7 @@ class _Strict(BaseModel):
 
 
 class PhysicsConfig(_Strict):
-    """Physical parameters (experiments.md, "Common physics"), SI units."""
+    """Physical parameters shared by every experiment (Akhunov et al. 2023, section 4), SI units."""
 
     time_step: float = Field(0.001, gt=0, description="fixed time step dt [s]")
     particle_radius: float = Field(0.05, gt=0, description="particle radius r, fluid and boundary [m]")
@@ -78,7 +78,7 @@ class PhysicsConfig(_Strict):
 
 
 class RelaxationConfig(_Strict):
-    """The relaxation stopping criterion (experiments.md), times in seconds."""
+    """The relaxation stopping criterion (Akhunov et al. 2023, section 4; see sphbench.protocol), times in seconds."""
 
     delta: float = Field(0.05, gt=0, description="threshold on the relative change rel [-]")
     window: float = Field(5.0, gt=0, description="averaging window of v5 [s]")

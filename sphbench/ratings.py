@@ -1,5 +1,5 @@
 """Rating tables: measures of stored runs -> scores per method -> rows of the rating table
-(experiments.md, "Rating scheme"). Pure numpy; no Warp.
+(Akhunov et al. 2023, its rating tables; the rule itself is described in the README, "Ratings"). Pure numpy; no Warp.
 
 Scoring one measure over N compared methods (sphbench's own rule, configurable in measures.toml):
 - split values into physically reasonable and unreasonable ones (``unreasonable = "positive"``: v > 0);

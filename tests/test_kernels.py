@@ -1,4 +1,4 @@
-"""Kernel normalisation, gradient consistency and antisymmetry (physics.md section 2)."""
+"""Kernel normalisation, gradient consistency and antisymmetry (Koschier et al. 2019)."""
 
 import numpy as np
 import warp as wp

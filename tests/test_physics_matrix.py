@@ -1,4 +1,4 @@
-"""Physics checks for every solver x boundary pair of the paper (physics.md 6-10), on CPU-sized scenes."""
+"""Physics checks for every solver x boundary pair of the paper (IISPH, DFSPH x PM, PB, MLS), on CPU-sized scenes."""
 
 from __future__ import annotations
 

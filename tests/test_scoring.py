@@ -1,4 +1,4 @@
-"""Rating tables, weights and use-case scores (experiments.md, "Rating scheme")."""
+"""Rating tables, weights and use-case scores (Akhunov et al. 2023, rating tables)."""
 
 import json
 from pathlib import Path

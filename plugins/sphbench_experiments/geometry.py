@@ -22,7 +22,7 @@ def rest_height(sheet_xy: np.ndarray, plane_x: np.ndarray, physics: PhysicsConfi
     """Height above the plane at which the largest summed density of a planar fluid configuration equals
     rho0 (bisection; density decreases with height): the lowest start at which no particle is
     compressed, so the first pressure solve does not launch the fluid. Used as the "rest height" of
-    experiments.md for the planar scenes [m]."""
+    Akhunov et al. 2023 (section 5.1) for the planar scenes [m]."""
     h = physics.support_radius
     m = physics.fluid_mass
     rho0 = physics.rest_density

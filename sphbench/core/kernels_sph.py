@@ -1,6 +1,7 @@
 """SPH kernel functions as ``@wp.func`` (3D).
 
-All kernels take the *support radius* ``h`` [m] (W = 0 for r >= h), as in physics.md section 2.
+All kernels take the *support radius* ``h`` [m] (W = 0 for r >= h), as in Koschier et al. 2019
+(Eurographics tutorial on SPH).
 
 - Cubic spline: Monaghan, "Smoothed particle hydrodynamics", Annu. Rev. Astron. Astrophys. 30 (1992),
   written with support h (Monaghan's smoothing length is h/2).
@@ -20,7 +21,7 @@ import warp as wp
 PI = math.pi
 
 # Gradients are set to zero below this fraction of h: the direction of x_ij is undefined at r = 0
-# and self pairs must contribute nothing to gradient sums (physics.md pitfall 5).
+# and self pairs must contribute nothing to gradient sums (zero keeps every pair sum antisymmetric).
 GRAD_EPS_FRACTION = 1.0e-6
 
 
@@ -96,9 +97,10 @@ def cubic_w_numpy(r, h: float):
 def tiny_diagonal_scale(physics) -> float:
     """m^2 / h^8 [kg^2/m^8]: the scale of sum |m gradW|^2, against which a solver decides that a
     diagonal (DFSPH alpha denominator, IISPH a_ii, PB a_bb, the latter two times dt^2/rho0^2) is too
-    small to divide by (physics.md pitfall 4: relative, not absolute thresholds)."""
+    small to divide by (the threshold is relative to h, not absolute, so it holds at every resolution)."""
     return physics.fluid_mass**2 / physics.support_radius**8
 
 
-#: name -> gradient function used by every term of a pressure solve (physics.md 2.3)
+#: name -> gradient function used by every term of a pressure solve (one gradient for every term keeps
+#: the solve's diagonal consistent with its forces; Koschier et al. 2019)
 PRESSURE_GRADIENTS = {"spiky": spiky_grad, "cubic": cubic_grad}

@@ -13,8 +13,8 @@ class SphParams:
     dt: float  # time step [s]
     fluid_mass: float  # mass of one fluid particle [kg]
     w0: float  # W(0) of the cubic spline [1/m^3]: the self term of density sums
-    pair_factor: float  # c_b of physics.md (6.1), supplied by the boundary method [-]
-    diagonal_factor: float  # c_b in the solver's diagonal (7.7 / 8.1), supplied by the boundary method [-]
+    pair_factor: float  # c_b of the boundary pressure force (Akinci et al. 2012), from the boundary method [-]
+    diagonal_factor: float  # c_b in the solver's diagonal (IISPH a_ii, DFSPH alpha), from the boundary method [-]
     xsph_alpha: float  # XSPH viscosity coefficient alpha [-]
     st_gamma: float  # Akinci 2013 surface tension coefficient gamma [-]
     gravity: wp.vec3  # gravitational acceleration [m/s^2]

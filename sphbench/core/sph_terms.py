@@ -1,11 +1,12 @@
 """Neighbour sums shared by every pressure solver, built per pressure-gradient kernel.
 
-All gradient-based terms of one pressure solve must use the same grad W (physics.md 2.3), so the
-gradient is a *structural* choice: :func:`pressure_terms` builds the functions once per gradient
-kernel and every solver kernel is compiled against them.
+All gradient-based terms of one pressure solve must use the same grad W (Koschier et al. 2019: a
+diagonal built from another gradient than the forces slows or breaks convergence), so the gradient
+is a *structural* choice: :func:`pressure_terms` builds the functions once per gradient kernel and
+every solver kernel is compiled against them.
 
-Notation (physics.md 1): m = fluid particle mass, Psi_b = rho0 V_b the Akinci boundary pseudo-mass,
-c_b the boundary method's pair factor. Static boundaries: v_b = 0.
+Notation (Akinci et al. 2012; Band et al. 2018): m = fluid particle mass, Psi_b = rho0 V_b the Akinci
+boundary pseudo-mass, c_b the boundary method's pair factor. Static boundaries: v_b = 0.
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
     def diagonal_denominator(i: int, x: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
         """G_c . G + sum_f |m gradW_if|^2 [kg^2/m^8]: the DFSPH alpha denominator (Bender & Koschier
         2017, eq. 11) with boundary samples in the first term only and the boundary method's pair
-        factor c_b (``diagonal_factor``) in G_c (physics.md 7.7 / 8.1). IISPH's a_ii is -dt^2 m/rho^2 times this."""
+        factor c_b (``diagonal_factor``) in G_c (the boundary term of Akinci et al. 2012). IISPH's a_ii
+        (Ihmsen et al. 2014) is -dt^2 m/rho^2 times this."""
         xi = x[i]
         gf = wp.vec3(0.0, 0.0, 0.0)
         sq = float(0.0)
@@ -121,7 +123,8 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         nb: Neighborhood,
         prm: SphParams,
     ) -> wp.vec3:
-        """physics.md (6.1): a_i = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if
+        """Pressure acceleration with Akinci boundary samples (Akinci et al. 2012; Band et al. 2018):
+        a_i = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if
         - sum_b Psi_b (c_b p_i + p_b) / rho_i^2 gradW_ib [m/s^2]. The boundary method supplies c_b
         (pair factor) and p_b (zero for pressure mirroring)."""
         xi = x[i]

@@ -1,4 +1,4 @@
-"""Metrics of the bulk experiments (experiments.md, no_motion_bulk)."""
+"""Metrics of the bulk experiments (no_motion_bulk; Akhunov et al. 2023, section 5.1)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Metrics of the planar experiments (experiments.md, no_motion_single / no_motion_sheet)."""
+"""Metrics of the planar experiments (no_motion_single / no_motion_sheet; Akhunov et al. 2023, section 5.1)."""
 
 from __future__ import annotations
 
