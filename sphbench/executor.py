@@ -289,7 +289,7 @@ class _LocalPool:
         """After the pool broke: the tasks whose worker died by itself (a crash, out of memory), not the
         ones the pool then terminated (SIGTERM); all busy tasks if that cannot be told."""
         busy = {k: int(t) for k, t in enumerate(self._busy) if t >= 0}
-        procs = list(getattr(self._pool, "_processes", {}).values())  # the pool's processes (no public API)
+        procs = _pool_processes(self._pool)
         for p in procs:
             p.join(timeout=5)
         died = {p.pid for p in procs if p.exitcode is not None and p.exitcode != -signal.SIGTERM}
@@ -330,7 +330,7 @@ class _LocalPool:
             # incomplete and releases its claim; give it time (a terminal's Ctrl-C reached it already,
             # otherwise it is sent one), then terminate what is left (its .partial file and its stale lock
             # are handled by the next sweep).
-            procs = list(getattr(pool, "_processes", {}).values())  # the pool's processes (no public API)
+            procs = _pool_processes(pool)
             pool.shutdown(wait=False, cancel_futures=True)
             for grace, stop in ((3.0, lambda p: os.kill(p.pid, signal.SIGINT)), (5.0, lambda p: p.terminate())):
                 deadline = time.monotonic() + grace
@@ -338,11 +338,19 @@ class _LocalPool:
                     p.join(timeout=max(0.0, deadline - time.monotonic()))
                 for p in procs:
                     if p.is_alive():
-                        stop(p)
+                        try:
+                            stop(p)
+                        except ProcessLookupError:  # it exited between the check and the signal
+                            pass
             for p in procs:
                 p.join(timeout=5)
         else:
             pool.shutdown(wait=True)
+
+
+def _pool_processes(pool: cf.ProcessPoolExecutor) -> list:
+    """The pool's worker processes (no public API; a broken or shut-down pool has set it to None)."""
+    return list((getattr(pool, "_processes", None) or {}).values())
 
 
 class _DaskPool:
