@@ -12,11 +12,16 @@
 #   batch      benchmarks/batch_worlds.py (961 impacts against one; planar variants batched against one
 #              at a time)
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
+#   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
+#              default runs at dt = 1 ms when run after it) and normal_single (961 worlds), all six
+#   stress_cpu stress maps on the machine's CPU cores (small planar scenes are launch-bound on a GPU):
+#              no-motion, tangential and normal single/sheet over dt with bisection; no_motion_sheet
+#              over jitter x dt; then the sweep's wall time with 1, 2 and 4 workers (CPU and GPU)
 # Every run store is packed without frames (benchmarks/pack_store.py) into $OUT.
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, catalogue, batch or peer}
+section=${1:?section: bench, bulk, catalogue, batch, peer, stress_gpu or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -29,13 +34,37 @@ case "$section" in
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers iisph --boundaries pm,pb,mls \
       --graph on --behaviour signed_error --out $OUT/signed.json > $OUT/signed.txt 2>&1; tail -6 $OUT/signed.txt"
     ;;
-  bulk)
+  bulk)  # default and legacy settings at once: 12 launch-bound processes share the card
     session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store \
-      --json $OUT/bulk_default.json" \
-      "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store_legacy \
-      --json $OUT/bulk_legacy.json ${LEGACY[*]}" \
+      --json $OUT/bulk_default.json > $OUT/bulk_default.log 2>&1 & \
+      python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store_legacy \
+      --json $OUT/bulk_legacy.json ${LEGACY[*]} > $OUT/bulk_legacy.log 2>&1; wait; tail -7 $OUT/bulk_*.log" \
       "python benchmarks/pack_store.py /tmp/store $OUT/store_bulk.tar.gz" \
       "python benchmarks/pack_store.py /tmp/store_legacy $OUT/store_bulk_legacy.tar.gz"
+    ;;
+  stress_gpu)
+    session "python -m sphbench stress --exp no_motion_bulk --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
+      --workers 12 --out /tmp/store --yes --json > $OUT/stress_bulk.json 2> $OUT/stress_bulk.log; \
+      tail -12 $OUT/stress_bulk.log" \
+      "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
+      --workers 6 --out /tmp/store --yes --json > $OUT/stress_normal.json \
+      2> $OUT/stress_normal.log; tail -12 $OUT/stress_normal.log" \
+      "tar czf $OUT/stress_gpu_maps.tar.gz -C /tmp/store _stress"
+    ;;
+  stress_cpu)
+    W=$(nproc)
+    session "python -m sphbench stress --exp no_motion_single,no_motion_sheet,tangential_single,tangential_sheet,normal_sheet --boundaries pm,pb,mls \
+      --variants generic,ring1 --axis dt=0.001,0.002,0.004,0.007,0.01 --bisect dt --bisect-steps 4 --device cpu \
+      --workers $W --set relaxation.max_time=20 --capped-ok --out /tmp/store_cpu --yes --json \
+      > $OUT/stress_planar.json 2> $OUT/stress_planar.log; tail -40 $OUT/stress_planar.log" \
+      "python -m sphbench stress --exp no_motion_sheet --boundaries pm,pb,mls --variants ring1 --axis jitter=0,0.1,0.2,0.3,0.4 \
+      --axis dt=0.001,0.004 --device cpu --workers $W --set relaxation.max_time=20 --capped-ok --out /tmp/store_cpu \
+      --yes --json > $OUT/stress_jitter.json 2> $OUT/stress_jitter.log; \
+      tail -14 $OUT/stress_jitter.log" \
+      "tar czf $OUT/stress_cpu_maps.tar.gz -C /tmp/store_cpu _stress" \
+      "python benchmarks/sweep_scaling.py --workers 1,2,4 --sim-time 4 --out $OUT/sweep_scaling.json > /dev/null \
+      && python benchmarks/sweep_scaling.py --device cuda:0 --workers 1,2,4 --sim-time 4 \
+      --out $OUT/sweep_scaling_gpu.json | tail -8"
     ;;
   catalogue)
     session "python benchmarks/run_catalogue.py --exp tangential_bulk,normal_single --device cuda:0 --jobs 12 \

@@ -14,15 +14,20 @@ and the worst one counts):
   sample) on more than ``penetration_fraction`` of the steps. Scenes without boundary normals report no
   penetration (the probe needs the normals).
 - ``energy_growth``: the mechanical energy ``e_mech`` (kinetic plus gravitational potential, per
-  particle) rises above its running minimum by more than ``0.5 m u^2`` with ``u = energy_growth``
-  [m/s], within a phase in which no external acceleration acts. Gravity does no net work on
-  ``e_mech`` (its potential is part of it), so a falling or sloshing fluid keeps or loses ``e_mech``;
-  with no work done, viscosity and the pressure solve can only take energy away (or store it briefly
-  as compression), so a rise above the lowest value reached so far is energy the method created. The
-  running minimum restarts at each phase change (a new gravity or a removed wall starts a new
-  balance); phases with an external acceleration (``set_acceleration``) are not checked. The bound as
-  a speed makes it independent of the particle mass and the height origin: it fires when the
-  spurious energy equals every particle gaining ``u`` of speed.
+  particle) rises above its value at the start of the phase by more than ``0.5 m u^2`` with
+  ``u = energy_growth`` [m/s], within a phase in which no external acceleration acts. Gravity does no
+  net work on ``e_mech`` (its potential is part of it); viscosity only takes energy away; the pressure
+  forces of fluid and walls store energy as compression and give it back, like a spring. With no work
+  done, ``e_mech`` plus that stored energy cannot grow, so ``e_mech`` cannot rise above its value at a
+  moment with nothing stored. The built-in scenes start so (at the rest height, on a lattice at the
+  rest spacing), hence the reference is the phase's first step (``energy_reference = "start"``). The
+  alternative ``"minimum"`` (the running minimum) also catches energy created after the fluid lost
+  some, but counts every elastic rebound from a wall as growth: a lone particle that sinks 0.5 mm
+  into the wall's support and springs back reads as 0.1 m/s. Each phase is checked on its own (a new
+  gravity or a removed wall starts a new balance); phases with an external acceleration
+  (``set_acceleration``) are not checked. The bound as a speed makes it independent of the particle
+  mass and the height origin: it fires when the spurious energy equals every particle gaining ``u``
+  of speed.
 - ``iteration_cap``: a pressure solve stopped at the solver's iteration cap without reaching its
   tolerance (``<solve>_iterations`` >= the cap and ``<solve>_error`` > the tolerance) on more than
   ``cap_fraction`` of the steps. The cap and tolerance come from the solver's
@@ -40,7 +45,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
@@ -62,6 +67,9 @@ class Bounds(BaseModel):
 
     energy_growth: float = Field(0.1, gt=0, description="energy created with no work done, as the speed every "
                                  "particle would gain from it [m/s]")
+    energy_reference: Literal["start", "minimum"] = Field(
+        "start", description="energy growth is measured from the phase's first step (start) or from the running "
+        "minimum (minimum: also flags elastic rebounds)")
     penetration_fraction: float = Field(0.01, ge=0, lt=1, description="largest fraction of steps with a fluid "
                                         "particle behind a wall [-]")
     cap_fraction: float = Field(0.05, ge=0, lt=1, description="largest fraction of steps whose pressure solve stops "
@@ -110,10 +118,12 @@ def external_work_phases(protocol: dict[str, Any]) -> list[bool]:
     return out
 
 
-def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass: float) -> tuple[float, int]:
-    """Largest rise of e_mech [J] above its running minimum within phases without external work, as the
-    speed sqrt(2 rise / m) [m/s], and the row where it happens (-1 if none). ``e_mech`` and ``phase`` are
-    one world's columns of the step log."""
+def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass: float,
+                  reference: str = "start") -> tuple[float, int]:
+    """Largest rise of e_mech [J] above its reference (the phase's first value, or with ``reference =
+    "minimum"`` its running minimum) within phases without external work, as the speed sqrt(2 rise / m)
+    [m/s], and the row where it happens (-1 if none). ``e_mech`` and ``phase`` are one world's columns
+    of the step log."""
     best, at = 0.0, -1
     n = len(work)
     if e_mech.size == 0:
@@ -129,7 +139,7 @@ def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass:
             seg = seg[finite]
             if seg.size == 0:
                 continue
-        rise = seg - np.minimum.accumulate(seg)
+        rise = seg - (np.minimum.accumulate(seg) if reference == "minimum" else seg[0])
         k = int(np.argmax(rise))
         if rise[k] > best:
             best, at = float(rise[k]), start + k
@@ -183,12 +193,14 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             mass = float(a.get("particle_mass", 0.0))
             e = ds["e_mech"].values
             ph = ds["phase"].values
-            growth = [energy_growth(e[:, w], ph[:, w], work, mass) for w in range(e.shape[1])]
+            growth = [energy_growth(e[:, w], ph[:, w], work, mass, bounds.energy_reference)
+                      for w in range(e.shape[1])]
             u, row = max(growth, key=lambda g: g[0] if np.isfinite(g[0]) else -1.0)
             measures["energy_growth"] = u
             if u > bounds.energy_growth:
                 step = int(ds["step"].values[row]) if "step" in ds else row
-                fired["energy_growth"] = (f"mechanical energy rose with no work done by the equivalent of "
+                fired["energy_growth"] = (f"mechanical energy rose above its {bounds.energy_reference} value with "
+                                          f"no work done by the equivalent of "
                                           f"{u:.3g} m/s per particle (bound {bounds.energy_growth:g} m/s), "
                                           f"by step {step}")
         caps = []

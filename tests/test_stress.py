@@ -45,10 +45,17 @@ def run_file(tmp_path: Path, name: str = "run", steps: int = 200, worlds: int = 
 
 
 def rise(steps: int, at: int, speed: float, start: float = 10.0) -> np.ndarray:
-    """e_mech falling to a minimum at ``at``, then rising by the energy of every particle gaining ``speed``."""
+    """e_mech level until ``at``, then rising by the energy of every particle gaining ``speed``."""
     e = np.full(steps, start)
-    e[:at] = np.linspace(start + 1.0, start, at)
     e[at:] = start + np.linspace(0.0, 0.5 * MASS * speed**2, steps - at)
+    return e
+
+
+def rebound(steps: int, at: int, speed: float, start: float = 10.0) -> np.ndarray:
+    """e_mech dipping by the energy of ``speed`` (stored in a wall's compression) and coming back to its start."""
+    e = np.full(steps, start)
+    dip = 0.5 * MASS * speed**2 * np.sin(np.linspace(0.0, np.pi, steps - at))
+    e[at:] = start - dip
     return e
 
 
@@ -102,6 +109,19 @@ def test_energy_growth_with_no_work_done(tmp_path):
     # falling energy (viscosity, a settling fluid) is no growth at all
     c = classify(run_file(tmp_path, "c", e_mech=np.linspace(12.0, 10.0, 200)), Bounds(), LIMITS)
     assert c.state == "stable" and c.measures["energy_growth"] == 0.0
+
+
+def test_an_elastic_rebound_is_growth_only_against_the_running_minimum(tmp_path):
+    path = run_file(tmp_path, "a", e_mech=rebound(200, 50, 0.3))  # sinks into a wall, springs back to its start
+    c = classify(path, Bounds(), LIMITS)
+    assert c.state == "stable" and c.measures["energy_growth"] == 0.0
+    c = classify(path, Bounds(energy_reference="minimum"), LIMITS)
+    assert c.detector == "energy_growth" and c.measures["energy_growth"] == pytest.approx(0.3, rel=1e-3)
+    assert "above its minimum value" in c.reason
+    # energy above the start after a dip is growth against either reference
+    e = rebound(200, 50, 0.3) + np.r_[np.zeros(100), np.linspace(0.0, 0.5 * MASS * 0.2**2, 100)]
+    assert classify(run_file(tmp_path, "b", e_mech=e), Bounds(), LIMITS).measures["energy_growth"] == \
+        pytest.approx(0.2, rel=1e-3)
 
 
 def test_energy_growth_ignores_phases_with_external_work_and_restarts_at_phase_changes(tmp_path):

@@ -59,6 +59,9 @@ def stress(
                                 "or degraded (degraded or unstable)"),
     energy_growth: float = typer.Option(None, "--energy-growth", help="degraded above this energy created with "
                                         "no work done, as the speed every particle would gain [m/s] (default 0.1)"),
+    energy_reference: str = typer.Option("start", "--energy-reference", help="energy growth above the phase's "
+                                         "first step (start) or above the running minimum (minimum: also flags "
+                                         "elastic rebounds from walls)"),
     penetration_fraction: float = typer.Option(None, "--penetration-fraction", help="degraded above this fraction "
                                                "of steps with a particle behind a wall (default 0.01)"),
     cap_fraction: float = typer.Option(None, "--cap-fraction", help="degraded above this fraction of steps whose "
@@ -99,7 +102,7 @@ def stress(
     given = {k: v for k, v in (("energy_growth", energy_growth), ("penetration_fraction", penetration_fraction),
                                ("cap_fraction", cap_fraction), ("density_error", density_error)) if v is not None}
     try:
-        bounds = Bounds(**given, relaxation_capped=not capped_ok)
+        bounds = Bounds(**given, energy_reference=energy_reference, relaxation_capped=not capped_ok)
     except ValidationError as exc:
         first = exc.errors()[0]
         _fail(f"--{str(first['loc'][0]).replace('_', '-')} {first.get('input')!r}: "
