@@ -180,16 +180,24 @@ class _NormalShape(_Normal):
         half = 0.5 * cfg.plane_size
         plane = centred_plane(half, s)
         v = np.tile([0.0, 0.0, -cfg.speed], (fluid.shape[0], 1))
-        return Scene(fluid, v, plane, domain_lo=np.array([-half - h, -half - h, -h]),
-                     domain_hi=np.array([half + h, half + h, float(fluid[:, 2].max()) + 1.0]),
+        # The domain box only detects blow-ups: a particle splashed off the plane's edge or back up at up
+        # to the impact speed is the method's result, not an instability, so the box holds any particle
+        # no faster than the impact speed for the whole run (a particle below the plane has tunnelled).
+        reach = cfg.speed * (self.approach_cap() + cfg.after_time)
+        return Scene(fluid, v, plane, domain_lo=np.array([-half - h - reach, -half - h - reach, -h]),
+                     domain_hi=np.array([half + h + reach, half + h + reach, float(fluid[:, 2].max()) + reach]),
                      boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
                      info={"paper_count": paper, "generated_count": int(fluid.shape[0])})
+
+    def approach_cap(self) -> float:
+        """Longest approach before the first contact [s]: three times the free flight, plus 0.1 s."""
+        return 3.0 * self.config.height / self.config.speed + 0.1
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: NormalConfig = self.config
         return Protocol(
             phases=(Phase(name="approach", until=Trigger(probe="contact", op=">=", value=0.5),
-                          max_duration=3.0 * cfg.height / cfg.speed + 0.1, record=True),
+                          max_duration=self.approach_cap(), record=True),
                     Phase(name="after", duration=cfg.after_time, record=True)),
             probes=(CONTACT, SPEED_XY),
             frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
