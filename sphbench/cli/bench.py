@@ -1,0 +1,189 @@
+"""`sphbench bench`: run time against error over solver tolerance, time step and resolution."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from sphbench.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_NOT_STARTED,
+    _fail,
+    _raw_config,
+    _registry,
+    _split,
+    _warn,
+    claimed_option,
+    command,
+    console,
+    dask_option,
+    err_console,
+    executor_options,
+    scheduler_option,
+    workers_option,
+)
+from sphbench.cli.progress import SweepView
+from sphbench.stress import DEFAULT_LIMIT
+
+
+@command()
+def bench(
+    exp: str = typer.Option(None, "--exp", help="comma-separated experiments to benchmark (required)"),
+    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice (default: tolerance=0.001,"
+                                   "0.0003,0.0001). NAME: tolerance, dt, radius or a config path; VALUES: v1,v2,... "
+                                   "or start:stop:count[:log]"),
+    reference_tolerance: float = typer.Option(1e-6, "--reference-tolerance", help="solver tolerance of the reference "
+                                              "runs (DFSPH's divergence tolerance is 10x it)"),
+    reference_max_iterations: int = typer.Option(1000, "--reference-max-iterations",
+                                                 help="iteration caps of the reference runs"),
+    error: str = typer.Option("metrics", "--error", help="error measure of the Pareto front: metrics (largest "
+                              "relative deviation of a scalar metric from the reference) or density (measured "
+                              "density error)"),
+    limit: int = typer.Option(DEFAULT_LIMIT, "--limit", help="ask before computing more runs than this"),
+    yes: bool = typer.Option(False, "--yes", "-y", help="do not ask, however large the sweep"),
+    device: str = typer.Option(None, "--device", help="auto, cpu, cuda:N"),
+    out: Path = typer.Option(Path("runs"), "--out", help="run store directory"),
+    config: Path = typer.Option(None, "--config", help="base run config (a TOML file or a shipped name)"),
+    sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
+    redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
+    plot: bool = typer.Option(True, "--plot/--no-plot", help="draw the time-against-error PNG"),
+    as_json: bool = typer.Option(False, "--json", help="print the result as JSON on stdout"),
+    workers: int = workers_option(),
+    scheduler: str = scheduler_option(),
+    dask: bool = dask_option(),
+    claimed: str = claimed_option(),
+) -> None:
+    """Run time against error: sweep solver tolerance, time step or resolution and measure each point.
+
+    Every point is a normal stored run, measured for wall time, steps/s, solver iterations, the measured
+    density error and each scalar metric's relative deviation from a reference run of the same scene
+    (tight tolerance, raised iteration caps, the smallest swept time step). A sweep started again
+    computes only what is missing. Writes <out>/_bench/<name>.nc and a PNG of wall time against error
+    with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
+    sweep not confirmed, nothing run."""
+    from sphbench.bench import BenchSpec, plan
+    from sphbench.bench_result import save
+
+    options = executor_options(workers, scheduler, dask, claimed)
+    if limit < 0:
+        _fail(f"--limit {limit}: must be >= 0")
+    experiments = _split(exp, "--exp")
+    if not experiments:
+        _fail("no experiment given: --exp names the experiments to benchmark, e.g. --exp no_motion_bulk")
+    base = _raw_config(config, None, None, None, None, device, sets)
+    spec = BenchSpec(experiments=experiments, axes=list(axis) or BenchSpec(experiments=[]).axes,
+                     solvers=_split(solvers, "--solvers"), boundaries=_split(boundaries, "--boundaries"),
+                     variants=_split(variants, "--variants"), base=base, reference_tolerance=reference_tolerance,
+                     reference_max_iterations=reference_max_iterations, error=error)
+    sweep = plan(spec, _registry(), out)
+    warnings: list[str] = []
+    for item in [*sweep.points, *sweep.references]:
+        if item.run is not None:
+            warnings.extend(w for w in item.run.warnings if w not in warnings)
+    for w in warnings:
+        _warn(w)
+    for c in sweep.combos:
+        if c.error:
+            _warn(f"{c.label} cannot run: {c.error}")
+    todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
+    if todo > limit and not yes:
+        what = f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)"
+        if not sys.stdin.isatty():
+            _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
+                  "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
+        if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False,
+                             err=True):
+            _fail("not confirmed; nothing was run", EXIT_BAD_INPUT)
+    quiet = as_json or not sys.stderr.isatty()
+    view = Console(stderr=True, markup=False, emoji=False)
+    with SweepView(view, "bench", len(sweep.points) + len(sweep.references), disable=quiet) as bar:
+        sweep.run(redo=redo, executor=options,
+                  on_start=lambda label, worker: bar.start(label, label, worker),
+                  on_progress=lambda label, pr: bar.update(label, pr),
+                  on_done=lambda label, status: bar.done(label, label, status))
+    nc, png = save(sweep, plot=plot)
+    ds = xr_open(nc)
+    if as_json:
+        print(json.dumps(_json_doc(ds, nc, png), indent=2, default=_plain))
+    else:
+        _table(ds)
+        console.print(f"bench result: {nc}" + (f"  figure: {png}" if png else ""))
+        if sweep.executor_description:
+            err_console.print(f"ran on {sweep.executor_description}")
+    failed = [p for p in [*sweep.points, *sweep.references] if p.status in ("error", "claimed")]
+    if failed:
+        err_console.print(f"{len(failed)} run(s) could not run (see the result's message column); "
+                          "the others are measured")
+        raise typer.Exit(code=EXIT_NOT_STARTED)
+
+
+def xr_open(path: Path):
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()
+
+
+def _plain(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item"):
+        return value.item()
+    return str(value)
+
+
+def _json_doc(ds, nc: Path, png: Path | None) -> dict:
+    n_axes = sum(1 for k in ds.data_vars if k.startswith("axis_"))
+    names = [ds[f"axis_{k}"].attrs["long_name"] for k in range(n_axes)]
+    points = []
+    for i in range(ds.sizes["point"]):
+        row = {k: ds[k].values[i] for k in ("experiment", "variant", "solver", "boundary", "status", "message",
+                                            "wall_time_s", "steps_per_second", "density_iterations",
+                                            "divergence_iterations", "density_error", "metric_error", "error",
+                                            "run_file", "reference_file")}
+        row["axes"] = {name: float(ds[f"axis_{k}"].values[i]) for k, name in enumerate(names)}
+        row["pareto"] = bool(ds["pareto"].values[i])
+        row["metric_deviation"] = {str(m): float(v) for m, v in zip(ds["metric"].values,
+                                                                    ds["metric_deviation"].values[i], strict=True)}
+        points.append(row)
+    return {"result": str(nc), "png": str(png) if png else None, "axes": names,
+            "error_measure": ds.attrs["error_measure"], "reference_tolerance": ds.attrs["reference_tolerance"],
+            "points": points}
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    return "-" if not np.isfinite(v) else f"{v:.{digits}g}"
+
+
+def _table(ds) -> None:
+    n_axes = sum(1 for k in ds.data_vars if k.startswith("axis_"))
+    table = Table(title=f"run time against error (error: {ds.attrs['error_measure']}; reference tolerance "
+                        f"{ds.attrs['reference_tolerance']:g})", header_style="bold")
+    for col in ["combination", *[ds[f"axis_{k}"].attrs["long_name"] for k in range(n_axes)], "status", "wall [s]",
+                "steps/s", "iterations", "density error", "metric dev.", "front"]:
+        table.add_column(col)
+    for i in range(ds.sizes["point"]):
+        exp, var = str(ds["experiment"].values[i]), str(ds["variant"].values[i])
+        its = _fmt(float(ds["density_iterations"].values[i]))
+        div = float(ds["divergence_iterations"].values[i])
+        if np.isfinite(div):
+            its += f" + {_fmt(div)}"
+        table.add_row(f"{exp}{'/' + var if var else ''} {ds['method'].values[i]}",
+                      *[f"{float(ds[f'axis_{k}'].values[i]):g}" for k in range(n_axes)],
+                      str(ds["status"].values[i]), _fmt(float(ds["wall_time_s"].values[i])),
+                      _fmt(float(ds["steps_per_second"].values[i]), 4), its,
+                      _fmt(float(ds["density_error"].values[i])), _fmt(float(ds["metric_error"].values[i])),
+                      "*" if ds["pareto"].values[i] else "")
+    console.print(table)
+    console.print("metric dev.: largest relative deviation of a scalar metric from the reference run; "
+                  "front: on the Pareto front of wall time against error", style="dim")
