@@ -62,7 +62,12 @@ class RunWriter:
         self.particles = particles
         self.log_names = log_names
         self.n_steps = 0
+        self._written_steps = 0
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.n_frames = 0
+        self._written_frames = 0
+        self.last_frame_time = float("nan")
+        self._pending_frames: list[tuple[float, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = []
         self.n_snapshots = 0
         ds = netCDF4.Dataset(self.partial, "w", format="NETCDF4")
         self.ds = ds
@@ -147,36 +152,64 @@ class RunWriter:
             self.ds.setncattr(k, v)
 
     def append_steps(self, rows: np.ndarray, first_step: int, dt: float) -> None:
-        """Rows of the log, shape (steps, worlds of this file, columns); ``first_step`` 1-based."""
+        """Rows of the log, shape (steps, worlds of this file, columns); ``first_step`` 1-based. Rows are
+        held in memory and written in one block per variable at the next :meth:`flush` (or
+        :meth:`close`): one write per variable and 10-step chunk took twice as long as the steps of a
+        small scene."""
         n = rows.shape[0]
         if n == 0:
             return
-        a, b = self.n_steps, self.n_steps + n
-        steps = np.arange(first_step, first_step + n)
-        self.ds["time"][a:b] = steps * dt
-        self.ds["step"][a:b] = steps.astype(np.int32)
+        self._pending.append((np.array(rows, copy=True), np.arange(first_step, first_step + n) * dt,
+                              np.arange(first_step, first_step + n, dtype=np.int32)))
+        self.n_steps += n
+
+    def _write_steps(self) -> None:
+        if not self._pending:
+            return
+        rows = np.concatenate([r for r, _, _ in self._pending])
+        a, b = self._written_steps, self._written_steps + rows.shape[0]
+        self.ds["time"][a:b] = np.concatenate([t for _, t, _ in self._pending])
+        self.ds["step"][a:b] = np.concatenate([k for _, _, k in self._pending])
         for k, name in enumerate(self.log_names):
             col = rows[:, :, k]
             var = self.ds[name]
             var[a:b, :] = np.round(col).astype(np.int32) if var.dtype == np.int32 else col
-        self.n_steps = b
+        self._written_steps = b
+        self._pending.clear()
+
+    def log_column(self, name: str) -> np.ndarray:
+        """A step-log column as written so far, pending rows included."""
+        self._write_steps()
+        return self.ds[name][:]
 
     def append_frame(self, time: float, phase: np.ndarray, fields: dict[str, np.ndarray],
                      stats: dict[str, np.ndarray]) -> None:
-        """One frame: whole fields for this file's particles and per-world statistics (world, layout)."""
-        k = self.n_frames
-        self.ds["frame_time"][k] = time
-        self.ds["frame_phase"][k, :] = phase.astype(np.int32)
+        """One frame: whole fields for this file's particles and per-world statistics (world, layout).
+        Held in memory until the next :meth:`flush` or :meth:`close`, like the step rows."""
+        self._pending_frames.append((float(time), np.array(phase, dtype=np.int32),
+                                     {f.name: np.array(fields[f.name], copy=True) for f in self.frame_fields},
+                                     {k: np.array(v, copy=True) for k, v in stats.items()}))
+        self.n_frames += 1
+        self.last_frame_time = float(time)
+
+    def _write_frames(self) -> None:
+        if not self._pending_frames:
+            return
+        frames = self._pending_frames
+        a, b = self._written_frames, self._written_frames + len(frames)
+        self.ds["frame_time"][a:b] = np.array([t for t, _, _, _ in frames])
+        self.ds["frame_phase"][a:b, :] = np.stack([ph for _, ph, _, _ in frames])
         for f in self.frame_fields:
-            self.ds[f.name][k] = fields[f.name]
+            self.ds[f.name][a:b] = np.stack([fl[f.name] for _, _, fl, _ in frames])
         for spec in self.frame_stats:
-            block = stats[spec.name]  # (worlds, layout)
+            block = np.stack([st[spec.name] for _, _, _, st in frames])  # (frames, worlds, layout)
             nq = len(spec.quantiles)
-            self.ds[f"{spec.name}_frame_quantile"][k, :, :] = block[:, :nq]
+            self.ds[f"{spec.name}_frame_quantile"][a:b, :, :] = block[:, :, :nq]
             for j, suffix in enumerate(("mean", "std", "min", "max")):
-                self.ds[f"{spec.name}_frame_{suffix}"][k, :] = block[:, nq + j]
-            self.ds[f"{spec.name}_frame_histogram"][k, :, :] = block[:, nq + 4:]
-        self.n_frames = k + 1
+                self.ds[f"{spec.name}_frame_{suffix}"][a:b, :] = block[:, :, nq + j]
+            self.ds[f"{spec.name}_frame_histogram"][a:b, :, :] = block[:, :, nq + 4:]
+        self._written_frames = b
+        self._pending_frames.clear()
 
     def append_snapshot(self, time: float, fields: dict[str, np.ndarray]) -> None:
         k = self.n_snapshots
@@ -187,10 +220,14 @@ class RunWriter:
         self.n_snapshots = k + 1
 
     def flush(self) -> None:
+        self._write_steps()
+        self._write_frames()
         self.ds.sync()
 
     def close(self) -> None:
         if self.ds.isopen():
+            self._write_steps()
+            self._write_frames()
             self.ds.close()
 
     def publish(self) -> Path:

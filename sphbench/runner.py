@@ -323,6 +323,7 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
     phase_wall: dict[str, float] = {}
     phase_steps: dict[str, int] = {}
     announced: set[int] = set()
+    last_flush = time.perf_counter()
     try:
         if step == 0 and _recording(protocol, state["phase"], range(sim.n_worlds)):
             _take_frame(sim, protocol, files, stats, state, step, dt)
@@ -361,15 +362,17 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
                 state = sim.phases.snapshot()
                 _save_relaxed_states(runs, experiments, files, sim, protocol, relaxed, state)
             _host_actions(sim, protocol, state, actions_done)
-            for f in files:
-                f.writer.flush()
+            if time.perf_counter() - last_flush >= FLUSH_INTERVAL_S:
+                for f in files:
+                    f.writer.flush()
+                last_flush = time.perf_counter()
             # wall time per phase, recording and host work included (what a phase costs end to end)
             phase_wall[chunk_phase] = phase_wall.get(chunk_phase, 0.0) + time.perf_counter() - t_chunk
             phase_steps[chunk_phase] = phase_steps.get(chunk_phase, 0) + chunk
             if on_progress:
                 on_progress(_progress(protocol, state, worlds, step, dt, cfg))
         state = sim.phases.snapshot()
-        if frames_taken and any(f.writer.n_frames and f.writer.ds["frame_time"][-1] < step * dt - 0.5 * dt
+        if frames_taken and any(f.writer.n_frames and f.writer.last_frame_time < step * dt - 0.5 * dt
                                 for f in files):
             _take_frame(sim, protocol, files, stats, state, step, dt, final=True)  # the final state, always
     except BaseException:
@@ -381,6 +384,11 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
                      "steps_per_second": phase_steps[name] / phase_wall[name] if phase_wall[name] > 0 else 0.0}
               for name in phase_wall}
     return [_finish(f, sim, protocol, worlds, state, step, dt, wall, prepare_s, runs, timing) for f in files]
+
+
+#: wall-clock seconds between syncs of the incomplete run file to disk: an interrupted run keeps its
+#: frames up to the last sync; syncing after every 10-step chunk cost more than the steps of small scenes
+FLUSH_INTERVAL_S = 2.0
 
 
 def _initial_scene(exp, run: ResolvedRun) -> Scene:
@@ -531,7 +539,10 @@ def _host_actions(sim, protocol: Protocol, state, done: set[tuple[int, int]]) ->
 def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step: int, dt: float,
                 final: bool = False) -> None:
     """A frame for every file whose worlds are still running (``final``: for every file, at the end)."""
-    fields = _frame_arrays(sim, protocol)
+    every = {x.name for x in protocol.frame_fields if not x.at}
+    due = {x.name for f in files for x in protocol.frame_fields
+           if x.at and _snapshot_due(f, protocol, x, state, step, dt)}
+    fields = _frame_arrays(sim, protocol, every | due)
     phase = state["phase"]
     for f in files:
         if not final and f.done_step is not None and f.done_step < step:
@@ -544,6 +555,15 @@ def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step:
             st = {s.name: np.stack([blk[s.name] for blk in blocks]) for s in protocol.frame_stats}
         f.writer.append_frame(step * dt, phase[f.worlds.start:f.worlds.stop], per, st)
         _take_snapshots(f, protocol, fields, state, step, dt)
+
+
+def _snapshot_due(f: _File, protocol: Protocol, fld, state, step: int, dt: float) -> bool:
+    """Whether a snapshot of the field ``fld`` (one with ``at`` times) is due for file ``f`` at ``step``."""
+    p = protocol.phase_index(fld.phase)
+    started = 0 if p == 0 else int(state["ended_at"][f.worlds.start, p - 1])
+    if p > 0 and started < 0:
+        return False
+    return any((fld.phase, t) not in f.snapshots_taken and step >= started + int(round(t / dt)) for t in fld.at)
 
 
 def _take_snapshots(f: _File, protocol: Protocol, fields, state, step: int, dt: float) -> None:
@@ -562,15 +582,16 @@ def _take_snapshots(f: _File, protocol: Protocol, fields, state, step: int, dt: 
                 f.writer.append_snapshot(step * dt, {k: v[a:b] for k, v in fields.items()})
 
 
-def _frame_arrays(sim, protocol: Protocol) -> dict[str, np.ndarray]:
-    """Host copies of the fields frames and snapshots record (one synchronisation)."""
-    wanted = {f.name for f in protocol.frame_fields}
+def _frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndarray]:
+    """Host copies of the frame fields in ``names`` (one synchronisation). Fields kept only for a
+    snapshot are copied only when one is due: copying a whole dam break's positions and velocities at
+    every frame cost as much as the steps between frames."""
     means = sim.take_means() if any(f.mode == "mean" for f in protocol.frame_fields) else {}
     st = sim.state
     out: dict[str, np.ndarray] = {}
-    v = st.v.numpy() if wanted & {"velocity", "speed"} else None
+    v = st.v.numpy() if names & {"velocity", "speed"} else None
     for f in protocol.frame_fields:
-        if f.name in out:
+        if f.name in out or f.name not in names:
             continue
         if f.name == "position":
             out[f.name] = st.x64.numpy()
@@ -783,7 +804,7 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
     iters = {}
     for name in sim.solver.stats_names:
         if name.endswith("_iterations") and f.writer.n_steps:
-            col = f.writer.ds[name][:]
+            col = f.writer.log_column(name)
             iters[name] = {"mean": float(np.mean(col)), "max": int(np.max(col))}
     f.writer.set_attrs({
         "status": status,
