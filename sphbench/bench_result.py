@@ -131,7 +131,7 @@ def time_error_figure(ds: xr.Dataset, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import NullFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     from sphbench.report.style import save_png
 
@@ -155,7 +155,10 @@ def time_error_figure(ds: xr.Dataset, path: Path) -> None:
         ax.plot(t[on][order], shown[on][order], color="0.3", lw=1, ls="--", marker="o", mfc="none", ms=12,
                 label="Pareto front", zorder=2)
         ax.set_xscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())
+        plain = FuncFormatter(lambda v, _: f"{v:g}")  # wall times rarely span a decade: label 1-2-5
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        ax.xaxis.set_major_formatter(plain)
+        ax.xaxis.set_minor_formatter(plain)
         if positive:
             ax.set_yscale("log")
         else:
