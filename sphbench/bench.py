@@ -8,10 +8,11 @@ point what it cost and how far its results are from a tight reference:
 - error: the measured density error (time mean of the per-step mean compression by summation, [-]) and
   each scalar metric's relative deviation from the *reference run* of the same scene.
 
-The reference of a point is the same run (same experiment, variant, combination and every non-accuracy
-axis value, hence the same scene) with the solver tolerance set to ``reference_tolerance`` (for DFSPH
-the divergence tolerance 10x it, the ratio of the defaults) and an iteration cap of
-``reference_max_iterations``, and, where ``dt`` is swept, at the smallest swept time step. Every point and
+The reference of a point is the same run (same experiment, variant, combination and every axis value
+that is not a solver setting, hence the same scene) with the solver's settings at their defaults except
+the tolerance, set to ``reference_tolerance`` (for DFSPH the divergence tolerance 10x it, the ratio of
+the defaults), and an iteration cap of ``reference_max_iterations``, and, where ``dt`` is swept, at the
+smallest swept time step. Every point and
 every reference is a normal stored run: a sweep started again computes only what is missing.
 
 The result is a NetCDF file under ``<store>/_bench/`` (attribute ``sphbench_kind = "bench"``), a table,
@@ -205,12 +206,19 @@ def result_name(sweep: BenchSweep) -> str:
     return f"{exps}-{axes}-{sweep_id(sweep)[:10]}"
 
 
+def solver_axis(axis: Axis, combo: Combination) -> bool:
+    """Whether the axis sets a parameter of the pressure solve (tolerance, cap or a field of the solver's
+    table): the reference replaces such settings by its own, and they do not change the scene."""
+    return axis.name in ("tolerance", "max_iterations") or axis.name.split(".")[0] == combo.solver
+
+
 def _reference_raw(sweep: BenchSweep, combo: Combination, values: tuple[float, ...], tol_axis: Axis) -> dict[str, Any]:
-    """The raw config of a point's reference: tight tolerance, raised caps, the smallest swept dt."""
+    """The raw config of a point's reference: tight tolerance, raised caps, the solver's other settings
+    at their defaults, the smallest swept dt, every other axis at the point's value."""
     spec = sweep.spec
     raw = copy.deepcopy(combo.raw)
     for axis, value in zip(sweep.axes, values, strict=True):
-        if axis.name == "tolerance":
+        if solver_axis(axis, combo):
             continue
         apply_axis(raw, axis, min(axis.values) if axis.name == "dt" else value, combo)
     apply_axis(raw, tol_axis, spec.reference_tolerance, combo)
@@ -283,7 +291,8 @@ def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
             for axis, value in zip(axes, values, strict=True):
                 apply_axis(raw, axis, value, combo)
             point.run, point.message = resolved(raw, f"{combo.label} at {sweep.values_text(values)}")
-            ref_key = (ci, tuple(v for a, v in zip(axes, values, strict=True) if a.name not in ("tolerance", "dt")))
+            ref_key = (ci, tuple(v for a, v in zip(axes, values, strict=True)
+                                 if a.name != "dt" and not solver_axis(a, combo)))
             if ref_key not in references:
                 ref = Reference(ci, values)
                 ref.run, ref.message = resolved(_reference_raw(sweep, combo, values, tol_axis),
@@ -300,4 +309,4 @@ def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
 
 
 __all__ = ["BenchPoint", "BenchSpec", "BenchSweep", "Reference", "measured_density_error", "pareto_front", "plan",
-           "relative_deviation", "result_name", "scalar_values"]
+           "relative_deviation", "result_name", "scalar_values", "solver_axis"]

@@ -76,3 +76,18 @@ def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):
     again = runner.invoke(app, args)
     assert again.exit_code == 0 and json.loads(again.stdout)["result"] == doc["result"]
     assert {p: p.stat().st_mtime_ns for p in out.rglob("*.nc") if "_bench" not in p.parts} == stamps  # nothing rerun
+
+
+def test_points_that_differ_only_in_solver_settings_share_one_reference(tmp_path, registry):
+    from sphbench.bench import BenchSpec, plan
+
+    spec = BenchSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"], boundaries=["pm"],
+                     axes=["dfsph.density_min_iterations=2,5", "radius=0.04,0.05"],
+                     base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)})
+    sweep = plan(spec, registry, tmp_path)
+    assert len(sweep.points) == 4 and len(sweep.references) == 2  # one per radius: a radius is another scene
+    for ref in sweep.references:
+        cfg = ref.run.config.solver_params
+        assert cfg["density_tolerance"] == 1e-6 and cfg.get("density_min_iterations", 10) == 10
+    assert {round(r.run.config.physics.particle_radius, 6) for r in sweep.references} == {0.04, 0.05}
+    assert not tmp_path.joinpath("_bench").exists()  # planning writes nothing
