@@ -7,7 +7,7 @@
 #   bench      bench_step: the dam-break-size resting block and the collapse, all six combinations,
 #              default and legacy (sphbench 0.1) solver settings side by side; the collapse at three
 #              resolutions (scaling); IISPH with SPlisHSPlasH's stopping error
-#   bulk       no_motion_bulk, all six, default and legacy settings, 12 processes on the one GPU
+#   bulk       no_motion_bulk, all six, default settings, one process at a time (bulk_legacy: legacy)
 #   catalogue  tangential_bulk and normal_single (all six), corner_bulk (DFSPH+PM, IISPH+PM), as processes
 #   batch      benchmarks/batch_worlds.py (961 impacts against one; planar variants batched against one
 #              at a time)
@@ -21,7 +21,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, catalogue, batch, peer, stress_gpu or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, stress_gpu or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -34,20 +34,21 @@ case "$section" in
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers iisph --boundaries pm,pb,mls \
       --graph on --behaviour signed_error --out $OUT/signed.json > $OUT/signed.txt 2>&1; tail -6 $OUT/signed.txt"
     ;;
-  bulk)  # default and legacy settings at once: 12 launch-bound processes share the card
-    session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store \
-      --json $OUT/bulk_default.json > $OUT/bulk_default.log 2>&1 & \
-      python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 6 --out /tmp/store_legacy \
-      --json $OUT/bulk_legacy.json ${LEGACY[*]} > $OUT/bulk_legacy.log 2>&1; wait; tail -7 $OUT/bulk_*.log" \
-      "python benchmarks/pack_store.py /tmp/store $OUT/store_bulk.tar.gz" \
-      "python benchmarks/pack_store.py /tmp/store_legacy $OUT/store_bulk_legacy.tar.gz"
+  bulk)  # one process at a time: 12 launch-bound processes on one H100 ran at 76-123 steps/s each (560 s)
+    session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 1 --out /tmp/store \
+      --json $OUT/bulk_default.json > $OUT/bulk_default.log 2>&1; tail -7 $OUT/bulk_default.log" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store_bulk.tar.gz"
+    ;;
+  bulk_legacy)
+    session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 1 --out /tmp/store_legacy \
+      --json $OUT/bulk_legacy.json ${LEGACY[*]} > $OUT/bulk_legacy.log 2>&1; tail -7 $OUT/bulk_legacy.log"
     ;;
   stress_gpu)
     session "python -m sphbench stress --exp no_motion_bulk --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
-      --workers 12 --out /tmp/store --yes --json > $OUT/stress_bulk.json 2> $OUT/stress_bulk.log; \
+      --workers 1 --out /tmp/store --yes --json > $OUT/stress_bulk.json 2> $OUT/stress_bulk.log; \
       tail -12 $OUT/stress_bulk.log" \
       "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
-      --workers 6 --out /tmp/store --yes --json > $OUT/stress_normal.json \
+      --workers 1 --out /tmp/store --yes --json > $OUT/stress_normal.json \
       2> $OUT/stress_normal.log; tail -12 $OUT/stress_normal.log" \
       "tar czf $OUT/stress_gpu_maps.tar.gz -C /tmp/store _stress"
     ;;
