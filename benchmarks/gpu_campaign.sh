@@ -68,7 +68,7 @@ case "$section" in
       --out $OUT/sweep_scaling_gpu.json | tail -8"
     ;;
   catalogue)
-    session "python benchmarks/run_catalogue.py --exp tangential_bulk,normal_single --device cuda:0 --jobs 12 \
+    session "python benchmarks/run_catalogue.py --exp tangential_bulk,normal_single --device cuda:0 --jobs 1 \
       --out /tmp/store --json $OUT/catalogue.json" \
       "python benchmarks/run_catalogue.py --exp corner_bulk --solvers dfsph,iisph --boundaries pm --device cuda:0 \
       --jobs 2 --out /tmp/store --json $OUT/corner_bulk.json" \
