@@ -6,6 +6,9 @@ plane and above the walls, and the highest particle.
 
 ``short``: the shortened relaxation of the GPU runs in RESULTS.md (0.5 s cap) instead of the default.
 Writes its run into ./corner_escape_runs (``STORE``)."""
+
+from __future__ import annotations
+
 import json
 import sys
 
@@ -45,7 +48,8 @@ res = execute(resolve(raw, Registry(), STORE), redo=True)
 ds = xr.open_dataset(res.path)
 x = ds["position"].values
 t = ds["frame_time"].values
-lx, ly, lz = 12 * scale, 4 * scale, 12 * scale
+cfg = corner.CornerBulk.Config(scale=scale)  # the tank of the default geometry, scaled
+lx, ly, lz = cfg.length * scale, cfg.width * scale, cfg.wall_height * scale
 for k in range(0, len(t), 4):
     p = x[k]
     out = {"x<0": int((p[:, 0] < 0).sum()), "x>lx": int((p[:, 0] > lx).sum()), "y<0": int((p[:, 1] < 0).sum()),
