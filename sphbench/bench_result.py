@@ -109,6 +109,34 @@ def bench_dataset(sweep: BenchSweep) -> xr.Dataset:
     return ds
 
 
+def inert_axes(ds: xr.Dataset) -> list[str]:
+    """Notes for the axes whose values made no difference: every point of a combination (the other axes
+    fixed) ran the same iterations and got the same metrics, e.g. a tolerance that every solve undercut
+    at its minimum sweeps."""
+    n_axes = sum(1 for k in ds.data_vars if str(k).startswith("axis_"))
+    notes = []
+    for k in range(n_axes):
+        axis = ds[f"axis_{k}"]
+        if len(np.unique(axis.values)) < 2:
+            continue
+        others = [ds[f"axis_{j}"].values for j in range(n_axes) if j != k]
+        keys = list(zip(ds["experiment"].values, ds["variant"].values, ds["method"].values, *others, strict=True))
+        same = []
+        for key in dict.fromkeys(keys):
+            idx = [i for i, x in enumerate(keys) if x == key]
+            if len(idx) < 2 or any(ds["status"].values[i] not in USABLE for i in idx):
+                continue
+            its = ds["density_iterations"].values[idx]
+            vals = ds["metric_value"].values[idx]
+            if np.allclose(its, its[0], rtol=0, atol=1e-9) and np.allclose(vals, vals[0], rtol=1e-12, equal_nan=True):
+                same.append(f"{key[0]}{'/' + key[1] if key[1] else ''} {key[2]}")
+        if same:
+            notes.append(f"{axis.attrs.get('long_name', f'axis {k}')}: its values gave identical runs for "
+                         f"{', '.join(same)} (same iterations and metrics; a tolerance that every solve meets at "
+                         "its minimum sweeps changes nothing: lower the minimum or sweep it instead)")
+    return notes
+
+
 def save(sweep: BenchSweep, plot: bool = True) -> tuple[Path, Path | None]:
     """Write the result under ``<store>/_bench/`` (NetCDF, atomically) and its figure."""
     from sphbench.store import write_run
@@ -175,4 +203,4 @@ def time_error_figure(ds: xr.Dataset, path: Path) -> None:
     plt.close(fig)
 
 
-__all__ = ["USABLE", "bench_dataset", "save", "time_error_figure"]
+__all__ = ["USABLE", "bench_dataset", "inert_axes", "save", "time_error_figure"]

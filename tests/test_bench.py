@@ -91,3 +91,22 @@ def test_points_that_differ_only_in_solver_settings_share_one_reference(tmp_path
         assert cfg["density_tolerance"] == 1e-6 and cfg.get("density_min_iterations", 10) == 10
     assert {round(r.run.config.physics.particle_radius, 6) for r in sweep.references} == {0.04, 0.05}
     assert not tmp_path.joinpath("_bench").exists()  # planning writes nothing
+
+
+def test_an_axis_whose_values_change_nothing_is_reported():
+    from sphbench.bench_result import inert_axes
+
+    def ds(iterations):
+        n = len(iterations)
+        return xr.Dataset({
+            "axis_0": (("point",), np.array([1e-2, 1e-3, 1e-4][:n]), {"long_name": "tolerance"}),
+            "experiment": (("point",), np.array(["normal_sheet"] * n, dtype=object)),
+            "variant": (("point",), np.array([""] * n, dtype=object)),
+            "method": (("point",), np.array(["PM+DFSPH"] * n, dtype=object)),
+            "status": (("point",), np.array(["ok"] * n, dtype=object)),
+            "density_iterations": (("point",), np.asarray(iterations, dtype=float)),
+            "metric_value": (("point", "metric"), np.ones((n, 1)))})
+
+    (note,) = inert_axes(ds([10.0, 10.0, 10.0]))
+    assert note.startswith("tolerance: its values gave identical runs for normal_sheet PM+DFSPH")
+    assert inert_axes(ds([10.0, 12.5, 19.0])) == []  # the tolerance acted

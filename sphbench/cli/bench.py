@@ -72,7 +72,7 @@ def bench(
     with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
     sweep not confirmed, nothing run."""
     from sphbench.bench import BenchSpec, plan
-    from sphbench.bench_result import save
+    from sphbench.bench_result import inert_axes, save
 
     options = executor_options(workers, scheduler, dask, claimed)
     if limit < 0:
@@ -120,6 +120,8 @@ def bench(
         console.print(f"bench result: {nc}" + (f"  figure: {png}" if png else ""))
         if sweep.executor_description:
             err_console.print(f"ran on {sweep.executor_description}")
+    for note in inert_axes(ds):
+        _warn(note)
     failed = [p for p in [*sweep.points, *sweep.references] if p.status in ("error", "claimed")]
     if failed:
         err_console.print(f"{len(failed)} run(s) could not run (see the result's message column); "
