@@ -35,7 +35,7 @@ import numpy as np
 import xarray as xr
 
 from sphbench.errors import ConfigError, RegistryError
-from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes
+from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes, plan_combinations, result_stem
 
 #: fields of the reference run per solver besides the swept tolerance: (field, factor of the reference tolerance)
 REFERENCE_EXTRA = {"dfsph": (("divergence_tolerance", 10.0),)}
@@ -199,11 +199,7 @@ def sweep_id(sweep: BenchSweep) -> str:
 
 
 def result_name(sweep: BenchSweep) -> str:
-    axes = "-".join(a.name.replace(".", "_") for a in sweep.axes)
-    exps = "+".join(dict.fromkeys(c.experiment for c in sweep.combos))
-    if len(exps) > 60:
-        exps = f"{len(set(c.experiment for c in sweep.combos))}exps"
-    return f"{exps}-{axes}-{sweep_id(sweep)[:10]}"
+    return result_stem(sweep.axes, sweep.combos, sweep_id(sweep))
 
 
 def solver_axis(axis: Axis, combo: Combination) -> bool:
@@ -233,7 +229,6 @@ def _reference_raw(sweep: BenchSweep, combo: Combination, values: tuple[float, .
 def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
     """Validate everything and resolve every point and reference before any run (a bad axis, value or
     config is a ConfigError naming the points it affects)."""
-    from sphbench.matrix import plan as matrix_plan
     from sphbench.runner import resolve
 
     if not spec.experiments:
@@ -246,20 +241,7 @@ def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
         raise ConfigError(f"--error {spec.error!r}: allowed: {', '.join(ERROR_MEASURES)}")
     if not spec.axes:
         raise ConfigError("no --axis given: e.g. --axis tolerance=0.001,0.0001 or --axis dt=0.0005,0.001,0.002")
-    base = {k: v for k, v in spec.base.items() if k not in ("solver", "boundary", "experiment", "variant")}
-    entries = matrix_plan(registry, base, spec.experiments, spec.solvers, spec.boundaries, spec.variants)
-    combos = []
-    for e in entries:
-        combo = Combination(e.experiment, e.variant, e.solver, e.boundary, e.raw, error=e.message)
-        if not combo.error:
-            try:
-                combo.classes = {g: registry.load(g, n) for g, n in (("experiments", e.experiment),
-                                                                     ("solvers", e.solver), ("boundaries", e.boundary))}
-            except RegistryError as exc:
-                combo.error = str(exc)
-        combos.append(combo)
-    if not any(not c.error for c in combos):
-        raise ConfigError("no combination can run: " + "; ".join(sorted({c.error for c in combos})))
+    combos = plan_combinations(registry, spec.base, spec.experiments, spec.solvers, spec.boundaries, spec.variants)
     axes = parse_axes(spec.axes, {}, combos, registry)
     tolerances = [a for a in axes if a.name == "tolerance"]
     if tolerances and min(tolerances[0].values) <= spec.reference_tolerance:

@@ -139,18 +139,9 @@ def inert_axes(ds: xr.Dataset) -> list[str]:
 
 def save(sweep: BenchSweep, plot: bool = True) -> tuple[Path, Path | None]:
     """Write the result under ``<store>/_bench/`` (NetCDF, atomically) and its figure."""
-    from sphbench.store import write_run
+    from sphbench.stress_axes import save_result
 
-    folder = sweep.out_dir / "_bench"
-    name = result_name(sweep)
-    ds = sweep.dataset()
-    nc = folder / f"{name}.nc"
-    write_run(ds, nc)
-    png = None
-    if plot:
-        png = folder / f"{name}.png"
-        time_error_figure(ds, png)
-    return nc, png
+    return save_result(sweep.out_dir / "_bench", result_name(sweep), sweep.dataset(), time_error_figure, plot)
 
 
 def time_error_figure(ds: xr.Dataset, path: Path) -> None:

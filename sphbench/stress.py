@@ -33,7 +33,7 @@ import xarray as xr
 
 from sphbench.errors import ConfigError, RegistryError, SphbenchError
 from sphbench.stability import Bounds, Classification, classify, solver_limits
-from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes
+from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes, plan_combinations
 
 #: runs to compute above which a sweep asks for confirmation
 DEFAULT_LIMIT = 100
@@ -392,7 +392,6 @@ def axis_index(sweep: StressSweep, axis: Axis) -> int:
 def plan(spec: StressSpec, registry, out_dir: Path) -> StressSweep:
     """Validate everything and resolve every grid point before any run: a bad axis, value or config is a
     ConfigError naming the points it affects; a plugin that cannot be loaded marks its combinations."""
-    from sphbench.matrix import plan as matrix_plan
     from sphbench.runner import resolve
 
     if not spec.experiments:
@@ -403,20 +402,7 @@ def plan(spec: StressSpec, registry, out_dir: Path) -> StressSweep:
         raise ConfigError(f"--bisect-rtol {spec.bisect_rtol!r}: must be > 0")
     if spec.bisect_steps < 1:
         raise ConfigError(f"--bisect-steps {spec.bisect_steps!r}: must be >= 1")
-    base = {k: v for k, v in spec.base.items() if k not in ("solver", "boundary", "experiment", "variant")}
-    entries = matrix_plan(registry, base, spec.experiments, spec.solvers, spec.boundaries, spec.variants)
-    combos = []
-    for e in entries:
-        combo = Combination(e.experiment, e.variant, e.solver, e.boundary, e.raw, error=e.message)
-        if not combo.error:
-            try:
-                combo.classes = {g: registry.load(g, n) for g, n in (("experiments", e.experiment),
-                                                                     ("solvers", e.solver), ("boundaries", e.boundary))}
-            except RegistryError as exc:
-                combo.error = str(exc)
-        combos.append(combo)
-    if not any(not c.error for c in combos):
-        raise ConfigError("no combination can run: " + "; ".join(sorted({c.error for c in combos})))
+    combos = plan_combinations(registry, spec.base, spec.experiments, spec.solvers, spec.boundaries, spec.variants)
     axes = parse_axes(spec.axes, spec.harder, combos, registry)
     if spec.bisect is not None:
         names = [a.name for a in axes]

@@ -21,11 +21,12 @@ from __future__ import annotations
 import math
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from sphbench.errors import ConfigError
+from sphbench.errors import ConfigError, RegistryError
 
 #: named axes: the path they set (templated), units, long name, default harder direction
 NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
@@ -310,3 +311,49 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
         axes[match[0]] = Axis(a.name, a.values, None if direction == "none" else direction,  # type: ignore[arg-type]
                               a.integer, a.units, a.long_name, a.log)
     return axes
+
+
+def plan_combinations(registry, base: dict[str, Any], experiments: list[str], solvers: list[str] | None,
+                      boundaries: list[str] | None, variants: list[str] | None) -> list[Combination]:
+    """Every experiment (variant) x solver x boundary of a sweep, with its plugin classes loaded; a
+    combination that cannot be prepared carries its error. ConfigError if none can run."""
+    from sphbench.matrix import plan as matrix_plan
+
+    base = {k: v for k, v in base.items() if k not in ("solver", "boundary", "experiment", "variant")}
+    combos = []
+    for e in matrix_plan(registry, base, experiments, solvers, boundaries, variants):
+        combo = Combination(e.experiment, e.variant, e.solver, e.boundary, e.raw, error=e.message)
+        if not combo.error:
+            try:
+                combo.classes = {g: registry.load(g, n) for g, n in (("experiments", e.experiment),
+                                                                     ("solvers", e.solver), ("boundaries", e.boundary))}
+            except RegistryError as exc:
+                combo.error = str(exc)
+        combos.append(combo)
+    if not any(not c.error for c in combos):
+        raise ConfigError("no combination can run: " + "; ".join(sorted({c.error for c in combos})))
+    return combos
+
+
+def result_stem(axes: list[Axis], combos: list[Combination], digest: str) -> str:
+    """File name (without suffix) of a sweep's result: its experiments, its axes and the start of the hash of
+    its definition, so that an identical sweep rewrites the same file."""
+    names = "-".join(a.name.replace(".", "_") for a in axes)
+    exps = "+".join(dict.fromkeys(c.experiment for c in combos))
+    if len(exps) > 60:
+        exps = f"{len(set(c.experiment for c in combos))}exps"
+    return f"{exps}-{names}-{digest[:10]}"
+
+
+def save_result(folder: Path, name: str, ds, draw, plot: bool) -> tuple[Path, Path | None]:
+    """Write a sweep's result dataset as ``<folder>/<name>.nc`` (atomically) and, with ``plot``, its figure
+    ``<name>.png`` drawn by ``draw(ds, path)``."""
+    from sphbench.store import write_run
+
+    nc = folder / f"{name}.nc"
+    write_run(ds, nc)
+    png = None
+    if plot:
+        png = folder / f"{name}.png"
+        draw(ds, png)
+    return nc, png

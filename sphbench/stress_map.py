@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import xarray as xr
 
-from sphbench.stress_axes import NAMED_AXES
+from sphbench.stress_axes import NAMED_AXES, result_stem, save_result
 
 if TYPE_CHECKING:
     from sphbench.stress import StressSweep
@@ -40,11 +40,7 @@ def sweep_id(sweep: StressSweep) -> str:
 
 
 def map_name(sweep: StressSweep) -> str:
-    safe = "-".join(a.name.replace(".", "_") for a in sweep.axes)
-    exps = "+".join(dict.fromkeys(c.experiment for c in sweep.combos))
-    if len(exps) > 60:
-        exps = f"{len(set(c.experiment for c in sweep.combos))}exps"
-    return f"{exps}-{safe}-{sweep_id(sweep)[:10]}"
+    return result_stem(sweep.axes, sweep.combos, sweep_id(sweep))
 
 
 def map_dataset(sweep: StressSweep) -> xr.Dataset:
@@ -162,18 +158,7 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
 
 def save(sweep: StressSweep, plot: bool = True) -> tuple[Path, Path | None]:
     """Write the map under ``<store>/_stress/`` (NetCDF, atomically) and its heat map PNG."""
-    from sphbench.store import write_run
-
-    folder = sweep.out_dir / "_stress"
-    name = map_name(sweep)
-    ds = sweep.dataset()
-    nc = folder / f"{name}.nc"
-    write_run(ds, nc)
-    png = None
-    if plot:
-        png = folder / f"{name}.png"
-        heat_map(ds, png)
-    return nc, png
+    return save_result(sweep.out_dir / "_stress", map_name(sweep), sweep.dataset(), heat_map, plot)
 
 
 def heat_map(ds: xr.Dataset, path: Path) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -13,7 +12,6 @@ from rich.console import Console
 from rich.table import Table
 
 from sphbench.cli.common import (
-    EXIT_BAD_INPUT,
     EXIT_NOT_STARTED,
     _fail,
     _raw_config,
@@ -22,10 +20,12 @@ from sphbench.cli.common import (
     _warn,
     claimed_option,
     command,
+    confirm_sweep,
     console,
     dask_option,
     err_console,
     executor_options,
+    json_plain,
     scheduler_option,
     workers_option,
 )
@@ -96,14 +96,8 @@ def bench(
         if c.error:
             _warn(f"{c.label} cannot run: {c.error}")
     todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
-    if todo > limit and not yes:
-        what = f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)"
-        if not sys.stdin.isatty():
-            _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
-                  "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
-        if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False,
-                             err=True):
-            _fail("not confirmed; nothing was run", EXIT_BAD_INPUT)
+    confirm_sweep(f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)",
+                  todo, limit, yes, sys.stdin.isatty())
     quiet = as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
     with SweepView(view, "bench", len(sweep.points) + len(sweep.references), disable=quiet) as bar:
@@ -114,7 +108,7 @@ def bench(
     nc, png = save(sweep, plot=plot)
     ds = xr_open(nc)
     if as_json:
-        print(json.dumps(_json_doc(ds, nc, png), indent=2, default=_plain))
+        print(json.dumps(_json_doc(ds, nc, png), indent=2, default=json_plain))
     else:
         _table(ds)
         console.print(f"bench result: {nc}" + (f"  figure: {png}" if png else ""))
@@ -134,14 +128,6 @@ def xr_open(path: Path):
 
     with xr.open_dataset(path, engine="netcdf4") as ds:
         return ds.load()
-
-
-def _plain(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if hasattr(value, "item"):
-        return value.item()
-    return str(value)
 
 
 def _json_doc(ds, nc: Path, png: Path | None) -> dict:

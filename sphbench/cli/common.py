@@ -179,3 +179,26 @@ def executor_options(workers: int | None, scheduler: str | None, dask: bool, cla
 
     check_options(workers, scheduler, dask, claimed)
     return {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}
+
+
+def confirm_sweep(what: str, total: int, limit: int, yes: bool, interactive: bool) -> None:
+    """Before a sweep of ``total`` runs to compute (``what`` says which): above ``limit`` and without
+    ``yes`` ask a person (``interactive``), or stop with exit code 2 where nobody can answer."""
+    if total <= limit or yes:
+        return
+    if not interactive:
+        _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
+              "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
+    if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False, err=True):
+        _fail("not confirmed; nothing was run", EXIT_BAD_INPUT)
+
+
+def json_plain(value):
+    """``json.dumps`` default for sweep documents: NaN and inf as null, numpy scalars as numbers."""
+    import math
+
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item"):
+        return value.item()
+    return str(value)

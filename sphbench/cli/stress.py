@@ -14,7 +14,6 @@ from rich.table import Table
 from rich.text import Text
 
 from sphbench.cli.common import (
-    EXIT_BAD_INPUT,
     EXIT_NOT_STARTED,
     _fail,
     _raw_config,
@@ -23,10 +22,12 @@ from sphbench.cli.common import (
     _warn,
     claimed_option,
     command,
+    confirm_sweep,
     console,
     dask_option,
     err_console,
     executor_options,
+    json_plain,
     scheduler_option,
     workers_option,
 )
@@ -137,16 +138,9 @@ def stress(
     todo, probes = sweep.to_compute()
     if redo:
         todo = sum(p.run is not None for p in sweep.grid_points())
-    total = todo + probes
-    if total > limit and not yes:
-        what = (f"{todo} run(s) to compute for {len(sweep.grid_points())} grid points"
-                + (f" and up to {probes} bisection run(s)" if probes else ""))
-        if not _interactive():
-            _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
-                  "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
-        if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False,
-                             err=True):
-            _fail("not confirmed; nothing was run", EXIT_BAD_INPUT)
+    what = (f"{todo} run(s) to compute for {len(sweep.grid_points())} grid points"
+            + (f" and up to {probes} bisection run(s)" if probes else ""))
+    confirm_sweep(what, todo + probes, limit, yes, _interactive())
     quiet = as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
 
@@ -162,7 +156,7 @@ def stress(
     nc, png = save(sweep, plot=plot)
     ds = sweep.dataset()
     if as_json:
-        print(json.dumps(_json_doc(sweep, nc, png), indent=2, default=_plain))
+        print(json.dumps(_json_doc(sweep, nc, png), indent=2, default=json_plain))
     else:
         _tables(ds)
         console.print(f"stress map: {nc}" + (f"  heat map: {png}" if png else ""))
@@ -177,14 +171,6 @@ def stress(
 def _interactive() -> bool:
     """Whether a person can answer the confirmation (standard input is a terminal)."""
     return sys.stdin.isatty()
-
-
-def _plain(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if hasattr(value, "item"):
-        return value.item()
-    return str(value)
 
 
 def _finite(v: float) -> float | None:
