@@ -541,7 +541,7 @@ def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step:
     """A frame for every file whose worlds are still running (``final``: for every file, at the end)."""
     every = {x.name for x in protocol.frame_fields if not x.at}
     due = {x.name for f in files for x in protocol.frame_fields
-           if x.at and _snapshot_due(f, protocol, x, state, step, dt)}
+           if x.at and _due_snapshots(f, protocol, x, state, step, dt)}
     fields = _frame_arrays(sim, protocol, every | due)
     phase = state["phase"]
     for f in files:
@@ -557,29 +557,24 @@ def _take_frame(sim, protocol: Protocol, files: list[_File], stats, state, step:
         _take_snapshots(f, protocol, fields, state, step, dt)
 
 
-def _snapshot_due(f: _File, protocol: Protocol, fld, state, step: int, dt: float) -> bool:
-    """Whether a snapshot of the field ``fld`` (one with ``at`` times) is due for file ``f`` at ``step``."""
+def _due_snapshots(f: _File, protocol: Protocol, fld, state, step: int, dt: float) -> list[tuple[str, float]]:
+    """The snapshots of the field ``fld`` (one with ``at`` times) due for file ``f`` at ``step``: the listed
+    times after its phase's start that have passed and were not taken yet (none before the phase starts)."""
     p = protocol.phase_index(fld.phase)
     started = 0 if p == 0 else int(state["ended_at"][f.worlds.start, p - 1])
     if p > 0 and started < 0:
-        return False
-    return any((fld.phase, t) not in f.snapshots_taken and step >= started + int(round(t / dt)) for t in fld.at)
+        return []
+    return [(fld.phase, t) for t in fld.at
+            if (fld.phase, t) not in f.snapshots_taken and step >= started + int(round(t / dt))]
 
 
 def _take_snapshots(f: _File, protocol: Protocol, fields, state, step: int, dt: float) -> None:
     """Whole fields recorded once per listed time after a phase's start (first frame at or after it)."""
-    w = f.worlds.start
     for fld in [x for x in protocol.frame_fields if x.at]:
-        p = protocol.phase_index(fld.phase)
-        started = 0 if p == 0 else int(state["ended_at"][w, p - 1])
-        if p > 0 and started < 0:
-            continue
-        for t in fld.at:
-            key = (fld.phase, t)
-            if key not in f.snapshots_taken and step >= started + int(round(t / dt)):
-                f.snapshots_taken.add(key)
-                a, b = f.particles
-                f.writer.append_snapshot(step * dt, {k: v[a:b] for k, v in fields.items()})
+        for key in _due_snapshots(f, protocol, fld, state, step, dt):
+            f.snapshots_taken.add(key)
+            a, b = f.particles
+            f.writer.append_snapshot(step * dt, {k: v[a:b] for k, v in fields.items()})
 
 
 def _frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndarray]:
