@@ -12,6 +12,10 @@
 #   batch      benchmarks/batch_worlds.py (961 impacts against one; planar variants batched against one
 #              at a time)
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
+#   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
+#              kernel (graph off, contact phase shortened)
+#   dambreak   corner_bulk with DFSPH+PM at the default protocol (relaxation, 11 s of flow), beside the bare
+#              step of the same particle count (recording cost)
 #   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
 #              default runs at dt = 1 ms when run after it) and normal_single (961 worlds), all six
 #   stress_cpu stress maps on the machine's CPU cores (small planar scenes are launch-bound on a GPU):
@@ -21,7 +25,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, stress_gpu or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, stress_gpu or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -73,6 +77,22 @@ case "$section" in
       "python benchmarks/run_catalogue.py --exp corner_bulk --solvers dfsph,iisph --boundaries pm --device cuda:0 \
       --jobs 2 --out /tmp/store --json $OUT/corner_bulk.json" \
       "python benchmarks/pack_store.py /tmp/store $OUT/store.tar.gz"
+    ;;
+  profile)
+    session "python benchmarks/profile_run.py --exp normal_single --device cuda:0 > $OUT/profile_normal_single.txt 2>&1; \
+      head -45 $OUT/profile_normal_single.txt" \
+      "python benchmarks/profile_run.py --exp normal_single --device cuda:0 --kernels --top 30 \
+      --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
+      head -36 $OUT/profile_normal_single_kernels.txt"
+    ;;
+  dambreak)
+    session "python -m sphbench run --exp corner_bulk --solver dfsph --boundary pm --device cuda:0 --out /tmp/store \
+      --quiet --json > $OUT/corner_bulk_dfsph_pm.json 2> $OUT/corner_bulk_dfsph_pm.log; tail -3 $OUT/corner_bulk_dfsph_pm.log; \
+      python -c \"import json; d = json.load(open('$OUT/corner_bulk_dfsph_pm.json')); \
+      print({k: d[k] for k in ('status', 'unstable_reason', 'steps', 'wall_time_s', 'removed_particles')})\"" \
+      "python benchmarks/bench_step.py --device cuda:0 --sizes dambreak --solvers dfsph --boundaries pm --graph on \
+      --out $OUT/bench_dambreak.json > $OUT/bench_dambreak.txt 2>&1; tail -4 $OUT/bench_dambreak.txt" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store_dambreak.tar.gz"
     ;;
   batch)
     session "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --out $OUT/batch.json"

@@ -148,6 +148,14 @@ class Protocol(_Data):
     frame_stats: tuple[FrameStat, ...] = ()
     snapshot_interval: float = Field(0.01, gt=0)
     boundary_distance_range: float = Field(2.0, gt=0)
+    #: what a fluid particle that leaves its world's domain box does: "unstable" (the world stops, the run
+    #: is unstable) or "remove" (the particle leaves the simulation: it is parked out of every neighbour's
+    #: reach, left out of probes, solves and frame statistics, and counted; for open containers that can
+    #: spill)
+    escape: Literal["unstable", "remove"] = "unstable"
+    #: with escape = "remove", the fraction of a world's particles that may leave before the world counts
+    #: as unstable
+    escape_limit: float = Field(0.0, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _consistent(self) -> Protocol:
@@ -173,7 +181,7 @@ class Protocol(_Data):
 
 #: names of the driver's own probes (sphbench.core.simulation.CORE_PROBES)
 CORE_PROBE_NAMES = ("v_avg", "v_max", "e_kin", "density_error_mean", "density_error_max", "n_outside",
-                    "v_mean_x", "v_mean_y", "v_mean_z", "e_mech", "n_behind")
+                    "v_mean_x", "v_mean_y", "v_mean_z", "e_mech", "n_behind", "n_removed")
 
 
 class RelaxationMonitor:

@@ -167,7 +167,8 @@ def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
     gravity = np.tile(np.asarray(physics.gravity, dtype=np.float64), (n + 1, 1))
     plan = StepPlan(probes=probes, end_kind=[], duration=[], cap=[], trigger_probe=[], trigger_op=[],
                     trigger_value=[], mean_fields=tuple(sorted({f.name for f in protocol.frame_fields
-                                                                if f.mode == "mean"})))
+                                                                if f.mode == "mean"})),
+                    remove_escaped=protocol.escape == "remove")
     a = np.zeros(3)
     g = np.asarray(physics.gravity, dtype=np.float64)
     for k, ph in enumerate(protocol.phases):
@@ -349,7 +350,7 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
             first_step = step + 1
             step += chunk
             state = sim.phases.snapshot()
-            _check_worlds(sim, rows, first_step, state, worlds, cfg)
+            _check_worlds(sim, rows, first_step, state, worlds, cfg, protocol)
             for f in files:
                 _append_rows(f, rows, first_step, state, dt, n_phases)
             # the frame comes before a relaxation ends here, so that the relaxed state is the last frame of it
@@ -445,14 +446,30 @@ def _plan_chunk(step: int, protocol: Protocol, state, live: list[int], snap_step
     return max(1, limit)
 
 
-def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_World], cfg: RunConfig) -> None:
-    """Mark worlds that blew up in this chunk: frozen, recorded as unstable with the reason and the step."""
+def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_World], cfg: RunConfig,
+                  protocol: Protocol) -> None:
+    """Mark worlds that blew up in this chunk: frozen, recorded as unstable with the reason and the step. Where
+    the protocol takes escaped particles out, a world fails only when more than ``escape_limit`` of its
+    particles have left."""
     names = sim.log_names
     col = {n: i for i, n in enumerate(names)}
+    sizes = np.diff(sim.model.fluid_ranges, axis=1)[:, 0]
     overflow = sim.neighbor_overflow()
     failed = state["failed"]
+    num = cfg.numerics
+    removed_bounds = (protocol.escape_limit * sizes.astype(float) if protocol.escape == "remove"
+                      else np.full(sizes.shape, np.inf))
+    # one pass over all worlds picks the suspects; the reason is then worked out world by world (961 worlds
+    # examined one at a time cost as much host time as their steps)
+    with np.errstate(invalid="ignore"):
+        suspect = ((failed > 0) | (overflow > 0) | ~np.all(np.isfinite(rows), axis=(0, 2))
+                   | np.any(rows[:, :, col["n_outside"]] > 0.5, axis=0)
+                   | np.any(rows[:, :, col["n_removed"]] > removed_bounds, axis=0)
+                   | np.any(rows[:, :, col["v_max"]] > num.max_speed, axis=0)
+                   | np.any(rows[:, :, col["density_error_mean"]] > num.unstable_density_error, axis=0))
     bad = []
-    for w, info in enumerate(worlds):
+    for w in np.nonzero(suspect)[0]:
+        info = worlds[w]
         if info.status != "ok":
             continue
         r = rows[:, w, :]
@@ -465,9 +482,12 @@ def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_W
         elif overflow[w] > 0:
             reason, at = f"neighbour list overflow ({int(overflow[w])} neighbours; extreme compression)", first_step
         else:
-            num = cfg.numerics
+            removed_bound = removed_bounds[w]
             for name, bound, text in (
                     ("n_outside", 0.5, "{v:.0f} particle(s) left the domain"),
+                    ("n_removed", removed_bound, f"{{v:.0f}} particle(s) left the domain, more than "
+                                                 f"escape_limit = {protocol.escape_limit:g} of the world's "
+                                                 f"{int(sizes[w])}"),
                     ("v_max", num.max_speed, f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = "
                                              f"{num.max_speed:g} m/s"),
                     ("density_error_mean", num.unstable_density_error,
@@ -480,7 +500,7 @@ def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_W
                     break
         if reason:
             info.status, info.reason, info.unstable_step = "unstable", reason, at
-            bad.append(w)
+            bad.append(int(w))
     sim.phases.mark_failed(bad)
 
 
@@ -601,6 +621,9 @@ def _frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndar
             out[f.name] = _boundary_distance(sim, protocol.boundary_distance_range * sim.physics.support_radius)
         else:
             raise ValueError(f"unknown frame field {f.name!r}; allowed: {sorted(FRAME_FIELDS)}")
+    removed = sim.removed_mask()
+    if removed is not None and removed.any():  # taken out of the simulation: parked, not part of the fluid
+        out = {k: np.where(removed.reshape((-1,) + (1,) * (v.ndim - 1)), np.nan, v) for k, v in out.items()}
     return out
 
 
@@ -801,8 +824,15 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
         if name.endswith("_iterations") and f.writer.n_steps:
             col = f.writer.log_column(name)
             iters[name] = {"mean": float(np.mean(col)), "max": int(np.max(col))}
+    removed = sim.removed_mask()
+    a, b = f.particles
+    removed_per_world = (np.bincount(sim.scene.fluid_worlds()[a:b][removed[a:b]] - f.worlds.start,
+                                     minlength=len(f.worlds)).tolist() if removed is not None else [0] * len(f.worlds))
     f.writer.set_attrs({
         "status": status,
+        "escape": protocol.escape,
+        "escape_limit": protocol.escape_limit,
+        "removed_particles": removed_per_world,
         "unstable_reason": first.reason if first else "",
         "unstable_step": first.unstable_step if first else -1,
         "unstable_worlds": len(unstable),
@@ -851,6 +881,7 @@ def summarize(ds: xr.Dataset) -> dict[str, Any]:
         "status": a.get("status"),
         "unstable_reason": a.get("unstable_reason") or None,
         "unstable_worlds": int(a.get("unstable_worlds", 0)),
+        "removed_particles": int(sum(_json(a.get("removed_particles", "[]")) or [])),
         "relaxation_capped": bool(a.get("relaxation_capped", 0)),
         "config_hash": a.get("config_hash"),
         "device": a.get("device_name"),

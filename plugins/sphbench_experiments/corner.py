@@ -13,6 +13,8 @@ meets a wall, from one particle to the classical dam break.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 import xarray as xr
 from pydantic import Field
@@ -244,6 +246,13 @@ class DamBreakConfig(JitteredConfig):
     velocity_range: float = Field(15.0, gt=0, description="velocity statistics' histograms span +- this [m/s]")
     histogram_bins: int = Field(600, ge=8, le=8192, description="bins of the per-frame histograms")
     scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
+    spill: Literal["remove", "unstable"] = Field(
+        "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
+        "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run")
+    spill_limit: float = Field(0.05, ge=0.0, le=1.0, description="with spill = 'remove', the fraction of the fluid "
+                               "that may leave before the run counts as unstable")
+    headroom: float = Field(24.0, gt=0, description="height above the walls a jet may reach and still fall back [m] "
+                            "(the far-wall jet climbs to about 3.6 column heights, 25 m, with some methods)")
 
 
 class CornerBulk(Experiment):
@@ -270,7 +279,10 @@ class CornerBulk(Experiment):
         layers = int(np.ceil(count / (nx * ny)))
         fluid = cubic_lattice((gap, gap, gap), (nx, ny, layers), dx)[:count]
         far = np.nonzero(np.abs(boundary[:, 0] - lx) < 1e-6)[0]
-        return Scene(fluid, np.zeros_like(fluid), boundary, domain_lo=lo - h, domain_hi=hi + np.array([h, h, 2.0]),
+        # the domain box is the open tank's footprint (one support radius beyond its walls) up to the headroom
+        # above them: a particle outside it has left the tank
+        return Scene(fluid, np.zeros_like(fluid), boundary, domain_lo=lo - h,
+                     domain_hi=hi + np.array([h, h, cfg.headroom * k]),
                      boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
                      boundary_normals=normals,
                      info={"paper_count": cfg.paper_count, "generated_count": int(fluid.shape[0]),
@@ -293,6 +305,8 @@ class CornerBulk(Experiment):
             frame_fields=(FrameField(name="position", phase="flow", at=(cfg.picture_time,)),
                           FrameField(name="velocity", phase="flow", at=(cfg.picture_time,))),
             snapshot_interval=0.01,
+            escape=cfg.spill,
+            escape_limit=cfg.spill_limit,
         )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
@@ -334,6 +348,11 @@ class CornerBulk(Experiment):
         hit = np.nonzero((contact > 0.5) & (steps_t > 0))[0]
         out["first_impact_time"] = metric(float(steps_t[hit[0]]) if hit.size else float("nan"), "s",
                                           "time from the release until the fluid first reached the far wall")
+        removed = run["n_removed"].values[:, 0]
+        count = int(run.sizes["particle"])
+        out["spilled_fraction"] = metric(float(removed[-1]) / count if removed.size else 0.0, "1",
+                                         "fraction of the fluid thrown out of the open tank by the end (taken out "
+                                         "of the simulation and of every statistic from then on)")
         for c in ("vx", "vy", "vz", "speed"):
             out[f"{c}_p95_series"] = metric(ev[f"{c}_frame_quantile"].values[:, 0, 2], "m/s",
                                             f"per-frame 95th percentile of {c}", dims=("eval_frame",))

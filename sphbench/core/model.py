@@ -64,6 +64,9 @@ class Model:
         f_world, b_world: world of every fluid particle and boundary sample.
         domain_lo, domain_hi: per-world domain boxes (device, vec3 per world) [m].
         fluid_ranges, boundary_ranges: (W, 2) index range of each world's particles and samples (host).
+        world_counts: per world, the fluid particles still in the simulation (float64; what means and
+            convergence checks divide by; the one field that changes, when a particle escapes an open
+            container and is taken out).
     """
 
     device: wp.context.Device

@@ -32,8 +32,12 @@ QUANTITIES: dict[str, tuple[int, str, str]] = {
     "mechanical_energy": (15, "J", "kinetic plus gravitational potential energy m (|v|^2/2 - g.x)"),
     "count": (16, "1", "1 for every particle"),
     "behind_boundary": (17, "1", "1 for a particle behind the wall plane of its nearest boundary neighbour"),
+    "removed": (18, "1", "1 for a particle that left its world's domain box and was taken out of the simulation"),
 }
+#: the one quantity that counts removed particles; every other one skips them
+REMOVED_CODE = 18
 REDUCTIONS = {"mean": 0, "sum": 1, "max": 2, "min": 3}
+REMOVED_CODE_W = wp.constant(REMOVED_CODE)
 MAX_PROBES = 32
 ProbeVector = wp.types.vector(length=MAX_PROBES, dtype=wp.float64)
 
@@ -56,6 +60,7 @@ class ProbeInputs:
     domain_hi: wp.array(dtype=wp.vec3)
     gravity: wp.array(dtype=wp.vec3)  # gravity of each phase [m/s^2]
     phase: wp.array(dtype=wp.int32)  # current phase of each world
+    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out, 0 while in
     mass: float  # fluid particle mass [kg]
     rho0: float  # rest density [kg/m^3]
 
@@ -128,7 +133,17 @@ def quantity_value(code: int, param: int, i: int, inp: ProbeInputs) -> float:
                 side = wp.dot(d, inp.b_normal[b])
         if side < 0.0:
             out = 1.0
+    elif code == 18:
+        if inp.removed[i] != 0:
+            out = 1.0
     return out
+
+
+@wp.func
+def counts(code: int, i: int, inp: ProbeInputs) -> bool:
+    """Whether particle ``i`` takes part in a reduction of quantity ``code``: a removed particle only in the
+    count of removed ones."""
+    return inp.removed[i] == 0 or code == REMOVED_CODE_W
 
 
 @wp.func
@@ -178,8 +193,9 @@ def probes_one_world_kernel(inp: ProbeInputs, codes: ProbeCodes, n: int, stride:
     i = t
     while i < n:
         for k in range(codes.n):
-            value = wp.float64(quantity_value(codes.quantity[k], codes.param[k], i, inp))
-            acc[k] = combine(codes.reduction[k], acc[k], value)
+            if counts(codes.quantity[k], i, inp):
+                value = wp.float64(quantity_value(codes.quantity[k], codes.param[k], i, inp))
+                acc[k] = combine(codes.reduction[k], acc[k], value)
         i += stride
     for k in range(codes.n):
         atomic_combine(out, 0, k, codes.reduction[k], acc[k])
@@ -190,14 +206,16 @@ def probes_by_world_kernel(inp: ProbeInputs, codes: ProbeCodes, out: wp.array2d(
     i = wp.tid()
     w = inp.f_world[i]
     for k in range(codes.n):
-        value = wp.float64(quantity_value(codes.quantity[k], codes.param[k], i, inp))
-        atomic_combine(out, w, k, codes.reduction[k], value)
+        if counts(codes.quantity[k], i, inp):
+            value = wp.float64(quantity_value(codes.quantity[k], codes.param[k], i, inp))
+            atomic_combine(out, w, k, codes.reduction[k], value)
 
 
 @wp.kernel
 def finalize_kernel(codes: ProbeCodes, counts: wp.array(dtype=wp.float64), raw: wp.array2d(dtype=wp.float64),
                     values: wp.array2d(dtype=wp.float64)):
-    """Means divide by the world's particle count; a NaN anywhere in a sum stays visible."""
+    """Means divide by the world's particle count (those still in the simulation); a NaN anywhere in a sum
+    stays visible."""
     w, k = wp.tid()
     if k >= codes.n:
         return

@@ -41,6 +41,7 @@ CORE_PROBES = (
     ("e_mech", "mechanical_energy", "mean", "J", "mean kinetic plus gravitational potential energy per particle"),
     ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
      "neighbour (penetration; needs the scene's boundary normals)"),
+    ("n_removed", "removed", "sum", "1", "fluid particles taken out of the simulation after leaving the domain box"),
 )
 
 
@@ -78,27 +79,61 @@ class StepPlan:
     accel: np.ndarray | None = None
     gravity: np.ndarray | None = None
     mean_fields: tuple[str, ...] = ()
+    #: take particles that leave their world's domain box out of the simulation instead of failing the world
+    remove_escaped: bool = False
+
+
+@wp.struct
+class Escape:
+    """What the integrator needs to take escaped particles out (``enabled`` 0: it never does)."""
+
+    enabled: int
+    domain_lo: wp.array(dtype=wp.vec3)  # per world [m]
+    domain_hi: wp.array(dtype=wp.vec3)
+    park_gap: float  # spacing of the parking places beyond the domain box, more than the support radius [m]
+    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out, 0 while in
+    counts: wp.array(dtype=wp.float64)  # per world: particles still in the simulation
+
+
+@wp.func
+def outside_box(x: wp.vec3d, lo: wp.vec3, hi: wp.vec3) -> bool:
+    return (x[0] < wp.float64(lo[0]) or x[1] < wp.float64(lo[1]) or x[2] < wp.float64(lo[2])
+            or x[0] > wp.float64(hi[0]) or x[1] > wp.float64(hi[1]) or x[2] > wp.float64(hi[2]))
 
 
 @wp.kernel
 def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), x_grid: wp.array(dtype=wp.vec3),
                      v: wp.array(dtype=wp.vec3), v_new: wp.array(dtype=wp.vec3), f_world: wp.array(dtype=wp.int32),
                      origin: wp.array(dtype=wp.vec3), frozen: wp.array(dtype=wp.int32), step: wp.array(dtype=wp.int32),
-                     many_worlds: int, dt: wp.float64, failed: wp.array(dtype=wp.int32)):
+                     many_worlds: int, dt: wp.float64, escape: Escape, failed: wp.array(dtype=wp.int32)):
     """Symplectic Euler: v <- v_new, x <- x + dt v_new. Positions accumulate in float64 and the kernels
     read a float32 copy: a slow drift (1e-6 m/s moves a particle 1e-9 m per step, under the float32
     spacing of coordinates of a few centimetres) is integrated instead of rounded away. A frozen world
     keeps its state; a non-finite result is not written (it would corrupt the neighbour grid) and fails
-    the world at this step."""
+    the world at this step.
+
+    With ``escape.enabled``, a particle whose new position is outside its world's domain box is taken out:
+    it is parked at rest at a place of its own beyond the box (farther than the support radius from
+    everything, so it has no neighbour and is nobody's), stops moving, and leaves its world's count, which
+    the solves and the probes divide by."""
     i = wp.tid()
     w = f_world[i]
-    if frozen[w] != 0:
+    if frozen[w] != 0 or escape.removed[i] != 0:
         return
     vn = v_new[i]
     xn = x64[i] + dt * wp.vec3d(wp.float64(vn[0]), wp.float64(vn[1]), wp.float64(vn[2]))
     if not (wp.isfinite(vn) and wp.isfinite(xn)):
         wp.atomic_max(failed, w, step[0] + 1)
         return
+    if escape.enabled != 0 and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w]):
+        escape.removed[i] = step[0] + 1
+        wp.atomic_add(escape.counts, w, wp.float64(-1.0))
+        hi = escape.domain_hi[w]
+        g = escape.park_gap
+        park = wp.vec3d(wp.float64(hi[0] + g * float(i + 1)), wp.float64(hi[1] + g), wp.float64(hi[2] + g))
+        vn = wp.vec3(0.0, 0.0, 0.0)
+        v_new[i] = vn
+        xn = park
     v[i] = vn
     x64[i] = xn
     xf = wp.vec3(float(xn[0]), float(xn[1]), float(xn[2]))
@@ -212,6 +247,14 @@ class Simulation:
                                          frozen=self.phases.frozen)
         boundary.bind(self.context, solver.solves)
         solver.bind(self.context, boundary)
+        self.removed = wp.zeros(self.n_fluid, dtype=wp.int32, device=self.device)
+        esc = Escape()
+        esc.enabled = int(self.plan.remove_escaped)
+        esc.domain_lo, esc.domain_hi = self.model.domain_lo, self.model.domain_hi
+        esc.park_gap = 2.0 * h
+        esc.removed = self.removed
+        esc.counts = self.model.world_counts
+        self._escape = esc
         self._build_probes()
         self.log_capacity = numerics.log_interval
         n_cols = len(self.log_names)
@@ -278,6 +321,7 @@ class Simulation:
         inp.domain_lo, inp.domain_hi = self.model.domain_lo, self.model.domain_hi
         inp.gravity = self.phases.world_phases.gravity
         inp.phase = self.phases.phase
+        inp.removed = self.removed
         inp.mass = self.physics.fluid_mass
         inp.rho0 = self.physics.rest_density
         self._probe_inputs = inp
@@ -323,7 +367,8 @@ class Simulation:
         self.solver.step()
         wp.launch(integrate_kernel, self.n_fluid,
                   inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
-                          self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step)],
+                          self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
+                          self._escape],
                   outputs=[self.phases.failed], device=dev)
         for name, acc in self._means.items():
             wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
@@ -409,13 +454,23 @@ class Simulation:
         """Every array that carries over from one step to the next: name -> (indexing, array), indexing
         "fluid" or "boundary"."""
         st = self.state
-        out = {"x64": ("fluid", st.x64), "v": ("fluid", st.v), "pressure": ("fluid", st.pressure)}
+        out = {"x64": ("fluid", st.x64), "v": ("fluid", st.v), "pressure": ("fluid", st.pressure),
+               "removed": ("fluid", self.removed)}
         out.update({f"solver.{k}": v for k, v in self.solver.persistent_arrays().items()})
         out.update({f"boundary.{k}": v for k, v in self.boundary.persistent_arrays().items()})
         return out
 
+    def removed_mask(self) -> np.ndarray | None:
+        """Per particle, whether it was taken out of the simulation (None where the plan never takes any out,
+        without a synchronisation)."""
+        return self.removed.numpy() != 0 if self.plan.remove_escaped else None
+
     def restore_positions(self) -> None:
-        """After x64 was loaded: derive the float32 and neighbour-grid copies."""
+        """After x64 (and the removal marks) were loaded: derive the float32 and neighbour-grid copies and
+        the worlds' counts of particles still in the simulation."""
+        removed = self.removed.numpy() != 0
+        counts = np.bincount(self.scene.fluid_worlds()[~removed], minlength=self.n_worlds).astype(np.float64)
+        self.model.world_counts.assign(counts)
         x = self.state.x64.numpy()
         self.state.x.assign(x.astype(np.float32))
         if self.n_worlds > 1:
