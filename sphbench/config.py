@@ -97,6 +97,9 @@ class RecordingConfig(_Strict):
     snapshot_interval: float | None = Field(
         None, gt=0, description="time between snapshot frames [s]; default: the experiment's"
     )
+    compression: Literal["auto", "zstd", "zlib", "none"] = Field(
+        "auto", description="run-file compression (auto: zstd where netCDF4 has it, else zlib; zlib is what "
+        "every HDF5 reader opens); not part of the run's identity: it changes the file, not the numbers")
 
 
 class NumericsConfig(_Strict):
@@ -146,6 +149,7 @@ class RunConfig(_Strict):
         (The device name, e.g. the card, is recorded but not part of the identity.)"""
         d = self.normalized()
         d["device"] = resolved_device.split(":")[0]
+        d["recording"].pop("compression", None)
         return d
 
     def config_hash(self, resolved_device: str, extra: dict[str, Any] | None = None) -> str:

@@ -31,7 +31,16 @@ FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
     "density": ("kg/m^3", "density at the start of the step", 1, ""),
     "boundary_distance": ("m", "distance to the nearest active boundary sample", 1, ""),
 }
-COMPRESS = {"zlib": True, "complevel": 4}
+#: netCDF4 filter options per ``recording.compression``: zstd compresses a 961-world step log as well as zlib
+#: at about the speed of writing it raw (zlib level 4 took 2.6 s of a 3.5 s run's host time on the CPU)
+COMPRESSION = {"zstd": {"compression": "zstd", "complevel": 1}, "zlib": {"zlib": True, "complevel": 4}, "none": {}}
+
+
+def resolve_compression(choice: str) -> str:
+    """``auto`` -> zstd where this netCDF4 build has the filter (its wheels do), else zlib."""
+    if choice != "auto":
+        return choice
+    return "zstd" if getattr(netCDF4, "__has_zstandard_support__", 0) else "zlib"
 
 
 def partial_path(path: Path) -> Path:
@@ -54,8 +63,10 @@ class RunWriter:
     def __init__(self, path: Path, worlds: range, particles: tuple[int, int], particle_world: np.ndarray,
                  log_names: list[str], log_units: list[str], log_long_names: list[str],
                  frame_fields: tuple[FrameField, ...], frame_stats: tuple[FrameStat, ...],
-                 attrs: dict[str, Any]) -> None:
+                 attrs: dict[str, Any], compression: str = "auto") -> None:
         self.path = Path(path)
+        self.compression = resolve_compression(compression)
+        compress = COMPRESSION[self.compression]
         self.partial = partial_path(self.path)
         self.partial.parent.mkdir(parents=True, exist_ok=True)
         self.worlds = worlds
@@ -95,7 +106,7 @@ class RunWriter:
         for name, units, long_name in zip(log_names, log_units, log_long_names, strict=True):
             integer = name == "phase" or name.endswith("_iterations") or name.startswith("n_")
             v = ds.createVariable(name, "i4" if integer else "f8", ("time", "world"), chunksizes=(1024, len(worlds)),
-                                  **COMPRESS)
+                                  **compress)
             v.setncatts({"units": units, "long_name": long_name})
         ft = ds.createVariable("frame_time", "f8", ("frame_time",))
         ft.setncatts({"units": "s", "long_name": "simulated time of the frame", "axis": "T"})
@@ -110,7 +121,7 @@ class RunWriter:
             dims = (dim, "particle", "component") if comps == 3 else (dim, "particle")
             dtype = "f8" if f.name == "position" else "f4"  # float64 keeps slow drift (1e-9 m/step) visible
             chunks = (1, n_p, 3) if comps == 3 else (1, n_p)
-            v = ds.createVariable(f.name, dtype, dims, chunksizes=chunks, **COMPRESS)
+            v = ds.createVariable(f.name, dtype, dims, chunksizes=chunks, **compress)
             note = " (mean over the steps since the previous frame)" if f.mode == "mean" else ""
             v.setncatts({"units": units, "long_name": long_name + note, "frame_mode": f.mode})
         self.frame_stats = list(frame_stats)
@@ -136,9 +147,9 @@ class RunWriter:
                 ("max", ("frame_time", "world"), f"per-frame maximum of {what}"),
                 ("histogram", ("frame_time", "world", b), f"per-frame fraction of particles per bin of {what}"),
             ):
-                v = ds.createVariable(f"{spec.name}_frame_{suffix}", "f8", dims, **COMPRESS)
+                v = ds.createVariable(f"{spec.name}_frame_{suffix}", "f8", dims, **compress)
                 v.setncatts({"long_name": long_name, "quantity": spec.quantity, "absolute": int(spec.absolute)})
-        self.set_attrs(dict(attrs, status="incomplete", Conventions="CF-1.10"))
+        self.set_attrs(dict(attrs, status="incomplete", Conventions="CF-1.10", compression=self.compression))
         ds.sync()
 
     def set_attrs(self, attrs: dict[str, Any]) -> None:

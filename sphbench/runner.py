@@ -310,7 +310,7 @@ def _simulate(runs: list[ResolvedRun], on_progress, on_phase) -> list[RunResult]
         pw = scene.fluid_worlds()[p0:p1] - w0
         attrs = _static_attrs(run, scene, scenes[k], sim, protocol)
         writer = RunWriter(run.path, range(w0, w1), (p0, p1), pw, sim.log_names, sim.log_units, sim.log_long_names,
-                           protocol.frame_fields, protocol.frame_stats, attrs)
+                           protocol.frame_fields, protocol.frame_stats, attrs, cfg.recording.compression)
         files.append(_File(run, range(w0, w1), (p0, p1), writer))
     step = _reuse_relaxed_state(runs, experiments, files, sim, protocol, worlds)
     for w in worlds:

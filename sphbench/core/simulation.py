@@ -431,7 +431,9 @@ class Simulation:
         """The last ``n`` (<= log capacity) step rows since :meth:`reset_log`, shape (n, worlds, fields)."""
         if n > self.log_capacity:
             raise ValueError(f"cannot read {n} log rows; capacity is {self.log_capacity}")
-        return self._log.numpy()[:n].copy()
+        # only the rows asked for cross to the host (the whole buffer is capacity x worlds x fields: 23 MB for
+        # 961 worlds, at every read)
+        return self._log[:n].numpy().copy() if n > 0 else np.zeros((0,) + self._log.shape[1:])
 
     def take_means(self) -> dict[str, np.ndarray]:
         """Time averages of the mean fields since the last call, and restart them."""
