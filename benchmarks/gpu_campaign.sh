@@ -18,6 +18,8 @@
 #              step of the same particle count (recording cost)
 #   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
 #              default runs at dt = 1 ms when run after it) and normal_single (961 worlds), all six
+#   scaling    sweep_scaling.py: 1, 2, 4 CPU-core workers, then 1, 2, 4 processes on the GPU
+#   small      tangential_bulk, normal_sheet, normal_bulk, corner_single, corner_sheet: all six, wall times
 #   stress_cpu stress maps on the machine's CPU cores (small planar scenes are launch-bound on a GPU):
 #              no-motion, tangential and normal single/sheet over dt with bisection; no_motion_sheet
 #              over jitter x dt; then the sweep's wall time with 1, 2 and 4 workers (CPU and GPU)
@@ -25,7 +27,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, stress_gpu or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -47,14 +49,23 @@ case "$section" in
     session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 1 --out /tmp/store_legacy \
       --json $OUT/bulk_legacy.json ${LEGACY[*]} > $OUT/bulk_legacy.log 2>&1; tail -7 $OUT/bulk_legacy.log"
     ;;
-  stress_gpu)
-    session "python -m sphbench stress --exp no_motion_bulk --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
-      --workers 1 --out /tmp/store --yes --json > $OUT/stress_bulk.json 2> $OUT/stress_bulk.log; \
-      tail -12 $OUT/stress_bulk.log" \
-      "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
+  stress_gpu)  # normal_single first (cheap); no_motion_bulk with its relaxation capped at 10 s
+    session "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
       --workers 1 --out /tmp/store --yes --json > $OUT/stress_normal.json \
       2> $OUT/stress_normal.log; tail -12 $OUT/stress_normal.log" \
+      "python -m sphbench stress --exp no_motion_bulk --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
+      --workers 1 --set relaxation.max_time=10 --capped-ok --out /tmp/store --yes --json > $OUT/stress_bulk.json \
+      2> $OUT/stress_bulk.log; tail -12 $OUT/stress_bulk.log" \
       "tar czf $OUT/stress_gpu_maps.tar.gz -C /tmp/store _stress"
+    ;;
+  scaling)  # sweep wall time with 1, 2 and 4 local workers: CPU-core workers, then processes sharing the GPU
+    session "python benchmarks/sweep_scaling.py --workers 1,2,4 --sim-time 4 --out $OUT/sweep_scaling.json | tail -6" \
+      "python benchmarks/sweep_scaling.py --device cuda:0 --workers 1,2,4 --sim-time 4 \
+      --out $OUT/sweep_scaling_gpu.json | tail -6"
+    ;;
+  small)  # the catalogue's smaller new experiments, all six combinations, one process at a time
+    session "python benchmarks/run_catalogue.py --exp tangential_bulk,normal_sheet,normal_bulk,corner_single,corner_sheet \
+      --device cuda:0 --jobs 1 --out /tmp/store --json $OUT/catalogue_small.json | tail -32"
     ;;
   stress_cpu)
     W=$(nproc)
@@ -95,7 +106,10 @@ case "$section" in
       "python benchmarks/pack_store.py /tmp/store $OUT/store_dambreak.tar.gz"
     ;;
   batch)
-    session "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --out $OUT/batch.json"
+    session "python benchmarks/profile_run.py --exp normal_single --device cuda:0 > $OUT/profile_normal_single.txt 2>&1; \
+      head -30 $OUT/profile_normal_single.txt" \
+      "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --set max_time=20 \
+      --out $OUT/batch.json"
     ;;
   peer)
     for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig

@@ -156,6 +156,10 @@ class Protocol(_Data):
     #: with escape = "remove", the fraction of a world's particles that may leave before the world counts
     #: as unstable
     escape_limit: float = Field(0.0, ge=0.0, le=1.0)
+    #: with escape = "remove", only a particle at or above this height (world-local z) when it leaves is
+    #: spilled and taken out; one that leaves lower went through a wall or the floor, which fails the world
+    #: as with escape = "unstable" (a leak is what a boundary method must not do) [m]
+    escape_height: float | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> Protocol:
@@ -177,6 +181,15 @@ class Protocol(_Data):
 
     def phase_index(self, name: str) -> int:
         return [ph.name for ph in self.phases].index(name)
+
+    def identity(self) -> dict:
+        """The protocol as data for the run's hash: the escape settings only where they differ from the
+        strict default, so that runs stored before they existed keep their hash."""
+        d = self.model_dump(mode="json")
+        if self.escape == "unstable":
+            for key in ("escape", "escape_limit", "escape_height"):
+                d.pop(key, None)
+        return d
 
 
 #: names of the driver's own probes (sphbench.core.simulation.CORE_PROBES)

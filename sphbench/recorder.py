@@ -12,6 +12,7 @@ against simulated time), ``frame_time`` (per frame), ``snapshot`` (whole fields 
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from pathlib import Path
@@ -36,11 +37,29 @@ FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
 COMPRESSION = {"zstd": {"compression": "zstd", "complevel": 1}, "zlib": {"zlib": True, "complevel": 4}, "none": {}}
 
 
+@functools.cache
+def zstd_works() -> bool:
+    """Whether this process can write (and so read) zstd-compressed variables: netCDF4 built with zstd
+    finds the filter plugin only through HDF5_PLUGIN_PATH, which a user's environment may point
+    elsewhere. Tried once on an in-memory file."""
+    if not getattr(netCDF4, "__has_zstandard_support__", 0):
+        return False
+    try:
+        with netCDF4.Dataset("zstd-probe.nc", "w", diskless=True, persist=False) as ds:
+            ds.createDimension("n", 4)
+            v = ds.createVariable("v", "f8", ("n",), compression="zstd", complevel=1)
+            v[:] = np.arange(4.0)
+            return bool(np.all(v[:] == np.arange(4.0)))
+    except Exception:  # no plugin: "NetCDF: Filter error: undefined filter encountered"
+        return False
+
+
 def resolve_compression(choice: str) -> str:
-    """``auto`` -> zstd where this netCDF4 build has the filter (its wheels do), else zlib."""
+    """``auto`` -> zstd where this process can write it (netCDF4's wheels can), else zlib. An explicit
+    ``zstd`` that cannot be written is an error before the run starts (:mod:`sphbench.validate`)."""
     if choice != "auto":
         return choice
-    return "zstd" if getattr(netCDF4, "__has_zstandard_support__", 0) else "zlib"
+    return "zstd" if zstd_works() else "zlib"
 
 
 def partial_path(path: Path) -> Path:

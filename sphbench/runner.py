@@ -147,7 +147,7 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     protocol = exp_cls(exp_cls.Config(**cfg.experiment_params)).protocol(cfg.physics, cfg.variant)
-    h = cfg.config_hash(device, extra={"protocol": protocol.model_dump(mode="json")})
+    h = cfg.config_hash(device, extra={"protocol": protocol.identity()})
     versions = plugin_versions(registry, cfg)
     path = run_path(out_dir, cfg.experiment, cfg.variant, cfg.solver, cfg.boundary, h)
     warnings = preflight(raw, cfg, registry, solver_cls, boundary_cls, exp_cls, device, path)
@@ -168,7 +168,8 @@ def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
     plan = StepPlan(probes=probes, end_kind=[], duration=[], cap=[], trigger_probe=[], trigger_op=[],
                     trigger_value=[], mean_fields=tuple(sorted({f.name for f in protocol.frame_fields
                                                                 if f.mode == "mean"})),
-                    remove_escaped=protocol.escape == "remove")
+                    remove_escaped=protocol.escape == "remove",
+                    escape_height=-np.inf if protocol.escape_height is None else float(protocol.escape_height))
     a = np.zeros(3)
     g = np.asarray(physics.gravity, dtype=np.float64)
     for k, ph in enumerate(protocol.phases):

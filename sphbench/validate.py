@@ -326,4 +326,13 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
     check_memory(est, cfg, scene, device)
     check_output_dir(run_file.parent, "run folder")
     check_disk(est, run_file.parent, scene)
+    check_compression(cfg)
     return warnings
+
+
+def check_compression(cfg: RunConfig) -> None:
+    from sphbench.recorder import zstd_works
+
+    if cfg.recording.compression == "zstd" and not zstd_works():
+        raise ConfigError("recording.compression = 'zstd' cannot be written here: this netCDF4 has no zstd filter "
+                          "(or HDF5_PLUGIN_PATH points away from it); allowed: auto, zlib, none")

@@ -85,27 +85,35 @@ def test_frame_statistics_leave_removed_particles_out():
 
 
 class Fountain(CornerBulk):
-    """A tiny dam break plus three particles above the tank thrown sideways out of it at the start."""
+    """A tiny dam break (walls 1.2 m high) plus three particles above the tank thrown sideways out of it
+    at the start."""
 
     name = "fountain"
+    extra = np.array([[0.6, 0.2, 1.6], [0.8, 0.2, 1.6], [1.0, 0.2, 1.6]])  # above the walls
 
     def build_scene(self, physics: PhysicsConfig, variant: str) -> Scene:
         scene = super().build_scene(physics, variant)
-        extra = np.array([[0.6, 0.2, 1.6], [0.8, 0.2, 1.6], [1.0, 0.2, 1.6]])  # above the walls
-        x = np.concatenate([scene.fluid_x, extra])
-        v = np.concatenate([scene.fluid_v, np.tile([0.0, -10.0, 0.0], (3, 1))])
+        x = np.concatenate([scene.fluid_x, self.extra])
+        v = np.concatenate([scene.fluid_v, np.tile([0.0, -10.0, 0.0], (len(self.extra), 1))])
         return replace(scene, fluid_x=x, fluid_v=v)
 
 
-def fountain(tmp_path, limit: float):
+class Leak(Fountain):
+    """The same, but one particle leaves low, under the rim: it went through a wall."""
+
+    name = "leak"
+    extra = np.array([[0.6, -0.1, 0.5]])
+
+
+def fountain(tmp_path, limit: float, name: str = "fountain"):
     def source(group: str):
-        extra = [EntryPoint(name="fountain", value=f"{__name__}:Fountain", group="sphbench.experiments")]
+        extra = [EntryPoint(name=name, value=f"{__name__}:{name.title()}", group="sphbench.experiments")]
         return list(REGISTRY._source(group)) + (extra if group == "experiments" else [])
 
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "fountain", "device": "cpu",
+    raw = {"solver": "dfsph", "boundary": "pm", "experiment": name, "device": "cpu",
            "relaxation": dict(FAST_RELAXATION),
-           "fountain": {"scale": 0.1, "flow_time": 0.05, "spill_limit": limit, "impacts": [0.01, 0.02, 0.04],
-                        "picture_time": 0.02}}
+           name: {"scale": 0.1, "flow_time": 0.05, "spill_limit": limit, "impacts": [0.01, 0.02, 0.04],
+                  "picture_time": 0.02}}
     return execute(resolve(raw, Registry(source=source), tmp_path))
 
 
@@ -121,3 +129,11 @@ def test_an_open_tank_that_spills_reports_the_spill_and_fails_past_its_limit(tmp
     strict = fountain(tmp_path / "b", 0.01)
     assert strict.status == "unstable"
     assert "escape_limit" in strict.summary["unstable_reason"]
+
+
+def test_a_particle_leaving_under_the_rim_is_a_leak_and_fails_the_run(tmp_path):
+    leak = fountain(tmp_path, 1.0, name="leak")
+    assert leak.status == "unstable"
+    reason = leak.summary["unstable_reason"]
+    assert "left the domain" in reason and "escape_limit" not in reason
+    assert leak.summary["removed_particles"] == 0

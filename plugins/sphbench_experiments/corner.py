@@ -248,7 +248,9 @@ class DamBreakConfig(JitteredConfig):
     scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
     spill: Literal["remove", "unstable"] = Field(
         "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
-        "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run")
+        "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run; "
+        "a particle that leaves lower than two support radii under the rim went through a wall and stops the run "
+        "either way")
     spill_limit: float = Field(0.05, ge=0.0, le=1.0, description="with spill = 'remove', the fraction of the fluid "
                                "that may leave before the run counts as unstable")
     headroom: float = Field(24.0, gt=0, description="height above the walls a jet may reach and still fall back [m] "
@@ -307,6 +309,8 @@ class CornerBulk(Experiment):
             snapshot_interval=0.01,
             escape=cfg.spill,
             escape_limit=cfg.spill_limit,
+            # over the rim: a particle that leaves the box lower went through a wall, which fails the run
+            escape_height=cfg.wall_height * cfg.scale - 2.0 * physics.support_radius,
         )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
@@ -348,7 +352,7 @@ class CornerBulk(Experiment):
         hit = np.nonzero((contact > 0.5) & (steps_t > 0))[0]
         out["first_impact_time"] = metric(float(steps_t[hit[0]]) if hit.size else float("nan"), "s",
                                           "time from the release until the fluid first reached the far wall")
-        removed = run["n_removed"].values[:, 0]
+        removed = run["n_removed"].values[:, 0] if "n_removed" in run else np.zeros(0)  # older files: none
         count = int(run.sizes["particle"])
         out["spilled_fraction"] = metric(float(removed[-1]) / count if removed.size else 0.0, "1",
                                          "fraction of the fluid thrown out of the open tank by the end (taken out "

@@ -81,6 +81,8 @@ class StepPlan:
     mean_fields: tuple[str, ...] = ()
     #: take particles that leave their world's domain box out of the simulation instead of failing the world
     remove_escaped: bool = False
+    #: ... only those at or above this world-local height when they leave [m]
+    escape_height: float = float("-inf")
 
 
 @wp.struct
@@ -90,6 +92,7 @@ class Escape:
     enabled: int
     domain_lo: wp.array(dtype=wp.vec3)  # per world [m]
     domain_hi: wp.array(dtype=wp.vec3)
+    min_height: float  # only a particle leaving at or above this world-local z is taken out [m]
     park_gap: float  # spacing of the parking places beyond the domain box, more than the support radius [m]
     removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out, 0 while in
     counts: wp.array(dtype=wp.float64)  # per world: particles still in the simulation
@@ -112,7 +115,8 @@ def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), 
     keeps its state; a non-finite result is not written (it would corrupt the neighbour grid) and fails
     the world at this step.
 
-    With ``escape.enabled``, a particle whose new position is outside its world's domain box is taken out:
+    With ``escape.enabled``, a particle whose new position is outside its world's domain box, at or above
+    ``escape.min_height``, is taken out (below it, it is integrated on and the domain check fails the world):
     it is parked at rest at a place of its own beyond the box (farther than the support radius from
     everything, so it has no neighbour and is nobody's), stops moving, and leaves its world's count, which
     the solves and the probes divide by."""
@@ -125,7 +129,8 @@ def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), 
     if not (wp.isfinite(vn) and wp.isfinite(xn)):
         wp.atomic_max(failed, w, step[0] + 1)
         return
-    if escape.enabled != 0 and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w]):
+    if (escape.enabled != 0 and xn[2] >= wp.float64(escape.min_height)
+            and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w])):
         escape.removed[i] = step[0] + 1
         wp.atomic_add(escape.counts, w, wp.float64(-1.0))
         hi = escape.domain_hi[w]
@@ -251,6 +256,7 @@ class Simulation:
         esc = Escape()
         esc.enabled = int(self.plan.remove_escaped)
         esc.domain_lo, esc.domain_hi = self.model.domain_lo, self.model.domain_hi
+        esc.min_height = max(float(self.plan.escape_height), -3.0e38)  # float32 has no room for -inf literals
         esc.park_gap = 2.0 * h
         esc.removed = self.removed
         esc.counts = self.model.world_counts
