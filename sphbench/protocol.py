@@ -156,10 +156,11 @@ class Protocol(_Data):
     #: with escape = "remove", the fraction of a world's particles that may leave before the world counts
     #: as unstable
     escape_limit: float = Field(0.0, ge=0.0, le=1.0)
-    #: with escape = "remove", only a particle at or above this height (world-local z) when it leaves is
-    #: spilled and taken out; one that leaves lower went through a wall or the floor, which fails the world
-    #: as with escape = "unstable" (a leak is what a boundary method must not do) [m]
-    escape_height: float | None = None
+    #: with escape = "remove", the open container (x0, y0, x1, y1, rim height), world-local [m]: only a
+    #: particle that left its footprint at or above the rim spilled and is taken out when it leaves the
+    #: domain box; one that left the footprint lower went through a wall, which fails the world as with
+    #: escape = "unstable" (a leak is what a boundary method must not do). None: every escape is a spill
+    escape_container: tuple[float, float, float, float, float] | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> Protocol:
@@ -187,7 +188,7 @@ class Protocol(_Data):
         strict default, so that runs stored before they existed keep their hash."""
         d = self.model_dump(mode="json")
         if self.escape == "unstable":
-            for key in ("escape", "escape_limit", "escape_height"):
+            for key in ("escape", "escape_limit", "escape_container"):
                 d.pop(key, None)
         return d
 

@@ -169,7 +169,7 @@ def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
                     trigger_value=[], mean_fields=tuple(sorted({f.name for f in protocol.frame_fields
                                                                 if f.mode == "mean"})),
                     remove_escaped=protocol.escape == "remove",
-                    escape_height=-np.inf if protocol.escape_height is None else float(protocol.escape_height))
+                    spill_container=protocol.escape_container)
     a = np.zeros(3)
     g = np.asarray(physics.gravity, dtype=np.float64)
     for k, ph in enumerate(protocol.phases):

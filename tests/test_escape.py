@@ -137,3 +137,26 @@ def test_a_particle_leaving_under_the_rim_is_a_leak_and_fails_the_run(tmp_path):
     reason = leak.summary["unstable_reason"]
     assert "left the domain" in reason and "escape_limit" not in reason
     assert leak.summary["removed_particles"] == 0
+
+
+def test_over_the_rim_or_out_of_the_top_is_a_spill_through_a_wall_is_not():
+    """A container (footprint [0, 1] x [0, 1], rim at 1 m) with no walls at all: what counts is where a
+    particle crosses the footprint's edge. Gravity off; each particle alone in its world."""
+    starts = {"over the rim": ([0.5, 0.9, 1.5], [0.0, 5.0, 0.0]),  # leaves the footprint at z 1.5
+              "through a wall": ([0.5, 0.9, 0.5], [0.0, 5.0, 0.0]),  # at z 0.5
+              "out of the top": ([0.5, 0.5, 2.9], [0.0, 0.0, 5.0]),  # above the box, inside the footprint
+              "falls steeply after the rim": ([0.5, 0.99, 1.15], [0.0, 2.0, -20.0]),
+              "falls steeply before the rim": ([0.5, 0.95, 1.2], [0.0, 2.0, -20.0])}
+    worlds = [Scene(np.array([x]), np.array([v]), np.zeros((0, 3)), np.array([-0.2, -0.2, -0.2]),
+                    np.array([1.2, 1.2, 3.0]), fluid_pairs=False) for x, v in starts.values()]
+    scene = Scene.concat(worlds, gap=1.0)
+    plan = StepPlan(remove_escaped=True, spill_container=(0.0, 0.0, 1.0, 1.0, 1.0))
+    sim = Simulation(scene, PhysicsConfig(gravity=(0.0, 0.0, 0.0)), NumericsConfig(graph="off", log_interval=200),
+                     REGISTRY.load("solvers", "dfsph")(), REGISTRY.load("boundaries", "pm")(), "cpu", plan)
+    sim.step(200)
+    removed = dict(zip(starts, sim.removed.numpy() > 0, strict=True))
+    # falling at 20 m/s, 2 m/s outward: from y = 0.99 it crosses y = 1 at z = 1.15 - 0.1 = 1.05, over the rim,
+    # and leaves the box through its bottom outside the container; from y = 0.95 it crosses at z = 0.7,
+    # through a wall
+    assert removed == {"over the rim": True, "through a wall": False, "out of the top": True,
+                       "falls steeply after the rim": True, "falls steeply before the rim": False}

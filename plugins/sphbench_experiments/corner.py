@@ -249,8 +249,7 @@ class DamBreakConfig(JitteredConfig):
     spill: Literal["remove", "unstable"] = Field(
         "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
         "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run; "
-        "a particle that leaves lower than two support radii under the rim went through a wall and stops the run "
-        "either way")
+        "a particle that leaves the tank under its rim went through a wall and stops the run either way")
     spill_limit: float = Field(0.05, ge=0.0, le=1.0, description="with spill = 'remove', the fraction of the fluid "
                                "that may leave before the run counts as unstable")
     headroom: float = Field(24.0, gt=0, description="height above the walls a jet may reach and still fall back [m] "
@@ -309,8 +308,10 @@ class CornerBulk(Experiment):
             snapshot_interval=0.01,
             escape=cfg.spill,
             escape_limit=cfg.spill_limit,
-            # over the rim: a particle that leaves the box lower went through a wall, which fails the run
-            escape_height=cfg.wall_height * cfg.scale - 2.0 * physics.support_radius,
+            # spilled: over the rim (a particle radius of tolerance); one that leaves the tank lower went
+            # through a wall, which fails the run
+            escape_container=(0.0, 0.0, cfg.length * cfg.scale, cfg.width * cfg.scale,
+                              cfg.wall_height * cfg.scale - physics.particle_radius),
         )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:

@@ -20,7 +20,7 @@ def gather_kernel(inp: pr.ProbeInputs, code: int, absolute: int, start: int, key
     """Keys of the world's particles; a removed particle gets +inf, so that the sort puts it after the
     ``acc[2]`` particles still in the simulation, which are all the later kernels read."""
     k = wp.tid()
-    if inp.removed[start + k] != 0:
+    if inp.removed[start + k] > 0:
         keys[k] = wp.inf
     else:
         value = pr.quantity_value(code, 0, start + k, inp)

@@ -60,7 +60,7 @@ class ProbeInputs:
     domain_hi: wp.array(dtype=wp.vec3)
     gravity: wp.array(dtype=wp.vec3)  # gravity of each phase [m/s^2]
     phase: wp.array(dtype=wp.int32)  # current phase of each world
-    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out, 0 while in
+    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out (> 0), else <= 0
     mass: float  # fluid particle mass [kg]
     rho0: float  # rest density [kg/m^3]
 
@@ -134,7 +134,7 @@ def quantity_value(code: int, param: int, i: int, inp: ProbeInputs) -> float:
         if side < 0.0:
             out = 1.0
     elif code == 18:
-        if inp.removed[i] != 0:
+        if inp.removed[i] > 0:
             out = 1.0
     return out
 
@@ -143,7 +143,7 @@ def quantity_value(code: int, param: int, i: int, inp: ProbeInputs) -> float:
 def counts(code: int, i: int, inp: ProbeInputs) -> bool:
     """Whether particle ``i`` takes part in a reduction of quantity ``code``: a removed particle only in the
     count of removed ones."""
-    return inp.removed[i] == 0 or code == REMOVED_CODE_W
+    return inp.removed[i] <= 0 or code == REMOVED_CODE_W
 
 
 @wp.func

@@ -81,8 +81,9 @@ class StepPlan:
     mean_fields: tuple[str, ...] = ()
     #: take particles that leave their world's domain box out of the simulation instead of failing the world
     remove_escaped: bool = False
-    #: ... only those at or above this world-local height when they leave [m]
-    escape_height: float = float("-inf")
+    #: ... only those that left the container over its rim: (x0, y0, x1, y1, rim height) of the container
+    #: (world-local, [m]); None: every particle that leaves the domain box
+    spill_container: tuple[float, float, float, float, float] | None = None
 
 
 @wp.struct
@@ -92,10 +93,20 @@ class Escape:
     enabled: int
     domain_lo: wp.array(dtype=wp.vec3)  # per world [m]
     domain_hi: wp.array(dtype=wp.vec3)
-    min_height: float  # only a particle leaving at or above this world-local z is taken out [m]
+    container: int  # 1: only particles that went over the container's rim are taken out
+    footprint_lo: wp.vec2  # the container's inner footprint, world-local [m]
+    footprint_hi: wp.vec2
+    rim: float  # the container's rim height [m]
     park_gap: float  # spacing of the parking places beyond the domain box, more than the support radius [m]
-    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out, 0 while in
+    removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out; -1 over the rim
+    # and still flying; 0 otherwise
     counts: wp.array(dtype=wp.float64)  # per world: particles still in the simulation
+
+
+@wp.func
+def in_footprint(x: wp.vec3d, lo: wp.vec2, hi: wp.vec2) -> bool:
+    return (x[0] > wp.float64(lo[0]) and x[0] < wp.float64(hi[0]) and x[1] > wp.float64(lo[1])
+            and x[1] < wp.float64(hi[1]))
 
 
 @wp.func
@@ -115,22 +126,36 @@ def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), 
     keeps its state; a non-finite result is not written (it would corrupt the neighbour grid) and fails
     the world at this step.
 
-    With ``escape.enabled``, a particle whose new position is outside its world's domain box, at or above
-    ``escape.min_height``, is taken out (below it, it is integrated on and the domain check fails the world):
-    it is parked at rest at a place of its own beyond the box (farther than the support radius from
-    everything, so it has no neighbour and is nobody's), stops moving, and leaves its world's count, which
-    the solves and the probes divide by."""
+    With ``escape.enabled``, a particle that leaves its world's domain box is taken out: it is parked at rest
+    at a place of its own beyond the box (farther than the support radius from everything, so it has no
+    neighbour and is nobody's), stops moving, and leaves its world's count, which the solves and the
+    probes divide by. With ``escape.container``, only a particle that spilled is: one that left the
+    container's footprint at or above its rim (marked -1 while it flies on; a particle that comes back over
+    the footprint is unmarked), or rose above the box's top. One that leaves the footprint lower went
+    through a wall: it stays in, and the domain check fails its world once it is out of the box."""
     i = wp.tid()
     w = f_world[i]
-    if frozen[w] != 0 or escape.removed[i] != 0:
+    if frozen[w] != 0 or escape.removed[i] > 0:
         return
     vn = v_new[i]
     xn = x64[i] + dt * wp.vec3d(wp.float64(vn[0]), wp.float64(vn[1]), wp.float64(vn[2]))
     if not (wp.isfinite(vn) and wp.isfinite(xn)):
         wp.atomic_max(failed, w, step[0] + 1)
         return
-    if (escape.enabled != 0 and xn[2] >= wp.float64(escape.min_height)
-            and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w])):
+    spilled = int(1)
+    if escape.enabled != 0 and escape.container != 0:
+        mark = escape.removed[i]
+        inside_now = in_footprint(xn, escape.footprint_lo, escape.footprint_hi)
+        if mark == 0 and not inside_now and xn[2] >= wp.float64(escape.rim) and in_footprint(
+                x64[i], escape.footprint_lo, escape.footprint_hi):
+            mark = -1
+        elif mark == -1 and inside_now:
+            mark = 0
+        escape.removed[i] = mark
+        # a jet above the domain box's top has left the container upward: spilled as well
+        if mark == 0 and xn[2] <= wp.float64(escape.domain_hi[w][2]):
+            spilled = 0
+    if escape.enabled != 0 and spilled != 0 and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w]):
         escape.removed[i] = step[0] + 1
         wp.atomic_add(escape.counts, w, wp.float64(-1.0))
         hi = escape.domain_hi[w]
@@ -256,7 +281,10 @@ class Simulation:
         esc = Escape()
         esc.enabled = int(self.plan.remove_escaped)
         esc.domain_lo, esc.domain_hi = self.model.domain_lo, self.model.domain_hi
-        esc.min_height = max(float(self.plan.escape_height), -3.0e38)  # float32 has no room for -inf literals
+        box = self.plan.spill_container
+        esc.container = int(box is not None)
+        x0, y0, x1, y1, rim = box if box is not None else (0.0, 0.0, 0.0, 0.0, 0.0)
+        esc.footprint_lo, esc.footprint_hi, esc.rim = wp.vec2(x0, y0), wp.vec2(x1, y1), float(rim)
         esc.park_gap = 2.0 * h
         esc.removed = self.removed
         esc.counts = self.model.world_counts
@@ -471,12 +499,12 @@ class Simulation:
     def removed_mask(self) -> np.ndarray | None:
         """Per particle, whether it was taken out of the simulation (None where the plan never takes any out,
         without a synchronisation)."""
-        return self.removed.numpy() != 0 if self.plan.remove_escaped else None
+        return self.removed.numpy() > 0 if self.plan.remove_escaped else None
 
     def restore_positions(self) -> None:
         """After x64 (and the removal marks) were loaded: derive the float32 and neighbour-grid copies and
         the worlds' counts of particles still in the simulation."""
-        removed = self.removed.numpy() != 0
+        removed = self.removed.numpy() > 0
         counts = np.bincount(self.scene.fluid_worlds()[~removed], minlength=self.n_worlds).astype(np.float64)
         self.model.world_counts.assign(counts)
         x = self.state.x64.numpy()
