@@ -42,6 +42,7 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=31)
     ap.add_argument("--out", default=None)
     ap.add_argument("--set", action="append", default=[], help="relaxation overrides for the planar runs, k=v")
+    ap.add_argument("--skip-planar", action="store_true", help="only normal_single (the planar runs take minutes)")
     args = ap.parse_args()
     reg = Registry()
     store = Path(tempfile.mkdtemp(prefix="sphbench-batch-"))
@@ -64,8 +65,9 @@ def main() -> None:
     out["normal_single"] = {"one_impact_s": t1, f"{args.grid}x{args.grid}_impacts_s": tn, "ratio": tn / t1,
                             "one_impact_steps": single.summary["steps"]}
     print(f"normal_single: 1 impact {t1:.2f} s, {args.grid ** 2} impacts {tn:.2f} s, ratio {tn / t1:.2f}", flush=True)
-    for exp, variants in (("no_motion_single", ("generic", "cell_centre", "on_sample")),
-                          ("no_motion_sheet", ("ring1", "ring2", "ring1_cell_centre", "ring2_cell_centre"))):
+    planar = (("no_motion_single", ("generic", "cell_centre", "on_sample")),
+              ("no_motion_sheet", ("ring1", "ring2", "ring1_cell_centre", "ring2_cell_centre")))
+    for exp, variants in () if args.skip_planar else planar:
         resolved = []
         for v in variants:
             raw = dict(base, experiment=exp, variant=v)
@@ -77,8 +79,9 @@ def main() -> None:
         bat = timed(lambda: execute_batch(resolved, redo=True))  # noqa: B023
         out[exp] = {"variants": list(variants), "one_at_a_time_s": seq, "batched_s": bat, "ratio": bat / seq}
         print(f"{exp}: {len(variants)} variants one at a time {seq:.2f} s, batched {bat:.2f} s", flush=True)
-    dev = wp.get_device(resolved[0].device)
-    meta = {"device": resolved[0].device, "device_name": dev.name, "warp": wp.config.version,
+    device = resolve(dict(base, experiment="normal_single"), reg, store).device
+    dev = wp.get_device(device)
+    meta = {"device": device, "device_name": dev.name, "warp": wp.config.version,
             "sphbench": sphbench.__version__, "solver": args.solver, "boundary": args.boundary,
             "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "relaxation": relax}
     if args.out:

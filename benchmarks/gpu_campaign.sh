@@ -14,6 +14,8 @@
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
+#   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
+#   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
 #   dambreak   corner_bulk with DFSPH+PM at the default protocol (relaxation, 11 s of flow), beside the bare
 #              step of the same particle count (recording cost)
 #   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
@@ -27,7 +29,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, batch_normal, corner_bulk, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -95,6 +97,19 @@ case "$section" in
       "python benchmarks/profile_run.py --exp normal_single --device cuda:0 --kernels --top 30 \
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
+    ;;
+  batch_normal)  # normal_single only, and the bare dam-break step (the recording cost's reference)
+    session "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --skip-planar \
+      --out $OUT/batch_normal.json" \
+      "python benchmarks/bench_step.py --device cuda:0 --sizes dambreak --solvers dfsph --boundaries pm --graph on \
+      --out $OUT/bench_dambreak.json > $OUT/bench_dambreak.txt 2>&1; tail -4 $OUT/bench_dambreak.txt"
+    ;;
+  corner_bulk)  # the default protocol, DFSPH+PM
+    session "python -m sphbench run --exp corner_bulk --solver dfsph --boundary pm --device cuda:0 --out /tmp/store \
+      --quiet --json > $OUT/corner_bulk_dfsph_pm.json 2> $OUT/corner_bulk_dfsph_pm.log; tail -3 $OUT/corner_bulk_dfsph_pm.log; \
+      python -c \"import json; d = json.load(open('$OUT/corner_bulk_dfsph_pm.json')); \
+      print({k: d[k] for k in ('status', 'unstable_reason', 'steps', 'wall_time_s', 'removed_particles')})\"" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store_corner_bulk.tar.gz"
     ;;
   dambreak)
     session "python -m sphbench run --exp corner_bulk --solver dfsph --boundary pm --device cuda:0 --out /tmp/store \

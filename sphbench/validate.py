@@ -192,7 +192,7 @@ def estimate_memory(scene: Scene, cfg: RunConfig, protocol, log_columns: int, bo
     h = cfg.physics.support_radius
     lo, hi = scene.domains()
     extent = np.maximum((hi + scene.origins()).max(axis=0) - (lo + scene.origins()).min(axis=0), h)
-    cells = float(np.prod(grid_dims_for(extent, h)))
+    cells = float(np.prod(grid_dims_for(extent, h, "cpu" if str(cfg.device).startswith("cpu") else "cuda")))
     dt = cfg.physics.time_step
     log_rows = num.log_interval
     worlds = scene.n_worlds

@@ -94,3 +94,15 @@ def test_neighbours_never_cross_worlds():
     for i in range(n):
         assert ff2[i] == ff1[i] and ff2[n + i] == {j + n for j in ff1[i]}
         assert fb2[i] == fb1[i] and fb2[n + i] == {b + m for b in fb1[i]}
+
+
+def test_the_gpu_hash_table_keeps_normal_singles_worlds_apart_and_stays_bounded():
+    from sphbench.core.neighbors import GRID_LIMITS, grid_dims_for
+
+    h = 0.2
+    layout = np.array([55.8, 55.8, 1.5])  # normal_single: 31 x 31 worlds, 1.8 m apart
+    gpu, cpu = grid_dims_for(layout, h, "cuda"), grid_dims_for(layout, h, "cpu")
+    assert all(d * h >= e for d, e in zip(gpu, layout, strict=True))  # no wrap: every world has its own cells
+    assert cpu[0] == GRID_LIMITS["cpu"][0]  # the CPU table wraps (cleared at every build, it must stay small)
+    huge = grid_dims_for(np.array([500.0, 500.0, 500.0]), h, "cuda")
+    assert int(np.prod(huge)) <= GRID_LIMITS["cuda"][1] and min(huge) >= 128

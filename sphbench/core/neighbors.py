@@ -111,12 +111,24 @@ def _sort_boundary_lists(bf_idx: wp.array2d(dtype=wp.int32), bf_cnt: wp.array(dt
         bf_idx[m + 1, b] = v
 
 
-def grid_dims_for(extent: np.ndarray, h: float, max_dim: int = 128) -> tuple[int, int, int]:
-    """Hash-table size per axis: the next power of two of extent / h, capped (limits aliasing)."""
+#: hash-table limits per device kind: (cells per axis, cells in all). The table's cells are cleared at
+#: every build (Warp's hash grid), which a GPU does in microseconds for millions of cells and a CPU core
+#: does not; the GPU's larger table keeps many worlds laid side by side (normal_single: 961 worlds over
+#: 56 m) from sharing cells, where each query would walk the candidates of the worlds that alias with it.
+GRID_LIMITS = {"cpu": (128, 1 << 21), "cuda": (1024, 1 << 23)}
+
+
+def grid_dims_for(extent: np.ndarray, h: float, device_kind: str = "cpu") -> tuple[int, int, int]:
+    """Hash-table size per axis: the next power of two of extent / h (cells of side h), within the
+    device's limits on cells per axis and in all; past them the table wraps (cells far apart share a
+    slot, which costs candidates, never neighbours: the distance test decides)."""
+    max_dim, max_cells = GRID_LIMITS["cpu" if device_kind == "cpu" else "cuda"]
     dims = []
     for e in extent:
         n = max(1, int(np.ceil(float(e) / h)) + 2)
         dims.append(int(min(max_dim, 1 << (n - 1).bit_length())))
+    while int(np.prod(dims)) > max_cells:
+        dims[int(np.argmax(dims))] //= 2
     return tuple(dims)
 
 
@@ -145,7 +157,7 @@ class NeighborLists:
         self.n_fluid = n_fluid
         self.n_boundary = model.n_boundary
         self.fluid_pairs = fluid_pairs
-        dims = grid_dims_for(extent, h)
+        dims = grid_dims_for(extent, h, "cpu" if device.is_cpu else "cuda")
         self.grid_f = wp.HashGrid(*dims, device=device)
         self.grid_f.reserve(n_fluid)
         cap_f = fluid_capacity if fluid_pairs else 1
