@@ -83,7 +83,10 @@ class NormalSingle(_Normal):
                           max_duration=cfg.contact_time, record=True)),
             probes=(CONTACT,),
             frame_fields=(FrameField(name="velocity"), FrameField(name="position")),
-            snapshot_interval=0.01,
+            # the metrics read the final velocities only (the last frame, taken when every impact has
+            # stopped): frames every 0.1 s instead of 0.01 s spare the 961-world batch nine in ten host
+            # round trips; recording.snapshot_interval asks for finer trajectories
+            snapshot_interval=0.1,
         )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
