@@ -460,14 +460,23 @@ def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_W
     num = cfg.numerics
     removed_bounds = (protocol.escape_limit * sizes.astype(float) if protocol.escape == "remove"
                       else np.full(sizes.shape, np.inf))
+    # the bounds on step-log columns, once: (column, bound per world, reason with {v} and {w})
+    limits = (
+        ("n_outside", np.full(sizes.shape, 0.5), "{v:.0f} particle(s) left the domain"),
+        ("n_removed", removed_bounds, "{v:.0f} particle(s) left the domain, more than escape_limit = "
+                                      f"{protocol.escape_limit:g} of the world's {{n}}"),
+        ("v_max", np.full(sizes.shape, num.max_speed),
+         f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = {num.max_speed:g} m/s"),
+        ("density_error_mean", np.full(sizes.shape, num.unstable_density_error),
+         f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = {num.unstable_density_error:g}"),
+    )
     # one pass over all worlds picks the suspects; the reason is then worked out world by world (961 worlds
     # examined one at a time cost as much host time as their steps)
     with np.errstate(invalid="ignore"):
-        suspect = ((failed > 0) | (overflow > 0) | ~np.all(np.isfinite(rows), axis=(0, 2))
-                   | np.any(rows[:, :, col["n_outside"]] > 0.5, axis=0)
-                   | np.any(rows[:, :, col["n_removed"]] > removed_bounds, axis=0)
-                   | np.any(rows[:, :, col["v_max"]] > num.max_speed, axis=0)
-                   | np.any(rows[:, :, col["density_error_mean"]] > num.unstable_density_error, axis=0))
+        over = {name: rows[:, :, col[name]] > bound for name, bound, _ in limits}  # (steps, worlds)
+        suspect = (failed > 0) | (overflow > 0) | ~np.all(np.isfinite(rows), axis=(0, 2))
+        for hit in over.values():
+            suspect |= hit.any(axis=0)
     bad = []
     for w in np.nonzero(suspect)[0]:
         info = worlds[w]
@@ -483,21 +492,11 @@ def _check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[_W
         elif overflow[w] > 0:
             reason, at = f"neighbour list overflow ({int(overflow[w])} neighbours; extreme compression)", first_step
         else:
-            removed_bound = removed_bounds[w]
-            for name, bound, text in (
-                    ("n_outside", 0.5, "{v:.0f} particle(s) left the domain"),
-                    ("n_removed", removed_bound, f"{{v:.0f}} particle(s) left the domain, more than "
-                                                 f"escape_limit = {protocol.escape_limit:g} of the world's "
-                                                 f"{int(sizes[w])}"),
-                    ("v_max", num.max_speed, f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = "
-                                             f"{num.max_speed:g} m/s"),
-                    ("density_error_mean", num.unstable_density_error,
-                     f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = "
-                     f"{num.unstable_density_error:g}")):
-                over = np.nonzero(r[:, col[name]] > bound)[0]
-                if over.size:
-                    reason = text.format(v=r[over[0], col[name]])
-                    at = first_step + int(over[0])
+            for name, _, text in limits:
+                steps = np.nonzero(over[name][:, w])[0]
+                if steps.size:
+                    reason = text.format(v=r[steps[0], col[name]], n=int(sizes[w]))
+                    at = first_step + int(steps[0])
                     break
         if reason:
             info.status, info.reason, info.unstable_step = "unstable", reason, at
@@ -622,7 +621,7 @@ def _frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndar
             out[f.name] = _boundary_distance(sim, protocol.boundary_distance_range * sim.physics.support_radius)
         else:
             raise ValueError(f"unknown frame field {f.name!r}; allowed: {sorted(FRAME_FIELDS)}")
-    removed = sim.removed_mask()
+    removed = sim.removed_mask() if out else None  # no copy off the device for a frame without fields
     if removed is not None and removed.any():  # taken out of the simulation: parked, not part of the fluid
         out = {k: np.where(removed.reshape((-1,) + (1,) * (v.ndim - 1)), np.nan, v) for k, v in out.items()}
     return out

@@ -71,3 +71,16 @@ def small_store(tmp_path_factory):
         result = runner.invoke(app, args)
         assert result.exit_code == 0, result.output
     return store
+
+
+def assert_refused_before_work(args: list[str], out, message: str) -> None:
+    """``sphbench ARGS`` is bad input: exit code 2, ``message`` in the output, no traceback, nothing written
+    under ``out``."""
+    from typer.testing import CliRunner
+
+    from sphbench.cli import app
+
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert message in " ".join(res.output.split())
+    assert "Traceback" not in res.output and not out.exists()

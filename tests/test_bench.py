@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from conftest import FAST_RELAXATION
+from conftest import FAST_RELAXATION, assert_refused_before_work
 from sphbench.bench import pareto_front, relative_deviation
 from sphbench.cli import app
 
@@ -44,10 +44,7 @@ def test_relative_deviation_falls_back_to_the_absolute_difference_at_a_zero_refe
 ])
 def test_bad_input_is_an_error_before_any_run(tmp_path, args, message):
     out = tmp_path / "runs"
-    res = runner.invoke(app, [*BASE, "--out", str(out), *args])
-    assert res.exit_code == 2, res.output
-    assert message in " ".join(res.output.split())
-    assert "Traceback" not in res.output and not out.exists()
+    assert_refused_before_work([*BASE, "--out", str(out), *args], out, message)
 
 
 def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):

@@ -12,7 +12,7 @@ import pytest
 import xarray as xr
 from typer.testing import CliRunner
 
-from conftest import FAST_RELAXATION
+from conftest import FAST_RELAXATION, assert_refused_before_work
 from sphbench.cli import app
 from sphbench.stability import Bounds, classify, energy_growth, external_work_phases
 from sphbench.stress import Bisection, StressSpec, bisect, plan
@@ -301,10 +301,7 @@ BASE = ["stress", "--exp", "no_motion_single", "--variants", "generic", "--solve
 ])
 def test_bad_input_is_an_error_before_any_run(tmp_path, args, message):
     out = tmp_path / "runs"
-    res = runner.invoke(app, [*BASE, "--out", str(out), *args])
-    assert res.exit_code == 2, res.output
-    assert message in " ".join(res.output.split())
-    assert "Traceback" not in res.output and not out.exists()
+    assert_refused_before_work([*BASE, "--out", str(out), *args], out, message)
 
 
 def test_a_sweep_above_the_limit_needs_confirmation(tmp_path, monkeypatch):

@@ -13,7 +13,6 @@ from rich.table import Table
 
 from sphbench.cli.common import (
     EXIT_NOT_STARTED,
-    _fail,
     _raw_config,
     _registry,
     _split,
@@ -27,6 +26,8 @@ from sphbench.cli.common import (
     executor_options,
     json_plain,
     scheduler_option,
+    sweep_experiments,
+    warn_plan,
     workers_option,
 )
 from sphbench.cli.progress import SweepView
@@ -75,26 +76,14 @@ def bench(
     from sphbench.bench_result import inert_axes, save
 
     options = executor_options(workers, scheduler, dask, claimed)
-    if limit < 0:
-        _fail(f"--limit {limit}: must be >= 0")
-    experiments = _split(exp, "--exp")
-    if not experiments:
-        _fail("no experiment given: --exp names the experiments to benchmark, e.g. --exp no_motion_bulk")
+    experiments = sweep_experiments(exp, limit, "benchmark")
     base = _raw_config(config, None, None, None, None, device, sets)
     spec = BenchSpec(experiments=experiments, axes=list(axis) or BenchSpec(experiments=[]).axes,
                      solvers=_split(solvers, "--solvers"), boundaries=_split(boundaries, "--boundaries"),
                      variants=_split(variants, "--variants"), base=base, reference_tolerance=reference_tolerance,
                      reference_max_iterations=reference_max_iterations, error=error)
     sweep = plan(spec, _registry(), out)
-    warnings: list[str] = []
-    for item in [*sweep.points, *sweep.references]:
-        if item.run is not None:
-            warnings.extend(w for w in item.run.warnings if w not in warnings)
-    for w in warnings:
-        _warn(w)
-    for c in sweep.combos:
-        if c.error:
-            _warn(f"{c.label} cannot run: {c.error}")
+    warn_plan([item.run for item in [*sweep.points, *sweep.references]], sweep.combos)
     todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
     confirm_sweep(f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)",
                   todo, limit, yes, sys.stdin.isatty())

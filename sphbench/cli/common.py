@@ -181,6 +181,31 @@ def executor_options(workers: int | None, scheduler: str | None, dask: bool, cla
     return {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}
 
 
+def sweep_experiments(exp: str | None, limit: int, verb: str) -> list[str]:
+    """The --exp list of a sweep command, and its --limit, checked before any work (``verb``: what the
+    command does with them, for the message)."""
+    if limit < 0:
+        _fail(f"--limit {limit}: must be >= 0")
+    experiments = _split(exp, "--exp")
+    if not experiments:
+        _fail(f"no experiment given: --exp names the experiments to {verb}, e.g. --exp no_motion_sheet")
+    return experiments
+
+
+def warn_plan(runs, combos) -> None:
+    """A planned sweep's warnings, each once: those of its runs (``None`` where a run cannot be made), then
+    the combinations that cannot run."""
+    warnings: list[str] = []
+    for run in runs:
+        if run is not None:
+            warnings.extend(w for w in run.warnings if w not in warnings)
+    for w in warnings:
+        _warn(w)
+    for c in combos:
+        if c.error:
+            _warn(f"{c.label} cannot run: {c.error}")
+
+
 def confirm_sweep(what: str, total: int, limit: int, yes: bool, interactive: bool) -> None:
     """Before a sweep of ``total`` runs to compute (``what`` says which): above ``limit`` and without
     ``yes`` ask a person (``interactive``), or stop with exit code 2 where nobody can answer."""

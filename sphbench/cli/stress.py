@@ -19,7 +19,6 @@ from sphbench.cli.common import (
     _raw_config,
     _registry,
     _split,
-    _warn,
     claimed_option,
     command,
     confirm_sweep,
@@ -29,6 +28,8 @@ from sphbench.cli.common import (
     executor_options,
     json_plain,
     scheduler_option,
+    sweep_experiments,
+    warn_plan,
     workers_option,
 )
 from sphbench.cli.progress import SweepView
@@ -108,11 +109,7 @@ def stress(
         first = exc.errors()[0]
         _fail(f"--{str(first['loc'][0]).replace('_', '-')} {first.get('input')!r}: "
               f"{first['msg'].removeprefix('Value error, ')}")
-    if limit < 0:
-        _fail(f"--limit {limit}: must be >= 0")
-    experiments = _split(exp, "--exp")
-    if not experiments:
-        _fail("no experiment given: --exp names the experiments to stress, e.g. --exp no_motion_sheet")
+    experiments = sweep_experiments(exp, limit, "stress")
     harder_map = {}
     for item in harder:
         if "=" not in item:
@@ -126,15 +123,7 @@ def stress(
                       bisect=bisect, bisect_rtol=bisect_rtol, bisect_steps=bisect_steps)
     reg = _registry()
     sweep = plan(spec, reg, out)
-    warnings: list[str] = []
-    for p in sweep.points:
-        if p.run is not None:
-            warnings.extend(w for w in p.run.warnings if w not in warnings)
-    for w in warnings:
-        _warn(w)
-    for c in sweep.combos:
-        if c.error:
-            _warn(f"{c.label} cannot run: {c.error}")
+    warn_plan([p.run for p in sweep.points], sweep.combos)
     todo, probes = sweep.to_compute()
     if redo:
         todo = sum(p.run is not None for p in sweep.grid_points())
