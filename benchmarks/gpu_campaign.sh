@@ -15,7 +15,10 @@
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
+#   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
 #   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
+#   corner_bulk_dfsph, corner_bulk_iisph  corner_bulk with PM, PB and MLS under one solver, one process at
+#              a time (three full dam breaks fit one device call)
 #   dambreak   corner_bulk with DFSPH+PM at the default protocol (relaxation, 11 s of flow), beside the bare
 #              step of the same particle count (recording cost)
 #   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
@@ -29,7 +32,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, batch_normal, corner_bulk, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -98,11 +101,15 @@ case "$section" in
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
     ;;
-  batch_normal)  # normal_single only, and the bare dam-break step (the recording cost's reference)
+  batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
+    extra=()
+    [ "$section" = batch_normal_kernels ] && extra=("python benchmarks/profile_run.py --exp normal_single --device cuda:0 \
+      --kernels --top 30 --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
+      head -40 $OUT/profile_normal_single_kernels.txt")
     session "python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --skip-planar \
       --out $OUT/batch_normal.json" \
       "python benchmarks/bench_step.py --device cuda:0 --sizes dambreak --solvers dfsph --boundaries pm --graph on \
-      --out $OUT/bench_dambreak.json > $OUT/bench_dambreak.txt 2>&1; tail -4 $OUT/bench_dambreak.txt"
+      --out $OUT/bench_dambreak.json > $OUT/bench_dambreak.txt 2>&1; tail -4 $OUT/bench_dambreak.txt" "${extra[@]}"
     ;;
   corner_bulk)  # the default protocol, DFSPH+PM
     session "python -m sphbench run --exp corner_bulk --solver dfsph --boundary pm --device cuda:0 --out /tmp/store \
@@ -110,6 +117,12 @@ case "$section" in
       python -c \"import json; d = json.load(open('$OUT/corner_bulk_dfsph_pm.json')); \
       print({k: d[k] for k in ('status', 'unstable_reason', 'steps', 'wall_time_s', 'removed_particles')})\"" \
       "python benchmarks/pack_store.py /tmp/store $OUT/store_corner_bulk.tar.gz"
+    ;;
+  corner_bulk_dfsph|corner_bulk_iisph)
+    solver=${section#corner_bulk_}
+    session "python benchmarks/run_catalogue.py --exp corner_bulk --solvers $solver --device cuda:0 --jobs 1 \
+      --out /tmp/store --json $OUT/corner_bulk_$solver.json | tail -5" \
+      "python benchmarks/pack_store.py /tmp/store $OUT/store_corner_bulk_$solver.tar.gz"
     ;;
   dambreak)
     session "python -m sphbench run --exp corner_bulk --solver dfsph --boundary pm --device cuda:0 --out /tmp/store \
