@@ -350,7 +350,21 @@ def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps
     row = _split_result(sim, scene, size, solver, boundary, "GPU activity time per part (wp.timing_begin)", steps,
                         wall, t)
     row["ms_busy"] = sum(t.values())
+    row["kernels"] = per_kernel(results, steps)
     return row
+
+
+def per_kernel(results: list, steps: int, marker: str = KernelPhaseTracker.MARKER) -> dict[str, list[float]]:
+    """Device time and launches per step of each activity name (the markers left out), largest first:
+    name -> [ms per step, launches per step]."""
+    acc: dict[str, list[float]] = {}
+    for r in results:
+        if marker in r.name:
+            continue
+        e = acc.setdefault(r.name, [0.0, 0.0])
+        e[0] += r.elapsed / steps
+        e[1] += 1.0 / steps
+    return dict(sorted(acc.items(), key=lambda kv: -kv[1][0]))
 
 
 def _iters(r: dict) -> str:
@@ -500,6 +514,12 @@ def main() -> None:
             print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['ms_total_synced']:.3f} | "
                   f"{busy} | {r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
                   f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} | {_iters(r)} |")
+        for r in splits:
+            if r.get("kernels"):
+                print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}): "
+                      "us per step, launches per step, us per launch")
+                for name, (ms, n) in list(r["kernels"].items())[:18]:
+                    print(f"  {1e3 * ms:9.1f} {n:7.1f} {1e3 * ms / max(n, 1e-9):8.1f}  {name[:90]}")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
+#   kernels    the collapse's step per part and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
 #   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
 #   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
@@ -32,7 +33,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -100,6 +101,10 @@ case "$section" in
       "python benchmarks/profile_run.py --exp normal_single --device cuda:0 --kernels --top 30 \
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
+    ;;
+  kernels)  # where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
+      --graph on --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; tail -50 $OUT/kernels_collapse.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
     extra=()
