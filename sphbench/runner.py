@@ -15,6 +15,7 @@ tolerance (neighbour order in sums may differ).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import socket
@@ -39,6 +40,7 @@ from sphbench.store import (
     claim_run,
     clear_stale_lock,
     is_up_to_date,
+    open_run,
     read_run,
     release_run,
     run_path,
@@ -69,11 +71,23 @@ class Progress:
 
 @dataclass
 class RunResult:
+    """A run's file, whether it was reused, its status and its summary; ``dataset`` reads the whole file
+    on first use (a 961-world run file holds a 29 M-value step log that most callers never look at)."""
+
     path: Path
-    dataset: xr.Dataset
     skipped: bool
     status: str
     summary: dict[str, Any] = field(default_factory=dict)
+
+    @functools.cached_property
+    def dataset(self) -> xr.Dataset:
+        return read_run(self.path)
+
+
+def _reused(path: Path) -> RunResult:
+    """The result of an up-to-date run file: its status and summary, read lazily."""
+    with open_run(path) as ds:
+        return RunResult(path, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
 
 
 @dataclass
@@ -215,9 +229,7 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
     for k, run in enumerate(runs):
         if not redo and is_up_to_date(run.path, run.config_hash, run.versions):
             clear_stale_lock(run.path)
-            ds = read_run(run.path)
-            results[k] = RunResult(run.path, ds, skipped=True, status=ds.attrs.get("status", "ok"),
-                                   summary=summarize(ds))
+            results[k] = _reused(run.path)
         else:
             todo.append(k)
     keys = {batch_key(runs[k]) for k in todo}
@@ -233,9 +245,7 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
             claimed.append(claim)
         # another process may have finished a run between the check above and its claim: reuse that file
         for k in [k for k in todo if not redo and is_up_to_date(runs[k].path, runs[k].config_hash, runs[k].versions)]:
-            ds = read_run(runs[k].path)
-            results[k] = RunResult(runs[k].path, ds, skipped=True, status=ds.attrs.get("status", "ok"),
-                                   summary=summarize(ds))
+            results[k] = _reused(runs[k].path)
             todo.remove(k)
         if todo:
             for k, res in zip(todo, _simulate([runs[k] for k in todo], on_progress, on_phase), strict=True):
@@ -853,13 +863,13 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
     f.writer.close()
     metrics_ok = status != "unstable"
     if metrics_ok:
+        # lazily: the metrics read the variables they need, not the whole step log and every frame
         with xr.open_dataset(f.writer.partial, engine="netcdf4") as ds:
-            ds = ds.load()
-        metrics = run.experiment().metrics(ds)
+            metrics = run.experiment().metrics(ds).load()
         write_metrics(f.writer.partial, metrics)
     path = f.writer.publish()
-    ds = read_run(path)
-    return RunResult(path, ds, skipped=False, status=status, summary=summarize(ds))
+    with open_run(path) as ds:
+        return RunResult(path, skipped=False, status=status, summary=summarize(ds))
 
 
 def write_metrics(path: Path, metrics: xr.Dataset) -> None:

@@ -62,6 +62,14 @@ JSON_ATTRS = ("config", "versions", "phases", "solver_iterations", "scene_info",
 
 def read_run(path: Path) -> xr.Dataset:
     """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
+    with open_run(path) as ds:
+        return ds.load()
+
+
+def open_run(path: Path) -> xr.Dataset:
+    """Open a run file lazily (variables are read when used; close it, or use it as a context manager):
+    for what needs attributes and a few variables of a file whose step log and frames may be hundreds of
+    MB. Raises RunFileError with the reason if it is not a run file this sphbench can read."""
     path = Path(path)
     if path.is_dir():
         found = sorted(p.relative_to(path) for p in path.rglob("*.nc")
@@ -71,11 +79,14 @@ def read_run(path: Path) -> xr.Dataset:
     if not path.is_file():
         raise RunFileError(f"run file {path} does not exist")
     try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            ds = ds.load()
+        ds = xr.open_dataset(path, engine="netcdf4")
     except Exception as exc:
         raise RunFileError(f"cannot read run file {path}: {type(exc).__name__}: {exc}") from None
-    check_run_schema(ds, path)
+    try:
+        check_run_schema(ds, path)
+    except BaseException:
+        ds.close()
+        raise
     return ds
 
 
