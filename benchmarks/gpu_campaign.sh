@@ -14,7 +14,8 @@
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
-#   kernels    the collapse's step per part and per kernel, DFSPH+PM and IISPH+PM
+#   kernels    numerics.lanes 1, 32, 64 side by side (collapse at 13k and 111k); the collapse's step per part
+#              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
 #   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
 #   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
@@ -102,9 +103,13 @@ case "$section" in
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
     ;;
-  kernels)  # where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
-    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
-      --graph on --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; tail -50 $OUT/kernels_collapse.txt"
+  kernels)  # one thread per particle against one block of 32 or 64 per particle in the sweeps, side by side;
+            # then where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse_small,collapse --solvers dfsph,iisph \
+      --boundaries pm --graph on --lanes 1,32,64 --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -16 $OUT/lanes.txt" \
+      "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
+      --graph off --steps 50 --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
+      tail -44 $OUT/kernels_collapse.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
     extra=()

@@ -108,6 +108,8 @@ class SimulationContext:
             which a solver applies where its algorithm places them.
         frozen: per world, 1 once the world has finished its protocol (or failed): its particles no longer
             move, and solves leave it out.
+        lanes: threads per particle for the neighbour sums of the solvers' sweeps (``numerics.lanes``):
+            1 is one thread per particle; more launches one block of that many threads per particle.
     """
 
     device: wp.context.Device
@@ -119,6 +121,7 @@ class SimulationContext:
     neighbors: NeighborLists
     forces: NonPressureForces
     frozen: wp.array
+    lanes: int = 1
 
     @property
     def n_fluid(self) -> int:

@@ -113,6 +113,10 @@ class NumericsConfig(_Strict):
     )
     max_speed: float = Field(100.0, gt=0, description="a particle faster than this marks the run unstable [m/s]")
     log_interval: int = Field(100, ge=1, description="steps between host reads of the per-step log")
+    lanes: Literal[1, 32, 64] = Field(
+        1, description="threads per particle in the pressure sweeps' neighbour sums: 1, or one block of 32 or "
+        "64 threads per particle (the sums are split over the lanes and added by a block reduction)"
+    )
 
 
 #: top-level keys of a run config that are not plugin tables
@@ -150,6 +154,8 @@ class RunConfig(_Strict):
         d = self.normalized()
         d["device"] = resolved_device.split(":")[0]
         d["recording"].pop("compression", None)
+        if d["numerics"].get("lanes") == 1:  # added later: runs with the default keep their hash
+            d["numerics"].pop("lanes")
         return d
 
     def config_hash(self, resolved_device: str, extra: dict[str, Any] | None = None) -> str:

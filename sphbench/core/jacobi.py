@@ -111,28 +111,26 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
     @wp.kernel(module="unique")
-    def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
-                      source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
-                      nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      active: wp.array(dtype=wp.int32), err: wp.array(dtype=float), p: wp.array(dtype=float)):
-        """(Ap)_i of the current iterate, its error and the relaxed update. The error is
-        max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
+    def pressure_acceleration_lanes(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                                    p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
+                                    prm: SphParams, acc: wp.array(dtype=wp.vec3)):
+        """The same with one block of threads per particle: each lane sums a share of the lists, a block
+        reduction adds the shares (launched tiled; on a CPU the block is one thread)."""
+        i, lane = wp.tid()
+        part = t.pressure_acceleration_part(i, lane, wp.block_dim(), x, rho, p, p_b, nb, prm)
+        total = wp.tile_extract(wp.tile_sum(wp.tile(part, preserve_type=True)), 0)
+        if lane == 0:
+            acc[i] = total
+
+    @wp.func
+    def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
+                       n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
+                       eps: float, signed_error: int, err: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """The relaxed Jacobi step of particle i from (Ap)_i / dt^2 (Ihmsen et al. 2014, eq. 18) and its
+        error: max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
         pressure is positive and 0 elsewhere (SPlisHSPlasH's IISPH); 0 for particles below
-        ``min_neighbors``. Reads only neighbours' accelerations (written by the previous kernel), so p is
-        updated in place. A world that has converged keeps its pressures."""
-        i = wp.tid()
-        if active[nb.f_world[i]] == 0:
-            return
-        xi = x[i]
-        ai = acc[i]
-        s = float(0.0)
-        for k in range(nb.ff_cnt[i]):
-            j = nb.ff_idx[k, i]
-            s += prm.fluid_mass * wp.dot(ai - acc[j], t.grad(xi - x[j], prm.h))
-        for k in range(nb.fb_cnt[i]):
-            b = nb.fb_idx[k, i]
-            s += nb.psi_b[b] * wp.dot(ai, t.grad(xi - nb.x_b[b], prm.h))
-        ap = prm.dt * prm.dt * s
+        ``min_neighbors``."""
+        ap = prm.dt * prm.dt * sum_ap
         d = aii[i]
         new_p = float(0.0)
         if d < -eps:  # tiny diagonal: an isolated particle gets no pressure
@@ -147,6 +145,36 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
             e = 0.0
         err[i] = e
 
+    @wp.kernel(module="unique")
+    def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
+                      source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
+                      nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
+                      active: wp.array(dtype=wp.int32), err: wp.array(dtype=float), p: wp.array(dtype=float)):
+        """(Ap)_i of the current iterate, its error and the relaxed update. Reads only neighbours'
+        accelerations (written by the previous kernel), so p is updated in place. A world that has
+        converged keeps its pressures."""
+        i = wp.tid()
+        if active[nb.f_world[i]] == 0:
+            return
+        s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
+        relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
+
+    @wp.kernel(module="unique")
+    def jacobi_update_lanes(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
+                            source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32),
+                            min_neighbors: int, nb: Neighborhood, prm: SphParams, omega: float, eps: float,
+                            signed_error: int, active: wp.array(dtype=wp.int32), err: wp.array(dtype=float),
+                            p: wp.array(dtype=float)):
+        """The same with one block of threads per particle (see pressure_acceleration_lanes). The early
+        return is uniform over the block (one particle, one world), so no lane skips the reduction alone."""
+        i, lane = wp.tid()
+        if active[nb.f_world[i]] == 0:
+            return
+        part = t.operator_sum_part(i, lane, wp.block_dim(), x, acc, nb, prm)
+        s = wp.tile_extract(wp.tile_sum(wp.tile(part)), 0)
+        if lane == 0:
+            relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
+
     @wp.kernel
     def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
                            v_out: wp.array(dtype=wp.vec3)):
@@ -156,6 +184,8 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
                            density_source=density_source, divergence_source=divergence_source,
                            pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
+                           pressure_acceleration_lanes=pressure_acceleration_lanes,
+                           jacobi_update_lanes=jacobi_update_lanes,
                            apply_acceleration=apply_acceleration)
 
 
@@ -229,11 +259,20 @@ class JacobiSolve:
                                               world_active=self.loop.active, omega=self.omega)
         return self._pctx
 
+    def _launch(self, kernel: str, inputs: list, outputs: list) -> None:
+        """One thread per particle, or with ``ctx.lanes`` > 1 one block of that many threads per particle
+        (the ``_lanes`` kernel, launched tiled)."""
+        ctx = self.ctx
+        if ctx.lanes > 1:
+            wp.launch_tiled(getattr(self.k, kernel + "_lanes"), dim=[ctx.n_fluid], inputs=inputs, outputs=outputs,
+                            block_dim=ctx.lanes, device=ctx.device)
+        else:
+            wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
+
     def _accelerations(self) -> None:
         ctx, st = self.ctx, self.ctx.state
-        wp.launch(self.k.pressure_acceleration, ctx.n_fluid,
-                  inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
-                  outputs=[self.acceleration], device=ctx.device)
+        self._launch("pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
+                     [self.acceleration])
 
     def solve(self, velocity: wp.array, out: wp.array) -> None:
         """Solve for the pressure that ``velocity`` [m/s] needs and write ``velocity + dt a^p`` to ``out``
@@ -254,11 +293,10 @@ class JacobiSolve:
 
         def sweep() -> None:
             self._accelerations()
-            wp.launch(self.k.jacobi_update, n,
-                      inputs=[st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
-                              self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error,
-                              self.loop.active],
-                      outputs=[self.loop.error, self.pressure], device=dev)
+            self._launch("jacobi_update",
+                         [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
+                          self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error, self.loop.active],
+                         [self.loop.error, self.pressure])
 
         def later_sweep() -> None:
             # The boundary's unknowns take their Jacobi step from the same iterate as the fluid's last one

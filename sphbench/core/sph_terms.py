@@ -114,8 +114,10 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         return wp.dot(gf + gb_c, gf + gb) + sq
 
     @wp.func
-    def pressure_acceleration(
+    def pressure_acceleration_part(
         i: int,
+        first: int,
+        stride: int,
         x: wp.array(dtype=wp.vec3),
         rho: wp.array(dtype=float),
         p: wp.array(dtype=float),
@@ -125,15 +127,16 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
     ) -> wp.vec3:
         """Pressure acceleration with Akinci boundary samples (Akinci et al. 2012; Band et al. 2018):
         a_i = -sum_f m (p_i/rho_i^2 + p_f/rho_f^2) gradW_if
-        - sum_b Psi_b (c_b p_i + p_b) / rho_i^2 gradW_ib [m/s^2]. The boundary method supplies c_b
-        (pair factor) and p_b (zero for pressure mirroring)."""
+        - sum_b Psi_b (c_b p_i + p_b) / rho_i^2 gradW_ib [m/s^2], over the list slots first, first +
+        stride, ... (several threads share one particle's lists; first = 0, stride = 1 is the whole sum).
+        The boundary method supplies c_b (pair factor) and p_b (zero for pressure mirroring)."""
         xi = x[i]
         pi_r = p[i] / (rho[i] * rho[i])
         a = wp.vec3(0.0, 0.0, 0.0)
-        for k in range(nb.ff_cnt[i]):
+        for k in range(first, nb.ff_cnt[i], stride):
             j = nb.ff_idx[k, i]
             a -= prm.fluid_mass * (pi_r + p[j] / (rho[j] * rho[j])) * grad(xi - x[j], prm.h)
-        for k in range(nb.fb_cnt[i]):
+        for k in range(first, nb.fb_cnt[i], stride):
             b = nb.fb_idx[k, i]
             a -= (
                 nb.psi_b[b]
@@ -142,6 +145,35 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
             )
         return a
 
+    @wp.func
+    def pressure_acceleration(
+        i: int,
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+    ) -> wp.vec3:
+        """The whole pressure-acceleration sum of particle i [m/s^2] (see pressure_acceleration_part)."""
+        return pressure_acceleration_part(i, 0, 1, x, rho, p, p_b, nb, prm)
+
+    @wp.func
+    def operator_sum_part(i: int, first: int, stride: int, x: wp.array(dtype=wp.vec3),
+                          acc: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
+        """(Ap)_i / dt^2 = sum_f m (a_i - a_f).gradW_if + sum_b Psi_b a_i.gradW_ib [kg/(m^3 s^2)]
+        (Ihmsen et al. 2014, eq. 16 with static boundaries), over the list slots first, first + stride, ..."""
+        xi = x[i]
+        ai = acc[i]
+        s = float(0.0)
+        for k in range(first, nb.ff_cnt[i], stride):
+            j = nb.ff_idx[k, i]
+            s += prm.fluid_mass * wp.dot(ai - acc[j], grad(xi - x[j], prm.h))
+        for k in range(first, nb.fb_cnt[i], stride):
+            b = nb.fb_idx[k, i]
+            s += nb.psi_b[b] * wp.dot(ai, grad(xi - nb.x_b[b], prm.h))
+        return s
+
     return SimpleNamespace(
         gradient=gradient,
         grad=grad,
@@ -149,4 +181,6 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         diagonal_denominator=diagonal_denominator,
         diagonal_denominator_given=diagonal_denominator_given,
         pressure_acceleration=pressure_acceleration,
+        pressure_acceleration_part=pressure_acceleration_part,
+        operator_sum_part=operator_sum_part,
     )
