@@ -1,0 +1,53 @@
+"""numerics.lanes: the pressure sweeps' neighbour sums split over a block of threads per particle give
+the computation of one thread per particle, to float rounding (the block reduction adds the lanes'
+shares in another order)."""
+
+import numpy as np
+import pytest
+import warp as wp
+from sphbench_iisph import IISPHSolver
+
+from conftest import column_scene, make_sim
+from sphbench.config import NumericsConfig, RunConfig
+from sphbench_boundaries.mls import MLSPressure
+from sphbench_boundaries.pm import PressureMirroring
+from sphbench_dfsph import DFSPHSolver
+
+
+@pytest.fixture
+def cpu_blocks():
+    """Warp's CPU device runs a block as one thread unless asked for real blocks (Warp >= 1.20): with them
+    the lanes' loops, strides and the block reduction are exercised as on a GPU."""
+    if not hasattr(wp.config, "enable_cpu_blocks"):
+        pytest.skip("this Warp runs CPU blocks as one thread (no wp.config.enable_cpu_blocks)")
+    before = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = True
+    yield
+    wp.config.enable_cpu_blocks = before
+
+
+def _run(solver, boundary, lanes: int, steps: int = 15):
+    sim = make_sim(column_scene(4, 8), solver, boundary, graph="off", log_interval=steps, lanes=lanes)
+    sim.step(steps)
+    return sim.state.x.numpy().copy(), dict(zip(sim.log_names, sim.read_log(steps)[:, 0, :].T, strict=True))
+
+
+@pytest.mark.parametrize("solver_cls,boundary_cls", [(DFSPHSolver, PressureMirroring),
+                                                     (IISPHSolver, MLSPressure)])
+def test_lanes_give_the_single_thread_result(cpu_blocks, solver_cls, boundary_cls):
+    x1, log1 = _run(solver_cls(), boundary_cls(), 1)
+    x32, log32 = _run(solver_cls(), boundary_cls(), 32)
+    assert np.abs(x1 - x32).max() < 1e-6  # [m], after 15 steps of a settling column
+    np.testing.assert_allclose(log1["density_error"], log32["density_error"], rtol=1e-3, atol=1e-9)
+    np.testing.assert_array_equal(log1["density_iterations"], log32["density_iterations"])
+    assert np.any(log1["density_iterations"] > 1)  # the sweeps ran, not just the first
+
+
+def test_lanes_are_validated_and_left_out_of_the_hash_at_their_default():
+    with pytest.raises(ValueError, match="lanes"):
+        NumericsConfig(lanes=16)
+    base = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single")
+    same = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 1})
+    other = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 32})
+    assert "lanes" not in base.identity("cpu")["numerics"]
+    assert base.config_hash("cpu") == same.config_hash("cpu") != other.config_hash("cpu")
