@@ -23,6 +23,7 @@
 #              a time (three full dam breaks fit one device call)
 #   dambreak   corner_bulk with DFSPH+PM at the default protocol (relaxation, 11 s of flow), beside the bare
 #              step of the same particle count (recording cost)
+#   stress_normal  the normal_single part of stress_gpu alone
 #   stress_gpu stress maps on the GPU over the time step: no_motion_bulk (reusing the bulk section's
 #              default runs at dt = 1 ms when run after it) and normal_single (961 worlds), all six
 #   scaling    sweep_scaling.py: 1, 2, 4 CPU-core workers, then 1, 2, 4 processes on the GPU
@@ -34,7 +35,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -55,6 +56,12 @@ case "$section" in
   bulk_legacy)
     session "python benchmarks/run_catalogue.py --exp no_motion_bulk --device cuda:0 --jobs 1 --out /tmp/store_legacy \
       --json $OUT/bulk_legacy.json ${LEGACY[*]} > $OUT/bulk_legacy.log 2>&1; tail -7 $OUT/bulk_legacy.log"
+    ;;
+  stress_normal)  # the stress map of normal_single (961 worlds per point) over the time step, all six
+    session "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
+      --workers 1 --out /tmp/store --yes --json > $OUT/stress_normal.json \
+      2> $OUT/stress_normal.log; tail -12 $OUT/stress_normal.log" \
+      "tar czf $OUT/stress_normal_map.tar.gz -C /tmp/store _stress"
     ;;
   stress_gpu)  # normal_single first (cheap); no_motion_bulk with its relaxation capped at 10 s
     session "python -m sphbench stress --exp normal_single --boundaries pm,pb,mls --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 \
