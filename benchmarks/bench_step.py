@@ -152,7 +152,7 @@ def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, 
 
 def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int | None,
               warmup: int | None, registry: Registry, radii: dict[str, float] | None = None,
-              behaviour: str = "default", lanes: int = 1) -> dict:
+              behaviour: str = "default", lanes: int = 1, error_sum: str = "strided") -> dict:
     case = build_case(size, radii)
     scene, physics = case.scene, case.physics
     steps = case.steps if steps is None else steps
@@ -162,7 +162,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     # "on" is asked as "auto": a failed capture then falls back to eager launches and is reported
     # (graph_error) instead of ending the whole sweep.
     numerics = NumericsConfig(graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1),
-                              lanes=lanes)
+                              lanes=lanes, error_sum=error_sum)
     solver_obj = make_solver(solver_cls, case, behaviour)
     sim = Simulation(scene, physics, numerics, solver_obj, make_boundary(boundary_cls, behaviour), device)
     t0 = time.perf_counter()
@@ -189,7 +189,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
         "graph_error": sim.graph_error,
-        "behaviour": behaviour, "lanes": lanes,
+        "behaviour": behaviour, "lanes": lanes, "error_sum": error_sum,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
         "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
@@ -428,6 +428,8 @@ def main() -> None:
                          "signed_error (IISPH with SPlisHSPlasH's stopping error)")
     ap.add_argument("--lanes", default="1",
                     help="threads per particle in the pressure sweeps (numerics.lanes) to compare: 1, 32, 64")
+    ap.add_argument("--error-sum", default="strided",
+                    help="how a sweep's error is summed (numerics.error_sum) to compare: strided, blocks")
     ap.add_argument("--steps", type=int, default=None,
                     help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)")
     ap.add_argument("--warmup", type=int, default=None,
@@ -449,6 +451,11 @@ def main() -> None:
             NumericsConfig(lanes=v)
     except ValueError:
         ap.error(f"--lanes {args.lanes!r}: allowed values are 1, 32 and 64")
+    error_sums = args.error_sum.split(",")
+    for v in error_sums:
+        if v not in ("strided", "blocks"):
+            ap.error(f"--error-sum {v!r}: allowed values are strided and blocks")
+    variants = [(lanes, es) for lanes in lanes_list for es in error_sums]
     for name, value in (("--steps", args.steps), ("--warmup", args.warmup)):
         if value is not None and value < (1 if name == "--steps" else 0):
             ap.error(f"{name} must be {'at least 1' if name == '--steps' else 'non-negative'}, got {value}")
@@ -462,13 +469,13 @@ def main() -> None:
             for boundary in args.boundaries.split(","):
                 for graph in args.graph.split(","):
                     for behaviour in args.behaviour.split(","):
-                        for lanes in lanes_list:
+                        for lanes, error_sum in variants:
                             try:
                                 r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup,
-                                              registry, radii, behaviour, lanes)
+                                              registry, radii, behaviour, lanes, error_sum)
                             except Exception as exc:  # one broken case must not end the sweep
-                                print(f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour} lanes={lanes}: "
-                                      f"{type(exc).__name__}: {exc}", flush=True)
+                                print(f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour} lanes={lanes} "
+                                      f"error_sum={error_sum}: {type(exc).__name__}: {exc}", flush=True)
                                 continue
                             results.append(r)
                             print(json.dumps(r), flush=True)
@@ -506,7 +513,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']}"
-              f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])} | {r['graph']} | "
+              f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])}"
+              f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
               f"{_density_error(r)} |")
     for r in results:

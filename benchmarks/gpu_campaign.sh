@@ -14,7 +14,7 @@
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
-#   kernels    numerics.lanes 1, 32, 64 side by side (collapse at 13k and 111k); the collapse's step per part
+#   kernels    numerics.lanes 1, 32 and error_sum strided, blocks side by side (collapse at 13k and 111k); the collapse's step per part
 #              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
 #   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
@@ -113,7 +113,7 @@ case "$section" in
   kernels)  # one thread per particle against one block of 32 or 64 per particle in the sweeps, side by side;
             # then where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
     session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse_small,collapse --solvers dfsph,iisph \
-      --boundaries pm --graph on --lanes 1,32,64 --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -16 $OUT/lanes.txt" \
+      --boundaries pm --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -22 $OUT/lanes.txt" \
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
       --graph off --steps 50 --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
       tail -44 $OUT/kernels_collapse.txt"

@@ -34,10 +34,12 @@ velocity the pressures act on, and the pressure acceleration of the current iter
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from sphbench.config import NumericsConfig
 
 if TYPE_CHECKING:
     import warp as wp
@@ -108,8 +110,8 @@ class SimulationContext:
             which a solver applies where its algorithm places them.
         frozen: per world, 1 once the world has finished its protocol (or failed): its particles no longer
             move, and solves leave it out.
-        lanes: threads per particle for the neighbour sums of the solvers' sweeps (``numerics.lanes``):
-            1 is one thread per particle; more launches one block of that many threads per particle.
+        numerics: the validated numerical settings; solvers read ``lanes`` (threads per particle in the
+            sweeps' neighbour sums) and ``error_sum`` (how a sweep's error is summed) from it.
     """
 
     device: wp.context.Device
@@ -121,7 +123,7 @@ class SimulationContext:
     neighbors: NeighborLists
     forces: NonPressureForces
     frozen: wp.array
-    lanes: int = 1
+    numerics: NumericsConfig = field(default_factory=NumericsConfig)
 
     @property
     def n_fluid(self) -> int:

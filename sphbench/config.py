@@ -117,6 +117,10 @@ class NumericsConfig(_Strict):
         1, description="threads per particle in the pressure sweeps' neighbour sums: 1, or one block of 32 or "
         "64 threads per particle (the sums are split over the lanes and added by a block reduction)"
     )
+    error_sum: Literal["strided", "blocks"] = Field(
+        "strided", description="how a sweep's error is summed over one world's particles: 1024 threads with "
+        "strided partial sums, or blocks of 256 threads with a block reduction each (one atomic per block)"
+    )
 
 
 #: top-level keys of a run config that are not plugin tables
@@ -154,8 +158,9 @@ class RunConfig(_Strict):
         d = self.normalized()
         d["device"] = resolved_device.split(":")[0]
         d["recording"].pop("compression", None)
-        if d["numerics"].get("lanes") == 1:  # added later: runs with the default keep their hash
-            d["numerics"].pop("lanes")
+        for key, default in (("lanes", 1), ("error_sum", "strided")):  # added later: runs with the
+            if d["numerics"].get(key) == default:                       # defaults keep their hash
+                d["numerics"].pop(key)
         return d
 
     def config_hash(self, resolved_device: str, extra: dict[str, Any] | None = None) -> str:

@@ -1,6 +1,6 @@
-"""numerics.lanes: the pressure sweeps' neighbour sums split over a block of threads per particle give
-the computation of one thread per particle, to float rounding (the block reduction adds the lanes'
-shares in another order)."""
+"""numerics.lanes and numerics.error_sum: the pressure sweeps' neighbour sums split over a block of
+threads per particle, and the error summed by blocks, give the computation of one thread per particle
+and of the strided sum, to float rounding (block reductions add in another order)."""
 
 import numpy as np
 import pytest
@@ -26,8 +26,9 @@ def cpu_blocks():
     wp.config.enable_cpu_blocks = before
 
 
-def _run(solver, boundary, lanes: int, steps: int = 15):
-    sim = make_sim(column_scene(4, 8), solver, boundary, graph="off", log_interval=steps, lanes=lanes)
+def _run(solver, boundary, lanes: int, steps: int = 15, error_sum: str = "strided"):
+    sim = make_sim(column_scene(4, 8), solver, boundary, graph="off", log_interval=steps, lanes=lanes,
+                   error_sum=error_sum)
     sim.step(steps)
     return sim.state.x.numpy().copy(), dict(zip(sim.log_names, sim.read_log(steps)[:, 0, :].T, strict=True))
 
@@ -43,9 +44,20 @@ def test_lanes_give_the_single_thread_result(cpu_blocks, solver_cls, boundary_cl
     assert np.any(log1["density_iterations"] > 1)  # the sweeps ran, not just the first
 
 
+@pytest.mark.parametrize("solver_cls", [DFSPHSolver, IISPHSolver])
+def test_block_error_sum_gives_the_strided_result(cpu_blocks, solver_cls):
+    x1, log1 = _run(solver_cls(), PressureMirroring(), 1)
+    x2, log2 = _run(solver_cls(), PressureMirroring(), 1, error_sum="blocks")
+    assert np.abs(x1 - x2).max() < 1e-6
+    np.testing.assert_allclose(log1["density_error"], log2["density_error"], rtol=1e-6, atol=1e-12)
+    np.testing.assert_array_equal(log1["density_iterations"], log2["density_iterations"])
+
+
 def test_lanes_are_validated_and_left_out_of_the_hash_at_their_default():
     with pytest.raises(ValueError, match="lanes"):
         NumericsConfig(lanes=16)
+    with pytest.raises(ValueError, match="error_sum"):
+        NumericsConfig(error_sum="tree")
     base = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single")
     same = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 1})
     other = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 32})

@@ -170,9 +170,10 @@ class _KappaSolves:
         self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.loops = {
             "density": ConvergenceLoop(ctx.model, ctx.frozen, cfg.density_tolerance, cfg.density_min_iterations,
-                                       cfg.density_max_iterations),
+                                       cfg.density_max_iterations, error_sum=ctx.numerics.error_sum),
             "divergence": ConvergenceLoop(ctx.model, ctx.frozen, cfg.divergence_tolerance,
-                                          cfg.divergence_min_iterations, cfg.divergence_max_iterations),
+                                          cfg.divergence_min_iterations, cfg.divergence_max_iterations,
+                                          error_sum=ctx.numerics.error_sum),
         }
         self.contexts = {
             kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,

@@ -9,7 +9,8 @@ inside a CUDA graph the condition stays on the device (no host sync per iteratio
 reads the one-int flag on the host, which is the only sync a convergence check needs.
 
 One world sums its errors in strided per-thread partial sums (a few thousand float64 atomics instead
-of one per particle); several worlds add each particle's error to its world's slot (worlds are small,
+of one per particle), or with ``numerics.error_sum = "blocks"`` in blocks of threads with a block
+reduction each (one atomic per block); several worlds add each particle's error to its world's slot (worlds are small,
 so the atomics hardly contend).
 """
 
@@ -20,6 +21,8 @@ from collections.abc import Callable
 import warp as wp
 
 REDUCE_THREADS = 1024
+#: the block form of the one-world sum: threads per block, and values per thread at least
+BLOCK_THREADS, BLOCK_MIN_VALUES = 256, 4
 
 
 @wp.kernel
@@ -31,6 +34,23 @@ def sum_strided_kernel(values: wp.array(dtype=float), n: int, stride: int, out: 
         s += wp.float64(values[i])
         i += stride
     wp.atomic_add(out, 0, s)
+
+
+@wp.kernel
+def sum_blocks_kernel(values: wp.array(dtype=float), n: int, blocks: int, out: wp.array(dtype=wp.float64)):
+    """The one-world sum as ``blocks`` blocks (launched tiled): each thread adds a few values, a block
+    reduction adds the block's threads, one atomic per block. Fewer serial loads per thread than the
+    strided form (which, with 1024 threads, walks about 100 values per thread at 100k particles)."""
+    b, lane = wp.tid()
+    width = wp.block_dim()
+    s = wp.float64(0.0)
+    i = b * width + lane
+    while i < n:
+        s += wp.float64(values[i])
+        i += blocks * width
+    total = wp.tile_extract(wp.tile_sum(wp.tile(s)), 0)
+    if lane == 0:
+        wp.atomic_add(out, 0, total)
 
 
 @wp.kernel
@@ -118,7 +138,11 @@ class ConvergenceLoop:
         final_error: per world, mean error at the end of the last solve [-].
     """
 
-    def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int) -> None:
+    def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int,
+                 error_sum: str = "strided") -> None:
+        if error_sum not in ("strided", "blocks"):
+            raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
+        self.error_sum = error_sum
         self.n = model.n_fluid
         self.n_worlds = model.n_worlds
         self.world = model.f_world
@@ -138,7 +162,11 @@ class ConvergenceLoop:
 
     def _reduce(self) -> None:
         self.err_sum.zero_()
-        if self.n_worlds == 1:
+        if self.n_worlds == 1 and self.error_sum == "blocks":
+            blocks = max(1, min(REDUCE_THREADS, -(-self.n // (BLOCK_THREADS * BLOCK_MIN_VALUES))))
+            wp.launch_tiled(sum_blocks_kernel, dim=[blocks], inputs=[self.error, self.n, blocks],
+                            outputs=[self.err_sum], block_dim=BLOCK_THREADS, device=self.device)
+        elif self.n_worlds == 1:
             threads = max(1, min(self.n, REDUCE_THREADS))
             wp.launch(sum_strided_kernel, threads, inputs=[self.error, self.n, threads], outputs=[self.err_sum],
                       device=self.device)

@@ -246,7 +246,8 @@ class JacobiSolve:
         self.pressure = pressure if pressure is not None else wp.zeros(n, dtype=float, device=dev)
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations)
+        self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations,
+                                    error_sum=ctx.numerics.error_sum)
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
@@ -260,12 +261,13 @@ class JacobiSolve:
         return self._pctx
 
     def _launch(self, kernel: str, inputs: list, outputs: list) -> None:
-        """One thread per particle, or with ``ctx.lanes`` > 1 one block of that many threads per particle
-        (the ``_lanes`` kernel, launched tiled)."""
+        """One thread per particle, or with ``numerics.lanes`` > 1 one block of that many threads per
+        particle (the ``_lanes`` kernel, launched tiled)."""
         ctx = self.ctx
-        if ctx.lanes > 1:
+        lanes = ctx.numerics.lanes
+        if lanes > 1:
             wp.launch_tiled(getattr(self.k, kernel + "_lanes"), dim=[ctx.n_fluid], inputs=inputs, outputs=outputs,
-                            block_dim=ctx.lanes, device=ctx.device)
+                            block_dim=lanes, device=ctx.device)
         else:
             wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
 

@@ -274,7 +274,7 @@ class Simulation:
         )
         self.context = SimulationContext(device=self.device, physics=physics, params=self.params, model=self.model,
                                          state=self.state, nb=nb, neighbors=self.neighbors, forces=self.forces,
-                                         frozen=self.phases.frozen, lanes=numerics.lanes)
+                                         frozen=self.phases.frozen, numerics=numerics)
         boundary.bind(self.context, solver.solves)
         solver.bind(self.context, boundary)
         self.removed = wp.zeros(self.n_fluid, dtype=wp.int32, device=self.device)
