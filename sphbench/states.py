@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from sphbench.config import without_later_defaults
+
 STATE_SCHEMA = 1
 
 
@@ -29,7 +31,8 @@ def state_key(scene_key: dict[str, Any], config, device_kind: str, versions: dic
         "scene": scene_key,
         "physics": config.physics.model_dump(mode="json"),
         "relaxation": config.relaxation.model_dump(mode="json"),
-        "numerics": config.numerics.model_dump(mode="json", exclude={"log_interval"}),
+        "numerics": without_later_defaults({"numerics": config.numerics.model_dump(mode="json",
+                                                                               exclude={"log_interval"})})["numerics"],
         "solver": [config.solver, config.solver_params],
         "boundary": [config.boundary, config.boundary_params],
         "device": device_kind,

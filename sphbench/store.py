@@ -63,7 +63,10 @@ JSON_ATTRS = ("config", "versions", "phases", "solver_iterations", "scene_info",
 def read_run(path: Path) -> xr.Dataset:
     """Open a run file fully into memory; raises RunFileError with the reason if it cannot be read."""
     with open_run(path) as ds:
-        return ds.load()
+        try:
+            return ds.load()
+        except Exception as exc:  # a good header over damaged data: as unreadable as a bad header
+            raise RunFileError(f"cannot read run file {path}: {type(exc).__name__}: {exc}") from None
 
 
 def open_run(path: Path) -> xr.Dataset:

@@ -2,13 +2,18 @@
 threads per particle, and the error summed by blocks, give the computation of one thread per particle
 and of the strided sum, to float rounding (block reductions add in another order)."""
 
+import json
+
 import numpy as np
 import pytest
 import warp as wp
 from sphbench_iisph import IISPHSolver
 
 from conftest import column_scene, make_sim
-from sphbench.config import NumericsConfig, RunConfig
+from sphbench.config import NumericsConfig, RunConfig, without_later_defaults
+from sphbench.ratings import RunRecord
+from sphbench.selection import matches, select_runs
+from sphbench.states import state_key
 from sphbench_boundaries.mls import MLSPressure
 from sphbench_boundaries.pm import PressureMirroring
 from sphbench_dfsph import DFSPHSolver
@@ -63,3 +68,24 @@ def test_lanes_are_validated_and_left_out_of_the_hash_at_their_default():
     other = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 32})
     assert "lanes" not in base.identity("cpu")["numerics"]
     assert base.config_hash("cpu") == same.config_hash("cpu") != other.config_hash("cpu")
+
+
+def test_runs_stored_before_the_new_settings_keep_matching_new_runs():
+    """A stored run's config lacks lanes and error_sum; a new run's config holds them at their defaults:
+    one setup for rating tables, one relaxed-state key, and --config with the defaults still selects it."""
+    new = RunConfig(solver="iisph", boundary="pm", experiment="no_motion_single").normalized()
+    old = json.loads(json.dumps(new))
+    del old["numerics"]["lanes"], old["numerics"]["error_sum"]
+    old["dfsph"] = old.pop("iisph")
+    recs = [RunRecord("no_motion_single", "", "PM+DFSPH", "ok", "1", {}, "a.nc", old, "a" * 16, "dfsph", "pm"),
+            RunRecord("no_motion_single", "", "PM+IISPH", "ok", "2", {}, "b.nc", new, "b" * 16, "iisph", "pm")]
+    assert len(select_runs(recs)) == 2  # raised "they differ in numerics.lanes" before
+    assert matches(recs[0], {"numerics": {"lanes": 1}}) and not matches(recs[0], {"numerics": {"lanes": 32}})
+    assert without_later_defaults(new)["numerics"] == old["numerics"]
+    versions = {"sphbench": "x", "warp": "y"}
+    keys = {lanes: state_key({"scene": 1}, RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single",
+                                                      numerics={"lanes": lanes}), "cpu", versions)
+            for lanes in (1, 32)}
+    default = state_key({"scene": 1}, RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single"),
+                        "cpu", versions)
+    assert keys[1] == default != keys[32]

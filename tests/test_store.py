@@ -78,6 +78,24 @@ def test_unreadable_run_file_is_a_clear_error(tmp_path):
         read_run(tmp_path / "missing.nc")
 
 
+def test_run_file_with_damaged_data_is_stale_not_a_crash(tmp_path):
+    from sphbench.errors import RunFileError
+    from sphbench.store import is_up_to_date
+
+    path = tmp_path / "run.nc"
+    attrs = dict(schema_version=SCHEMA_VERSION, experiment="e", variant="", solver="s", boundary="b", status="ok",
+                 config="{}", config_hash="h", versions="{}")
+    log = np.random.default_rng(0).random((20000, 18))  # compressed chunks, so the damage is in the data
+    write_run(xr.Dataset({"log": (("step", "col"), log)}, attrs=attrs), path)
+    data = bytearray(path.read_bytes())
+    for k in range(len(data) // 3, len(data) // 3 + 4096):
+        data[k] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(RunFileError, match="cannot read run file"):
+        read_run(path)
+    assert not is_up_to_date(path, "h", {})  # recomputed by the next sweep
+
+
 def test_blown_up_run_is_stored_as_unstable(tmp_path, registry):
     # a sheet started deep inside the plane is launched; past the speed bound the run is unstable,
     # recorded with its reason, not raised

@@ -110,18 +110,6 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         i = wp.tid()
         acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
-    @wp.kernel(module="unique")
-    def pressure_acceleration_lanes(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                                    p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
-                                    prm: SphParams, acc: wp.array(dtype=wp.vec3)):
-        """The same with one block of threads per particle: each lane sums a share of the lists, a block
-        reduction adds the shares (launched tiled; on a CPU the block is one thread)."""
-        i, lane = wp.tid()
-        part = t.pressure_acceleration_part(i, lane, wp.block_dim(), x, rho, p, p_b, nb, prm)
-        total = wp.tile_extract(wp.tile_sum(wp.tile(part, preserve_type=True)), 0)
-        if lane == 0:
-            acc[i] = total
-
     @wp.func
     def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
                        n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
@@ -159,6 +147,38 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
         relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
 
+    @wp.kernel
+    def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
+                           v_out: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        v_out[i] = v_in[i] + dt * acc[i]
+
+    return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
+                           density_source=density_source, divergence_source=divergence_source,
+                           pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
+                           relaxed_update=relaxed_update,
+                           apply_acceleration=apply_acceleration)
+
+
+@functools.cache
+def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
+    """The sweep kernels with one block of threads per particle (``numerics.lanes`` > 1), defined only when
+    asked for: a run with one thread per particle neither registers nor compiles them."""
+    t = pressure_terms(gradient)
+    relaxed_update = jacobi_kernels(gradient, per_pair_diagonal).relaxed_update
+
+    @wp.kernel(module="unique")
+    def pressure_acceleration_lanes(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                                    p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
+                                    prm: SphParams, acc: wp.array(dtype=wp.vec3)):
+        """The same with one block of threads per particle: each lane sums a share of the lists, a block
+        reduction adds the shares (launched tiled; on a CPU the block is one thread)."""
+        i, lane = wp.tid()
+        part = t.pressure_acceleration_part(i, lane, wp.block_dim(), x, rho, p, p_b, nb, prm)
+        total = wp.tile_extract(wp.tile_sum(wp.tile(part, preserve_type=True)), 0)
+        if lane == 0:
+            acc[i] = total
+
     @wp.kernel(module="unique")
     def jacobi_update_lanes(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                             source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32),
@@ -175,18 +195,8 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         if lane == 0:
             relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
 
-    @wp.kernel
-    def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
-                           v_out: wp.array(dtype=wp.vec3)):
-        i = wp.tid()
-        v_out[i] = v_in[i] + dt * acc[i]
-
-    return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
-                           density_source=density_source, divergence_source=divergence_source,
-                           pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
-                           pressure_acceleration_lanes=pressure_acceleration_lanes,
-                           jacobi_update_lanes=jacobi_update_lanes,
-                           apply_acceleration=apply_acceleration)
+    return SimpleNamespace(pressure_acceleration_lanes=pressure_acceleration_lanes,
+                           jacobi_update_lanes=jacobi_update_lanes)
 
 
 class DensityAndDiagonal:
@@ -252,6 +262,9 @@ class JacobiSolve:
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
         self._pctx: PressureSolveContext | None = None
+        # defined here, before any graph capture loads the step's modules
+        self.tiled = (lane_kernels(ph.pressure_gradient, boundary.per_pair_diagonal) if ctx.numerics.lanes > 1
+                      else None)
 
     def context(self, velocity: wp.array) -> PressureSolveContext:
         if self._pctx is None or self._pctx.velocity is not velocity:
@@ -266,7 +279,7 @@ class JacobiSolve:
         ctx = self.ctx
         lanes = ctx.numerics.lanes
         if lanes > 1:
-            wp.launch_tiled(getattr(self.k, kernel + "_lanes"), dim=[ctx.n_fluid], inputs=inputs, outputs=outputs,
+            wp.launch_tiled(getattr(self.tiled, kernel + "_lanes"), dim=[ctx.n_fluid], inputs=inputs, outputs=outputs,
                             block_dim=lanes, device=ctx.device)
         else:
             wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
