@@ -236,10 +236,12 @@ def _timed_sections(sim: Simulation, wrap) -> None:
 
 
 def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
-               registry: Registry, radii: dict[str, float] | None = None) -> tuple[Simulation, Scene]:
+               registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
+               error_sum: str = "strided") -> tuple[Simulation, Scene]:
     case = build_case(size, radii)
     scene, physics = case.scene, case.physics
-    sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1)),
+    sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1), lanes=lanes,
+                                                    error_sum=error_sum),
                      make_solver(registry.load("solvers", solver), case), registry.load("boundaries", boundary)(),
                      device)
     sim.step(warmup)
@@ -260,11 +262,12 @@ def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundar
 
 
 def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-               registry: Registry, radii: dict[str, float] | None = None) -> dict:
+               registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
+               error_sum: str = "strided") -> dict:
     """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
     pressure solve, measured eagerly with a synchronisation around each part (wall clock; used on the
     CPU, where every kernel runs synchronously anyway)."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum)
     timer = SectionTimer(sim.device)
     _timed_sections(sim, timer.wrap)
     t0 = time.perf_counter()
@@ -335,11 +338,12 @@ def split_by_markers(results: list, sequence: list[str], marker: str = KernelPha
 
 
 def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-                       registry: Registry, radii: dict[str, float] | None = None) -> dict:
+                       registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
+                       error_sum: str = "strided") -> dict:
     """Per-step GPU time of each part (CUDA only): the summed device time of the activities each part
     launched, from Warp's activity timing, eager launches with no added synchronisation. Idle gaps
     (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum)
     tracker = KernelPhaseTracker(sim.device)
     _timed_sections(sim, tracker.wrap)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
@@ -487,14 +491,15 @@ def main() -> None:
             steps = default.steps if args.steps is None else args.steps
             warmup = default.warmup if args.warmup is None else args.warmup
             for solver in args.solvers.split(","):
-                for boundary in args.boundaries.split(","):
+                for boundary, (lanes, error_sum) in [(b, v) for b in args.boundaries.split(",") for v in variants]:
                     try:
                         # the same timed window as the cases above
-                        r = split(size, solver, boundary, device, steps, warmup, registry, radii)
+                        r = split(size, solver, boundary, device, steps, warmup, registry, radii, lanes, error_sum)
                     except Exception as exc:
-                        print(f"FAILED split {size} {solver}+{boundary}: {type(exc).__name__}: {exc}", flush=True)
+                        print(f"FAILED split {size} {solver}+{boundary} lanes={lanes} error_sum={error_sum}: "
+                              f"{type(exc).__name__}: {exc}", flush=True)
                         continue
-                    r["timed_steps"] = [warmup + 1, warmup + steps]
+                    r.update(timed_steps=[warmup + 1, warmup + steps], lanes=lanes, error_sum=error_sum)
                     splits.append(r)
                     print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
@@ -535,7 +540,8 @@ def main() -> None:
                   f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} | {_iters(r)} |")
         for r in splits:
             if r.get("kernels"):
-                print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}): "
+                print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}, lanes "
+                      f"{r.get('lanes', 1)}, error sum {r.get('error_sum', 'strided')}): "
                       "us per step, launches per step, us per launch")
                 for name, (ms, n) in list(r["kernels"].items())[:18]:
                     print(f"  {1e3 * ms:9.1f} {n:7.1f} {1e3 * ms / max(n, 1e-9):8.1f}  {name[:90]}")

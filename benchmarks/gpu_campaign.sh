@@ -115,7 +115,7 @@ case "$section" in
     session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse_small,collapse --solvers dfsph,iisph \
       --boundaries pm --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -22 $OUT/lanes.txt" \
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
-      --graph off --steps 50 --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
+      --graph off --steps 50 --lanes 1,32 --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
       tail -44 $OUT/kernels_collapse.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
