@@ -14,6 +14,7 @@
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
+#   lanes_min  DFSPH+PM collapse only, lanes 1/32 x error sum strided/blocks
 #   kernels    numerics.lanes 1, 32 and error_sum strided, blocks side by side (collapse at 13k and 111k); the collapse's step per part
 #              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
@@ -35,7 +36,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -109,6 +110,11 @@ case "$section" in
       "python benchmarks/profile_run.py --exp normal_single --device cuda:0 --kernels --top 30 \
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
+    ;;
+  lanes_min)  # the smallest comparison: DFSPH+PM collapse, lanes 1/32 x error sum strided/blocks (4 cases)
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph --boundaries pm \
+      --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes_min.json > $OUT/lanes_min.txt 2>&1; \
+      tail -8 $OUT/lanes_min.txt"
     ;;
   kernels)  # one thread per particle against one block of 32 or 64 per particle in the sweeps, side by side;
             # then where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
