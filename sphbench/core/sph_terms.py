@@ -146,15 +146,9 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         return a
 
     @wp.func
-    def pressure_acceleration(
-        i: int,
-        x: wp.array(dtype=wp.vec3),
-        rho: wp.array(dtype=float),
-        p: wp.array(dtype=float),
-        p_b: wp.array(dtype=float),
-        nb: Neighborhood,
-        prm: SphParams,
-    ) -> wp.vec3:
+    def pressure_acceleration(i: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
+                              p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
+                              prm: SphParams) -> wp.vec3:
         """The whole pressure-acceleration sum of particle i [m/s^2] (see pressure_acceleration_part)."""
         return pressure_acceleration_part(i, 0, 1, x, rho, p, p_b, nb, prm)
 
