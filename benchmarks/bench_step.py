@@ -31,7 +31,7 @@ import warp as wp
 
 import sphbench
 import sphbench.core  # noqa: F401  (quiet Warp)
-from sphbench.config import NumericsConfig, PhysicsConfig
+from sphbench.config import NumericsConfig, PhysicsConfig, format_validation_error
 from sphbench.core.simulation import Simulation
 from sphbench.registry import Registry
 from sphbench.scene import Scene, cubic_lattice, sample_open_box
@@ -449,16 +449,16 @@ def main() -> None:
     unknown = [s for s in {*sizes, *split_sizes} if s not in known]
     if unknown:
         ap.error(f"unknown size(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
-    try:
+    try:  # NumericsConfig names the field, the value and what is allowed
         lanes_list = [int(v) for v in args.lanes.split(",")]
+        error_sums = args.error_sum.split(",")
         for v in lanes_list:
             NumericsConfig(lanes=v)
-    except ValueError:
-        ap.error(f"--lanes {args.lanes!r}: allowed values are 1, 32 and 64")
-    error_sums = args.error_sum.split(",")
-    for v in error_sums:
-        if v not in ("strided", "blocks"):
-            ap.error(f"--error-sum {v!r}: allowed values are strided and blocks")
+        for v in error_sums:
+            NumericsConfig(error_sum=v)
+    except ValueError as exc:
+        ap.error(f"--lanes {args.lanes!r} / --error-sum {args.error_sum!r}: {format_validation_error(exc)}"
+                 if hasattr(exc, "errors") else f"--lanes {args.lanes!r}: not a list of integers")
     variants = [(lanes, es) for lanes in lanes_list for es in error_sums]
     for name, value in (("--steps", args.steps), ("--warmup", args.warmup)):
         if value is not None and value < (1 if name == "--steps" else 0):

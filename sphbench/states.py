@@ -27,12 +27,12 @@ STATE_SCHEMA = 1
 
 def state_key(scene_key: dict[str, Any], config, device_kind: str, versions: dict[str, str]) -> str:
     """Hash of what a relaxed state depends on (``config`` a RunConfig)."""
+    numerics = config.numerics.model_dump(mode="json", exclude={"log_interval"})
     ident = {
         "scene": scene_key,
         "physics": config.physics.model_dump(mode="json"),
         "relaxation": config.relaxation.model_dump(mode="json"),
-        "numerics": without_later_defaults({"numerics": config.numerics.model_dump(mode="json",
-                                                                               exclude={"log_interval"})})["numerics"],
+        "numerics": without_later_defaults({"numerics": numerics})["numerics"],
         "solver": [config.solver, config.solver_params],
         "boundary": [config.boundary, config.boundary_params],
         "device": device_kind,

@@ -10,8 +10,8 @@ reads the one-int flag on the host, which is the only sync a convergence check n
 
 One world sums its errors in strided per-thread partial sums (a few thousand float64 atomics instead
 of one per particle), or with ``numerics.error_sum = "blocks"`` in blocks of threads with a block
-reduction each (one atomic per block); several worlds add each particle's error to its world's slot (worlds are small,
-so the atomics hardly contend).
+reduction each (one atomic per block); several worlds add each particle's error to its world's slot
+(worlds are small, so the atomics hardly contend).
 """
 
 from __future__ import annotations
