@@ -106,10 +106,12 @@ LEGACY = {"dfsph": {"formulation": "kappa", "warm_start": False, "density_min_it
                     "divergence_min_iterations": 1},
           "iisph": {"min_iterations": 2},
           "mls": {"diagonal_factor": 1}}
-#: SPlisHSPlasH's IISPH stopping rule (signed error of the particles with pressure, at least 2 sweeps),
-#: to compare iteration counts with it
-SPLISHSPLASH_ERROR = {"iisph": {"error": "signed_pressurized", "min_iterations": 2}}
-SETTINGS = {"default": {}, "legacy": LEGACY, "signed_error": SPLISHSPLASH_ERROR}
+#: IISPH stopping on the signed error of the particles with pressure, at least 2 sweeps
+SIGNED_ERROR = {"iisph": {"error": "signed_pressurized", "min_iterations": 2}}
+#: SPlisHSPlasH's IISPH stopping rule exactly (the signed error times 1 - omega, at least 2 sweeps), to
+#: compare iteration counts with it
+SPLISHSPLASH_ERROR = {"iisph": {"error": "splishsplash", "min_iterations": 2}}
+SETTINGS = {"default": {}, "legacy": LEGACY, "signed_error": SIGNED_ERROR, "splishsplash_error": SPLISHSPLASH_ERROR}
 
 
 def make_solver(solver_cls, case: Case, behaviour: str = "default"):
@@ -429,7 +431,8 @@ def main() -> None:
     ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
     ap.add_argument("--behaviour", default="default",
                     help="solver settings to compare, comma-separated: default, legacy (sphbench 0.1's), "
-                         "signed_error (IISPH with SPlisHSPlasH's stopping error)")
+                         "signed_error (IISPH stopping on the signed error of the pressurized particles), "
+                         "splishsplash_error (IISPH with SPlisHSPlasH's stopping error exactly)")
     ap.add_argument("--lanes", default="1",
                     help="threads per particle in the pressure sweeps (numerics.lanes) to compare: 1, 32, 64")
     ap.add_argument("--error-sum", default="strided",

@@ -12,6 +12,8 @@
 #   batch      benchmarks/batch_worlds.py (961 impacts against one; planar variants batched against one
 #              at a time)
 #   peer       SPlisHSPlasH's DFSPH and IISPH on the same collapse, on the machine's cores
+#   peer_half  SPlisHSPlasH's IISPH at half the tolerance (its error reads half the residual: like for
+#              like with sphbench's), then sphbench's IISPH with its own and with SPlisHSPlasH's error
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
 #   lanes_min  DFSPH+PM collapse only, lanes 1/32 x error sum strided/blocks
@@ -36,7 +38,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: peer_half, lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -170,6 +172,18 @@ case "$section" in
       --radius 0.0115 --methods dfsph,iisph --steps 300 --warmup 10 --workdir /tmp/sph-work \
       --out "$OUT/splishsplash.json" > "$OUT/splishsplash.txt" 2>&1
     tail -20 "$OUT/splishsplash.txt"
+    ;;
+  peer_half)  # like for like: SPlisHSPlasH's IISPH reads half the residual, so half its tolerance is ours
+    for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+    python3 -m pip install -q --no-index --no-deps --target /tmp/sph .sphw/pysplishsplash-*-cp312-*.whl
+    PYTHONPATH=/tmp/sph:/tmp/proj:${PYTHONPATH:-} LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 \
+      OMP_NUM_THREADS=$(nproc) PYTHONUNBUFFERED=1 timeout 400 python3 benchmarks/splishsplash_dambreak.py \
+      --radius 0.0115 --methods iisph --max-error 5e-5 --steps 300 --warmup 10 --workdir /tmp/sph-work \
+      --out "$OUT/splishsplash_half.json" > "$OUT/splishsplash_half.txt" 2>&1
+    tail -6 "$OUT/splishsplash_half.txt"
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers iisph --boundaries pm,pb,mls \
+      --graph on --behaviour default,splishsplash_error --out $OUT/iisph_errors.json > $OUT/iisph_errors.txt 2>&1; \
+      tail -8 $OUT/iisph_errors.txt"
     ;;
   *)
     echo "unknown section $section" >&2; exit 2 ;;

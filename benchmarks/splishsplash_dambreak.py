@@ -102,12 +102,13 @@ def block_positions(block: dict, radius: float) -> np.ndarray:
     return np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
 
 
-def scene_json(radius: float, method: str, unit_box: str, stop_at: float) -> dict:
-    """The SPlisHSPlasH scene of the dam break at radius ``radius`` [m] for ``method`` (dfsph, iisph)."""
+def scene_json(radius: float, method: str, unit_box: str, stop_at: float, max_error: float | None = None) -> dict:
+    """The SPlisHSPlasH scene of the dam break at radius ``radius`` [m] for ``method`` (dfsph, iisph);
+    ``max_error`` [-] replaces the density tolerance (SPlisHSPlasH's maxError, given in percent)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
     dambreak.check_radius(radius)
-    tol_percent = 100.0 * dambreak.DENSITY_TOLERANCE
+    tol_percent = 100.0 * (dambreak.DENSITY_TOLERANCE if max_error is None else max_error)
     config: dict = {
         "particleRadius": radius,
         "timeStepSize": dambreak.TIME_STEP,
@@ -198,13 +199,13 @@ def summarise(times_ms: list[float]) -> dict[str, float]:
 # -- the child: one method, one process ---------------------------------------------------------------
 
 def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Path, unit_box: str | None,
-               grad_kernel: str) -> dict:
+               grad_kernel: str, max_error: float | None = None) -> dict:
     import pysplishsplash as sph
 
     dt_step = dambreak.TIME_STEP
     # SPlisHSPlasH stops once time > stopAt, checked before each step: half a step past the last one
     stop_at = (steps - 0.5) * dt_step
-    scene = scene_json(radius, method, unit_box or find_unit_box(), stop_at)
+    scene = scene_json(radius, method, unit_box or find_unit_box(), stop_at, max_error)
     scene_file = workdir / f"dambreak_{method}.json"
     scene_file.write_text(json.dumps(scene, indent=2))
     expected = to_splishsplash(dambreak.lattice(radius).positions())
@@ -277,6 +278,7 @@ def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Pat
         "position_max_deviation_m": position_error, "steps": steps, "warmup": warmup,
         "timed_steps": [first_timed, steps], "n_timed": len(timed), "time_step": dt_used, "sim_time_end": sim_time,
         "kernel_method": kernel, "grad_kernel_method": grad, "grad_kernel_option": grad_kernel,
+        "density_tolerance": scene["Configuration"]["IISPH" if method == "iisph" else "DFSPH"]["maxError"] / 100.0,
         "init_s": init_s, "run_wall_s": wall,
         "step_ms": timed, "warmup_step_ms": step_ms[: first_timed - 2],
         **summarise(timed),
@@ -313,6 +315,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="steps to run in all (default 300)")
     ap.add_argument("--warmup", type=int, default=10, help="untimed first steps (default 10: time steps 11-300)")
     ap.add_argument("--grad-kernel", default="default", choices=sorted(GRAD_KERNELS))
+    ap.add_argument("--max-error", type=float, default=None,
+                    help=f"density tolerance [-] instead of the benchmark's {dambreak.DENSITY_TOLERANCE:g}: "
+                         "SPlisHSPlasH's IISPH reads (1 - omega) = half the residual, so half the tolerance "
+                         "matches sphbench's")
     ap.add_argument("--unit-box", default=None, help="path of the wheel's models/UnitBox.obj (default: found)")
     ap.add_argument("--workdir", default=None, help="scene files, SPlisHSPlasH's output and logs (default: temp)")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
@@ -330,19 +336,23 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--radius: {exc}")
     if args.steps < 2 or not 0 <= args.warmup < args.steps - 1:
         ap.error(f"need --steps >= 2 and 0 <= --warmup < --steps - 1 (got {args.steps}, {args.warmup})")
+    if args.max_error is not None and not 0 < args.max_error < 1:
+        ap.error(f"--max-error must lie in (0, 1) (a fraction: 5e-5 is 0.005 %), got {args.max_error}")
     if args.write_scene:
         try:
             box = args.unit_box or find_unit_box()
         except FileNotFoundError:
             box = "models/UnitBox.obj"  # relative to the scene file, as in SPlisHSPlasH's own scenes
-        text = json.dumps(scene_json(args.radius, methods[0], box, (args.steps - 0.5) * dambreak.TIME_STEP), indent=2)
+        text = json.dumps(scene_json(args.radius, methods[0], box, (args.steps - 0.5) * dambreak.TIME_STEP,
+                                     args.max_error), indent=2)
         Path(args.write_scene).write_text(text)
         print(f"wrote {args.write_scene}")
         return 0
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sph-peer-"))
     workdir.mkdir(parents=True, exist_ok=True)
     if args.child:
-        result = run_method(methods[0], args.radius, args.steps, args.warmup, workdir, args.unit_box, args.grad_kernel)
+        result = run_method(methods[0], args.radius, args.steps, args.warmup, workdir, args.unit_box, args.grad_kernel,
+                            args.max_error)
         Path(args.child).write_text(json.dumps(result))
         return 0
 
@@ -369,6 +379,8 @@ def main(argv: list[str] | None = None) -> int:
         cmd = [sys.executable, os.path.abspath(__file__), "--child", str(child_json), "--methods", method,
                "--radius", repr(args.radius), "--steps", str(args.steps), "--warmup", str(args.warmup),
                "--grad-kernel", args.grad_kernel, "--workdir", str(workdir)]
+        if args.max_error is not None:
+            cmd += ["--max-error", repr(args.max_error)]
         if args.unit_box:
             cmd += ["--unit-box", args.unit_box]
         print(f"running SPlisHSPlasH {method.upper()} (log: {log}) ...", flush=True)

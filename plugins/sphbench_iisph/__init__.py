@@ -9,10 +9,14 @@ sweeps (eq. 18, omega 0.5) until the mean predicted compression is within the to
 method's c_b and p_b.
 
 Stopping error (``error``): ``compression`` (default) is the mean over all particles of
-max(rho_pred - rho0, 0)/rho0, the measure both solvers share; ``signed_pressurized`` is SPlisHSPlasH's
-IISPH measure, the signed deviation of the particles with positive pressure averaged over all
-particles, in which expansion cancels compression, so it stops earlier (offered to compare iteration
-counts with SPlisHSPlasH).
+max(rho_pred - rho0, 0)/rho0, the measure both solvers share; ``signed_pressurized`` is the signed
+deviation of the particles with positive pressure averaged over all particles, in which expansion
+cancels compression; ``splishsplash`` is SPlisHSPlasH's IISPH measure exactly: the signed form times
+(1 - omega), because SPlisHSPlasH evaluates the predicted density with the *updated* pressure in the
+diagonal term and the previous iterate elsewhere, which for omega = 0.5 reads half the iterate's
+residual. The last two are offered to compare iteration counts with SPlisHSPlasH; they stop earlier
+than the default at the same tolerance (``splishsplash`` at 0.01 % accepts what ``signed_pressurized``
+reads as 0.02 %).
 """
 
 from __future__ import annotations
@@ -38,8 +42,9 @@ class IISPHConfig(PluginConfig):
     max_iterations: int = Field(100, ge=1)
     initial_pressure_factor: float = Field(
         0.5, ge=0, le=1, description="p^0 = factor * p(t - dt) (Ihmsen 2014, SPlisHSPlasH: 0.5)")
-    error: Literal["compression", "signed_pressurized"] = Field(
-        "compression", description="stopping error: mean clamped compression, or SPlisHSPlasH's signed form")
+    error: Literal["compression", "signed_pressurized", "splishsplash"] = Field(
+        "compression", description="stopping error: mean clamped compression; the signed deviation of the "
+        "pressurized particles; or SPlisHSPlasH's IISPH measure, that signed form times (1 - omega)")
     warm_start_cap: float = Field(
         1.0, gt=0, description="cap on the previous pressure used for the warm start, as p dt^2 / rho0 [m^2] "
         "(1 m^2: 1e9 Pa at dt = 1 ms, i.e. no cap in practice)")
@@ -70,7 +75,8 @@ class IISPHSolver(Solver):
                                  omega=cfg.omega, warm_factor=cfg.initial_pressure_factor,
                                  warm_cap=cfg.warm_start_cap * ph.rest_density / ph.time_step**2,
                                  warm_only_active=False,
-                                 signed_error=cfg.error == "signed_pressurized",
+                                 signed_error=cfg.error != "compression",
+                                 error_scale=1.0 - cfg.omega if cfg.error == "splishsplash" else 1.0,
                                  pressure=ctx.state.pressure)
 
     def convergence_limits(self) -> dict[str, tuple[float, int]]:

@@ -113,11 +113,14 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     @wp.func
     def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
                        n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
-                       eps: float, signed_error: int, err: wp.array(dtype=float), p: wp.array(dtype=float)):
+                       eps: float, signed_error: int, error_scale: float, err: wp.array(dtype=float),
+                       p: wp.array(dtype=float)):
         """The relaxed Jacobi step of particle i from (Ap)_i / dt^2 (Ihmsen et al. 2014, eq. 18) and its
         error: max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
-        pressure is positive and 0 elsewhere (SPlisHSPlasH's IISPH); 0 for particles below
-        ``min_neighbors``."""
+        pressure is positive and 0 elsewhere; times ``error_scale``; 0 for particles below
+        ``min_neighbors``. SPlisHSPlasH's IISPH is the signed form with error_scale = 1 - omega: it
+        evaluates the residual with the updated diagonal term, (a_ii p_new + sum_j a_ij p_j) dt^2 - s_i,
+        which for an unclamped update is (1 - omega) times the residual of the iterate."""
         ap = prm.dt * prm.dt * sum_ap
         d = aii[i]
         new_p = float(0.0)
@@ -131,13 +134,14 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                 e = (ap - source[i]) / prm.rho0
         if n_neighbors[i] < min_neighbors:
             e = 0.0
-        err[i] = e
+        err[i] = error_scale * e
 
     @wp.kernel(module="unique")
     def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                       source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
                       nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      active: wp.array(dtype=wp.int32), err: wp.array(dtype=float), p: wp.array(dtype=float)):
+                      error_scale: float, active: wp.array(dtype=wp.int32), err: wp.array(dtype=float),
+                      p: wp.array(dtype=float)):
         """(Ap)_i of the current iterate, its error and the relaxed update. Reads only neighbours'
         accelerations (written by the previous kernel), so p is updated in place. A world that has
         converged keeps its pressures."""
@@ -145,7 +149,8 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         if active[nb.f_world[i]] == 0:
             return
         s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
-        relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
+        relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, error_scale,
+                       err, p)
 
     @wp.kernel
     def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
@@ -183,8 +188,8 @@ def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     def jacobi_update_lanes(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                             source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32),
                             min_neighbors: int, nb: Neighborhood, prm: SphParams, omega: float, eps: float,
-                            signed_error: int, active: wp.array(dtype=wp.int32), err: wp.array(dtype=float),
-                            p: wp.array(dtype=float)):
+                            signed_error: int, error_scale: float, active: wp.array(dtype=wp.int32),
+                            err: wp.array(dtype=float), p: wp.array(dtype=float)):
         """The same with one block of threads per particle (see pressure_acceleration_lanes). The early
         return is uniform over the block (one particle, one world), so no lane skips the reduction alone."""
         i, lane = wp.tid()
@@ -193,7 +198,8 @@ def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         part = t.operator_sum_part(i, lane, wp.block_dim(), x, acc, nb, prm)
         s = wp.tile_extract(wp.tile_sum(wp.tile(part)), 0)
         if lane == 0:
-            relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, err, p)
+            relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
+                           error_scale, err, p)
 
     return SimpleNamespace(pressure_acceleration_lanes=pressure_acceleration_lanes,
                            jacobi_update_lanes=jacobi_update_lanes)
@@ -237,7 +243,7 @@ class JacobiSolve:
     def __init__(self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, kind: str, *,
                  tolerance: float, min_iterations: int, max_iterations: int, omega: float, warm_factor: float,
                  warm_cap: float, warm_only_active: bool, min_neighbors: int = 0, signed_error: bool = False,
-                 pressure: wp.array | None = None) -> None:
+                 error_scale: float = 1.0, pressure: wp.array | None = None) -> None:
         if kind not in ("density", "divergence"):
             raise ValueError(f"unknown pressure solve {kind!r}; allowed: density, divergence")
         self.ctx = ctx
@@ -253,6 +259,7 @@ class JacobiSolve:
         self.warm_only_active = int(warm_only_active)
         self.min_neighbors = int(min_neighbors)
         self.signed_error = int(signed_error)
+        self.error_scale = float(error_scale)
         self.pressure = pressure if pressure is not None else wp.zeros(n, dtype=float, device=dev)
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -310,7 +317,8 @@ class JacobiSolve:
             self._accelerations()
             self._launch("jacobi_update",
                          [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
-                          self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error, self.loop.active],
+                          self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error, self.error_scale,
+                          self.loop.active],
                          [self.loop.error, self.pressure])
 
         def later_sweep() -> None:
