@@ -9,6 +9,9 @@ lattice) and the dam-break collapse of ``benchmarks/dambreak.py`` (``collapse_sm
 ``collapse_large``, and ``--radius R`` for any radius), each collapse with its own physics (h = 4 r,
 boundary grid 1.6 r, surface tension off) and tolerances (0.01 % / 0.1 %).
 
+Variants side by side: ``--behaviour`` (solver settings), ``--lanes`` and ``--error-sum`` (numerics),
+``--order`` (particles numbered as the scene made them, or in cell order: sphbench.ordering).
+
 Each case: build, compile and capture (excluded from timing), run ``--warmup`` steps, then time
 ``--steps`` steps between two device synchronisations. Defaults: a resting block warms up 50 steps and
 times 200; a collapse warms up 10 and times steps 11-300 (290 steps), from the block's release. Prints a
@@ -24,7 +27,7 @@ import os
 import platform
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import warp as wp
@@ -33,6 +36,7 @@ import sphbench
 import sphbench.core  # noqa: F401  (quiet Warp)
 from sphbench.config import NumericsConfig, PhysicsConfig, format_validation_error
 from sphbench.core.simulation import Simulation
+from sphbench.ordering import cell_ordered
 from sphbench.registry import Registry
 from sphbench.scene import Scene, cubic_lattice, sample_open_box
 
@@ -86,17 +90,29 @@ def radius_size_name(radius: float) -> str:
     return f"collapse_r{radius:g}"
 
 
-def build_case(size: str, radii: dict[str, float] | None = None) -> Case:
-    """The scene and physics of a size name (``radii`` adds collapse sizes, name -> radius)."""
+#: particle numbering to compare: the scene's own (lattice and sampling order) or cell order
+#: (sphbench.ordering: a Morton curve of support-radius cells)
+ORDERS = ("scene", "cells")
+
+
+def build_case(size: str, radii: dict[str, float] | None = None, order: str = "scene") -> Case:
+    """The scene and physics of a size name (``radii`` adds collapse sizes, name -> radius), its
+    particles numbered in ``order`` (ORDERS)."""
+    if order not in ORDERS:
+        raise ValueError(f"unknown particle order {order!r}; allowed: {', '.join(ORDERS)}")
     radii = {**COLLAPSE_SIZES, **(radii or {})}
     if size in radii:
         scene, physics = dambreak.dambreak_scene(radii[size])
-        return Case(scene, physics, "dambreak_collapse", COLLAPSE_WARMUP, COLLAPSE_STEPS, radii[size])
-    if size in SIZES:
+        case = Case(scene, physics, "dambreak_collapse", COLLAPSE_WARMUP, COLLAPSE_STEPS, radii[size])
+    elif size in SIZES:
         physics = PhysicsConfig()
-        return Case(SIZES[size](physics), physics, "resting_block", RESTING_WARMUP, RESTING_STEPS,
+        case = Case(SIZES[size](physics), physics, "resting_block", RESTING_WARMUP, RESTING_STEPS,
                     physics.particle_radius)
-    raise ValueError(f"unknown size {size!r}; known: {', '.join([*SIZES, *radii])}")
+    else:
+        raise ValueError(f"unknown size {size!r}; known: {', '.join([*SIZES, *radii])}")
+    if order == "cells":
+        case = replace(case, scene=cell_ordered(case.scene, case.physics.support_radius)[0])
+    return case
 
 
 #: the solver and boundary settings of sphbench 0.1 (before steady-pressure solves), to time the cost of
@@ -154,8 +170,8 @@ def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, 
 
 def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int | None,
               warmup: int | None, registry: Registry, radii: dict[str, float] | None = None,
-              behaviour: str = "default", lanes: int = 1, error_sum: str = "strided") -> dict:
-    case = build_case(size, radii)
+              behaviour: str = "default", lanes: int = 1, error_sum: str = "strided", order: str = "scene") -> dict:
+    case = build_case(size, radii, order)
     scene, physics = case.scene, case.physics
     steps = case.steps if steps is None else steps
     warmup = case.warmup if warmup is None else warmup
@@ -191,7 +207,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
         "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
         "graph_error": sim.graph_error,
-        "behaviour": behaviour, "lanes": lanes, "error_sum": error_sum,
+        "behaviour": behaviour, "lanes": lanes, "error_sum": error_sum, "order": order,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
         "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
@@ -239,8 +255,8 @@ def _timed_sections(sim: Simulation, wrap) -> None:
 
 def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
                registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-               error_sum: str = "strided") -> tuple[Simulation, Scene]:
-    case = build_case(size, radii)
+               error_sum: str = "strided", order: str = "scene") -> tuple[Simulation, Scene]:
+    case = build_case(size, radii, order)
     scene, physics = case.scene, case.physics
     sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1), lanes=lanes,
                                                     error_sum=error_sum),
@@ -265,11 +281,11 @@ def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundar
 
 def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
                registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-               error_sum: str = "strided") -> dict:
+               error_sum: str = "strided", order: str = "scene") -> dict:
     """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
     pressure solve, measured eagerly with a synchronisation around each part (wall clock; used on the
     CPU, where every kernel runs synchronously anyway)."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum, order)
     timer = SectionTimer(sim.device)
     _timed_sections(sim, timer.wrap)
     t0 = time.perf_counter()
@@ -341,11 +357,11 @@ def split_by_markers(results: list, sequence: list[str], marker: str = KernelPha
 
 def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
                        registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-                       error_sum: str = "strided") -> dict:
+                       error_sum: str = "strided", order: str = "scene") -> dict:
     """Per-step GPU time of each part (CUDA only): the summed device time of the activities each part
     launched, from Warp's activity timing, eager launches with no added synchronisation. Idle gaps
     (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
-    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum)
+    sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum, order)
     tracker = KernelPhaseTracker(sim.device)
     _timed_sections(sim, tracker.wrap)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
@@ -437,6 +453,9 @@ def main() -> None:
                     help="threads per particle in the pressure sweeps (numerics.lanes) to compare: 1, 32, 64")
     ap.add_argument("--error-sum", default="strided",
                     help="how a sweep's error is summed (numerics.error_sum) to compare: strided, blocks")
+    ap.add_argument("--order", default="scene",
+                    help="particle numbering to compare: scene (the scene's own), cells (Morton order of "
+                         "support-radius cells, sphbench.ordering)")
     ap.add_argument("--steps", type=int, default=None,
                     help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)")
     ap.add_argument("--warmup", type=int, default=None,
@@ -462,7 +481,10 @@ def main() -> None:
     except ValueError as exc:
         ap.error(f"--lanes {args.lanes!r} / --error-sum {args.error_sum!r}: {format_validation_error(exc)}"
                  if hasattr(exc, "errors") else f"--lanes {args.lanes!r}: not a list of integers")
-    variants = [(lanes, es) for lanes in lanes_list for es in error_sums]
+    orders = args.order.split(",")
+    if any(o not in ORDERS for o in orders):
+        ap.error(f"--order {args.order!r}: allowed: {', '.join(ORDERS)}")
+    variants = [(lanes, es, o) for lanes in lanes_list for es in error_sums for o in orders]
     for name, value in (("--steps", args.steps), ("--warmup", args.warmup)):
         if value is not None and value < (1 if name == "--steps" else 0):
             ap.error(f"{name} must be {'at least 1' if name == '--steps' else 'non-negative'}, got {value}")
@@ -476,13 +498,13 @@ def main() -> None:
             for boundary in args.boundaries.split(","):
                 for graph in args.graph.split(","):
                     for behaviour in args.behaviour.split(","):
-                        for lanes, error_sum in variants:
+                        for lanes, error_sum, order in variants:
                             try:
                                 r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup,
-                                              registry, radii, behaviour, lanes, error_sum)
+                                              registry, radii, behaviour, lanes, error_sum, order)
                             except Exception as exc:  # one broken case must not end the sweep
                                 print(f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour} lanes={lanes} "
-                                      f"error_sum={error_sum}: {type(exc).__name__}: {exc}", flush=True)
+                                      f"error_sum={error_sum} order={order}: {type(exc).__name__}: {exc}", flush=True)
                                 continue
                             results.append(r)
                             print(json.dumps(r), flush=True)
@@ -494,15 +516,17 @@ def main() -> None:
             steps = default.steps if args.steps is None else args.steps
             warmup = default.warmup if args.warmup is None else args.warmup
             for solver in args.solvers.split(","):
-                for boundary, (lanes, error_sum) in [(b, v) for b in args.boundaries.split(",") for v in variants]:
+                cases = [(b, v) for b in args.boundaries.split(",") for v in variants]
+                for boundary, (lanes, error_sum, order) in cases:
                     try:
                         # the same timed window as the cases above
-                        r = split(size, solver, boundary, device, steps, warmup, registry, radii, lanes, error_sum)
+                        r = split(size, solver, boundary, device, steps, warmup, registry, radii, lanes, error_sum,
+                                  order)
                     except Exception as exc:
-                        print(f"FAILED split {size} {solver}+{boundary} lanes={lanes} error_sum={error_sum}: "
-                              f"{type(exc).__name__}: {exc}", flush=True)
+                        print(f"FAILED split {size} {solver}+{boundary} lanes={lanes} error_sum={error_sum} "
+                              f"order={order}: {type(exc).__name__}: {exc}", flush=True)
                         continue
-                    r.update(timed_steps=[warmup + 1, warmup + steps], lanes=lanes, error_sum=error_sum)
+                    r.update(timed_steps=[warmup + 1, warmup + steps], lanes=lanes, error_sum=error_sum, order=order)
                     splits.append(r)
                     print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
@@ -522,7 +546,8 @@ def main() -> None:
     for r in results:
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']}"
               f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])}"
-              f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'} | {r['graph']} | "
+              f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'}"
+              f"{'' if r.get('order', 'scene') == 'scene' else ', cell order'} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
               f"{_density_error(r)} |")
     for r in results:
@@ -538,13 +563,16 @@ def main() -> None:
         print("|---|---|---|---|---|---|---|---|---|---|")
         for r in splits:
             busy = f"{r['ms_busy']:.3f}" if "ms_busy" in r else "-"
-            print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['ms_total_synced']:.3f} | "
+            order = "" if r.get("order", "scene") == "scene" else ", cell order"
+            print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()}{order} | "
+                  f"{r['ms_total_synced']:.3f} | "
                   f"{busy} | {r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
                   f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} | {_iters(r)} |")
         for r in splits:
             if r.get("kernels"):
                 print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}, lanes "
-                      f"{r.get('lanes', 1)}, error sum {r.get('error_sum', 'strided')}): "
+                      f"{r.get('lanes', 1)}, error sum {r.get('error_sum', 'strided')}, "
+                      f"order {r.get('order', 'scene')}): "
                       "us per step, launches per step, us per launch")
                 for name, (ms, n) in list(r["kernels"].items())[:18]:
                     print(f"  {1e3 * ms:9.1f} {n:7.1f} {1e3 * ms / max(n, 1e-9):8.1f}  {name[:90]}")

@@ -16,7 +16,8 @@
 #              like with sphbench's), then sphbench's IISPH with its own and with SPlisHSPlasH's error
 #   profile    where normal_single's 961-world batch spends its time: host functions, then device time per
 #              kernel (graph off, contact phase shortened)
-#   lanes_min  DFSPH+PM collapse only, lanes 1/32 x error sum strided/blocks
+#   lanes_min  DFSPH+PM collapse only, lanes 1/32 x error sum strided/blocks x particle order scene/cells
+#   order      particles in scene order against cell (Morton) order, the collapse at 111k and 1.17M
 #   kernels    numerics.lanes 1, 32 and error_sum strided, blocks side by side (collapse at 13k and 111k); the collapse's step per part
 #              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
@@ -38,7 +39,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: peer_half, lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: peer_half, order, lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -113,17 +114,23 @@ case "$section" in
       --set normal_single.contact_time=0.2 > $OUT/profile_normal_single_kernels.txt 2>&1; \
       head -36 $OUT/profile_normal_single_kernels.txt"
     ;;
-  lanes_min)  # the smallest comparison: DFSPH+PM collapse, lanes 1/32 x error sum strided/blocks (4 cases)
+  lanes_min)  # the smallest comparison: DFSPH+PM collapse, lanes 1/32 x error sum strided/blocks x particle
+              # order scene/cells (8 cases)
     session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph --boundaries pm \
-      --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes_min.json > $OUT/lanes_min.txt 2>&1; \
-      tail -8 $OUT/lanes_min.txt"
+      --graph on --lanes 1,32 --error-sum strided,blocks --order scene,cells --out $OUT/lanes_min.json \
+      > $OUT/lanes_min.txt 2>&1; tail -12 $OUT/lanes_min.txt"
+    ;;
+  order)  # particles in the scene's order against cell (Morton) order: the collapse at 111k and 1.17M, DFSPH+PM
+    session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse,collapse_large --solvers dfsph \
+      --boundaries pm --graph on --order scene,cells,scene,cells --out $OUT/order.json > $OUT/order.txt 2>&1; \
+      tail -12 $OUT/order.txt"
     ;;
   kernels)  # one thread per particle against one block of 32 or 64 per particle in the sweeps, side by side;
             # then where the collapse's step goes, kernel by kernel (eager, Warp's activity timing)
     session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse_small,collapse --solvers dfsph,iisph \
       --boundaries pm --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -22 $OUT/lanes.txt" \
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
-      --graph off --steps 50 --lanes 1,32 --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
+      --graph off --steps 50 --lanes 1,32 --order scene,cells --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
       tail -44 $OUT/kernels_collapse.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
