@@ -131,7 +131,7 @@ case "$section" in
       --boundaries pm --graph on --lanes 1,32 --error-sum strided,blocks --out $OUT/lanes.json > $OUT/lanes.txt 2>&1; tail -22 $OUT/lanes.txt" \
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
       --graph off --steps 50 --lanes 1,32 --order scene,cells --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
-      tail -44 $OUT/kernels_collapse.txt"
+      tail -90 $OUT/kernels_collapse.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
     extra=()
@@ -172,6 +172,7 @@ case "$section" in
       --out $OUT/batch.json"
     ;;
   peer)
+    session "true" || exit 1  # installs the project into /tmp/proj: the peer script imports sphbench
     for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
     python3 -m pip install -q --no-index --no-deps --target /tmp/sph .sphw/pysplishsplash-*-cp312-*.whl
     PYTHONPATH=/tmp/sph:/tmp/proj:${PYTHONPATH:-} LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 \
@@ -180,7 +181,9 @@ case "$section" in
       --out "$OUT/splishsplash.json" > "$OUT/splishsplash.txt" 2>&1
     tail -20 "$OUT/splishsplash.txt"
     ;;
-  peer_half)  # like for like: SPlisHSPlasH's IISPH reads half the residual, so half its tolerance is ours
+  peer_half)  # like for like: SPlisHSPlasH's IISPH reads half the residual, so at half its tolerance it stops
+              # where sphbench's signed form does at the full one
+    session "true" || exit 1  # installs the project into /tmp/proj: the peer script imports sphbench
     for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
     python3 -m pip install -q --no-index --no-deps --target /tmp/sph .sphw/pysplishsplash-*-cp312-*.whl
     PYTHONPATH=/tmp/sph:/tmp/proj:${PYTHONPATH:-} LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 \
@@ -189,8 +192,8 @@ case "$section" in
       --out "$OUT/splishsplash_half.json" > "$OUT/splishsplash_half.txt" 2>&1
     tail -6 "$OUT/splishsplash_half.txt"
     session "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers iisph --boundaries pm,pb,mls \
-      --graph on --behaviour default,splishsplash_error --out $OUT/iisph_errors.json > $OUT/iisph_errors.txt 2>&1; \
-      tail -8 $OUT/iisph_errors.txt"
+      --graph on --behaviour default,legacy,signed_error,splishsplash_error --out $OUT/iisph_errors.json > $OUT/iisph_errors.txt 2>&1; \
+      tail -16 $OUT/iisph_errors.txt"
     ;;
   *)
     echo "unknown section $section" >&2; exit 2 ;;

@@ -316,9 +316,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=int, default=10, help="untimed first steps (default 10: time steps 11-300)")
     ap.add_argument("--grad-kernel", default="default", choices=sorted(GRAD_KERNELS))
     ap.add_argument("--max-error", type=float, default=None,
-                    help=f"density tolerance [-] instead of the benchmark's {dambreak.DENSITY_TOLERANCE:g}: "
-                         "SPlisHSPlasH's IISPH reads (1 - omega) = half the residual, so half the tolerance "
-                         "matches sphbench's")
+                    help=f"density tolerance [-] of every method run (DFSPH's too) instead of the benchmark's "
+                         f"{dambreak.DENSITY_TOLERANCE:g}. SPlisHSPlasH's IISPH error reads (1 - omega) = half the "
+                         "residual, so at 5e-5 it stops where sphbench's signed IISPH error does at 1e-4")
     ap.add_argument("--unit-box", default=None, help="path of the wheel's models/UnitBox.obj (default: found)")
     ap.add_argument("--workdir", default=None, help="scene files, SPlisHSPlasH's output and logs (default: temp)")
     ap.add_argument("--out", default=None, help="write the results as JSON here")

@@ -6,6 +6,10 @@ reads share cache lines (the usual ordering of GPU particle codes, e.g. Green, "
 using CUDA", NVIDIA 2010; Ihmsen et al., "A parallel SPH implementation on multi-core CPUs", Computer
 Graphics Forum 30(1), 2011, sort by Z-index). The physics does not change: only the numbering, and with
 it the order in which neighbour sums add up (float rounding).
+
+The order is made once, from the scene's positions; it decays as the flow mixes the particles (codes
+that re-sort every few steps, as SPlisHSPlasH does, keep it). The step benchmarks time the first 300
+steps of a dam break, which leave it little time to decay; a long run would need re-sorting.
 """
 
 from __future__ import annotations
@@ -68,5 +72,6 @@ def cell_ordered(scene: Scene, cell: float) -> tuple[Scene, np.ndarray, np.ndarr
         fluid_world=None if scene.fluid_world is None else scene.fluid_world[fp],
         boundary_world=None if scene.boundary_world is None else scene.boundary_world[bp],
         boundary_normals=None if scene.boundary_normals is None else scene.boundary_normals[bp],
+        info={**scene.info, "particle_order": "cells"},
     )
     return ordered, fp, bp

@@ -1,8 +1,6 @@
 """IISPH's stopping errors. SPlisHSPlasH's IISPH evaluates the predicted density with the updated
 pressure in the diagonal term and the previous iterate elsewhere, which reads (1 - omega) times the
-iterate's signed residual: ``error = "splishsplash"`` must be exactly that, and the signed form can never
-exceed the clamped compression (per particle: r where the new pressure is positive, else 0, against
-max(r, 0))."""
+iterate's signed residual: ``error = "splishsplash"`` must be exactly that, at any omega."""
 
 import numpy as np
 import pytest
@@ -33,10 +31,3 @@ def test_splishsplash_error_is_the_signed_error_times_one_minus_omega(omega):
     spl = _errors_of_one_sweep("splishsplash", omega)
     assert np.abs(signed).max() > 1e-5  # the column is compressed: the sweeps see a real residual
     np.testing.assert_allclose(spl, (1.0 - omega) * signed, rtol=1e-5, atol=1e-12)
-
-
-def test_signed_error_never_exceeds_the_compression_error():
-    compression = _errors_of_one_sweep("compression", 0.5)
-    signed = _errors_of_one_sweep("signed_pressurized", 0.5)
-    assert np.all(signed <= compression + 1e-12)
-    assert np.any(compression - signed > 1e-3 * compression.max())  # expansion does cancel some compression

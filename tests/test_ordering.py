@@ -3,12 +3,13 @@ particle or sample, neighbours near each other in memory, and the same physics."
 
 import numpy as np
 from scipy.spatial import cKDTree
+from sphbench_iisph import IISPHSolver
 
-from conftest import column_scene, make_sim
+from conftest import column_scene, filled_column, make_sim
+from sphbench.config import PhysicsConfig
 from sphbench.ordering import cell_ordered, morton_codes
 from sphbench.scene import Scene, box_inward_normals
 from sphbench_boundaries.pm import PressureMirroring
-from sphbench_dfsph import DFSPHSolver
 
 
 def _naive_morton(i: int, j: int, k: int) -> int:
@@ -65,15 +66,22 @@ def test_cell_order_puts_neighbours_near_each_other_in_memory():
 
 
 def test_the_physics_does_not_depend_on_the_numbering():
-    scene = column_scene(4, 6)
+    """A column thrown at a wall with random velocities: the same trajectories and velocities, particle
+    by particle, and the same sweep counts (with 2 sweeps at least, so that they vary from step to step)."""
+    scene = filled_column(4, 6, PhysicsConfig())[0]
+    scene.fluid_v = np.random.default_rng(1).normal(0.0, 0.3, scene.fluid_x.shape) + np.array([1.0, 0.0, 0.0])
     ordered, fp, _ = cell_ordered(scene, 0.1)
     steps = 40
     runs = []
     for s in (scene, ordered):
-        sim = make_sim(s, DFSPHSolver(), PressureMirroring(), graph="off", log_interval=steps)
+        solver = IISPHSolver(IISPHSolver.Config(min_iterations=2))
+        sim = make_sim(s, solver, PressureMirroring(), graph="off", log_interval=steps)
         sim.step(steps)
-        runs.append((sim.state.x.numpy().copy(), sim.read_log(steps)[:, 0, :], sim.log_names))
-    (x0, log0, names), (x1, log1, _) = runs
-    assert np.abs(x1 - x0[fp]).max() < 1e-5  # [m]: the same trajectories, particle by particle
-    iters = [k for k, n in enumerate(names) if n.endswith("_iterations")]
-    np.testing.assert_array_equal(log0[:, iters], log1[:, iters])
+        runs.append((sim.state.x.numpy().copy(), sim.state.v.numpy().copy(), sim.read_log(steps)[:, 0, :]))
+        names = sim.log_names
+    (x0, v0, log0), (x1, v1, log1) = runs
+    assert np.abs(x1 - x0[fp]).max() < 1e-5  # [m]
+    assert np.abs(v1 - v0[fp]).max() < 1e-3  # [m/s], of speeds about 1 m/s
+    its = log0[:, names.index("density_iterations")]
+    assert len(set(its.tolist())) > 1
+    np.testing.assert_array_equal(its, log1[:, names.index("density_iterations")])
