@@ -142,15 +142,19 @@ def make_boundary(boundary_cls, behaviour: str = "default"):
     return boundary_cls(boundary_cls.Config(**SETTINGS[behaviour].get(boundary_cls.name, {})))
 
 
-def density_error_stats(sim: Simulation, log: np.ndarray) -> dict[str, float]:
+def density_error_stats(sim: Simulation, log: np.ndarray, tolerance: float | None = None) -> dict[str, float]:
     """The measured density error over the timed steps: mean and maximum of the per-step mean, and the
     largest per-particle value (sphbench's log: max(rho - rho0, 0) / rho0 by summation at the step's
-    start) [-]."""
+    start) [-]; with the solver's ``tolerance``, the fraction of steps whose mean is above it (the solver
+    stops on its predicted error, which the next summation need not reproduce)."""
     cols = {n: log[:, i] for i, n in enumerate(sim.log_names)}
     out: dict[str, float] = {}
     if "density_error_mean" in cols:
         out["mean_of_mean"] = float(cols["density_error_mean"].mean())
         out["max_of_mean"] = float(cols["density_error_mean"].max())
+        if tolerance is not None:
+            out["tolerance"] = tolerance
+            out["steps_over_tolerance"] = float((cols["density_error_mean"] > tolerance).mean())
     if "density_error_max" in cols:
         out["max"] = float(cols["density_error_max"].max())
     return out
@@ -216,7 +220,8 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "boundary_spacing": physics.boundary_spacing, "time_step": physics.time_step,
         "surface_tension": physics.surface_tension, "viscosity": physics.viscosity,
         "warmup": warmup, "timed_steps": [warmup + 1, warmup + steps],
-        "density_error": density_error_stats(sim, log), "neighbor_overflow": int(sim.neighbor_overflow().max()),
+        "density_error": density_error_stats(sim, log, solver_obj.convergence_limits().get("density", (None,))[0]),
+        "neighbor_overflow": int(sim.neighbor_overflow().max()),
         "last_step": last_step_stats(sim, log),
         "solver_config": solver_obj.config.model_dump(mode="json"),
     }
@@ -431,7 +436,8 @@ def _density_error(r: dict) -> str:
     d = r.get("density_error") or {}
     if "mean_of_mean" not in d:
         return "-"
-    return f"{100 * d['mean_of_mean']:.4f}/{100 * d['max_of_mean']:.4f}"
+    over = f" ({100 * d['steps_over_tolerance']:.0f} % of steps over)" if "steps_over_tolerance" in d else ""
+    return f"{100 * d['mean_of_mean']:.4f}/{100 * d['max_of_mean']:.4f}{over}"
 
 
 def main() -> None:
