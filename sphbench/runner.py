@@ -44,6 +44,7 @@ from sphbench.store import (
     read_run,
     release_run,
     run_path,
+    stored_run,
 )
 
 
@@ -84,10 +85,13 @@ class RunResult:
         return read_run(self.path)
 
 
-def _reused(path: Path) -> RunResult:
-    """The result of an up-to-date run file: its status and summary, read lazily."""
-    with open_run(path) as ds:
+def _reused(path: Path, ds: xr.Dataset | None = None) -> RunResult:
+    """The result of an up-to-date run file: its status and summary, from ``ds`` if the file was read
+    already (by the up-to-date check), else read lazily."""
+    if ds is not None:
         return RunResult(path, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
+    with open_run(path) as opened:
+        return RunResult(path, skipped=True, status=opened.attrs.get("status", "ok"), summary=summarize(opened))
 
 
 @dataclass
@@ -227,9 +231,10 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
     results: dict[int, RunResult] = {}
     todo: list[int] = []
     for k, run in enumerate(runs):
-        if not redo and is_up_to_date(run.path, run.config_hash, run.versions):
+        stored = None if redo else stored_run(run.path, run.config_hash, run.versions)
+        if stored is not None:
             clear_stale_lock(run.path)
-            results[k] = _reused(run.path)
+            results[k] = _reused(run.path, stored)  # one read of the file, not two
         else:
             todo.append(k)
     keys = {batch_key(runs[k]) for k in todo}

@@ -123,21 +123,28 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
                 raise RunFileError(f"{path}: attribute {key!r} is not valid JSON; the file is damaged") from None
 
 
-def is_up_to_date(path: Path, config_hash: str, versions: dict[str, str]) -> bool:
-    """True if ``path`` holds a complete run with this config hash and these versions."""
+def stored_run(path: Path, config_hash: str, versions: dict[str, str]) -> xr.Dataset | None:
+    """The run file at ``path``, read in full, if it holds a complete run with this config hash and these
+    versions (reading it all is what shows that its data are intact); None otherwise."""
     if not Path(path).is_file():
-        return False
+        return None
     try:
         ds = read_run(path)
     except RunFileError:
-        return False
+        return None
     attrs = ds.attrs
     if int(attrs.get("schema_version", -1)) != SCHEMA_VERSION or attrs.get("config_hash") != config_hash:
-        return False
+        return None
     if attrs.get("status") == "incomplete":
-        return False
-    stored = json.loads(attrs.get("versions", "{}"))
-    return stored == versions
+        return None
+    if json.loads(attrs.get("versions", "{}")) != versions:
+        return None
+    return ds
+
+
+def is_up_to_date(path: Path, config_hash: str, versions: dict[str, str]) -> bool:
+    """True if ``path`` holds a complete run with this config hash and these versions."""
+    return stored_run(path, config_hash, versions) is not None
 
 
 def lock_path(path: Path) -> Path:

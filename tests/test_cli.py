@@ -79,6 +79,7 @@ def test_run_json_then_show_then_skip(tmp_path):
     assert summary["metrics"]["D_rel_mean"]["units"] == "m"
     second = json.loads(invoke(*args, "--json").output)
     assert second["skipped"] and second["path"] == summary["path"]
+    assert second["metrics"] == summary["metrics"]  # the reused file's summary is the run's own
     shown = invoke("show", summary["path"])
     assert shown.exit_code == 0 and "config_hash" in shown.output and "E_avg_mean" in shown.output
     table = invoke(*args)
