@@ -39,7 +39,6 @@ from sphbench.store import (
     SCHEMA_VERSION,
     claim_run,
     clear_stale_lock,
-    is_up_to_date,
     open_run,
     read_run,
     release_run,
@@ -85,13 +84,9 @@ class RunResult:
         return read_run(self.path)
 
 
-def _reused(path: Path, ds: xr.Dataset | None = None) -> RunResult:
-    """The result of an up-to-date run file: its status and summary, from ``ds`` if the file was read
-    already (by the up-to-date check), else read lazily."""
-    if ds is not None:
-        return RunResult(path, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
-    with open_run(path) as opened:
-        return RunResult(path, skipped=True, status=opened.attrs.get("status", "ok"), summary=summarize(opened))
+def _reused(path: Path, ds: xr.Dataset) -> RunResult:
+    """The result of an up-to-date run file from the dataset its up-to-date check read (stored_run)."""
+    return RunResult(path, skipped=True, status=ds.attrs.get("status", "ok"), summary=summarize(ds))
 
 
 @dataclass
@@ -249,9 +244,11 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
                                       f"(lock {runs[k].path}.lock); wait for it or remove a stale lock", runs[k].path)
             claimed.append(claim)
         # another process may have finished a run between the check above and its claim: reuse that file
-        for k in [k for k in todo if not redo and is_up_to_date(runs[k].path, runs[k].config_hash, runs[k].versions)]:
-            results[k] = _reused(runs[k].path)
-            todo.remove(k)
+        for k in list(todo):
+            stored = None if redo else stored_run(runs[k].path, runs[k].config_hash, runs[k].versions)
+            if stored is not None:
+                results[k] = _reused(runs[k].path, stored)
+                todo.remove(k)
         if todo:
             for k, res in zip(todo, _simulate([runs[k] for k in todo], on_progress, on_phase), strict=True):
                 results[k] = res
