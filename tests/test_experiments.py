@@ -27,8 +27,8 @@ CASES = [
      "dfsph", "pb"),
     ("corner_single", "", {"approach": 0.3}, "dfsph", "mls"),
     ("corner_sheet", "", {"section": 0.4, "evaluate_time": 0.05}, "iisph", "pb"),
-    ("corner_bulk", "", {"scale": 0.1, "flow_time": 0.1, "impacts": [0.02, 0.04, 0.08], "picture_time": 0.05},
-     "dfsph", "pm"),
+    ("corner_bulk", "", {"scale": 0.1, "flow_time": 0.1, "impacts": [0.02, 0.04, 0.08], "picture_time": 0.05,
+                         "time_scaling": "none"}, "dfsph", "pm"),
     ("normal_single", "", {"grid": 2}, "iisph", "mls"),
     ("normal_sheet", "", {"after_time": 0.05}, "dfsph", "pb"),
     ("normal_bulk", "", {"radius": 0.2, "height": 0.3, "after_time": 0.05}, "iisph", "pm"),
@@ -94,3 +94,25 @@ def test_tangential_runs_start_from_the_stored_relaxed_state_of_no_motion(tmp_pa
     assert ds.attrs["relaxed_state"] and json.loads(ds.attrs["phases"])[0]["reused"]
     relax_end = json.loads(read_run(first.path).attrs["phases"])[0]["end_step"]
     assert int(ds["step"].values[0]) == relax_end + 1  # continues where the relaxation ended
+
+
+def test_a_shrunk_dam_break_runs_its_times_and_windows_at_froude_scale(tmp_path):
+    # at scale 0.1 every full-size time is multiplied by sqrt(0.1): the flow lasts 0.3 sqrt(0.1) s, the
+    # picture is taken at 0.1 sqrt(0.1) s and v_x decay compares the windows t < 0.02 sqrt(0.1) and
+    # [0.06, 0.25] sqrt(0.1) s, not the full-size ones
+    params = {"scale": 0.1, "flow_time": 0.3, "impacts": [0.02, 0.06, 0.25], "picture_time": 0.1}
+    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "corner_bulk", "device": "cpu",
+           "relaxation": dict(FAST_RELAXATION), "recording": {"snapshot_interval": 0.002}, "corner_bulk": params}
+    result = execute(resolve(raw, REGISTRY, tmp_path))
+    assert result.status == "ok", result.summary.get("unstable_reason")
+    ds = read_run(result.path)
+    k = np.sqrt(0.1)
+    flow = next(p for p in json.loads(ds.attrs["phases"]) if p["name"] == "flow")
+    assert flow["end_time"] - flow["start_time"] == pytest.approx(0.3 * k, abs=1.5e-3)
+    assert float(ds["snapshot_time"].values[0]) - flow["start_time"] == pytest.approx(0.1 * k, abs=1.5e-3)
+    t = ds["eval_frame_time"].values
+    p95 = ds["vx_frame_quantile"].values[:, 0, 2][-t.size:]
+    scaled = p95[t < 0.02 * k].max() / p95[(t >= 0.06 * k) & (t <= 0.25 * k)].max()
+    unscaled = p95[t < 0.02].max() / p95[(t >= 0.06) & (t <= 0.25)].max()
+    assert float(ds["vx_decay"]) == pytest.approx(scaled, rel=1e-9)
+    assert abs(scaled - unscaled) > 1e-3 * scaled

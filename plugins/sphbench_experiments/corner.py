@@ -13,6 +13,7 @@ meets a wall, from one particle to the classical dam break.
 
 from __future__ import annotations
 
+import json
 from typing import Literal
 
 import numpy as np
@@ -246,6 +247,15 @@ class DamBreakConfig(JitteredConfig):
     velocity_range: float = Field(15.0, gt=0, description="velocity statistics' histograms span +- this [m/s]")
     histogram_bins: int = Field(600, ge=8, le=8192, description="bins of the per-frame histograms")
     scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
+    time_scaling: Literal["froude", "none"] = Field(
+        "froude", description="at scale < 1: 'froude' multiplies flow_time, impacts and picture_time by "
+        "sqrt(scale) (gravity unchanged, a scene shrunk by k runs the same waves in sqrt(k) the time, so the "
+        "windows stay on the waves they name); 'none' keeps the full-size times")
+
+    @property
+    def time_factor(self) -> float:
+        """What the full-size times (flow_time, impacts, picture_time) are multiplied by at this scale [-]."""
+        return float(np.sqrt(self.scale)) if self.time_scaling == "froude" else 1.0
     spill: Literal["remove", "unstable"] = Field(
         "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
         "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run; "
@@ -288,7 +298,8 @@ class CornerBulk(Experiment):
                      boundary_normals=normals,
                      info={"paper_count": cfg.paper_count, "generated_count": int(fluid.shape[0]),
                            "lattice": f"cubic at the rest spacing, {nx} x {ny} per layer, {layers} layers",
-                           "column_height_m": float(fluid[:, 2].max() + 0.5 * dx), "scale": k})
+                           "column_height_m": float(fluid[:, 2].max() + 0.5 * dx), "scale": k,
+                           "time_factor": cfg.time_factor})
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: DamBreakConfig = self.config
@@ -299,12 +310,12 @@ class CornerBulk(Experiment):
                                                     ("vz", "velocity_z", False, -vr), ("speed", "speed", False, 0.0)))
         return Protocol(
             phases=(Phase(name="relax", until_relaxed=True, record=False),
-                    Phase(name="flow", duration=cfg.flow_time, record=True,
+                    Phase(name="flow", duration=cfg.flow_time * cfg.time_factor, record=True,
                           actions=(Action(kind="remove_boundary", group="divider"),))),
             probes=(wall_contact_probe("far_wall"),),
             frame_stats=stats,
-            frame_fields=(FrameField(name="position", phase="flow", at=(cfg.picture_time,)),
-                          FrameField(name="velocity", phase="flow", at=(cfg.picture_time,))),
+            frame_fields=(FrameField(name="position", phase="flow", at=(cfg.picture_time * cfg.time_factor,)),
+                          FrameField(name="velocity", phase="flow", at=(cfg.picture_time * cfg.time_factor,))),
             snapshot_interval=0.01,
             escape=cfg.spill,
             escape_limit=cfg.spill_limit,
@@ -341,7 +352,10 @@ class CornerBulk(Experiment):
         out["vy_std"] = metric(float(np.sqrt(max(pooled_var, 0.0))), "m/s", "standard deviation of v_y over the "
                                "whole flow (pooled from the per-frame moments)")
         p95 = ev["vx_frame_quantile"].values[:, 0, 2]
-        i1, i2, i3 = cfg.impacts
+        # the factor the run's times were scaled by, as its scene recorded it (files from before time_scaling
+        # ran the full-size times at every scale)
+        factor = float(json.loads(run.attrs.get("scene_info", "{}")).get("time_factor", 1.0))
+        i1, i2, i3 = (t_i * factor for t_i in cfg.impacts)
         before = p95[t < i1]
         between = p95[(t >= i2) & (t <= i3)]
         decay = float(before.max() / between.max()) if before.size and between.size and between.max() > 0 else \
