@@ -27,7 +27,8 @@ and the worst one counts):
   gravity or a removed wall starts a new balance); phases with an external acceleration
   (``set_acceleration``) are not checked. The bound as a speed makes it independent of the particle
   mass and the height origin: it fires when the spurious energy equals every particle gaining ``u``
-  of speed.
+  of speed. Where particles spill out of an open tank (``n_removed``), the energy they carried out
+  stays in the balance (``energy_with_spills``).
 - ``iteration_cap``: a pressure solve stopped at the solver's iteration cap without reaching its
   tolerance (``<solve>_iterations`` >= the cap and ``<solve>_error`` > the tolerance) on more than
   ``cap_fraction`` of the steps. The cap and tolerance come from the solver's
@@ -146,6 +147,20 @@ def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass:
     return float(np.sqrt(2.0 * best / mass)) if mass > 0 else float("nan"), at
 
 
+def energy_with_spills(e_mech: np.ndarray, n_removed: np.ndarray, count: int) -> np.ndarray:
+    """The mean mechanical energy per particle of a world's whole fluid [J], spilled particles counted at
+    the energy they carried out. ``e_mech`` is the mean over the particles still in, so taking out a
+    fast, high-flying one lowers it and could hide energy created in the rest. The drop of the total
+    over a step in which ``n_removed`` changed is booked as carried out (which also books that one
+    step's change of the rest, a step's worth of the flow's own energy change)."""
+    n_in = count - np.asarray(n_removed, dtype=np.float64)
+    total = np.asarray(e_mech, dtype=np.float64) * n_in
+    carried = np.zeros_like(total)
+    k = np.flatnonzero(np.diff(n_removed) != 0) + 1
+    carried[k] = total[k - 1] - total[k]
+    return (total + np.cumsum(carried)) / count
+
+
 def solver_limits(ds: xr.Dataset, registry) -> dict[str, tuple[float, int]]:
     """The solver's {solve: (tolerance, iteration cap)} for the run's config (from its plugin)."""
     config = json.loads(ds.attrs["config"])
@@ -193,6 +208,10 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             mass = float(a.get("particle_mass", 0.0))
             e = ds["e_mech"].values
             ph = ds["phase"].values
+            if "n_removed" in ds and "particle_world" in ds and np.any(ds["n_removed"].values > 0):
+                counts = np.bincount(ds["particle_world"].values, minlength=e.shape[1])
+                e = np.stack([energy_with_spills(e[:, w], ds["n_removed"].values[:, w], int(counts[w]))
+                              for w in range(e.shape[1])], axis=1)
             growth = [energy_growth(e[:, w], ph[:, w], work, mass, bounds.energy_reference)
                       for w in range(e.shape[1])]
             u, row = max(growth, key=lambda g: g[0] if np.isfinite(g[0]) else -1.0)
@@ -233,4 +252,4 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
 
 
 __all__ = ["Bounds", "Classification", "DEGRADED_DETECTORS", "STATES", "classify", "energy_growth",
-           "external_work_phases", "solver_limits", "unstable_detector"]
+           "energy_with_spills", "external_work_phases", "solver_limits", "unstable_detector"]

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from conftest import FAST_RELAXATION, assert_refused_before_work
 from sphbench.cli import app
-from sphbench.stability import Bounds, classify, energy_growth, external_work_phases
+from sphbench.stability import Bounds, classify, energy_growth, energy_with_spills, external_work_phases
 from sphbench.stress import Bisection, StressSpec, bisect, plan
 
 runner = CliRunner()
@@ -109,6 +109,27 @@ def test_energy_growth_with_no_work_done(tmp_path):
     # falling energy (viscosity, a settling fluid) is no growth at all
     c = classify(run_file(tmp_path, "c", e_mech=np.linspace(12.0, 10.0, 200)), Bounds(), LIMITS)
     assert c.state == "stable" and c.measures["energy_growth"] == 0.0
+
+
+def test_energy_a_spill_carries_out_does_not_hide_energy_created_in_the_rest(tmp_path):
+    # 10 particles at 10 J; at step 100 the two with 20 J fly out, the mean of the rest drops to 7.5 J,
+    # and from then on the rest gains the energy of 0.3 m/s each: against the whole fluid that is growth
+    count, steps = 10, 200
+    gained = 0.5 * MASS * 0.3**2
+    total = np.full(steps, 10.0 * count)
+    total[100:] = 100.0 + np.linspace(0.0, 8 * gained, 100)  # the 8 left hold 60 J plus what they gain ...
+    n_removed = np.r_[np.zeros(100), np.full(100, 2.0)]
+    in_mean = np.where(n_removed > 0, (total - 40.0) / (count - n_removed), total / count)  # ... the 40 J left
+    assert in_mean[150] < in_mean[0]  # the mean of the particles still in never rises above its start
+    whole = energy_with_spills(in_mean, n_removed, count)
+    assert whole[99] == pytest.approx(10.0) and whole[100] == pytest.approx(10.0, rel=1e-2)
+    assert whole[-1] - whole[0] == pytest.approx(8 * gained / count, rel=2e-2)
+    path = run_file(tmp_path, "a", steps=steps, e_mech=in_mean, n_removed=n_removed)
+    with xr.open_dataset(path) as ds:
+        ds = ds.load().assign(particle_world=("particle", np.zeros(count, dtype=np.int32)))
+    c = classify(ds, Bounds(energy_growth=0.05), LIMITS)
+    assert c.detector == "energy_growth"
+    assert c.measures["energy_growth"] == pytest.approx(0.3 * np.sqrt(8 / count), rel=2e-2)
 
 
 def test_an_elastic_rebound_is_growth_only_against_the_running_minimum(tmp_path):
