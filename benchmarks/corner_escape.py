@@ -39,7 +39,8 @@ def protocol(self, physics, variant):
 
 corner.CornerBulk.build_scene, corner.CornerBulk.protocol = scene, protocol
 raw = {"solver": solver, "boundary": boundary, "experiment": "corner_bulk", "device": "cpu",
-       "corner_bulk": {"scale": scale, "flow_time": 3.0, "impacts": [1.0, 2.0, 3.0]},
+       # 3 s of flow at every scale, as in its RESULTS entry (not the Froude-scaled full-size times)
+       "corner_bulk": {"scale": scale, "flow_time": 3.0, "impacts": [1.0, 2.0, 3.0], "time_scaling": "none"},
        "recording": {"snapshot_interval": 0.05}}
 if len(sys.argv) > 4 and sys.argv[4] == "short":
     raw["relaxation"] = {"window": 0.1, "lag": 0.05, "hold": 0.1, "max_time": 0.5}

@@ -6,7 +6,10 @@ of an incomplete file), and prints:
 - per interval of simulated time: the mean speed and the mean, min and max of rel (the relative change
   of the window mean over the lag), with the fractions of steps above +delta and below -delta;
 - for each variant of the criterion (``--variant key=value,...``; default: the run's own, the paper's
-  signed form, delta 0.1, hold 2 s) the time it would have held, through ``sphbench.protocol``'s monitor.
+  signed form, delta 0.1, hold 2 s) the time the run's relaxation would have ended: where
+  ``sphbench.protocol``'s monitor says the criterion holds, rounded up to the check grid
+  (``relaxation.check_interval``) as the runner does. The log must start with the relaxation (a run
+  that reused a stored relaxed state has none).
 
     python benchmarks/relaxation_replay.py RUN.nc [RUN.nc ...] [--json OUT.json]
 """
@@ -72,9 +75,11 @@ def replay(path: Path, variants: list[str]) -> dict:
                      "above_delta": float(np.mean(r > cfg.delta)), "below_minus_delta": float(np.mean(r < -cfg.delta))})
     ends = {}
     for text in variants:
-        monitor = RelaxationMonitor(RelaxationConfig(**{**own, **parse_variant(text)}), dt)
-        step = monitor.update(v)
-        ends[text or "own"] = None if step is None else (step + 1) * dt
+        variant = RelaxationConfig(**{**own, **parse_variant(text)})
+        step = RelaxationMonitor(variant, dt).update(v)
+        # the runner ends the phase at the first point of its check grid at which the criterion has held
+        check = max(1, int(round(variant.check_interval / dt)))
+        ends[text or "own"] = None if step is None else -(-(step + 1) // check) * check * dt
     return {"file": str(path), "relax_steps": int(v.size), "v_avg_last": float(v[-1]) if v.size else None,
             "intervals": rows, "relaxed_at_s": ends}
 
@@ -97,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['rel_mean']:+.3f} (min {row['rel_min']:+.3f}, max {row['rel_max']:+.3f})  "
                   f"above +delta {row['above_delta']:.2f}, below -delta {row['below_minus_delta']:.2f}")
         for name, t in res["relaxed_at_s"].items():
-            print(f"  criterion {name}: " + ("not met" if t is None else f"held at {t:.3f} s"))
+            print(f"  criterion {name}: " + ("not met" if t is None else f"relaxation ends at {t:.3f} s"))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     return 0

@@ -30,18 +30,21 @@ from sphbench.registry import Registry  # noqa: E402
 TOP = 20
 
 
-def residual_row(sim: Simulation, solver) -> dict[str, float]:
-    """Where the last density sweep's error contributions sit (solvers with ``solve.loop.error`` only)."""
+def residual_row(sim: Simulation, solver: object) -> dict[str, float | None]:
+    """Where the last density sweep's error contributions sit (solvers with ``solve.loop.error`` only); on a
+    step whose error is zero everywhere (no particle compressed) there is nothing to locate: None."""
     loop = getattr(getattr(solver, "solve", None), "loop", None)
     if loop is None:
         return {}
     err = loop.error.numpy().astype(np.float64)
+    if not np.any(err):
+        return {"error_mean": 0.0}
     x = sim.context.state.x.numpy()
     p = sim.context.state.pressure.numpy()
     ff, fb = sim.nb.ff_cnt.numpy(), sim.nb.fb_cnt.numpy()
     top = np.argsort(-np.abs(err))[:TOP]
     positive = p[p > 0]
-    pressure_ratio = float(np.median(p[top]) / np.median(positive)) if positive.size else float("nan")
+    pressure_ratio = float(np.median(p[top]) / np.median(positive)) if positive.size else None
     return {"error_mean": float(err.mean()),
             "top_share": float(np.abs(err[top]).sum() / max(np.abs(err).sum(), 1e-30)),
             "top_height_m": float(x[top, 2].mean()), "top_fluid_neighbours": float(ff[top].mean()),
@@ -72,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     for step in range(1, args.steps + 1):
         sim.step(1)
         values = dict(zip(sim.log_names, sim.read_log(1)[-1, 0, :], strict=True))
-        row = {"step": step, "v_max": float(values.get("v_max", np.nan))}
+        row: dict[str, float | int | None] = {"step": step, "v_max": float(values["v_max"])}
         row.update({k: int(v) for k, v in values.items() if k.endswith("_iterations")})
         row.update(residual_row(sim, solver))
         rows.append(row)

@@ -195,7 +195,7 @@ class Protocol(_Data):
 
 #: names of the driver's own probes (sphbench.core.simulation.CORE_PROBES)
 CORE_PROBE_NAMES = ("v_avg", "v_max", "e_kin", "density_error_mean", "density_error_max", "n_outside",
-                    "v_mean_x", "v_mean_y", "v_mean_z", "e_mech", "n_behind", "n_removed")
+                    "v_mean_x", "v_mean_y", "v_mean_z", "e_mech", "n_behind", "n_removed", "e_removed")
 
 
 class RelaxationMonitor:

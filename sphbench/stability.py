@@ -27,8 +27,8 @@ and the worst one counts):
   gravity or a removed wall starts a new balance); phases with an external acceleration
   (``set_acceleration``) are not checked. The bound as a speed makes it independent of the particle
   mass and the height origin: it fires when the spurious energy equals every particle gaining ``u``
-  of speed. Where particles spill out of an open tank (``n_removed``), the energy they carried out
-  stays in the balance (``energy_with_spills``).
+  of speed. Where particles spill out of an open tank (``n_removed``), the energy they carried away
+  (``e_removed``) stays in the balance (``energy_with_spills``).
 - ``iteration_cap``: a pressure solve stopped at the solver's iteration cap without reaching its
   tolerance (``<solve>_iterations`` >= the cap and ``<solve>_error`` > the tolerance) on more than
   ``cap_fraction`` of the steps. The cap and tolerance come from the solver's
@@ -147,18 +147,27 @@ def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass:
     return float(np.sqrt(2.0 * best / mass)) if mass > 0 else float("nan"), at
 
 
-def energy_with_spills(e_mech: np.ndarray, n_removed: np.ndarray, count: int) -> np.ndarray:
-    """The mean mechanical energy per particle of a world's whole fluid [J], spilled particles counted at
-    the energy they carried out. ``e_mech`` is the mean over the particles still in, so taking out a
-    fast, high-flying one lowers it and could hide energy created in the rest. The drop of the total
-    over a step in which ``n_removed`` changed is booked as carried out (which also books that one
-    step's change of the rest, a step's worth of the flow's own energy change)."""
-    n_in = count - np.asarray(n_removed, dtype=np.float64)
-    total = np.asarray(e_mech, dtype=np.float64) * n_in
+def energy_with_spills(e_mech: np.ndarray, n_removed: np.ndarray, count: int,
+                       e_removed: np.ndarray | None = None) -> np.ndarray:
+    """The mean mechanical energy per particle of a world's whole fluid [J], particles taken out of the
+    simulation (spilled) counted at the energy they carried away. ``e_mech`` [J] is the mean over the
+    particles still in, so taking out a fast, high-flying one lowers it and could hide energy created in
+    the rest; ``n_removed`` is the step log's count of those taken out, ``count`` the world's fluid
+    particles, ``e_removed`` [J] the log's sum of the energies they had when taken out (probe
+    ``e_removed``). Files from before that probe: the drop of the total over a step in which
+    ``n_removed`` changed is booked as carried away, which also books that step's change of the rest (a
+    sustained spill hides the rest's energy change over its steps), and particles already out at the
+    first row are left out of the balance."""
+    n_removed = np.asarray(n_removed, dtype=np.float64)
+    total = np.asarray(e_mech, dtype=np.float64) * (count - n_removed)
+    if e_removed is not None:
+        return (total + np.asarray(e_removed, dtype=np.float64)) / count
     carried = np.zeros_like(total)
     k = np.flatnonzero(np.diff(n_removed) != 0) + 1
     carried[k] = total[k - 1] - total[k]
-    return (total + np.cumsum(carried)) / count
+    carried[~np.isfinite(carried)] = 0.0  # a non-finite row loses itself, not every row after it
+    base = count - (n_removed[0] if n_removed.size else 0.0)
+    return (total + np.cumsum(carried)) / max(base, 1.0)
 
 
 def solver_limits(ds: xr.Dataset, registry) -> dict[str, tuple[float, int]]:
@@ -210,7 +219,9 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             ph = ds["phase"].values
             if "n_removed" in ds and "particle_world" in ds and np.any(ds["n_removed"].values > 0):
                 counts = np.bincount(ds["particle_world"].values, minlength=e.shape[1])
-                e = np.stack([energy_with_spills(e[:, w], ds["n_removed"].values[:, w], int(counts[w]))
+                carried = ds["e_removed"].values if "e_removed" in ds else None
+                e = np.stack([energy_with_spills(e[:, w], ds["n_removed"].values[:, w], int(counts[w]),
+                                                 None if carried is None else carried[:, w])
                               for w in range(e.shape[1])], axis=1)
             growth = [energy_growth(e[:, w], ph[:, w], work, mass, bounds.energy_reference)
                       for w in range(e.shape[1])]

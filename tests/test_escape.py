@@ -57,6 +57,15 @@ def test_a_removed_particle_leaves_the_rest_of_the_fluid_as_if_it_had_never_been
     log, ref = sim.read_log(60), alone.read_log(60)
     names = sim.log_names
     assert log[-1, 0, names.index("n_removed")] == 1 and log[-1, 0, names.index("n_outside")] == 0
+    # the energy it carried away stays in the log: its mechanical energy after the step that took it out
+    # (free flight: one step of gravity), every row from then on; the run without it logs none
+    ph = PhysicsConfig()
+    g = np.asarray(ph.gravity)
+    v1 = np.array([0.0, 0.0, 50.0]) + ph.time_step * g
+    x1 = with_escapee(base).fluid_x[n] + ph.time_step * v1
+    carried = ph.fluid_mass * (0.5 * v1 @ v1 - g @ x1)
+    np.testing.assert_allclose(log[:, 0, names.index("e_removed")], carried, rtol=1e-5)
+    assert not ref[:, 0, names.index("e_removed")].any()
     # means are over the particles still in: the parked one (at rest) does not dilute them
     for name in ("v_avg", "density_error_mean"):
         np.testing.assert_allclose(log[:, 0, names.index(name)], ref[:, 0, names.index(name)], rtol=1e-4,
@@ -113,7 +122,7 @@ def fountain(tmp_path, limit: float, name: str = "fountain"):
     raw = {"solver": "dfsph", "boundary": "pm", "experiment": name, "device": "cpu",
            "relaxation": dict(FAST_RELAXATION),
            name: {"scale": 0.1, "flow_time": 0.05, "spill_limit": limit, "impacts": [0.01, 0.02, 0.04],
-                  "picture_time": 0.02}}
+                  "picture_time": 0.02, "time_scaling": "none"}}
     return execute(resolve(raw, Registry(source=source), tmp_path))
 
 

@@ -116,3 +116,19 @@ def test_a_shrunk_dam_break_runs_its_times_and_windows_at_froude_scale(tmp_path)
     unscaled = p95[t < 0.02].max() / p95[(t >= 0.06) & (t <= 0.25)].max()
     assert float(ds["vx_decay"]) == pytest.approx(scaled, rel=1e-9)
     assert abs(scaled - unscaled) > 1e-3 * scaled
+    # a file from before time_scaling records no factor: its windows are the full-size ones it ran with
+    info = json.loads(ds.attrs["scene_info"])
+    del info["time_factor"]
+    old = ds.assign_attrs(scene_info=json.dumps(info))
+    experiment = REGISTRY.load("experiments", "corner_bulk")
+    metrics = experiment(experiment.Config(**params)).metrics(old)
+    assert float(metrics["vx_decay"]) == pytest.approx(unscaled, rel=1e-9)
+
+
+def test_time_scaling_is_part_of_a_dam_break_s_identity_only_where_it_changes_the_run(tmp_path):
+    def config_hash(params: dict) -> str:
+        raw = {"solver": "dfsph", "boundary": "pm", "experiment": "corner_bulk", "device": "cpu", "corner_bulk": params}
+        return resolve(raw, REGISTRY, tmp_path).config_hash
+
+    assert config_hash({}) == config_hash({"time_scaling": "none"})  # full size: nothing to scale
+    assert config_hash({"scale": 0.3}) != config_hash({"scale": 0.3, "time_scaling": "none"})

@@ -132,6 +132,32 @@ def test_energy_a_spill_carries_out_does_not_hide_energy_created_in_the_rest(tmp
     assert c.measures["energy_growth"] == pytest.approx(0.3 * np.sqrt(8 / count), rel=2e-2)
 
 
+def test_the_logged_energy_of_spilled_particles_balances_a_sustained_spill_world_by_world(tmp_path):
+    # world 0: 10 particles at 10 J; from step 100 one leaves every step (at 10 J) until 5 are left, and
+    # the rest gains the energy of 0.3 m/s each over the last 100 steps; world 1 spills everything at
+    # step 50 and nothing is created there
+    count, steps = 10, 200
+    gained = 0.5 * MASS * 0.3**2
+    n_removed = np.zeros((steps, 2))
+    n_removed[:, 0] = np.clip(np.arange(steps) - 99, 0, 5)
+    n_removed[50:, 1] = count
+    e_removed = np.stack([10.0 * n_removed[:, 0], 10.0 * n_removed[:, 1]], axis=1)
+    rest = (count - n_removed[:, 0]) * 10.0 + np.r_[np.zeros(100), np.linspace(0.0, 5 * gained, 100)]
+    e_mech = np.stack([rest / (count - n_removed[:, 0]), np.where(n_removed[:, 1] < count, 10.0, 0.0)], axis=1)
+    whole = energy_with_spills(e_mech[:, 0], n_removed[:, 0], count, e_removed[:, 0])
+    assert whole[-1] - whole[0] == pytest.approx(5 * gained / count, rel=1e-9)
+    assert np.all(energy_with_spills(e_mech[:, 1], n_removed[:, 1], count, e_removed[:, 1]) == pytest.approx(10.0))
+    path = run_file(tmp_path, "a", steps=steps, worlds=2)
+    with xr.open_dataset(path) as ds:
+        ds = ds.load()
+    ds = ds.assign(e_mech=(("time", "world"), e_mech), n_removed=(("time", "world"), n_removed),
+                   e_removed=(("time", "world"), e_removed),
+                   particle_world=("particle", np.repeat(np.arange(2, dtype=np.int32), count)))
+    c = classify(ds, Bounds(energy_growth=0.05), LIMITS)
+    assert c.detector == "energy_growth"
+    assert c.measures["energy_growth"] == pytest.approx(0.3 * np.sqrt(5 / count), rel=1e-6)
+
+
 def test_an_elastic_rebound_is_growth_only_against_the_running_minimum(tmp_path):
     path = run_file(tmp_path, "a", e_mech=rebound(200, 50, 0.3))  # sinks into a wall, springs back to its start
     c = classify(path, Bounds(), LIMITS)

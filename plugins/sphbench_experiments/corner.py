@@ -14,11 +14,11 @@ meets a wall, from one particle to the classical dam break.
 from __future__ import annotations
 
 import json
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
-from pydantic import Field
+from pydantic import Field, SerializerFunctionWrapHandler, model_serializer
 
 from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
@@ -239,23 +239,21 @@ class DamBreakConfig(JitteredConfig):
     paper_count: int = Field(113189, ge=1, description="particles in the small section (the paper's count)")
     wall_gap: float | None = Field(None, gt=0, description="gap between the block and the walls [m] (default: "
                                    "1.25 rest spacings)")
-    flow_time: float = Field(11.0, gt=0, description="simulated time after the divider is removed [s]")
+    flow_time: float = Field(11.0, gt=0, description="simulated time after the divider is removed [s] (full size: "
+                             "times time_factor at scale < 1)")
     impacts: tuple[float, float, float] = Field(
         (2.25, 4.5, 10.0), description="nominal times of the three wave impacts after the release [s] (the "
-        "paper's): v_x decay compares the peaks before the first and between the second and third")
-    picture_time: float = Field(5.0 / 6.0, gt=0, description="whole snapshot this long after the release [s]")
+        "paper's, full size: times time_factor at scale < 1): v_x decay compares the peaks before the first and "
+        "between the second and third")
+    picture_time: float = Field(5.0 / 6.0, gt=0, description="whole snapshot this long after the release [s] (full "
+                                "size: times time_factor at scale < 1)")
     velocity_range: float = Field(15.0, gt=0, description="velocity statistics' histograms span +- this [m/s]")
     histogram_bins: int = Field(600, ge=8, le=8192, description="bins of the per-frame histograms")
     scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
     time_scaling: Literal["froude", "none"] = Field(
         "froude", description="at scale < 1: 'froude' multiplies flow_time, impacts and picture_time by "
         "sqrt(scale) (gravity unchanged, a scene shrunk by k runs the same waves in sqrt(k) the time, so the "
-        "windows stay on the waves they name); 'none' keeps the full-size times")
-
-    @property
-    def time_factor(self) -> float:
-        """What the full-size times (flow_time, impacts, picture_time) are multiplied by at this scale [-]."""
-        return float(np.sqrt(self.scale)) if self.time_scaling == "froude" else 1.0
+        "windows stay on the same waves as at full size); 'none' keeps the full-size times")
     spill: Literal["remove", "unstable"] = Field(
         "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
         "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run; "
@@ -264,6 +262,21 @@ class DamBreakConfig(JitteredConfig):
                                "that may leave before the run counts as unstable")
     headroom: float = Field(24.0, gt=0, description="height above the walls a jet may reach and still fall back [m] "
                             "(the far-wall jet climbs to about 3.6 column heights, 25 m, with some methods)")
+
+    @property
+    def time_factor(self) -> float:
+        """What the full-size times (flow_time, impacts, picture_time) are multiplied by at this scale [-]."""
+        return float(np.sqrt(self.scale)) if self.time_scaling == "froude" else 1.0
+
+    @model_serializer(mode="wrap")
+    def _without_no_op_scaling(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # At full size time_scaling changes nothing, so it is left out of the dump the run's identity is
+        # hashed from: full-size runs stored before the field existed stay valid. At scale < 1 it stays in
+        # (and the protocol's scaled times differ anyway).
+        data = handler(self)
+        if self.scale == 1.0:
+            data.pop("time_scaling", None)
+        return data
 
 
 class CornerBulk(Experiment):

@@ -33,11 +33,16 @@ QUANTITIES: dict[str, tuple[int, str, str]] = {
     "count": (16, "1", "1 for every particle"),
     "behind_boundary": (17, "1", "1 for a particle behind the wall plane of its nearest boundary neighbour"),
     "removed": (18, "1", "1 for a particle that left its world's domain box and was taken out of the simulation"),
+    "removed_energy": (19, "J", "for a particle taken out of the simulation, its mechanical energy m (|v|^2/2 - "
+                       "g.x) when it was taken out; 0 for the others"),
 }
-#: the one quantity that counts removed particles; every other one skips them
+#: the quantities that read removed particles (their count and the energy they carried away); every
+#: other one skips them
 REMOVED_CODE = 18
+REMOVED_ENERGY_CODE = 19
 REDUCTIONS = {"mean": 0, "sum": 1, "max": 2, "min": 3}
 REMOVED_CODE_W = wp.constant(REMOVED_CODE)
+REMOVED_ENERGY_CODE_W = wp.constant(REMOVED_ENERGY_CODE)
 MAX_PROBES = 32
 ProbeVector = wp.types.vector(length=MAX_PROBES, dtype=wp.float64)
 
@@ -61,6 +66,8 @@ class ProbeInputs:
     gravity: wp.array(dtype=wp.vec3)  # gravity of each phase [m/s^2]
     phase: wp.array(dtype=wp.int32)  # current phase of each world
     removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out (> 0), else <= 0
+    exit_x: wp.array(dtype=wp.vec3)  # per removed particle: world-local position when taken out [m]
+    exit_v: wp.array(dtype=wp.vec3)  # and its velocity then [m/s]
     mass: float  # fluid particle mass [kg]
     rho0: float  # rest density [kg/m^3]
 
@@ -136,14 +143,19 @@ def quantity_value(code: int, param: int, i: int, inp: ProbeInputs) -> float:
     elif code == 18:
         if inp.removed[i] > 0:
             out = 1.0
+    elif code == 19:
+        if inp.removed[i] > 0:
+            ve = inp.exit_v[i]
+            g = inp.gravity[inp.phase[inp.f_world[i]]]
+            out = inp.mass * (0.5 * wp.dot(ve, ve) - wp.dot(g, inp.exit_x[i]))
     return out
 
 
 @wp.func
 def counts(code: int, i: int, inp: ProbeInputs) -> bool:
     """Whether particle ``i`` takes part in a reduction of quantity ``code``: a removed particle only in the
-    count of removed ones."""
-    return inp.removed[i] <= 0 or code == REMOVED_CODE_W
+    count of removed ones and the energy they carried away."""
+    return inp.removed[i] <= 0 or code == REMOVED_CODE_W or code == REMOVED_ENERGY_CODE_W
 
 
 @wp.func

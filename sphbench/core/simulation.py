@@ -42,6 +42,8 @@ CORE_PROBES = (
     ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
      "neighbour (penetration; needs the scene's boundary normals)"),
     ("n_removed", "removed", "sum", "1", "fluid particles taken out of the simulation after leaving the domain box"),
+    ("e_removed", "removed_energy", "sum", "J", "mechanical energy the particles taken out of the simulation "
+     "carried away (each at its exit), summed"),
 )
 
 
@@ -101,6 +103,10 @@ class Escape:
     removed: wp.array(dtype=wp.int32)  # per particle: step + 1 at which it was taken out; -1 over the rim
     # and still flying; 0 otherwise
     counts: wp.array(dtype=wp.float64)  # per world: particles still in the simulation
+    # per particle (length 1 without removal): world-local position [m] and velocity [m/s] it had when it
+    # was taken out, so that the energy it carried away stays in the energy balance (probe e_removed)
+    exit_x: wp.array(dtype=wp.vec3)
+    exit_v: wp.array(dtype=wp.vec3)
 
 
 @wp.func
@@ -158,6 +164,8 @@ def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), 
     if escape.enabled != 0 and spilled != 0 and outside_box(xn, escape.domain_lo[w], escape.domain_hi[w]):
         escape.removed[i] = step[0] + 1
         wp.atomic_add(escape.counts, w, wp.float64(-1.0))
+        escape.exit_x[i] = wp.vec3(float(xn[0]), float(xn[1]), float(xn[2]))
+        escape.exit_v[i] = vn
         hi = escape.domain_hi[w]
         g = escape.park_gap
         park = wp.vec3d(wp.float64(hi[0] + g * float(i + 1)), wp.float64(hi[1] + g), wp.float64(hi[2] + g))
@@ -288,6 +296,9 @@ class Simulation:
         esc.park_gap = 2.0 * h
         esc.removed = self.removed
         esc.counts = self.model.world_counts
+        n_exit = self.n_fluid if self.plan.remove_escaped else 1
+        esc.exit_x = wp.zeros(n_exit, dtype=wp.vec3, device=self.device)
+        esc.exit_v = wp.zeros(n_exit, dtype=wp.vec3, device=self.device)
         self._escape = esc
         self._build_probes()
         self.log_capacity = numerics.log_interval
@@ -356,6 +367,7 @@ class Simulation:
         inp.gravity = self.phases.world_phases.gravity
         inp.phase = self.phases.phase
         inp.removed = self.removed
+        inp.exit_x, inp.exit_v = self._escape.exit_x, self._escape.exit_v
         inp.mass = self.physics.fluid_mass
         inp.rho0 = self.physics.rest_density
         self._probe_inputs = inp
