@@ -58,11 +58,12 @@ def replay(path: Path, variants: list[str]) -> dict:
     with xr.open_dataset(path, engine="netcdf4") as ds:
         v, dt, own = relax_series(ds)
     cfg = RelaxationConfig(**own)
-    window, lag = int(round(cfg.window / dt)), int(round(cfg.lag / dt))
-    cum = np.concatenate([[0.0], np.cumsum(v)])
-    v5 = (cum[window:] - cum[:-window]) / window
-    rel = (v5[lag:] - v5[:-lag]) / np.where(v5[:-lag] > 0, v5[:-lag], np.inf)
-    t_rel = (np.arange(rel.size) + window + lag) * dt
+    monitor = RelaxationMonitor(cfg, dt)
+    monitor.update(v)
+    k = np.arange(monitor.window - 1 + monitor.lag, v.size)  # steps whose window and lag are complete
+    now, before = monitor.v5(k), monitor.v5(k - monitor.lag)
+    rel = (now - before) / np.where(before > 0, before, np.inf)
+    t_rel = (k + 1) * dt
     t_v = (np.arange(v.size) + 1) * dt
     rows = []
     for a, b in INTERVALS:
