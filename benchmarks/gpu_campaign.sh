@@ -21,6 +21,8 @@
 #   kernels    numerics.lanes 1, 32 and error_sum strided, blocks side by side (collapse at 13k and 111k); the collapse's step per part
 #              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
+#   priority   for a machine had late with little device time: batch_normal, then stress_normal, then
+#              lanes_min, each under its own time limit so that what finished comes back (one call)
 #   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
 #   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
 #   corner_bulk_dfsph, corner_bulk_iisph  corner_bulk with PM, PB and MLS under one solver, one process at
@@ -39,7 +41,7 @@
 set -uo pipefail
 : "${OUT:?OUT must name the folder whose files come back}"
 cd "$(dirname "$0")/.."
-section=${1:?section: peer_half, order, lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
+section=${1:?section: priority, peer_half, order, lanes_min, kernels, bench, bulk, bulk_legacy, catalogue, batch, peer, profile, dambreak, kernels, batch_normal, batch_normal_kernels, corner_bulk, corner_bulk_dfsph, corner_bulk_iisph, stress_normal, stress_gpu, scaling, small or stress_cpu}
 LEGACY=(--set dfsph.formulation=kappa --set dfsph.warm_start=false --set dfsph.density_min_iterations=2
         --set dfsph.divergence_min_iterations=1 --set iisph.min_iterations=2 --set mls.diagonal_factor=1)
 session() { bash benchmarks/gpu_session.sh "$@"; }
@@ -132,6 +134,18 @@ case "$section" in
       "python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph,iisph --boundaries pm \
       --graph off --steps 50 --lanes 1,32 --order scene,cells --split --out $OUT/kernels_collapse.json > $OUT/kernels_collapse.txt 2>&1; \
       tail -90 $OUT/kernels_collapse.txt"
+    ;;
+  priority)
+    session "timeout 150 python benchmarks/batch_worlds.py --device cuda:0 --solver dfsph --boundary pm --skip-planar \
+      --out $OUT/batch_normal.json" \
+      "timeout 60 python benchmarks/bench_step.py --device cuda:0 --sizes dambreak --solvers dfsph --boundaries pm \
+      --graph on --out $OUT/bench_dambreak.json > $OUT/bench_dambreak.txt 2>&1; tail -4 $OUT/bench_dambreak.txt" \
+      "timeout 210 python -m sphbench stress --exp normal_single --boundaries pm,pb,mls \
+      --axis dt=0.001,0.002,0.004,0.008 --device cuda:0 --workers 1 --out /tmp/store --yes --json \
+      > $OUT/stress_normal.json 2> $OUT/stress_normal.log; tail -12 $OUT/stress_normal.log" \
+      "timeout 150 python benchmarks/bench_step.py --device cuda:0 --sizes collapse --solvers dfsph --boundaries pm \
+      --graph on --lanes 1,32 --error-sum strided,blocks --order scene,cells --out $OUT/lanes_min.json \
+      > $OUT/lanes_min.txt 2>&1; tail -12 $OUT/lanes_min.txt"
     ;;
   batch_normal|batch_normal_kernels)  # normal_single only, and the bare dam-break step (the recording cost's reference)
     extra=()
