@@ -21,7 +21,7 @@
 #   kernels    numerics.lanes 1, 32 and error_sum strided, blocks side by side (collapse at 13k and 111k); the collapse's step per part
 #              and per kernel, DFSPH+PM and IISPH+PM
 #   batch_normal  normal_single's 961 impacts against one, and the bare dam-break step
-#   priority   for a machine had late with little device time: batch_normal, then stress_normal, then
+#   priority   for a machine had late with little device time: batch_normal and the bare dam-break step, then stress_normal, then
 #              lanes_min, each under its own time limit so that what finished comes back (one call)
 #   batch_normal_kernels  the same, then the 961-world batch's device time per kernel
 #   corner_bulk   corner_bulk, DFSPH+PM, the default protocol
