@@ -25,7 +25,8 @@ import warp as wp
 import sphbench
 import sphbench.core  # noqa: F401  (quiet Warp)
 from sphbench.registry import Registry
-from sphbench.runner import execute, execute_batch, resolve
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute, execute_batch
 
 
 def timed(fn) -> float:

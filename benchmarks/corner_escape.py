@@ -18,7 +18,8 @@ import xarray as xr
 import sphbench_experiments.corner as corner
 from sphbench.protocol import FrameField
 from sphbench.registry import Registry
-from sphbench.runner import execute, resolve
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 
 scale, solver, boundary = float(sys.argv[1]), sys.argv[2], sys.argv[3]
 orig_scene, orig_protocol = corner.CornerBulk.build_scene, corner.CornerBulk.protocol

@@ -24,7 +24,8 @@ import warp as wp
 import sphbench.core  # noqa: F401  (quiet Warp)
 from sphbench.config import apply_override, parse_override
 from sphbench.registry import Registry
-from sphbench.runner import execute, resolve
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 
 
 def main() -> None:

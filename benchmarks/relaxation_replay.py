@@ -9,7 +9,7 @@ of a partial file), and prints:
   signed form (the default since sphbench's relaxation.sign default changed), the abs form, delta 0.1,
   hold 2 s) the time the run's relaxation would have ended: where
   ``sphbench.protocol``'s monitor says the criterion holds, rounded up to the check grid
-  (``relaxation.check_interval``) as the runner does. The log must start with the relaxation (a run
+  (``relaxation.check_interval``) as the run session does. The log must start with the relaxation (a run
   that reused a stored relaxed state has none).
 
     python benchmarks/relaxation_replay.py RUN.nc [RUN.nc ...] [--json OUT.json]
@@ -79,7 +79,7 @@ def replay(path: Path, variants: list[str]) -> dict:
     for text in variants:
         variant = RelaxationConfig(**{**own, **parse_variant(text)})
         step = RelaxationMonitor(variant, dt).update(v)
-        # the runner ends the phase at the first point of its check grid at which the criterion has held
+        # the run session ends the phase at the first point of its check grid at which the criterion has held
         check = max(1, int(round(variant.check_interval / dt)))
         ends[text or "own"] = None if step is None else -(-(step + 1) // check) * check * dt
     return {"file": str(path), "relax_steps": int(v.size), "v_avg_last": float(v[-1]) if v.size else None,

@@ -1,6 +1,6 @@
 """How a sweep's wall time scales with the number of local workers: the same small sweep (experiments x
 solvers x boundaries x time steps, every run computed from scratch into a fresh store) timed with 1, 2
-and 4 workers, side by side in one process, through :class:`sphbench.executor.Executor` (what
+and 4 workers, side by side in one process, through :class:`sphbench.sweeps.executor.Executor` (what
 ``sphbench matrix`` and ``sphbench stress`` use).
 
     python benchmarks/sweep_scaling.py --workers 1,2,4 --out sweep_scaling.json
@@ -50,8 +50,8 @@ def sweep_configs(args) -> list[dict]:
 
 def time_sweep(raws: list[dict], workers: int, registry) -> dict:
     """Wall time of the whole sweep into a fresh store with ``workers`` workers."""
-    from sphbench.executor import Executor
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
+    from sphbench.sweeps.executor import Executor
 
     with tempfile.TemporaryDirectory(prefix="sweep-scaling-") as store:
         runs = [resolve(raw, registry, Path(store)) for raw in raws]
@@ -126,9 +126,9 @@ def main() -> None:
     counts = [int(v) for v in args.workers.split(",")]
     if any(n < 1 for n in counts) or args.repeat < 1 or not args.sim_time > 0:
         ap.error("--workers, --repeat and --sim-time must be positive")
-    from sphbench.executor import Executor
     from sphbench.registry import Registry
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
+    from sphbench.sweeps.executor import Executor
 
     registry = Registry()
     raws = sweep_configs(args)

@@ -340,7 +340,7 @@ def build_run_config(raw: dict[str, Any], solver_cls, boundary_cls, experiment_c
     """Validate ``raw`` (TOML layout) against the core models and the selected plugins' models.
 
     Tables named after other installed plugins are allowed here (a config can hold parameters for a
-    sweep; :func:`sphbench.validate.check_other_plugin_tables` validates them); any other unknown key is
+    sweep; :func:`sphbench.run.preflight.check_other_plugin_tables` validates them); any other unknown key is
     an error.
     """
     selected = {solver_cls.name: ("solver_params", solver_cls), boundary_cls.name: ("boundary_params", boundary_cls),

@@ -4,7 +4,7 @@ read, each reported with its state (what ``sphbench doctor`` prints).
 A plugin is ``ok`` when it imports, subclasses its interface, declares its registered name, a citation
 and a pydantic Config model, its default Config and an instance can be made, and (experiments) every
 variant's protocol and host-side scene can be built with the default physics and passes the scene
-checks of :mod:`sphbench.validate`. Otherwise it is ``broken`` (or ``duplicate``: one name registered by
+checks of :mod:`sphbench.run.preflight`. Otherwise it is ``broken`` (or ``duplicate``: one name registered by
 two packages), with the reason.
 """
 
@@ -35,7 +35,7 @@ def _check_plugin(registry: Registry, group: str, name: str) -> str:
     plugin = cls(config)
     if group == "experiments":
         from sphbench.config import PhysicsConfig, RunConfig
-        from sphbench.validate import check_scene
+        from sphbench.run.preflight import check_scene
 
         physics = PhysicsConfig()
         variants = tuple(cls.variants)
@@ -73,8 +73,14 @@ def check_data() -> list[Check]:
     tables are readable and valid."""
     from sphbench.config import read_toml
     from sphbench.presets import load_preset
-    from sphbench.ratings import MEASURES_FILE, PAPER_TABLES_FILE, load_measures, load_paper_tables, load_ratings
-    from sphbench.score import load_weights
+    from sphbench.results.ratings import (
+        MEASURES_FILE,
+        PAPER_TABLES_FILE,
+        load_measures,
+        load_paper_tables,
+        load_ratings,
+    )
+    from sphbench.results.score import load_weights
     from sphbench.shipped import DATA, RATINGS, shipped_configs, shipped_presets, shipped_weights
 
     jobs = [(f"use case {n}", p, load_weights) for n, p in shipped_weights().items()]

@@ -2,7 +2,7 @@
 the recorded frame fields, plus the relaxation stopping criterion (evaluated on the host, per world).
 
 Everything here is plain data (pydantic models): it is recorded in the run file and part of the run's
-hash. ``sphbench.core.phases`` runs the device side (phase changes inside the captured step); the runner
+hash. ``sphbench.core.phases`` runs the device side (phase changes inside the captured step); the run session
 wires host-ended phases (relaxation) and host actions (removing a wall) in between chunks of steps.
 
 Relaxation criterion (Akhunov et al. 2023, section 4): with per-step mean speeds v_avg(t),

@@ -1,11 +1,11 @@
 """Run files: one NetCDF file per run, named by experiment, method and config hash.
 
 A run is written as it goes to ``<name>.nc.partial`` (marked ``status = "partial"``, see
-sphbench.recorder) and renamed to ``<name>.nc`` only when it is complete, so an interrupted run leaves
+sphbench.run.recorder) and renamed to ``<name>.nc`` only when it is complete, so an interrupted run leaves
 either nothing or a file marked partial, never one that looks complete; a rerun continues from it where
-its checkpoint allows (sphbench.resume), else replaces it. (Files of
+its checkpoint allows (sphbench.run.resume), else replaces it. (Files of
 earlier sphbench versions marked a partial file ``"incomplete"``, which now means a finished run whose protocol
-did not happen, see sphbench.runner; :func:`is_partial` knows both by the file name.) A stored
+did not happen, see sphbench.run.session; :func:`is_partial` knows both by the file name.) A stored
 run is reused only if its config hash, schema version, sphbench version and Warp version all match
 (asv-style result identity); anything else is stale and recomputed.
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-import sphbench.executor as executor
+import sphbench.sweeps.executor as executor
 
 
 def _die(*args):

@@ -1,4 +1,4 @@
-"""Synthetic run files: xarray datasets shaped like the ones sphbench/recorder.py writes (dimensions time,
+"""Synthetic run files: xarray datasets shaped like the ones sphbench/run/recorder.py writes (dimensions time,
 world, frame_time, particle, component; the attributes the experiments' metrics read), so that a metric
 can be fed motion whose right answer is known without simulating anything."""
 

@@ -275,7 +275,7 @@ def test_duplicate_plugin_named_by_a_run(tmp_path, monkeypatch):
 
 
 def test_duplicate_or_broken_plugins_do_not_affect_runs_that_do_not_use_them(tmp_path, monkeypatch):
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
 
     reg = fake_plugins(monkeypatch, tmp_path, {"sb_broken": BROKEN},
                        {"solvers": [("iisph", "somebody_else:IISPH"), ("broken", "sb_broken:Solver")]})
@@ -349,7 +349,7 @@ def test_matrix_output_is_checked_before_any_run(tmp_path):
 
 
 def test_one_broken_experiment_does_not_abort_a_matrix(tmp_path, monkeypatch):
-    from sphbench.matrix import plan, prepare
+    from sphbench.sweeps.matrix import plan, prepare
 
     reg = fake_plugins(monkeypatch, tmp_path, {"sb_broken": BROKEN}, {"experiments": [("broken", "sb_broken:Exp")]})
     entries = plan(reg, {"device": "cpu", "relaxation": dict(FAST_RELAXATION)}, ["broken", "no_motion_single"],
@@ -362,7 +362,7 @@ def test_one_broken_experiment_does_not_abort_a_matrix(tmp_path, monkeypatch):
 
 
 def test_variants_that_fit_no_selected_experiment_are_errors(registry):
-    from sphbench.matrix import plan
+    from sphbench.sweeps.matrix import plan
 
     with pytest.raises(ConfigError, match="names none of no_motion_sheet's variants"):
         plan(_with_variants(registry), {}, ["no_motion_sheet", "fake_variants"], ["dfsph"], ["pm"], ["a"])

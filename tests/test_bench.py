@@ -12,8 +12,8 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from conftest import FAST_RELAXATION, assert_refused_before_work
-from sphbench.bench import pareto_front, relative_deviation
 from sphbench.cli import app
+from sphbench.sweeps.bench import pareto_front, relative_deviation
 
 runner = CliRunner()
 FAST = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
@@ -76,7 +76,7 @@ def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):
 
 
 def test_points_that_differ_only_in_solver_settings_share_one_reference(tmp_path, registry):
-    from sphbench.bench import BenchSpec, plan
+    from sphbench.sweeps.bench import BenchSpec, plan
 
     spec = BenchSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"], boundaries=["pm"],
                      axes=["dfsph.density_min_iterations=2,5", "radius=0.04,0.05"],
@@ -91,7 +91,7 @@ def test_points_that_differ_only_in_solver_settings_share_one_reference(tmp_path
 
 
 def test_an_axis_whose_values_change_nothing_is_reported():
-    from sphbench.bench_result import inert_axes
+    from sphbench.sweeps.bench_result import inert_axes
 
     def ds(iterations):
         n = len(iterations)

@@ -19,9 +19,9 @@ from typer.testing import CliRunner
 from conftest import FAST_RELAXATION
 from sphbench.cli import app
 from sphbench.errors import ConfigError
-from sphbench.matrix import Timings, estimate, is_bulk, place, plan, prepare, reuse_state, run_matrix
 from sphbench.presets import load_preset, with_preset
-from sphbench.runner import resolve
+from sphbench.run.resolve import resolve
+from sphbench.sweeps.matrix import Timings, estimate, is_bulk, place, plan, prepare, reuse_state, run_matrix
 
 FAST = {"device": "cpu", "relaxation": dict(FAST_RELAXATION)}
 #: a one-layer column: a second run that is killed soon after it starts, then computed again in seconds

@@ -13,7 +13,8 @@ import pytest
 
 from conftest import FAST_RELAXATION
 from sphbench.registry import Registry
-from sphbench.runner import execute, resolve
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 from sphbench.store import read_run
 
 #: runs in the normal ``python -m pytest`` (CI); ``-m "not catalogue"`` leaves it out locally

@@ -15,8 +15,8 @@ from sphbench.classify.core import UNCLASSIFIED, Wall, classify_frame, frame_wei
 from sphbench.classify.inputs import Frame, Sequence, estimate_normals, sample_triangles
 from sphbench.classify.result import rounded_weights
 from sphbench.cli import app
-from sphbench.ratings import ALL_ROWS
-from sphbench.score import load_weights
+from sphbench.results.ratings import ALL_ROWS
+from sphbench.results.score import load_weights
 
 R = 0.05  # particle radius [m]
 DX = 2 * R  # fluid spacing [m]

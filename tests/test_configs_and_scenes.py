@@ -5,7 +5,7 @@ import pytest
 
 from sphbench.config import PhysicsConfig, read_toml
 from sphbench.core.simulation import Simulation
-from sphbench.runner import resolve
+from sphbench.run.resolve import resolve
 from sphbench.shipped import CONFIGS_DIR
 from sphbench_experiments.no_motion import NoMotionBulk, NoMotionSheet, NoMotionSingle
 

@@ -90,7 +90,8 @@ def test_boundary_pressure_term_keeps_fluid_above_the_plane():
 
 def _normal_single_metrics(tmp_path, solver: str, extra: dict | None = None) -> dict[str, float]:
     from sphbench.registry import Registry
-    from sphbench.runner import execute, resolve
+    from sphbench.run.resolve import resolve
+    from sphbench.run.session import execute
     from sphbench.store import read_run, scalar_metrics
 
     raw = {"solver": solver, "boundary": "pm", "experiment": "normal_single", "device": "cpu",

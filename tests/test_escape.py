@@ -16,7 +16,8 @@ from sphbench.core.framestats import FrameStats
 from sphbench.core.simulation import Simulation, StepPlan
 from sphbench.protocol import FrameStat
 from sphbench.registry import Registry
-from sphbench.runner import execute, resolve
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 from sphbench.scene import Scene
 from sphbench.store import read_run, scalar_metrics
 from sphbench_experiments.corner import CornerBulk

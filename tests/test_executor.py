@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from conftest import FAST_RELAXATION
-from sphbench.executor import Executor, local_slots
-from sphbench.matrix import plan, prepare, run_matrix
 from sphbench.store import claim_run, lock_path, read_run, release_run
+from sphbench.sweeps.executor import Executor, local_slots
+from sphbench.sweeps.matrix import plan, prepare, run_matrix
 
 FAST = {"device": "cpu", "relaxation": dict(FAST_RELAXATION)}
 
@@ -108,7 +108,7 @@ def test_a_run_claimed_elsewhere_is_waited_for_or_reported(registry, tmp_path):
 
 
 def test_an_error_in_one_run_does_not_stop_the_others(registry, tmp_path, monkeypatch):
-    import sphbench.executor as executor
+    import sphbench.sweeps.executor as executor
 
     out = tmp_path / "runs"
     entries = tiny_matrix(registry, out)
@@ -130,7 +130,7 @@ def test_an_error_in_one_run_does_not_stop_the_others(registry, tmp_path, monkey
 def test_a_dying_worker_fails_only_its_own_run(registry, tmp_path, monkeypatch):
     import executor_helpers
 
-    import sphbench.executor as executor
+    import sphbench.sweeps.executor as executor
 
     out = tmp_path / "runs"
     entries = tiny_matrix(registry, out, solvers=("dfsph", "iisph"))  # pm, mls for each solver
@@ -148,7 +148,7 @@ def test_a_dying_worker_fails_only_its_own_run(registry, tmp_path, monkeypatch):
 def test_device_slots_follow_the_runs_device(registry, tmp_path, monkeypatch):
     import dataclasses
 
-    import sphbench.executor as executor
+    import sphbench.sweeps.executor as executor
 
     (entry,) = tiny_matrix(registry, tmp_path / "runs", boundaries=("pm",))
     cpu = entry.resolved

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from conftest import FAST_RELAXATION
-from sphbench.recompute import recompute
 from sphbench.registry import Registry
-from sphbench.runner import execute, resolve
+from sphbench.results.recompute import recompute
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 from sphbench.store import read_run, scalar_metrics
 
 REGISTRY = Registry()
@@ -68,7 +69,7 @@ def test_every_experiment_runs_and_its_metrics_are_recomputable(tmp_path, exp, v
 
 
 def _measures(exp: str) -> list[list[str]]:
-    from sphbench.ratings import MEASURES_FILE, load_measures
+    from sphbench.results.ratings import MEASURES_FILE, load_measures
 
     return [m.metrics for m in load_measures(MEASURES_FILE).measure if m.experiment == exp]
 

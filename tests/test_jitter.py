@@ -12,7 +12,9 @@ import pytest
 from conftest import FAST_RELAXATION
 from sphbench.errors import ConfigError
 from sphbench.registry import Registry
-from sphbench.runner import _initial_scene, execute, resolve
+from sphbench.run.plan import initial_scene
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 from sphbench.store import read_run
 
 REGISTRY = Registry()
@@ -27,15 +29,15 @@ def resolved(tmp_path, exp: str, variant: str, **params):
 def test_jitter_moves_the_fluid_within_its_bound_and_the_same_seed_gives_the_same_draw(tmp_path):
     plain = resolved(tmp_path, "no_motion_sheet", "ring2")
     run = resolved(tmp_path, "no_motion_sheet", "ring2", jitter=0.2)
-    base = _initial_scene(plain.experiment(), plain)
-    one, two = (_initial_scene(run.experiment(), run) for _ in range(2))
+    base = initial_scene(plain.experiment(), plain)
+    one, two = (initial_scene(run.experiment(), run) for _ in range(2))
     spacing = run.config.physics.fluid_spacing
     offsets = np.abs(one.fluid_x - base.fluid_x)
     assert offsets.max() <= 0.2 * spacing and offsets.max() > 0.1 * spacing  # 19 x 3 draws fill the range
     np.testing.assert_array_equal(one.fluid_x, two.fluid_x)
     np.testing.assert_array_equal(one.boundary_x, base.boundary_x)
     other = resolved(tmp_path, "no_motion_sheet", "ring2", jitter=0.2, jitter_seed=1)
-    assert not np.array_equal(_initial_scene(other.experiment(), other).fluid_x, one.fluid_x)
+    assert not np.array_equal(initial_scene(other.experiment(), other).fluid_x, one.fluid_x)
     assert run.config_hash != plain.config_hash != other.config_hash
 
 

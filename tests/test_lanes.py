@@ -11,9 +11,9 @@ from sphbench_iisph import IISPHSolver
 
 from conftest import column_scene, make_sim
 from sphbench.config import NumericsConfig, RunConfig, without_later_defaults
-from sphbench.ratings import RunRecord
-from sphbench.selection import matches, select_runs
-from sphbench.states import state_key
+from sphbench.results.ratings import RunRecord
+from sphbench.results.selection import matches, select_runs
+from sphbench.run.relaxed import state_key
 from sphbench_boundaries.mls import MLSPressure
 from sphbench_boundaries.pm import PressureMirroring
 from sphbench_dfsph import DFSPHSolver

@@ -14,7 +14,7 @@ from sphbench.cli import app
 from sphbench.cli.progress import PlainLines, SweepView, estimate, line
 from sphbench.config import RelaxationConfig, RunConfig
 from sphbench.protocol import Phase, Protocol, RelaxationMonitor
-from sphbench.runner import Progress, _Rate, _remaining
+from sphbench.run.progress import Progress, Rate, remaining
 
 PROTOCOL = Protocol(phases=(Phase(name="relax", until_relaxed=True), Phase(name="measure", duration=10.0)))
 
@@ -36,13 +36,13 @@ def test_a_relaxation_says_the_least_left_and_its_cap():
     cfg = config()  # window 5 s, lag 1 s, hold 5 s, cap 300 s
     dt = 0.01
     fresh = RelaxationMonitor(cfg.relaxation, dt)
-    lo, hi = _remaining(PROTOCOL, 0, 2.0, cfg, fresh, dt)
+    lo, hi = remaining(PROTOCOL, 0, 2.0, cfg, fresh, dt)
     assert np.isclose(lo, (5 + 1 - 2.0) + 5 + 10) and np.isclose(hi, 298 + 10)
     m = held_monitor(cfg.relaxation, dt, 1.2)
     assert np.isclose(m.held * dt, 1.2)
-    lo, hi = _remaining(PROTOCOL, 0, 25.3, cfg, m, dt)  # the run: 25.3 s in, the hold under way
+    lo, hi = remaining(PROTOCOL, 0, 25.3, cfg, m, dt)  # the run: 25.3 s in, the hold under way
     assert np.isclose(lo, 3.8 + 0.0 + 10, atol=0.11) and np.isclose(hi, 300 - 25.3 + 10)
-    lo, hi = _remaining(PROTOCOL, 1, 4.0, cfg, None, dt)  # the fixed phase: known exactly
+    lo, hi = remaining(PROTOCOL, 1, 4.0, cfg, None, dt)  # the fixed phase: known exactly
     assert np.isclose(lo, 6.0) and np.isclose(hi, 6.0)
 
 
@@ -61,7 +61,7 @@ def test_the_estimate_text_uses_the_measured_rate():
 
 
 def test_the_rate_is_the_recent_one():
-    r = _Rate(span=10.0)
+    r = Rate(span=10.0)
     assert r.steps_per_second() is None
     r.add(0.0, 0)
     r.add(5.0, 100)  # 20 steps/s at first

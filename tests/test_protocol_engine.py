@@ -12,7 +12,7 @@ from sphbench.api import PressureSolveContext
 from sphbench.config import NumericsConfig, PhysicsConfig
 from sphbench.core.simulation import Simulation
 from sphbench.registry import Registry
-from sphbench.runner import step_plan
+from sphbench.run.plan import step_plan
 from sphbench.scene import Scene, centred_plane, hex_sheet
 from sphbench_boundaries.mls import MLSPressure
 from sphbench_experiments.normal import NormalSingle, NormalSingleConfig

@@ -510,7 +510,7 @@ def test_the_rated_metrics_all_have_a_test_here():
     """Each rated metric of measures.toml is exercised above (by name in this file's source)."""
     from pathlib import Path
 
-    from sphbench.ratings import MEASURES_FILE, load_measures
+    from sphbench.results.ratings import MEASURES_FILE, load_measures
 
     source = Path(__file__).read_text()
     for measure in load_measures(MEASURES_FILE).measure:

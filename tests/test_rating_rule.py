@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sphbench.ratings import (
+from sphbench.results.ratings import (
     ALL_ROWS,
     MEASURES_FILE,
     TOO_FEW,
@@ -23,8 +23,8 @@ from sphbench.ratings import (
     ratings_from_runs,
     reference_ratings,
 )
-from sphbench.ratings import score_measure as rate
-from sphbench.score import load_weights, score
+from sphbench.results.ratings import score_measure as rate
+from sphbench.results.score import load_weights, score
 from sphbench.shipped import WEIGHTS_DIR
 
 

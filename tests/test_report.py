@@ -210,10 +210,10 @@ def test_rerun_on_unchanged_store_draws_nothing_and_a_changed_run_redraws_only_i
 def test_generic_fallback_draws_an_unknown_experiment(small_store, tmp_path):
     """A new experiment's *_series and hist_* metrics and frame-statistic histograms appear without code."""
     from sphbench.report.cache import Manifest
-    from sphbench.report.makers import group_figures
+    from sphbench.report.figures import group_figures
     from sphbench.report.runs import load_store
     from sphbench.report.style import save_png
-    from sphbench.selection import Selection
+    from sphbench.results.selection import Selection
 
     store = tmp_path / "runs"
     for k, source in enumerate(sorted((small_store / "no_motion_sheet-ring1").glob("*.nc"))):
@@ -273,7 +273,7 @@ def test_report_of_an_empty_store_is_an_error(tmp_path):
 def test_report_modules_do_not_import_warp():
     code = ("import sys; import sphbench.report.build, sphbench.report.makers, sphbench.report.no_motion, "
             "sphbench.report.overview, sphbench.report.sweeps, sphbench.report.html, sphbench.report.markdown, "
-            "sphbench.cli.report, sphbench.export; assert 'warp' not in sys.modules, 'warp imported'")
+            "sphbench.cli.report, sphbench.results.export; assert 'warp' not in sys.modules, 'warp imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

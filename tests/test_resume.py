@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from sphbench import resume
+from sphbench.run import resume
 
 #: a relaxation long enough (about 0.9 s simulated, a few seconds on the CPU) to be killed mid-way
 #: a long enough hold that on an idle fast machine the run is still stepping well after step KILL_AFTER (it
@@ -152,7 +152,8 @@ def test_an_interrupted_run_resumes_after_a_wall_removal_and_a_trigger(tmp_path,
     contact), evaluate. Interrupted at a checkpoint in or after the coast, in process: the resumed run
     applies the removal again and ends with the uninterrupted run's file."""
     from conftest import FAST_RELAXATION
-    from sphbench.runner import execute, resolve
+    from sphbench.run.resolve import resolve
+    from sphbench.run.session import execute
 
     monkeypatch.setenv("SPHBENCH_SYNC_INTERVAL", "0.2")
     raw = {"solver": "dfsph", "boundary": "pm", "experiment": "corner_sheet", "device": "cpu",

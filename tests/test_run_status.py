@@ -15,9 +15,10 @@ from conftest import FAST_RELAXATION
 from sphbench.cli import app
 from sphbench.errors import ConfigError
 from sphbench.protocol import Phase, Trigger
-from sphbench.recompute import recompute
-from sphbench.runner import execute, resolve
-from sphbench.stability import Bounds, classify
+from sphbench.results.recompute import recompute
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
+from sphbench.run.stability import Bounds, classify
 from sphbench.store import is_partial, read_run, stored_run
 from sphbench_experiments.tangential import TangentialSingle
 
@@ -131,7 +132,7 @@ def test_a_cap_that_is_part_of_the_protocol_leaves_the_run_ok_and_the_final_stat
     # normal_single's contact phase stops an impact still in contact after contact_time (the paper's "or
     # for 1 s if it stays in interaction distance"): with PM the particle stays, the phase ends at its cap,
     # and the run is ok. Frames every 0.5 s: every impact ends before the first one is due, so the metrics
-    # read the final frame that the runner always takes.
+    # read the final frame that the run session always takes.
     raw = raw_config("normal_single", normal_single={"grid": 2, "contact_time": 0.05},
                      recording={"snapshot_interval": 0.5})
     result = execute(resolve(raw, registry, tmp_path))
@@ -203,7 +204,8 @@ def test_iisph_min_sweeps_above_max_is_a_config_error_with_exit_2(tmp_path):
 
 def test_the_reason_names_every_unreached_phase_and_how_many_worlds_missed_it():
     from sphbench.config import PhysicsConfig, RunConfig
-    from sphbench.runner import _unreached, _World
+    from sphbench.run.outcome import unreached
+    from sphbench.run.state import WorldState
     from sphbench_experiments.corner import CornerSingle, CornerSingleConfig
 
     protocol = CornerSingle(CornerSingleConfig()).protocol(PhysicsConfig(), "")
@@ -216,18 +218,18 @@ def test_the_reason_names_every_unreached_phase_and_how_many_worlds_missed_it():
     done = [rec("relax"), rec("push"), rec("coast"), rec("impact")]
     stuck = [rec("relax"), rec("push", capped=True), rec("coast", capped=True), rec("impact")]
     never = [rec("relax"), rec("push", ended=False)]  # the run ended in the push: coast never began
-    w = _World(capped_probe={1: 2e-4, 2: 0.0})
-    status, phase, reason = _unreached(protocol, [done, stuck, never], [_World(), w, _World()], [0, 3, 4], 5, cfg,
-                                       False, names, units, long_names)
+    w = WorldState(capped_probe={1: 2e-4, 2: 0.0})
+    status, phase, reason = unreached(protocol, [done, stuck, never], [WorldState(), w, WorldState()], [0, 3, 4], 5,
+                                      cfg, False, names, units, long_names)
     assert status == "incomplete" and phase == "push"
     push, coast = reason.split("; coast: ")
     assert push == ("push: v_mean_x = 0.0002 m/s after the 2 s cap, needs v_mean_x >= 0.99 m/s (mean x velocity) "
                     "(2 of 5 worlds; shown: world 3)")
     assert coast.startswith("wall_contact = 0 after the 4 s cap, needs wall_contact >= 0.5 (wall contact)")
     assert coast.endswith("(2 of 5 worlds; shown: world 3)")
-    assert _unreached(protocol, [done], [_World()], [0], 1, cfg, False, names, units, long_names) == ("", "", "")
+    assert unreached(protocol, [done], [WorldState()], [0], 1, cfg, False, names, units, long_names) == ("", "", "")
     relax_capped = [rec("relax", capped=True), *done[1:]]
-    status, phase, reason = _unreached(protocol, [relax_capped], [_World()], [0], 1, cfg, False, names, units,
+    status, phase, reason = unreached(protocol, [relax_capped], [WorldState()], [0], 1, cfg, False, names, units,
                                        long_names)
     assert (status, phase) == ("capped", "relax") and reason.startswith("relax: not relaxed within the 300 s cap")
     assert "needs rel < 0.05 held for 5 s" in reason  # the paper's signed form, the default

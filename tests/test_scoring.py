@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from sphbench.cli import app
 from sphbench.errors import ConfigError
-from sphbench.ratings import (
+from sphbench.results.ratings import (
     ALL_ROWS,
     MeasuresConfig,
     MeasureSpec,
@@ -19,7 +19,7 @@ from sphbench.ratings import (
     reference_ratings,
     score_measure,
 )
-from sphbench.score import Weights, compare, load_weights, score
+from sphbench.results.score import Weights, compare, load_weights, score
 from sphbench.shipped import RATINGS, WEIGHTS_DIR
 
 SHALLOW = WEIGHTS_DIR / "shallow.toml"
@@ -188,8 +188,8 @@ def _run_file(path: Path, boundary: str, status: str, **attrs) -> None:
 
 
 def test_collect_runs_reads_the_unreached_phase_and_a_stopped_run_as_an_error(tmp_path):
-    from sphbench.ratings import collect_runs
-    from sphbench.selection import select_runs
+    from sphbench.results.ratings import collect_runs
+    from sphbench.results.selection import select_runs
 
     store = tmp_path / "runs"
     _run_file(store / "a" / "pm.nc", "pm", "ok")
@@ -253,7 +253,7 @@ def test_ratings_command_from_a_run_store(tmp_path):
 
 
 def test_selection_counts_one_config_on_two_devices_once_and_keeps_the_newest():
-    from sphbench.selection import Selection, matches, select_runs
+    from sphbench.results.selection import Selection, matches, select_runs
 
     def rec(method, solver, boundary, created, config_hash, device="cpu", dt=0.001):
         config = {"solver": solver, "boundary": boundary, "experiment": "no_motion_single", "variant": "",

@@ -8,9 +8,9 @@ import pytest
 
 from sphbench.config import build_run_config
 from sphbench.errors import ConfigError
-from sphbench.ratings import RunRecord, method_name
 from sphbench.registry import Registry
-from sphbench.selection import DefaultSetups, Selection, select_runs
+from sphbench.results.ratings import RunRecord, method_name
+from sphbench.results.selection import DefaultSetups, Selection, select_runs
 
 REGISTRY = Registry()
 

@@ -8,8 +8,9 @@ import pytest
 import xarray as xr
 
 from conftest import FAST_RELAXATION
-from sphbench.recorder import partial_path
-from sphbench.runner import execute, resolve
+from sphbench.run.recorder import partial_path
+from sphbench.run.resolve import resolve
+from sphbench.run.session import execute
 from sphbench.store import SCHEMA_VERSION, claim_run, lock_path, read_run, release_run, scalar_metrics, write_run
 
 

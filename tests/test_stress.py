@@ -14,8 +14,9 @@ from typer.testing import CliRunner
 
 from conftest import FAST_RELAXATION, assert_refused_before_work
 from sphbench.cli import app
-from sphbench.stability import Bounds, classify, energy_growth, energy_with_spills, external_work_phases
-from sphbench.stress import Bisection, StressSpec, bisect, plan
+from sphbench.run.stability import Bounds, classify, energy_growth, energy_with_spills, external_work_phases
+from sphbench.sweeps.stress import Bisection, StressSpec, bisect, plan
+from sphbench.sweeps.stress_map import map_dataset
 
 runner = CliRunner()
 FAST = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
@@ -259,7 +260,7 @@ class FakeExecutor:
         self.queue.append((key, run))
 
     def as_completed(self):
-        from sphbench.executor import Outcome
+        from sphbench.sweeps.executor import Outcome
 
         while self.queue:
             key, run = self.queue.pop(0)
@@ -268,10 +269,10 @@ class FakeExecutor:
 
 def fake_sweep(monkeypatch, registry, tmp_path, axes, stable, **spec):
     """Plan a real sweep (configs resolved) but run it on the stand-in with a synthetic stability rule."""
-    import sphbench.executor
-    from sphbench.stability import Classification
+    import sphbench.sweeps.executor
+    from sphbench.run.stability import Classification
 
-    monkeypatch.setattr(sphbench.executor, "Executor", FakeExecutor)
+    monkeypatch.setattr(sphbench.sweeps.executor, "Executor", FakeExecutor)
     FakeExecutor.submitted = []
     sweep = plan(StressSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"],
                             boundaries=["pm"], axes=axes, base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)},
@@ -298,7 +299,7 @@ def test_early_stop_skips_points_beyond_a_failure_and_bisection_finds_the_larges
     assert line.status == "bracketed" and line.easy <= 0.0015 < line.hard and line.hard / line.easy <= 1.02
     probes = [p for p in sweep.points if p.line is not None]
     assert len(probes) == len(line.probes) >= 4 and all(0.001 < p.values[0] < 0.002 for p in probes)
-    ds = sweep.dataset()
+    ds = map_dataset(sweep)
     assert ds.attrs["sphbench_kind"] == "stress" and float(ds["bisect_stable"][0]) == pytest.approx(line.easy)
     assert list(ds["state"].values[0]) == [0, 0, 2, -1, -1]
 

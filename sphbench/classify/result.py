@@ -1,6 +1,6 @@
 """Shares of particle-time per row, the weights file they make, and the figure.
 
-The weights file is what ``sphbench score --weights`` reads (sphbench/score.py: ``name``, ``description`` and a
+The weights file is what ``sphbench score --weights`` reads (sphbench/results/score.py: ``name``, ``description`` and a
 ``[weights]`` table, nothing else). The thresholds and the full shares go into the same file as comment
 lines starting with ``#: ``; stripped of that prefix they are TOML again (:func:`read_provenance`), so the file
 says how its weights were measured without the score loader seeing anything it does not know.

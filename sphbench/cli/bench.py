@@ -74,8 +74,8 @@ def bench(
     computes only what is missing. Writes <out>/_bench/<name>.nc and a PNG of wall time against error
     with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
     sweep not confirmed, nothing run."""
-    from sphbench.bench import BenchSpec, plan
-    from sphbench.bench_result import inert_axes, save
+    from sphbench.sweeps.bench import BenchSpec, plan
+    from sphbench.sweeps.bench_result import inert_axes, save
 
     options = executor_options(workers, scheduler, dask, claimed)
     experiments = sweep_experiments(exp, limit, "benchmark")

@@ -184,7 +184,7 @@ def command(*args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callabl
             except KeyboardInterrupt as exc:
                 # what is true of every command: finished run files are complete (written atomically); a run
                 # that was being computed stays as its .nc.partial, marked partial, which no command reads
-                # as a result and the next run of the same setup continues from (sphbench.resume)
+                # as a result and the next run of the same setup continues from (sphbench.run.resume)
                 _fail(f"{'terminated' if isinstance(exc, Terminated) else 'interrupted'}; finished run files are "
                       "complete, and a run that was being computed is left only as its .nc.partial file (marked "
                       "partial, never read as a result; the next run of it continues from its last checkpoint)",
@@ -244,7 +244,7 @@ def _print_summary(summary: dict[str, Any], path: Path, skipped: bool) -> None:
                                 f"{summary['simulated_time_s']:.3f} s simulated, "
                                 f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}"), soft_wrap=True)
     if summary.get("stability") and summary["stability"] != "stable" and status != "unstable":
-        # the class sphbench stress gives this file at the default bounds (sphbench.stability)
+        # the class sphbench stress gives this file at the default bounds (sphbench.run.stability)
         console.print(Text.assemble("stability: ", Text(summary["stability"], style="yellow"),
                                     f": {summary.get('stability_reason') or ''}"), soft_wrap=True)
     console.print(f"{'reused' if skipped else 'wrote'} {path}", soft_wrap=True)
@@ -290,8 +290,8 @@ def claimed_option():
 
 
 def executor_options(workers: int | None, scheduler: str | None, dask: bool, claimed: str) -> dict[str, Any]:
-    """The options as :class:`sphbench.executor.Executor` keywords, checked before any work."""
-    from sphbench.executor import check_options
+    """The options as :class:`sphbench.sweeps.executor.Executor` keywords, checked before any work."""
+    from sphbench.sweeps.executor import check_options
 
     check_options(workers, scheduler, dask, claimed)
     return {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}

@@ -30,7 +30,7 @@ def export(
     """Write the run's stored frames and snapshots (positions and every stored per-particle field) for
     ParaView; open the .pvd or .xdmf file it names: one item with the whole time series. Boundary samples
     are a second block where the run file stores them. Exit code 2: bad input, nothing written."""
-    from sphbench.export import export_run
+    from sphbench.results.export import export_run
 
     view = Console(stderr=True, markup=False, emoji=False)
     with Progress(TextColumn("export", style="bold"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
@@ -41,7 +41,7 @@ def export(
             bar.update(task, completed=k, total=total)
 
         result = export_run(run_file, fmt.value, out, on_file=on_file)
-    from sphbench.export import NO_BOUNDARY
+    from sphbench.results.export import NO_BOUNDARY
 
     for note in result.notes:
         if note != NO_BOUNDARY:

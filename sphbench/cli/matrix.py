@@ -70,8 +70,8 @@ def matrix(
     first run. Exit code 0: all ran ok; 1: some entries could not start (unknown or broken plugin, an
     error while running, or claimed elsewhere with --claimed skip); 3: none of that, but some run was
     unstable; 2: bad input."""
-    from sphbench.matrix import cuda_devices, plan, prepare, run_matrix, store_timings
     from sphbench.presets import load_preset
+    from sphbench.sweeps.matrix import cuda_devices, plan, prepare, run_matrix, store_timings
 
     options = dict(executor_options(workers, scheduler, dask, claimed), batch=batch)
     reg = _registry()
@@ -145,7 +145,7 @@ class CatalogueView(SweepView):
         self.todo: list[int] = []
         self.workers: dict[str, int] = {}
         if not disable:
-            from sphbench.matrix import reuse_state, worker_counts
+            from sphbench.sweeps.matrix import reuse_state, worker_counts
 
             self.todo = [k for k, e in enumerate(entries) if reuse_state(e, redo) in ("compute", "claimed")]
             self.workers = worker_counts([entries[k] for k in self.todo], workers)
@@ -176,7 +176,7 @@ class CatalogueView(SweepView):
         that finished last (None: keep the one shown)."""
         if self.disabled:
             return
-        from sphbench.matrix import estimate
+        from sphbench.sweeps.matrix import estimate
 
         now = self.refreshed = time.monotonic()
         if last is not None:
@@ -197,7 +197,7 @@ class CatalogueView(SweepView):
 def _dry_run(entries, out: Path, preset: str, workers: int | None, redo: bool, as_json: bool) -> None:
     """The plan: per entry where it would run and whether its file is reused; the estimate from the store's
     measured wall times."""
-    from sphbench.matrix import estimate, format_seconds, reuse_state, store_timings, worker_counts
+    from sphbench.sweeps.matrix import estimate, format_seconds, reuse_state, store_timings, worker_counts
 
     states = [reuse_state(e, redo) for e in entries]
     todo = [k for k, s in enumerate(states) if s in ("compute", "claimed")]

@@ -18,7 +18,7 @@ def list_plugins() -> None:
     from sphbench.config import read_toml
     from sphbench.errors import SphbenchError
     from sphbench.registry import GROUPS
-    from sphbench.score import load_weights
+    from sphbench.results.score import load_weights
     from sphbench.shipped import shipped_configs, shipped_presets, shipped_weights
 
     reg = _registry()

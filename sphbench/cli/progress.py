@@ -5,7 +5,7 @@ its threshold, how long the criterion has held of the time it must hold, the lea
 and lag not yet seen, then the hold still missing) and the cap, instead of a bar scaled to the cap.
 
 Estimates come from measured rates: the run's steps per wall-clock second over the last minute times the
-simulated time left (sphbench.runner.Progress); a sweep's from the wall time of the runs it computed.
+simulated time left (sphbench.run.progress.Progress); a sweep's from the wall time of the runs it computed.
 Where nobody watches a terminal (stderr is a pipe, a file, a CI log) and --quiet is not given, the same
 information goes to stderr as one plain line every 30 s (``SPHBENCH_PROGRESS_INTERVAL`` seconds, if set)
 and at every new phase: :class:`PlainLines`."""
@@ -82,7 +82,7 @@ def estimate(p) -> str:
 
 
 def describe(p) -> tuple[float | None, float, str]:
-    """(total or None for an unknown length, completed, detail) of a runner Progress."""
+    """(total or None for an unknown length, completed, detail) of a run Progress."""
     detail = ""
     if p.relaxation_threshold is not None:
         detail = relaxation_text(p)

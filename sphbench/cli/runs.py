@@ -42,7 +42,8 @@ def run(
     """Run one experiment with one solver and one boundary method and store the run file.
 
     Exit code 0: the run is ok; 3: it was unstable (recorded as such); 2: bad input, nothing written."""
-    from sphbench.runner import execute, resolve
+    from sphbench.run.resolve import resolve
+    from sphbench.run.session import execute
 
     raw = _raw_config(config, solver, boundary, exp, variant, device, sets)
     resolved = resolve(raw, _registry(), out)
@@ -95,7 +96,7 @@ def run(
 def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
          as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
     """Print a stored run's metadata and metrics."""
-    from sphbench.runner import summarize
+    from sphbench.run.result import summarize
     from sphbench.store import PARTIAL_STATUS, is_partial, read_run
 
     ds = read_run(run_file)
@@ -124,8 +125,8 @@ def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
 
 
 def _checkpoint_step(partial: Path) -> int | None:
-    """The step of the checkpoint next to a partial file (sphbench.resume), None if there is none readable."""
-    from sphbench import resume
+    """The step of the checkpoint next to a partial file (sphbench.run.resume), None if there is none readable."""
+    from sphbench.run import resume
 
     name = str(partial)
     run_path = Path(name[: -len(".partial")] if name.endswith(".partial") else name)
@@ -143,7 +144,7 @@ def metrics(run_files: list[Path] = typer.Argument(..., help="run files (.nc) wh
             as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
     """Recompute the metrics of stored runs from their recorded data (no simulation) and rewrite the files;
     says which stored values were stale. Exit code 1 with --check if any were."""
-    from sphbench.recompute import recompute
+    from sphbench.results.recompute import recompute
 
     reg = _registry()
     results = [recompute(p, reg, write=not check) for p in run_files]

@@ -19,7 +19,7 @@ MATCH_HELP = "rate only runs whose config agrees with every value this run confi
 
 def _selection(select: list[str], match: Path | None):
     from sphbench.config import check_top_level_keys, read_toml
-    from sphbench.selection import Selection
+    from sphbench.results.selection import Selection
     from sphbench.shipped import find_config
 
     wanted = None
@@ -35,8 +35,8 @@ def _selection(select: list[str], match: Path | None):
 
 def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None, select: list[str] | None = None,
                     match: Path | None = None):
-    from sphbench.ratings import MEASURES_FILE, collect_runs, load_measures, load_ratings, ratings_from_runs
-    from sphbench.selection import select_runs
+    from sphbench.results.ratings import MEASURES_FILE, collect_runs, load_measures, load_ratings, ratings_from_runs
+    from sphbench.results.selection import select_runs
     from sphbench.shipped import find_ratings
 
     if ratings_file is not None:
@@ -51,7 +51,7 @@ def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None
         _warn(f"left out: {note}")
     if not records:
         raise SphbenchError(f"no run files in {runs}; run experiments first (sphbench matrix) or pass --ratings FILE")
-    from sphbench.selection import DefaultSetups
+    from sphbench.results.selection import DefaultSetups
 
     notes: list[str] = []
     chosen = select_runs(records, selection, DefaultSetups(_registry()), notes)
@@ -61,7 +61,7 @@ def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None
 
 
 def _reference(compare_with: str):
-    from sphbench.ratings import load_ratings
+    from sphbench.results.ratings import load_ratings
     from sphbench.shipped import find_ratings
 
     return load_ratings(find_ratings(compare_with))
@@ -81,8 +81,8 @@ def score(
     as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout"),
 ) -> None:
     """Weighted rating table for a use case: rows, scores per method, totals and the winner."""
-    from sphbench.score import compare, load_weights
-    from sphbench.score import score as compute
+    from sphbench.results.score import compare, load_weights
+    from sphbench.results.score import score as compute
     from sphbench.shipped import find_weights
 
     w = load_weights(find_weights(weights))
@@ -157,7 +157,7 @@ def ratings(
     import os
     import tempfile
 
-    from sphbench.validate import check_output_dir
+    from sphbench.run.preflight import check_output_dir
 
     check_output_dir(out, "output folder")
     table = _ratings_source(runs, None, measures, select, match)
@@ -177,7 +177,7 @@ def ratings(
     view.add_column("row")
     for m in table.methods:
         view.add_column(m, justify="right")
-    from sphbench.ratings import ALL_ROWS
+    from sphbench.results.ratings import ALL_ROWS
 
     for row in ALL_ROWS:
         view.add_row(row, *[table.reason(row, m) or _fmt(v) for m, v in zip(table.methods, table.row(row),

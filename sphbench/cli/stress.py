@@ -99,9 +99,9 @@ def stress(
     input or a large sweep not confirmed, nothing run."""
     from pydantic import ValidationError
 
-    from sphbench.stability import Bounds
-    from sphbench.stress import StressSpec, plan
-    from sphbench.stress_map import save
+    from sphbench.run.stability import Bounds
+    from sphbench.sweeps.stress import StressSpec, plan
+    from sphbench.sweeps.stress_map import map_dataset, save
 
     options = executor_options(workers, scheduler, dask, claimed)
     given = {k: v for k, v in (("energy_growth", energy_growth), ("penetration_fraction", penetration_fraction),
@@ -147,7 +147,7 @@ def stress(
                   on_done=lambda p: bar.done(p.id, label(p), p.result),
                   on_plan=bar.grow)
     nc, png = save(sweep, plot=plot)
-    ds = sweep.dataset()
+    ds = map_dataset(sweep)
     if as_json:
         print(json.dumps(_json_doc(sweep, nc, png), indent=2, default=json_plain))
     elif not quiet_flag:
@@ -199,7 +199,7 @@ def _json_doc(sweep, nc: Path, png: Path | None) -> dict:
 
 
 def _cell(state: str, detector: str) -> Text:
-    from sphbench.stress_map import DETECTOR_SHORT
+    from sphbench.sweeps.stress_map import DETECTOR_SHORT
 
     short = DETECTOR_SHORT.get(detector, detector)
     text = {"stable": "stable", "skipped": "skipped", "error": "error", "claimed": "claimed",
@@ -209,7 +209,7 @@ def _cell(state: str, detector: str) -> Text:
 
 def _tables(ds) -> None:
     """The map on the terminal: one axis: a row per combination; two axes: a table per combination."""
-    from sphbench.stress_map import STATE_CODES
+    from sphbench.sweeps.stress_map import STATE_CODES
 
     names = {v: k for k, v in STATE_CODES.items()}
     state, det = ds["state"].values, ds["detector"].values

@@ -17,11 +17,31 @@ between chunks, at host-ended phase boundaries only (checked when the protocol i
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import warp as wp
 
 END_HOST, END_DURATION, END_TRIGGER = 0, 1, 2
 OPS = {">=": 0, "<=": 1, ">": 2, "<": 3}
+
+
+@dataclass(frozen=True)
+class PhaseSnapshot:
+    """Host copies of the per-world protocol state at one step (arrays indexed [world] or [world, phase]).
+
+    Attributes:
+        step: the global step count; phase: each world's phase (== number of phases when done);
+        phase_start: the step its phase began; ended_at: the step each phase ended (-1: not yet);
+        capped: 1 where a trigger phase ended at its cap; failed: the step a world failed (0: it did not).
+    """
+
+    step: int
+    phase: np.ndarray
+    phase_start: np.ndarray
+    ended_at: np.ndarray
+    capped: np.ndarray
+    failed: np.ndarray
 
 
 @wp.struct
@@ -167,7 +187,7 @@ class PhaseEngine:
             self.failed.assign(failed)
             self.frozen.assign(frozen)
 
-    def snapshot(self) -> dict[str, np.ndarray]:
+    def snapshot(self) -> PhaseSnapshot:
         """Host copies of the per-world protocol state (one synchronisation)."""
-        return {"step": int(self.step.numpy()[0]), "phase": self.phase.numpy(), "phase_start": self.phase_start.numpy(),
-                "ended_at": self.ended_at.numpy(), "capped": self.capped.numpy(), "failed": self.failed.numpy()}
+        return PhaseSnapshot(int(self.step.numpy()[0]), self.phase.numpy(), self.phase_start.numpy(),
+                             self.ended_at.numpy(), self.capped.numpy(), self.failed.numpy())

@@ -510,7 +510,7 @@ class Simulation:
 
     def checkpoint_arrays(self) -> dict[str, wp.array]:
         """Every device array a resumed run must find as it was for its steps to be the ones an uninterrupted
-        run takes (sphbench.resume): the whole particle state (also what each step recomputes: cheap, and
+        run takes (sphbench.run.resume): the whole particle state (also what each step recomputes: cheap, and
         safer than a list of what is derived), the removal marks and exit points, the worlds' particle counts,
         the boundary samples' activity and volumes, the protocol's per-world state, the frame-mean
         accumulators, the neighbour-overflow latch and the persistent arrays of solver and boundary method.

@@ -18,7 +18,12 @@ from pathlib import Path
 
 from sphbench import __version__
 from sphbench.errors import ConfigError
-from sphbench.ratings import (
+from sphbench.report.cache import Manifest, digest_text, write_atomic
+from sphbench.report.figures import group_figures
+from sphbench.report.makers import FigureSpec
+from sphbench.report.page import FigureBlock, Items, Page, Paragraph, Section
+from sphbench.report.runs import RunGroup
+from sphbench.results.ratings import (
     MEASURES_FILE,
     REFERENCE_FILE,
     RatingsTable,
@@ -27,11 +32,7 @@ from sphbench.ratings import (
     load_ratings,
     ratings_from_runs,
 )
-from sphbench.report.cache import Manifest, digest_text, write_atomic
-from sphbench.report.makers import FigureSpec, group_figures
-from sphbench.report.page import FigureBlock, Items, Page, Paragraph, Section
-from sphbench.report.runs import RunGroup
-from sphbench.selection import Selection
+from sphbench.results.selection import Selection
 
 #: the pages a report writes (and the only top-level files besides the manifest it may overwrite)
 PAGES = ("index.html", "index.md")
@@ -80,7 +81,7 @@ def report_name(options: ReportOptions) -> str:
 
 
 def _use_cases(extra: list[str]) -> list:
-    from sphbench.score import load_weights
+    from sphbench.results.score import load_weights
     from sphbench.shipped import find_weights, shipped_weights
 
     paths = list(shipped_weights().values())
@@ -95,8 +96,8 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
     """Write ``<out>/<name>/index.html``, ``index.md``, ``figures/`` and ``manifest.json``.
     ``on_figure(k, total, title)`` is called before each figure is drawn or reused."""
     from sphbench.report.runs import load_store
+    from sphbench.run.preflight import check_output_dir
     from sphbench.shipped import find_ratings
-    from sphbench.validate import check_output_dir
 
     started = time.perf_counter()
     name = report_name(options)
@@ -211,7 +212,7 @@ def _sweep_paths(view) -> list[Path]:
 def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | None, options: ReportOptions,
           manifest: Manifest, paper: dict | None = None) -> tuple[Page, list[tuple[FigureSpec, Section]], list[str]]:
     from sphbench.report import overview, sweeps, tables
-    from sphbench.score import score
+    from sphbench.results.score import score
 
     specs: list[tuple[FigureSpec, Section]] = []
     warnings: list[str] = [f"left out: {note}" for note in view.skipped]

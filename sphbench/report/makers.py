@@ -81,20 +81,10 @@ def figure_maker(*experiments: str) -> Callable[[Maker], Maker]:
     return register
 
 
-def makers_for(experiment: str) -> list[Maker]:
-    import sphbench.report.no_motion  # noqa: F401  (registers the no-motion makers)
-
+def registered_makers(experiment: str) -> list[Maker]:
+    """The makers registered so far for ``experiment`` (:mod:`sphbench.report.figures` imports every module
+    that registers some before it asks)."""
     return list(_MAKERS.get(experiment, []))
-
-
-def group_figures(group: RunGroup) -> list[FigureSpec]:
-    """The experiment's own figures, then the generic fallback for every variable they left."""
-    specs: list[FigureSpec] = []
-    for maker in makers_for(group.experiment):
-        specs.extend(maker(group))
-    claimed = {v for s in specs for v in s.variables}
-    specs.extend(generic_figures(group, claimed))
-    return specs
 
 
 def safe(name: str) -> str:

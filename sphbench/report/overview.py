@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from sphbench.ratings import ALL_ROWS, SCALE, RatingsTable
 from sphbench.report.cache import digest_text
 from sphbench.report.makers import FigureSpec
 from sphbench.report.runs import StoreView
 from sphbench.report.style import method_color
-from sphbench.score import ScoreResult, _best
+from sphbench.results.ratings import ALL_ROWS, SCALE, RatingsTable
+from sphbench.results.score import ScoreResult, _best
 
 RATINGS = "overview.ratings/2"
 USE_CASES = "overview.use_cases/1"

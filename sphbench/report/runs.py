@@ -1,5 +1,5 @@
 """Which stored runs a report shows: the same selection as ``sphbench score`` (one setup per experiment
-and variant, one config per method; see :mod:`sphbench.selection`), grouped by experiment and variant,
+and variant, one config per method; see :mod:`sphbench.results.selection`), grouped by experiment and variant,
 each with a content digest that keys the figure cache. Run files are opened lazily: a figure that is
 already drawn never loads its data."""
 
@@ -13,8 +13,8 @@ from pathlib import Path
 import xarray as xr
 
 from sphbench.errors import ConfigError
-from sphbench.ratings import CONFIGS, MOTIONS, RunRecord, _method_sort_key, collect_runs
-from sphbench.selection import Selection, select_runs
+from sphbench.results.ratings import CONFIGS, MOTIONS, RunRecord, _method_sort_key, collect_runs
+from sphbench.results.selection import Selection, select_runs
 
 
 @dataclass

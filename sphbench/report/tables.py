@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sphbench.ratings import ALL_ROWS, NOT_RUN, MeasuresConfig, RatingsTable
 from sphbench.report.page import Cell, Table, cell, number
 from sphbench.report.runs import ReportRun, RunGroup, StoreView
-from sphbench.score import ScoreResult, _best, compare
+from sphbench.results.ratings import ALL_ROWS, NOT_RUN, MeasuresConfig, RatingsTable
+from sphbench.results.score import ScoreResult, _best, compare
 
 
 def _score_cell(table: RatingsTable, row: str, method: str, value: float, best: bool) -> Cell:

@@ -8,7 +8,7 @@ lists the setups or configs and what differs; ``--select PREFIX`` (a setup hash 
 as listed) or ``--config FILE`` (keep runs whose config agrees with every value the file sets) picks.
 Runs of one config that differ only in device or sphbench version count once: the newest is used.
 A run that stopped before it finished (status ``error``: a partial file, see
-:func:`sphbench.ratings.collect_runs`) stands for its method only where that method has no finished run,
+:func:`sphbench.results.ratings.collect_runs`) stands for its method only where that method has no finished run,
 and only within the setup chosen from the finished runs; it never makes a selection ambiguous.
 """
 
@@ -24,7 +24,7 @@ from sphbench.config import without_later_defaults
 from sphbench.errors import ConfigError
 
 if TYPE_CHECKING:
-    from sphbench.ratings import RunRecord
+    from sphbench.results.ratings import RunRecord
 
 #: top-level keys of a config file given to --config that say what to run, not how
 SELECTION_KEYS = ("solver", "boundary", "experiment", "variant", "device")

@@ -1,6 +1,6 @@
 """Checks that run before any simulation starts, so that bad input fails in seconds, not after the work.
 
-:func:`preflight` is called by :func:`sphbench.runner.resolve` once the config has been validated
+:func:`preflight` is called by :func:`sphbench.run.session.resolve` once the config has been validated
 field by field (pydantic models, finite numbers, geometry validators of the experiments). It checks
 what no single field can:
 
@@ -179,7 +179,7 @@ def estimate_memory(scene: Scene, cfg: RunConfig, protocol, log_columns: int, bo
     chunk of recording (the run file is written chunk by chunk: one chunk of the per-step log and one
     frame of the recorded fields are held at a time)."""
     from sphbench.core.neighbors import grid_dims_for
-    from sphbench.recorder import FRAME_FIELDS
+    from sphbench.run.recorder import FRAME_FIELDS
 
     num = cfg.numerics
     n_f, n_b = scene.n_fluid, scene.n_boundary
@@ -331,7 +331,7 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
 
 
 def check_compression(cfg: RunConfig) -> None:
-    from sphbench.recorder import zstd_works
+    from sphbench.run.recorder import zstd_works
 
     if cfg.recording.compression == "zstd" and not zstd_works():
         raise ConfigError("recording.compression = 'zstd' cannot be written here: this netCDF4 has no zstd filter "

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from sphbench.bench import BenchSweep, pareto_front, relative_deviation, result_name
+from sphbench.sweeps.bench import BenchSweep, pareto_front, relative_deviation, result_name
 
 #: outcomes whose metrics count: a finished run (an unstable one has no error to speak of; a capped
 #: relaxation still measured its metrics)
@@ -139,9 +139,9 @@ def inert_axes(ds: xr.Dataset) -> list[str]:
 
 def save(sweep: BenchSweep, plot: bool = True) -> tuple[Path, Path | None]:
     """Write the result under ``<store>/_bench/`` (NetCDF, atomically) and its figure."""
-    from sphbench.stress_axes import save_result
+    from sphbench.sweeps.axes import save_result
 
-    return save_result(sweep.out_dir / "_bench", result_name(sweep), sweep.dataset(), time_error_figure, plot)
+    return save_result(sweep.out_dir / "_bench", result_name(sweep), bench_dataset(sweep), time_error_figure, plot)
 
 
 def time_error_figure(ds: xr.Dataset, path: Path) -> None:

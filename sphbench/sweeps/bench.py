@@ -1,7 +1,7 @@
 """``sphbench bench``: run time against error.
 
 For chosen experiments and combinations, sweep accuracy axes (solver tolerance, time step, resolution,
-or any numeric config field, with the grammar of :mod:`sphbench.stress_axes`) and measure for every
+or any numeric config field, with the grammar of :mod:`sphbench.sweeps.axes`) and measure for every
 point what it cost and how far its results are from a tight reference:
 
 - cost: wall time of the simulation [s], steps/s, mean pressure-solver iterations per step;
@@ -35,7 +35,7 @@ import numpy as np
 import xarray as xr
 
 from sphbench.errors import ConfigError, RegistryError
-from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes, plan_combinations, result_stem
+from sphbench.sweeps.axes import Axis, Combination, apply_axis, parse_axes, plan_combinations, result_stem
 
 #: fields of the reference run per solver besides the swept tolerance: (field, factor of the reference tolerance)
 REFERENCE_EXTRA = {"dfsph": (("divergence_tolerance", 10.0),)}
@@ -111,7 +111,7 @@ class BenchSweep:
             on_progress: Callable[[str, Any], None] | None = None,
             on_done: Callable[[str, str], None] | None = None) -> None:
         """Run every point and reference (the executor reuses up-to-date files and shares identical runs)."""
-        from sphbench.executor import Executor
+        from sphbench.sweeps.executor import Executor
 
         items: dict[str, BenchPoint | Reference] = {}
         for p in self.points:
@@ -143,11 +143,6 @@ class BenchSweep:
             return
         item.summary = outcome.summary
         item.density_error = measured_density_error(Path(outcome.path))
-
-    def dataset(self) -> xr.Dataset:
-        from sphbench.bench_result import bench_dataset
-
-        return bench_dataset(self)
 
 
 def scalar_values(summary: dict[str, Any]) -> dict[str, float]:
@@ -229,7 +224,7 @@ def _reference_raw(sweep: BenchSweep, combo: Combination, values: tuple[float, .
 def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
     """Validate everything and resolve every point and reference before any run (a bad axis, value or
     config is a ConfigError naming the points it affects)."""
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
 
     if not spec.experiments:
         raise ConfigError("no experiment given: --exp names the experiments to benchmark, e.g. --exp no_motion_bulk")

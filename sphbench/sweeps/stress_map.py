@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import xarray as xr
 
-from sphbench.stress_axes import NAMED_AXES, result_stem, save_result
+from sphbench.sweeps.axes import NAMED_AXES, result_stem, save_result
 
 if TYPE_CHECKING:
-    from sphbench.stress import StressSweep
+    from sphbench.sweeps.stress import StressSweep
 
 #: codes of the map's ``state`` variable (CF flag_values / flag_meanings)
 STATE_CODES = {"stable": 0, "degraded": 1, "unstable": 2, "skipped": -1, "error": -2, "claimed": -3, "not_run": -4}
@@ -159,7 +159,7 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
 
 def save(sweep: StressSweep, plot: bool = True) -> tuple[Path, Path | None]:
     """Write the map under ``<store>/_stress/`` (NetCDF, atomically) and its heat map PNG."""
-    return save_result(sweep.out_dir / "_stress", map_name(sweep), sweep.dataset(), heat_map, plot)
+    return save_result(sweep.out_dir / "_stress", map_name(sweep), map_dataset(sweep), heat_map, plot)
 
 
 def heat_map(ds: xr.Dataset, path: Path) -> None:

@@ -149,7 +149,7 @@ def prepare(entries: list[MatrixEntry], registry: Registry, out_dir: Path) -> li
     """Resolve every pending entry before any run. A plugin that cannot be used marks its entries as
     errors; any bad value raises one ConfigError that names every entry it affects. Returns the
     resolution warnings, each once."""
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
 
     problems: dict[str, list[str]] = {}
     warnings: list[str] = []
@@ -177,11 +177,11 @@ def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, re
                on_progress: Callable[[int, Any], None] | None = None,
                on_done: Callable[[int, MatrixEntry], None] | None = None,
                executor: dict[str, Any] | None = None) -> list[MatrixEntry]:
-    """Run every prepared entry on a :class:`sphbench.executor.Executor` (``executor``: its options, e.g.
+    """Run every prepared entry on a :class:`sphbench.sweeps.executor.Executor` (``executor``: its options, e.g.
     ``{"workers": 2}``). Callbacks get the entry's index: ``on_start(k, entry, worker)``,
-    ``on_progress(k, runner Progress)``, ``on_done(k, entry)`` (in the order runs finish)."""
-    from sphbench.executor import Executor
-    from sphbench.runner import resolve
+    ``on_progress(k, run Progress)``, ``on_done(k, entry)`` (in the order runs finish)."""
+    from sphbench.run.resolve import resolve
+    from sphbench.sweeps.executor import Executor
 
     todo = []
     for k, entry in enumerate(entries):
@@ -390,7 +390,7 @@ def reuse_state(entry: MatrixEntry, redo: bool = False) -> str:
 
 def worker_counts(entries: list[MatrixEntry], workers: int | None) -> dict[str, int]:
     """Local worker processes per device kind: ``workers``, or one per CPU core and one per GPU."""
-    from sphbench.executor import _cpu_count
+    from sphbench.sweeps.executor import _cpu_count
 
     kinds = {e.device_kind for e in entries}
     out = {}

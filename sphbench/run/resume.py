@@ -1,7 +1,7 @@
 """Resuming an interrupted run from what it left on disk.
 
-While a run is computed, the runner syncs its ``<name>.nc.partial`` file every few seconds
-(sphbench.runner.FLUSH_INTERVAL_S) and, right after such a sync, writes a *checkpoint* next to it,
+While a run is computed, the run session syncs its ``<name>.nc.partial`` file every few seconds
+(sphbench.run.session.FLUSH_INTERVAL_S) and, right after such a sync, writes a *checkpoint* next to it,
 ``<name>.nc.partial.resume``: the whole simulation state at that step (every device array a step reads
 that is not static, :meth:`sphbench.core.simulation.Simulation.checkpoint_arrays`), the protocol's state
 (per-world phase, phase start, the steps phases ended at, caps, failures), the host's state (each world's
@@ -25,12 +25,19 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import netCDF4
 import numpy as np
+
+from sphbench.config import RunConfig
+from sphbench.protocol import Protocol, RelaxationMonitor
+from sphbench.run.recorder import partial_path
+from sphbench.run.relaxed import reuse_relaxed_state
+from sphbench.run.state import RunFile, WorldState
 
 #: changes whenever what a checkpoint holds changes: an older checkpoint is not resumed
 RESUME_SCHEMA = 1
@@ -169,25 +176,125 @@ def check_partial(path: Path, config_hash: str, counts: dict[str, int]) -> None:
         raise ResumeError(f"its partial file {path.name} is damaged ({type(exc).__name__}: {exc})") from None
 
 
-def copy_records(src: Path, dst: netCDF4.Dataset, counts: dict[str, int], keep: set[str]) -> None:
-    """Copy into the new partial file ``dst`` the old one's records up to ``counts`` (per record dimension)
-    and its global attributes that ``dst`` does not set itself (what the run added on the way: the relaxed
-    state it reused, say), except those named in ``keep`` (set by the new run)."""
-    with netCDF4.Dataset(src, "r") as old:
-        old.set_auto_mask(False)  # the values as stored, fill values included
-        for name, var in old.variables.items():
-            if name not in dst.variables or not var.dimensions or var.dimensions[0] not in counts:
-                continue
-            n = counts[var.dimensions[0]]
-            if n:
-                dst.variables[name][:n] = var[:n]
-        for k in old.ncattrs():
-            if k not in keep and k not in dst.ncattrs():
-                dst.setncattr(k, old.getncattr(k))
-
-
 def remove(runs) -> None:
     """Remove a batch's checkpoint and the old partial files a resume copied from."""
     checkpoint_path(runs[0].path).unlink(missing_ok=True)
     for r in runs:
         source_path(r.path).unlink(missing_ok=True)
+
+
+@dataclass
+class Start:
+    """Where a simulation starts: fresh (step 0, or after a reused relaxed state) or from a checkpoint."""
+
+    files: list[RunFile]
+    step: int
+    actions_done: set[tuple[int, int]] = field(default_factory=set)
+    wall: float = 0.0
+    phase_wall: dict[str, float] = field(default_factory=dict)
+    phase_steps: dict[str, int] = field(default_factory=dict)
+    resumed_at: list[int] = field(default_factory=list)
+    resumed: bool = False
+
+
+def begin(runs, experiments, sim, protocol: Protocol, worlds: list[WorldState], ck_arrays: dict, open_files,
+           redo: bool, on_note: Callable[[str], None]) -> Start:
+    """Open the run files and put the simulation where it starts: at the checkpoint an interrupted run of
+    this batch left (sphbench.run.resume), else at step 0 or after a stored relaxed state. Where a partial file
+    cannot be resumed, one note says why and the run starts over."""
+    cfg, dt = runs[0].config, runs[0].config.physics.time_step
+    checkpoint, why = (None, "") if redo else find(runs, ck_arrays)
+    if why:
+        on_note(why)
+    if checkpoint is None:
+        remove(runs)
+    else:
+        for run in runs:  # keep the old partial files as the sources of the copy (a killed copy keeps them)
+            if not source_path(run.path).exists():
+                os.replace(partial_path(run.path), source_path(run.path))
+    files = open_files()
+    if checkpoint is not None:
+        try:
+            adopt_checkpoint(checkpoint, files, runs)
+        except ResumeError as exc:
+            on_note(f"starting over: cannot resume {runs[0].path.name}: {exc}")
+            for f in files:
+                f.writer.close()
+            remove(runs)
+            files, checkpoint = open_files(), None
+    if checkpoint is None:
+        step = reuse_relaxed_state(runs, experiments, files, sim, protocol, worlds)
+        for w in worlds:
+            w.monitor = RelaxationMonitor(cfg.relaxation, dt)
+        return Start(files, step)
+    meta, step = checkpoint.meta, checkpoint.step
+    restore_simulation(sim, protocol, checkpoint, ck_arrays, meta)
+    restore_host(meta, worlds, files, cfg, dt)
+    resumed_at = [int(s) for s in meta.get("resumed_at", [])] + [step]
+    for f in files:
+        f.writer.set_attrs({"resumed_at_steps": resumed_at})
+    more = f" (and {len(runs) - 1} more)" if len(runs) > 1 else ""
+    on_note(f"resuming {runs[0].path.name}{more} from its checkpoint at t = {step * dt:.4g} s (step {step}): "
+            f"{phase_names(protocol, meta)}")
+    return Start(files, step, {(int(w), int(p)) for w, p in meta["actions_done"]}, float(meta["wall"]),
+                  dict(meta["phase_wall"]), dict(meta["phase_steps"]), resumed_at, resumed=True)
+
+
+def phase_names(protocol: Protocol, meta: dict[str, Any]) -> str:
+    """Which phase(s) the worlds of a checkpoint are in, for the resume note."""
+    names = sorted({protocol.phases[p].name if p < len(protocol.phases) else "done"
+                    for p in meta.get("world_phase", [])})
+    return "phase " + ", ".join(names) if names else "phase ?"
+
+
+def host_meta(runs, step: int, phase: np.ndarray, mean_steps: int, worlds: list[WorldState], files: list[RunFile],
+               actions_done, wall: float, phase_wall: dict[str, float], phase_steps: dict[str, int],
+               resumed_at: list[int]) -> dict[str, Any]:
+    """The host's part of a checkpoint (sphbench.run.resume): JSON-friendly, floats exact."""
+    return dict(identity(runs), step=step, wall=wall, phase_wall=phase_wall, phase_steps=phase_steps,
+                resumed_at=resumed_at, actions_done=sorted([int(w), int(p)] for w, p in actions_done),
+                world_phase=[int(p) for p in phase], mean_steps=int(mean_steps),
+                worlds=[{"status": w.status, "reason": w.reason, "unstable_step": w.unstable_step,
+                         "relax_phase": w.relax_phase,
+                         "capped_probe": [[int(p), float(v)] for p, v in w.capped_probe.items()],
+                         "monitor": w.monitor.state() if w.monitor is not None else None} for w in worlds],
+                files=[{"done_step": f.done_step, "last_logged": f.last_logged,
+                        "snapshots_taken": sorted([ph, float(t)] for ph, t in f.snapshots_taken),
+                        "counts": f.writer.counts(), "last_frame_time": f.writer.last_frame_time} for f in files])
+
+
+def adopt_checkpoint(ck, files: list[RunFile], runs) -> bool:
+    """Copy the old partial files' records (up to the checkpoint's counters) into the new ones."""
+    for f, run, info in zip(files, runs, ck.meta["files"], strict=True):
+        try:
+            f.writer.adopt(source_path(run.path), info["counts"], info["last_frame_time"])
+        except Exception as exc:  # a partial file that reads but does not copy: damaged
+            raise ResumeError(f"copying {source_path(run.path).name} failed "
+                                     f"({type(exc).__name__}: {exc})") from None
+    return True
+
+
+def restore_simulation(sim, protocol: Protocol, ck, arrays: dict, meta: dict[str, Any]) -> None:
+    """Device state as the checkpoint saw it: the host actions done are applied again first (a removed wall:
+    boundary volumes and what the boundary method derives from them), then every checkpoint array."""
+    for w, p in sorted((int(w), int(p)) for w, p in meta["actions_done"]):
+        for act in protocol.phases[p].actions if p < len(protocol.phases) else ():
+            if act.kind == "remove_boundary":
+                sim.remove_boundary_group(act.group, [w])
+    for name, arr in arrays.items():
+        arr.assign(ck.arrays[name])
+    sim._mean_steps = int(meta.get("mean_steps", 0))
+
+
+def restore_host(meta: dict[str, Any], worlds: list[WorldState], files: list[RunFile], cfg: RunConfig,
+                 dt: float) -> None:
+    for w, info in zip(worlds, meta["worlds"], strict=True):
+        w.status, w.reason, w.unstable_step = info["status"], info["reason"], int(info["unstable_step"])
+        w.relax_phase = int(info["relax_phase"])
+        w.capped_probe = {int(p): float(v) for p, v in info["capped_probe"]}
+        w.monitor = (RelaxationMonitor.restore(cfg.relaxation, dt, info["monitor"]) if info["monitor"] is not None
+                     else RelaxationMonitor(cfg.relaxation, dt))
+    for f, info in zip(files, meta["files"], strict=True):
+        f.done_step = None if info["done_step"] is None else int(info["done_step"])
+        f.last_logged = int(info["last_logged"])
+        f.snapshots_taken = {(ph, float(t)) for ph, t in info["snapshots_taken"]}

@@ -137,7 +137,7 @@ def default_folder(ds: xr.Dataset, run_file: Path, fmt: str) -> Path:
 def export_run(run_file: Path, fmt: str, out: Path | None = None,
                on_file: Callable[[int, int], None] | None = None) -> ExportResult:
     """Write the run's frames and snapshots (and boundary samples, where stored) for ParaView."""
-    from sphbench.validate import check_output_dir
+    from sphbench.run.preflight import check_output_dir
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r} is not a format; allowed: {', '.join(FORMATS)}")

@@ -57,7 +57,7 @@ def zstd_works() -> bool:
 
 def resolve_compression(choice: str) -> str:
     """``auto`` -> zstd where this process can write it (netCDF4's wheels can), else zlib. An explicit
-    ``zstd`` that cannot be written is an error before the run starts (:mod:`sphbench.validate`)."""
+    ``zstd`` that cannot be written is an error before the run starts (:mod:`sphbench.run.preflight`)."""
     if choice != "auto":
         return choice
     return "zstd" if zstd_works() else "zlib"
@@ -256,9 +256,7 @@ class RunWriter:
 
     def adopt(self, src: Path, counts: dict[str, int], last_frame_time: float) -> None:
         """Continue an interrupted run: take the records of its partial file ``src`` up to ``counts`` (what
-        its checkpoint saw synced) and the attributes it added on the way (sphbench.resume)."""
-        from sphbench.resume import copy_records
-
+        its checkpoint saw synced) and the attributes it added on the way (sphbench.run.resume)."""
         copy_records(src, self.ds, counts, keep={"status", "pid", "host", "created"})
         self.n_steps = self._written_steps = int(counts["time"])
         self.n_frames = self._written_frames = int(counts["frame_time"])
@@ -284,3 +282,19 @@ class RunWriter:
         os.replace(self.partial, self.path)
         return self.path
 
+
+def copy_records(src: Path, dst: netCDF4.Dataset, counts: dict[str, int], keep: set[str]) -> None:
+    """Copy into the new partial file ``dst`` the old one's records up to ``counts`` (per record dimension)
+    and its global attributes that ``dst`` does not set itself (what the run added on the way: the relaxed
+    state it reused, say), except those named in ``keep`` (set by the new run)."""
+    with netCDF4.Dataset(src, "r") as old:
+        old.set_auto_mask(False)  # the values as stored, fill values included
+        for name, var in old.variables.items():
+            if name not in dst.variables or not var.dimensions or var.dimensions[0] not in counts:
+                continue
+            n = counts[var.dimensions[0]]
+            if n:
+                dst.variables[name][:n] = var[:n]
+        for k in old.ncattrs():
+            if k not in keep and k not in dst.ncattrs():
+                dst.setncattr(k, old.getncattr(k))

@@ -350,7 +350,7 @@ class RunRecord:
     config_hash: str = ""
     solver: str = ""
     boundary: str = ""
-    setup: str = ""  # set when selected (sphbench.selection)
+    setup: str = ""  # set when selected (sphbench.results.selection)
     #: the phase a run with status incomplete or capped did not complete (run-file attribute), and why
     unreached_phase: str = ""
     unreached_reason: str = ""
@@ -378,7 +378,7 @@ def method_name(boundary: str, solver: str) -> str:
     return f"{boundary.upper()}+{solver.upper()}"
 
 
-#: the ending of a run file still being written, or left by a run that stopped (sphbench.recorder)
+#: the ending of a run file still being written, or left by a run that stopped (sphbench.run.recorder)
 PARTIAL = ".nc.partial"
 
 
@@ -395,7 +395,7 @@ def _record(path: Path, ds, status: str | None = None) -> RunRecord:
 
 
 def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRecord]:
-    """Every run file of a run store (see :func:`sphbench.selection.select_runs` for which are compared).
+    """Every run file of a run store (see :func:`sphbench.results.selection.select_runs` for which are compared).
     A ``<name>.nc.partial`` file with no ``<name>.nc`` beside it and no live claim is a run that stopped
     before it finished (it raised, or its process was killed): it comes back with status ``error``. Files
     that are not readable run files of this schema are left out, each with a note in ``skipped``."""

@@ -28,8 +28,8 @@ Every sweep (``matrix``, ``stress``) hands its resolved runs to an :class:`Execu
   (a bad combination, a plugin bug) is reported as ``error`` with the message; a worker process that
   dies is replaced and its runs are tried once more, then reported as ``error``. Nothing stops the sweep
   except Ctrl-C.
-- **Batches.** With ``batch=True`` runs that share :func:`sphbench.runner.batch_key` (they differ in the
-  variant only) are simulated together as worlds of one simulation (:func:`sphbench.runner.execute_batch`).
+- **Batches.** With ``batch=True`` runs that share :func:`sphbench.run.resolve.batch_key` (they differ in the
+  variant only) are simulated together as worlds of one simulation (:func:`sphbench.run.session.execute_batch`).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ from typing import Any, Literal
 from sphbench.errors import ConfigError, RunClaimedError, SphbenchError
 
 #: statuses an :class:`Outcome` can have: a finished run's ("ok", "capped", "incomplete", "unstable"; see
-#: sphbench.runner), or "error" (it raised or its worker died) and "claimed" (another process holds it;
+#: sphbench.run.session), or "error" (it raised or its worker died) and "claimed" (another process holds it;
 #: not waited for)
 OUTCOME_STATUSES = ("ok", "capped", "incomplete", "unstable", "error", "claimed")
 #: a worker sends at most this many progress updates per second and run
@@ -68,7 +68,7 @@ class Outcome:
         path: its run file.
         status: see :data:`OUTCOME_STATUSES`.
         reused: the file was up to date already, or another sweep computed it meanwhile.
-        summary: :func:`sphbench.runner.summarize` of the file (empty for errors and claims).
+        summary: :func:`sphbench.run.result.summarize` of the file (empty for errors and claims).
         message: the error, the unstable reason, or who holds a claimed run.
         worker: which worker computed it ("" if reused), e.g. ``local-1 (cuda:1)``.
         wall_s: wall-clock time of the task on the worker [s].
@@ -126,7 +126,7 @@ def _on_worker_device(run, device: str | None):
 def _version_mismatch(run) -> str:
     """'' if this process has the versions the run was resolved with, else what differs."""
     from sphbench.registry import Registry
-    from sphbench.runner import plugin_versions
+    from sphbench.run.resolve import plugin_versions
 
     here = plugin_versions(Registry(), run.config)
     diff = [f"{k} {here.get(k)} here, {v} on the client" for k, v in run.versions.items() if here.get(k) != v]
@@ -179,7 +179,7 @@ def _run_task(task_id: int, runs: list, redo: bool, batch: bool) -> list[Outcome
 
 
 def _execute(runs: list, redo: bool, on_progress):
-    from sphbench.runner import execute_batch
+    from sphbench.run.session import execute_batch
 
     return execute_batch(runs, redo=redo, on_progress=on_progress)
 
@@ -474,7 +474,7 @@ class _Pending:
 
 
 class Executor:
-    """Runs submitted :class:`sphbench.runner.ResolvedRun` s and yields their :class:`Outcome` s as they
+    """Runs submitted :class:`sphbench.run.resolve.ResolvedRun` s and yields their :class:`Outcome` s as they
     finish. Use as a context manager; see the module docstring for the options.
 
     Args:
@@ -487,7 +487,7 @@ class Executor:
         claim_timeout: longest wait for a claimed run [s] (None: as long as its holder lives).
         poll_interval: how often a claimed run is checked again [s].
         expected: how many runs the caller will submit (caps the number of auto-chosen workers).
-        on_start, on_progress, on_done: callbacks (key, worker), (key, runner Progress), (Outcome).
+        on_start, on_progress, on_done: callbacks (key, worker), (key, run Progress), (Outcome).
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, dask: bool = False,
@@ -566,7 +566,7 @@ class Executor:
 
     def _dispatch(self) -> None:
         """Answer up-to-date runs from their files; group the rest into tasks and hand them to the backend."""
-        from sphbench.runner import batch_key
+        from sphbench.run.resolve import batch_key
 
         queued, self._queued = self._queued, []
         todo: list[tuple[Hashable, Any]] = []
@@ -756,7 +756,7 @@ def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
     """The outcome of an up-to-date run file, read here (no worker needed); None if it must be computed."""
     import xarray as xr
 
-    from sphbench.runner import summarize
+    from sphbench.run.result import summarize
     from sphbench.store import clear_stale_lock, is_up_to_date
 
     if not is_up_to_date(run.path, run.config_hash, run.versions):
@@ -810,7 +810,7 @@ def run_configs(raws: list[dict[str, Any]], registry, out_dir: Path, **options: 
     """Resolve raw (TOML-layout) run configs and run what is missing. Every config is resolved before the
     first run: any bad one raises one ConfigError naming each config it affects (nothing is run). The
     options are :class:`Executor`'s."""
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
 
     resolved, problems = [], {}
     for k, raw in enumerate(raws):

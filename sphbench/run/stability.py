@@ -1,7 +1,7 @@
 """Classify a finished run as stable, degraded or unstable from its run file (the per-step log the
-device probes wrote and the attributes the runner set).
+device probes wrote and the attributes the run session set).
 
-**unstable**: the runner stopped at least one world (attribute ``unstable_worlds`` > 0): non-finite
+**unstable**: the run session stopped at least one world (attribute ``unstable_worlds`` > 0): non-finite
 values, mean density error above ``numerics.unstable_density_error``, a particle faster than
 ``numerics.max_speed``, a particle leaving the domain, or a neighbour-list overflow. The detector is
 read from ``unstable_reason`` (``non_finite``, ``density_blowup``, ``max_speed``, ``left_domain``,
@@ -70,7 +70,7 @@ DEGRADED_DETECTORS = ("incomplete", "penetration", "energy_growth", "iteration_c
                       "relaxation_capped")
 #: a finished run's status -> the degraded detector it fires (status unstable is the class unstable)
 STATUS_DETECTORS = {"incomplete": "incomplete", "capped": "relaxation_capped"}
-#: the runner's instability reasons (attribute unstable_reason) -> detector names
+#: the run session's instability reasons (attribute unstable_reason) -> detector names
 UNSTABLE_DETECTORS = (("non-finite", "non_finite"), ("neighbour list overflow", "neighbour_overflow"),
                       ("left the domain", "left_domain"), ("max_speed", "max_speed"),
                       ("unstable_density_error", "density_blowup"))

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from sphbench.errors import ConfigError
-from sphbench.ratings import ALL_ROWS, MIN_METHODS, RatingsTable, _read_toml
+from sphbench.results.ratings import ALL_ROWS, MIN_METHODS, RatingsTable, _read_toml
 
 
 @dataclass

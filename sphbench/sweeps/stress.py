@@ -1,10 +1,10 @@
 """Stress sweeps: where does each method break? One or two stress axes swept for chosen experiments and
 combinations, every point a normal run (stored, reused, hashed), classified stable / degraded / unstable
-(:mod:`sphbench.stability`), with early stop along monotone axes and a bisection for the boundary of
+(:mod:`sphbench.run.stability`), with early stop along monotone axes and a bisection for the boundary of
 the stable range.
 
-Axes: :mod:`sphbench.stress_axes` (``dt``, ``jitter``, ``radius``, ``tolerance``, ``max_iterations`` or
-any numeric config path such as ``normal_bulk.speed``). Results: :mod:`sphbench.stress_map`.
+Axes: :mod:`sphbench.sweeps.axes` (``dt``, ``jitter``, ``radius``, ``tolerance``, ``max_iterations`` or
+any numeric config path such as ``normal_bulk.speed``). Results: :mod:`sphbench.sweeps.stress_map`.
 
 "Harder" is the direction in which a method is expected to break sooner; it makes an axis monotone. With
 early stop (default on), a point that is harder than or as hard as a failed point on every monotone
@@ -33,8 +33,8 @@ import xarray as xr
 
 from sphbench.defaults import SWEEP_CONFIRM_LIMIT as DEFAULT_LIMIT
 from sphbench.errors import ConfigError, RegistryError, SphbenchError
-from sphbench.stability import Bounds, Classification, classify, solver_limits
-from sphbench.stress_axes import Axis, Combination, apply_axis, parse_axes, plan_combinations
+from sphbench.run.stability import Bounds, Classification, classify, solver_limits
+from sphbench.sweeps.axes import Axis, Combination, apply_axis, parse_axes, plan_combinations
 
 
 # -- combinations and points -------------------------------------------------------------------------------
@@ -184,7 +184,7 @@ class StressSweep:
             on_plan: Callable[[int], None] | None = None) -> None:
         """Run every point that is not skipped; ``on_plan(n)`` is told when n more points are planned
         (bisection probes)."""
-        from sphbench.executor import Executor
+        from sphbench.sweeps.executor import Executor
 
         self._on_done, self._on_plan = on_done, on_plan
         by_id = {p.id: p for p in self.points}
@@ -324,7 +324,7 @@ class StressSweep:
             if self._on_plan:
                 self._on_plan(1)
             try:
-                from sphbench.runner import resolve
+                from sphbench.run.resolve import resolve
 
                 point.run = resolve(self.point_raw(self.combos[combo], values), self.registry, self.out_dir)
             except SphbenchError as exc:
@@ -366,13 +366,6 @@ class StressSweep:
                                                                self.spec.bisect_steps, axis.integer)
         line.status, line.easy, line.hard = "running", easy, hard
 
-    # -- results
-    def dataset(self) -> xr.Dataset:
-        """The stability map as a dataset (see :func:`sphbench.stress_map.map_dataset`)."""
-        from sphbench.stress_map import map_dataset
-
-        return map_dataset(self)
-
 
 def _with(other: tuple[int, ...], k: int, i: int) -> tuple[int, ...]:
     idx = list(other)
@@ -391,7 +384,7 @@ def axis_index(sweep: StressSweep, axis: Axis) -> int:
 def plan(spec: StressSpec, registry, out_dir: Path) -> StressSweep:
     """Validate everything and resolve every grid point before any run: a bad axis, value or config is a
     ConfigError naming the points it affects; a plugin that cannot be loaded marks its combinations."""
-    from sphbench.runner import resolve
+    from sphbench.run.resolve import resolve
 
     if not spec.experiments:
         raise ConfigError("no experiment given: --exp names the experiments to stress, e.g. --exp no_motion_sheet")

@@ -317,7 +317,7 @@ def plan_combinations(registry, base: dict[str, Any], experiments: list[str], so
                       boundaries: list[str] | None, variants: list[str] | None) -> list[Combination]:
     """Every experiment (variant) x solver x boundary of a sweep, with its plugin classes loaded; a
     combination that cannot be prepared carries its error. ConfigError if none can run."""
-    from sphbench.matrix import plan as matrix_plan
+    from sphbench.sweeps.matrix import plan as matrix_plan
 
     base = {k: v for k, v in base.items() if k not in ("solver", "boundary", "experiment", "variant")}
     combos = []
