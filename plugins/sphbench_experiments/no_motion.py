@@ -173,7 +173,7 @@ class BulkConfig(FroudeScaledConfig):
                              f"of {per_layer}, a "
                              f"column reaching {top:.4g} m, above the container's top at {lz:g} m; allowed with "
                              f"this container and gap: paper_count <= {largest}")
-        from sphbench.validate import check_buildable
+        from sphbench.run.preflight import check_buildable
 
         spacing = physics.boundary_spacing
         samples = (lx / spacing + 1) * (ly / spacing + 1) + 2 * (lx + ly) / spacing * (lz / spacing + 1)

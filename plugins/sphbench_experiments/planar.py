@@ -64,7 +64,7 @@ class PlanarConfig(JitteredConfig):
             if self.plane_size < needed:
                 raise ValueError(f"plane_size = {self.plane_size!r} m is too small: the plane must reach one "
                                  f"support radius beyond the fluid on every side; allowed: >= {needed:.4g} m")
-            from sphbench.validate import check_buildable
+            from sphbench.run.preflight import check_buildable
 
             check_buildable((self.plane_size / physics.boundary_spacing + 1.0) ** 2,
                             f"plane_size = {self.plane_size!r} m (sampled at {physics.boundary_spacing!r} m)")
