@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sphbench.config import PhysicsConfig
-from sphbench.core.kernels_sph import cubic_w_numpy
+from sphbench.host_kernels import cubic_w_numpy
 
 
 def boundary_volumes(boundary_x: np.ndarray, h: float, gamma: float = 1.0) -> np.ndarray:

@@ -18,6 +18,8 @@ import math
 
 import warp as wp
 
+from sphbench.host_kernels import cubic_w_numpy  # noqa: F401  (the host twin of cubic_w, re-exported)
+
 PI = math.pi
 
 # Gradients are set to zero below this fraction of h: the direction of x_ij is undefined at r = 0
@@ -81,17 +83,6 @@ def cohesion_c(r: float, h: float) -> float:
         else:
             c = sigma * (2.0 * t3 - wp.pow(h, 6.0) / 64.0)
     return c
-
-
-def cubic_w_numpy(r, h: float):
-    """Host cubic spline, vectorised, the same formula as :func:`cubic_w` (float64; used for scene
-    set-up and as the tests' reference) [1/m^3]."""
-    import numpy as np
-
-    q = np.asarray(r, dtype=np.float64) / h
-    sigma = 8.0 / (PI * h**3)
-    return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0),
-                    np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))
 
 
 def tiny_diagonal_scale(physics) -> float:

@@ -5,7 +5,8 @@ determines it, and a later run with the same key starts from it instead of relax
 The key hashes the experiment's scene key (what defines the scene and its relaxation), the physics,
 the relaxation criterion, the numerics, the solver and boundary method with their parameters, the device
 kind, the versions of sphbench, Warp and the plugins involved and the digests of their source code
-(sphbench.run.identity): a state is never reused across a change of any of them. Files live in ``<run store>/_states/<key>.nc`` and are written atomically.
+(sphbench.run.identity): a state is never reused across a change of any of them. Files live in
+``<run store>/_states/<key>.nc`` and are written atomically.
 """
 
 from __future__ import annotations
