@@ -20,6 +20,7 @@ import json
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +29,7 @@ import xarray as xr
 
 from sphbench.errors import RunFileError
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: status of a run file still being written, or left by an interrupted run (``<name>.nc.partial``)
 PARTIAL_STATUS = "partial"
 #: attribute marking metric variables
@@ -98,6 +99,37 @@ def open_run(path: Path) -> xr.Dataset:
     return ds
 
 
+# -- schema migrations: an older run file is read as the current schema (in memory; the file is not changed) --
+#: what version 2's run session wrote in ``unstable_reason`` for each failure, in the order it checked them:
+#: version 3 records the failure as a code (``unstable_code``), and this table is the one place left that
+#: reads the sentences, for files written before the code existed
+_V2_FAILURE_PHRASES = (("non-finite", "non_finite"), ("neighbour list overflow", "neighbour_overflow"),
+                       ("left the domain", "left_domain"), ("max_speed", "max_speed"),
+                       ("unstable_density_error", "density_blowup"))
+
+
+def _v2_to_v3(attrs: dict[str, Any]) -> None:
+    """Version 3 adds ``unstable_code``, the failure code of the first world that blew up ("" if none)."""
+    if "unstable_code" not in attrs:
+        reason = str(attrs.get("unstable_reason", ""))
+        attrs["unstable_code"] = next((code for text, code in _V2_FAILURE_PHRASES if text in reason), "")
+
+
+#: schema version -> the function that upgrades a run file's attributes from it to the next version
+MIGRATIONS: dict[int, Callable[[dict[str, Any]], None]] = {2: _v2_to_v3}
+
+
+def migrate(ds: xr.Dataset, version: int) -> None:
+    """Upgrade an opened run file of an older schema ``version`` to :data:`SCHEMA_VERSION` in memory, one
+    version at a time; ``migrated_from`` records where it started. A migrated file is read, rated and
+    reported like a current one; it is never reused as up to date (its versions are another code's)."""
+    ds.attrs["migrated_from"] = version
+    while version < SCHEMA_VERSION:
+        MIGRATIONS[version](ds.attrs)
+        version += 1
+    ds.attrs["schema_version"] = SCHEMA_VERSION
+
+
 def check_run_schema(ds: xr.Dataset, path: Path) -> None:
     """A run file of the schema this sphbench writes: known schema version, required attributes, JSON
     attributes that parse. Anything else is a RunFileError that says what the file is instead."""
@@ -113,10 +145,14 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
         version = int(a["schema_version"])
     except (TypeError, ValueError):
         version = None
+    if version in MIGRATIONS:
+        migrate(ds, version)
+        version = SCHEMA_VERSION
     if version != SCHEMA_VERSION:
         shown = repr(a["schema_version"]) if isinstance(a["schema_version"], str) else str(a["schema_version"])
         raise RunFileError(f"{path} has run-file schema version {shown}; this sphbench reads "
-                           f"version {SCHEMA_VERSION} (rerun the experiment, or use the sphbench that wrote it)")
+                           f"version {SCHEMA_VERSION} (and {', '.join(map(str, sorted(MIGRATIONS)))} through a "
+                           "migration; rerun the experiment, or use the sphbench that wrote it)")
     missing = [k for k in REQUIRED_ATTRS if k not in a]
     if missing:
         raise RunFileError(f"{path} is not a complete sphbench run file: attribute(s) {', '.join(missing)} missing")
@@ -140,7 +176,7 @@ def stored_run(path: Path, config_hash: str, versions: dict[str, str]) -> xr.Dat
     attrs = ds.attrs
     if int(attrs.get("schema_version", -1)) != SCHEMA_VERSION or attrs.get("config_hash") != config_hash:
         return None
-    if is_partial(attrs, path):
+    if is_partial(attrs, path) or "migrated_from" in attrs:
         return None
     if json.loads(attrs.get("versions", "{}")) != versions:
         return None

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from conftest import FAST_RELAXATION, assert_refused_before_work
 from sphbench.cli import app
 from sphbench.run.stability import Bounds, classify, energy_growth, energy_with_spills, external_work_phases
+from sphbench.store import SCHEMA_VERSION
 from sphbench.sweeps.stress import Bisection, StressSpec, bisect, plan
 from sphbench.sweeps.stress_map import map_dataset
 
@@ -37,9 +38,12 @@ def run_file(tmp_path: Path, name: str = "run", steps: int = 200, worlds: int = 
     ds = xr.Dataset({k: (("time", "world"), v) for k, v in base.items()},
                     coords={"time": np.arange(steps) * 1e-3, "step": ("time", np.arange(1, steps + 1))})
     protocol = {"phases": phases or [{"name": "relax", "actions": []}]}
-    ds.attrs = {"status": status, "unstable_reason": "", "unstable_worlds": 0, "unstable_step": -1, "n_worlds": worlds,
-                "protocol": json.dumps(protocol), "particle_mass": MASS, "solver": "dfsph",
-                "config": json.dumps({"dfsph": {"density_max_iterations": 100}})}
+    ds.attrs = {"status": status, "unstable_reason": "", "unstable_code": "", "unstable_worlds": 0, "unstable_step": -1,
+                "n_worlds": worlds, "protocol": json.dumps(protocol), "particle_mass": MASS, "solver": "dfsph",
+                "config": json.dumps({"dfsph": {"density_max_iterations": 100}}),
+                # what makes it a run file the store opens (sphbench.store.REQUIRED_ATTRS)
+                "schema_version": SCHEMA_VERSION, "experiment": "no_motion_single", "variant": "generic",
+                "boundary": "pm", "config_hash": "h", "versions": "{}"}
     path = tmp_path / f"{name}.nc"
     ds.to_netcdf(path)
     return path
@@ -72,13 +76,20 @@ def test_a_resting_run_is_stable(tmp_path):
     ("neighbour list overflow (97 neighbours; extreme compression)", "neighbour_overflow"),
     ("mean density error 1.3 exceeds numerics.unstable_density_error = 1", "density_blowup"),
 ])
-def test_unstable_runs_name_the_runners_detector(tmp_path, reason, detector):
+def test_unstable_runs_name_the_run_sessions_detector(tmp_path, reason, detector):
     path = run_file(tmp_path, status="unstable")
     with xr.open_dataset(path) as ds:
         ds = ds.load()
-    ds.attrs.update(unstable_reason=reason, unstable_worlds=1, unstable_step=42)
+    ds.attrs.update(unstable_reason=reason, unstable_code=detector, unstable_worlds=1, unstable_step=42)
     c = classify(ds, Bounds(), LIMITS)
     assert (c.state, c.detector) == ("unstable", detector) and "at step 42" in c.reason
+    # a file of schema 2 (no code, only the sentence) gets the same detector through its migration
+    old = tmp_path / "v2.nc"
+    ds.attrs.update(schema_version=2)
+    del ds.attrs["unstable_code"]
+    ds.to_netcdf(old)
+    c = classify(old, Bounds(), LIMITS)
+    assert (c.state, c.detector) == ("unstable", detector)
 
 
 def test_one_unstable_world_of_several_makes_the_point_unstable(tmp_path):

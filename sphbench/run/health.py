@@ -7,10 +7,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from sphbench.config import RunConfig
 from sphbench.protocol import Protocol
+from sphbench.run.stability import (
+    DENSITY_BLOWUP,
+    LEFT_DOMAIN,
+    MAX_SPEED,
+    NEIGHBOUR_OVERFLOW,
+    NON_FINITE,
+    Bounds,
+    classify,
+)
 from sphbench.run.state import WorldState
 
 if TYPE_CHECKING:
@@ -30,20 +38,20 @@ def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[Wor
     num = cfg.numerics
     removed_bounds = (protocol.escape_limit * sizes.astype(float) if protocol.escape == "remove"
                       else np.full(sizes.shape, np.inf))
-    # the bounds on step-log columns, once: (column, bound per world, reason with {v} and {w})
+    # the bounds on step-log columns, once: (column, bound per world, failure code, reason with {v} and {n})
     limits = (
-        ("n_outside", np.full(sizes.shape, 0.5), "{v:.0f} particle(s) left the domain"),
-        ("n_removed", removed_bounds, "{v:.0f} particle(s) left the domain, more than escape_limit = "
-                                      f"{protocol.escape_limit:g} of the world's {{n}}"),
-        ("v_max", np.full(sizes.shape, num.max_speed),
+        ("n_outside", np.full(sizes.shape, 0.5), LEFT_DOMAIN, "{v:.0f} particle(s) left the domain"),
+        ("n_removed", removed_bounds, LEFT_DOMAIN, "{v:.0f} particle(s) left the domain, more than escape_limit = "
+                                                   f"{protocol.escape_limit:g} of the world's {{n}}"),
+        ("v_max", np.full(sizes.shape, num.max_speed), MAX_SPEED,
          f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = {num.max_speed:g} m/s"),
-        ("density_error_mean", np.full(sizes.shape, num.unstable_density_error),
+        ("density_error_mean", np.full(sizes.shape, num.unstable_density_error), DENSITY_BLOWUP,
          f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = {num.unstable_density_error:g}"),
     )
     # one pass over all worlds picks the suspects; the reason is then worked out world by world (961 worlds
     # examined one at a time cost as much host time as their steps)
     with np.errstate(invalid="ignore"):
-        over = {name: rows[:, :, col[name]] > bound for name, bound, _ in limits}  # (steps, worlds)
+        over = {name: rows[:, :, col[name]] > bound for name, bound, _, _ in limits}  # (steps, worlds)
         suspect = (failed > 0) | (overflow > 0) | ~np.all(np.isfinite(rows), axis=(0, 2))
         for hit in over.values():
             suspect |= hit.any(axis=0)
@@ -53,23 +61,24 @@ def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[Wor
         if info.status != "ok":
             continue
         r = rows[:, w, :]
-        reason, at = "", -1
+        code, reason, at = "", "", -1
         if failed[w] > 0:
-            reason, at = "non-finite values (NaN or inf) in particle data", int(failed[w])
+            code, reason, at = NON_FINITE, "non-finite values (NaN or inf) in particle data", int(failed[w])
         elif not np.all(np.isfinite(r)):
-            reason, at = "non-finite values (NaN or inf) in the step log", first_step + int(
+            code, reason, at = NON_FINITE, "non-finite values (NaN or inf) in the step log", first_step + int(
                 np.argmax(~np.all(np.isfinite(r), axis=1)))
         elif overflow[w] > 0:
-            reason, at = f"neighbour list overflow ({int(overflow[w])} neighbours; extreme compression)", first_step
+            code, reason, at = (NEIGHBOUR_OVERFLOW, f"neighbour list overflow ({int(overflow[w])} neighbours; "
+                                "extreme compression)", first_step)
         else:
-            for name, _, text in limits:
+            for name, _, what, text in limits:
                 steps = np.nonzero(over[name][:, w])[0]
                 if steps.size:
-                    reason = text.format(v=r[steps[0], col[name]], n=int(sizes[w]))
+                    code, reason = what, text.format(v=r[steps[0], col[name]], n=int(sizes[w]))
                     at = first_step + int(steps[0])
                     break
-        if reason:
-            info.status, info.reason, info.unstable_step = "unstable", reason, at
+        if code:
+            info.status, info.code, info.reason, info.unstable_step = "unstable", code, reason, at
             bad.append(int(w))
     sim.phases.mark_failed(bad)
 
@@ -96,9 +105,6 @@ def write_stability(path: Path, limits: dict[str, tuple[float, int]]) -> None:
     energy growth, penetration, ...)."""
     import netCDF4
 
-    from sphbench.run.stability import Bounds, classify
-
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        c = classify(ds, Bounds(), limits)
+    c = classify(path, Bounds(), limits)
     with netCDF4.Dataset(path, "a") as nc:
         nc.setncatts({"stability": c.state, "stability_detectors": ",".join(c.fired), "stability_reason": c.reason})

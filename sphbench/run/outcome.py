@@ -119,6 +119,7 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
         "escape_limit": protocol.escape_limit,
         "removed_particles": removed_per_world,
         "unstable_reason": first.reason if first else "",
+        "unstable_code": first.code if first else "",
         "unstable_step": first.unstable_step if first else -1,
         "unstable_worlds": len(unstable),
         "unreached_phase": not_reached[1],

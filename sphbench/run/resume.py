@@ -254,7 +254,7 @@ def host_meta(runs, step: int, phase: np.ndarray, mean_steps: int, worlds: list[
     return dict(identity(runs), step=step, wall=wall, phase_wall=phase_wall, phase_steps=phase_steps,
                 resumed_at=resumed_at, actions_done=sorted([int(w), int(p)] for w, p in actions_done),
                 world_phase=[int(p) for p in phase], mean_steps=int(mean_steps),
-                worlds=[{"status": w.status, "reason": w.reason, "unstable_step": w.unstable_step,
+                worlds=[{"status": w.status, "code": w.code, "reason": w.reason, "unstable_step": w.unstable_step,
                          "relax_phase": w.relax_phase,
                          "capped_probe": [[int(p), float(v)] for p, v in w.capped_probe.items()],
                          "monitor": w.monitor.state() if w.monitor is not None else None} for w in worlds],
@@ -290,6 +290,7 @@ def restore_host(meta: dict[str, Any], worlds: list[WorldState], files: list[Run
                  dt: float) -> None:
     for w, info in zip(worlds, meta["worlds"], strict=True):
         w.status, w.reason, w.unstable_step = info["status"], info["reason"], int(info["unstable_step"])
+        w.code = str(info.get("code", ""))
         w.relax_phase = int(info["relax_phase"])
         w.capped_probe = {int(p): float(v) for p, v in info["capped_probe"]}
         w.monitor = (RelaxationMonitor.restore(cfg.relaxation, dt, info["monitor"]) if info["monitor"] is not None

@@ -4,8 +4,8 @@ device probes wrote and the attributes the run session set).
 **unstable**: the run session stopped at least one world (attribute ``unstable_worlds`` > 0): non-finite
 values, mean density error above ``numerics.unstable_density_error``, a particle faster than
 ``numerics.max_speed``, a particle leaving the domain, or a neighbour-list overflow. The detector is
-read from ``unstable_reason`` (``non_finite``, ``density_blowup``, ``max_speed``, ``left_domain``,
-``neighbour_overflow``).
+the failure code the run session recorded (attribute ``unstable_code``: ``non_finite``, ``density_blowup``,
+``max_speed``, ``left_domain``, ``neighbour_overflow``), never parsed from the sentence beside it.
 
 **degraded**: the run finished, but one of these fired (bounds in :class:`Bounds`; every world is checked
 and the worst one counts):
@@ -64,16 +64,18 @@ import numpy as np
 import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field
 
+from sphbench.store import open_run
+
 STATES = ("stable", "degraded", "unstable")
 #: degraded detectors, in the order they are reported
 DEGRADED_DETECTORS = ("incomplete", "penetration", "energy_growth", "iteration_cap", "density_error",
                       "relaxation_capped")
 #: a finished run's status -> the degraded detector it fires (status unstable is the class unstable)
 STATUS_DETECTORS = {"incomplete": "incomplete", "capped": "relaxation_capped"}
-#: the run session's instability reasons (attribute unstable_reason) -> detector names
-UNSTABLE_DETECTORS = (("non-finite", "non_finite"), ("neighbour list overflow", "neighbour_overflow"),
-                      ("left the domain", "left_domain"), ("max_speed", "max_speed"),
-                      ("unstable_density_error", "density_blowup"))
+#: why the run session froze a world (attribute ``unstable_code``), each the name of its unstable detector
+NON_FINITE, DENSITY_BLOWUP, MAX_SPEED, LEFT_DOMAIN, NEIGHBOUR_OVERFLOW = (
+    "non_finite", "density_blowup", "max_speed", "left_domain", "neighbour_overflow")
+FAILURE_CODES = (NON_FINITE, DENSITY_BLOWUP, MAX_SPEED, LEFT_DOMAIN, NEIGHBOUR_OVERFLOW)
 
 
 class Bounds(BaseModel):
@@ -128,11 +130,9 @@ def status_detector(attrs: dict[str, Any], bounds: Bounds) -> tuple[str, str] | 
     return det, f"a relaxation phase hit its cap (relaxation.max_time) without coming to rest{tail}"
 
 
-def unstable_detector(reason: str) -> str:
-    for text, name in UNSTABLE_DETECTORS:
-        if text in reason:
-            return name
-    return "unstable"
+def unstable_detector(code: str) -> str:
+    """The unstable detector of a failure code ("unstable" for a file that names none it knows)."""
+    return code if code in FAILURE_CODES else "unstable"
 
 
 def external_work_phases(protocol: dict[str, Any]) -> list[bool]:
@@ -212,7 +212,7 @@ def classify(run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[flo
     through ``registry``."""
     if isinstance(run, xr.Dataset):
         return _classify(run, bounds, limits, registry)
-    with xr.open_dataset(run, engine="netcdf4") as ds:
+    with open_run(run) as ds:
         return _classify(ds, bounds, limits, registry)
 
 
@@ -226,7 +226,7 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
         worlds = int(a.get("n_worlds", 1))
         where = f" ({n_unstable} of {worlds} worlds)" if worlds > 1 else ""
         step = int(a.get("unstable_step", -1))
-        det = unstable_detector(reason)
+        det = unstable_detector(str(a.get("unstable_code", "")))
         return Classification("unstable", det, [det], f"{reason} at step {step}{where}", measures)
     if limits is None:
         if registry is None:

@@ -13,6 +13,8 @@ from sphbench.run.resolve import ResolvedRun
 @dataclass
 class WorldState:
     status: str = "ok"
+    #: why the world blew up, as a failure code (sphbench.run.stability.FAILURE_CODES; "" while it runs)
+    code: str = ""
     reason: str = ""
     unstable_step: int = -1
     monitor: RelaxationMonitor | None = None
