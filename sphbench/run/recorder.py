@@ -129,11 +129,11 @@ class RunWriter:
                                   **compress)
             v.setncatts({"units": units, "long_name": long_name})
         ft = ds.createVariable("frame_time", "f8", ("frame_time",))
-        ft.setncatts({"units": "s", "long_name": "simulated time of the frame", "axis": "T"})
+        ft.setncatts({"units": "s", "long_name": "simulated time of the frame", "standard_name": "time", "axis": "T"})
         fp = ds.createVariable("frame_phase", "i4", ("frame_time", "world"))
         fp.setncatts({"units": "1", "long_name": "protocol phase of the world at the frame"})
         st = ds.createVariable("snapshot_time", "f8", ("snapshot",))
-        st.setncatts({"units": "s", "long_name": "simulated time of the snapshot"})
+        st.setncatts({"units": "s", "long_name": "simulated time of the snapshot", "standard_name": "time"})
         self.frame_fields = [f for f in frame_fields if not f.at]
         self.snapshot_fields = [f for f in frame_fields if f.at]
         for f, dim in [(f, "frame_time") for f in self.frame_fields] + [(f, "snapshot") for f in self.snapshot_fields]:
