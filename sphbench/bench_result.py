@@ -145,18 +145,22 @@ def save(sweep: BenchSweep, plot: bool = True) -> tuple[Path, Path | None]:
 
 
 def time_error_figure(ds: xr.Dataset, path: Path) -> None:
-    """Wall time against error, one marker per method, one panel per experiment/variant; the front joined."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter, LogLocator
-
+    """The time-against-error figure (:func:`time_error_plot`) as a PNG, written atomically."""
     from sphbench.report.style import save_png
+
+    save_png(time_error_plot(ds), path, dpi=110)
+
+
+def time_error_plot(ds: xr.Dataset):
+    """Wall time against error, one marker per method, one panel per experiment/variant; the front joined.
+    A matplotlib Figure (no pyplot: also drawn by ``sphbench report``)."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     scenes = list(dict.fromkeys(f"{e}/{v}".rstrip("/") for e, v in zip(ds["experiment"].values,
                                                                         ds["variant"].values, strict=True)))
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.2 * len(scenes), 4.2), squeeze=False)
+    fig = Figure(figsize=(5.2 * len(scenes), 4.2))
+    axes = fig.subplots(1, len(scenes), squeeze=False)
     methods = list(dict.fromkeys(ds["method"].values))
     markers = "osD^vP*Xh<>"
     label = ds.attrs.get("error_measure", "metrics")
@@ -190,8 +194,7 @@ def time_error_figure(ds: xr.Dataset, path: Path) -> None:
         ax.legend(fontsize=7)
     fig.suptitle("Run time against error (ideal: bottom left)")
     fig.tight_layout()
-    save_png(fig, path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-__all__ = ["USABLE", "bench_dataset", "inert_axes", "save", "time_error_figure"]
+__all__ = ["USABLE", "bench_dataset", "inert_axes", "save", "time_error_figure", "time_error_plot"]

@@ -163,17 +163,30 @@ def save(sweep: StressSweep, plot: bool = True) -> tuple[Path, Path | None]:
 
 
 def heat_map(ds: xr.Dataset, path: Path) -> None:
-    """The map as a PNG: one axis: combinations x values in one panel; two axes: one panel per combination
-    (axis 0 across, axis 1 up). Cells are coloured by class and name the detector that decided it; the
-    bisection's result, if any, is written beside each combination."""
+    """The map as a PNG (:func:`heat_map_figure`), written atomically."""
     import os
     import tempfile
 
-    import matplotlib
+    fig = heat_map_figure(ds)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=130, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def heat_map_figure(ds: xr.Dataset):
+    """The map as a matplotlib Figure (no pyplot: also drawn by ``sphbench report``): one axis:
+    combinations x values in one panel; two axes: one panel per combination (axis 0 across, axis 1 up).
+    Cells are coloured by class and name the detector that decided it; the bisection's result, if any, is
+    written beside each combination."""
     from matplotlib.colors import ListedColormap
+    from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     names = list(STATE_COLOURS)
@@ -204,7 +217,8 @@ def heat_map(ds: xr.Dataset, path: Path) -> None:
 
     if len(axes) == 1:
         n, m = state.shape
-        fig, axe = plt.subplots(figsize=(max(5.0, 0.9 * m + 4.5), max(2.0, 0.45 * n + 1.6)))
+        fig = Figure(figsize=(max(5.0, 0.9 * m + 4.5), max(2.0, 0.45 * n + 1.6)))
+        axe = fig.subplots()
         axe.imshow(state, cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5, aspect="auto")
         annotate(axe, state, detector)
         axe.set_xticks(range(m), tick(axes[0]), rotation=45, ha="right")
@@ -220,7 +234,8 @@ def heat_map(ds: xr.Dataset, path: Path) -> None:
         n = state.shape[0]
         cols = min(3, n)
         rows = int(np.ceil(n / cols))
-        fig, panels = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows + 0.6), squeeze=False)
+        fig = Figure(figsize=(4.2 * cols, 3.4 * rows + 0.6))
+        panels = fig.subplots(rows, cols, squeeze=False)
         for k in range(rows * cols):
             axe = panels[k // cols][k % cols]
             if k >= n:
@@ -239,15 +254,4 @@ def heat_map(ds: xr.Dataset, path: Path) -> None:
                         for v in present], loc="lower center", ncol=len(present), fontsize=8, frameon=False)
     fig.suptitle(ds.attrs.get("title", "stress map"), fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 0.95))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=130, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    finally:
-        plt.close(fig)
+    return fig

@@ -303,6 +303,11 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
         for path in found:
             info = sweeps.describe(path, manifest.file_digest(path))
             sub = sec.sub(str(path.relative_to(view.root)))
+            if info.layout:
+                sub.add(sweeps.made_by(info), *(sweeps.stress_blocks(info) if info.layout == "stress"
+                                                else sweeps.bench_blocks(info)))
+                specs.append((sweeps.layout_figure(kind, info, view.root), sub))
+                continue
             if info.attrs:
                 sub.add(sweeps.attribute_table(info))
             if info.scalars:

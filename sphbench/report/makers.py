@@ -42,6 +42,7 @@ from sphbench.report.style import (
     method_dash,
     no_data,
     panel_figure,
+    side_labels,
     status_note,
     time_axis,
     value_axis,
@@ -148,7 +149,7 @@ def series_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: str
     ideal_text = ideal or " / ".join(dict.fromkeys(ideal_of(group.experiment, n, variables.get(n)) for n in names))
 
     def draw() -> Figure:
-        fig, axes = panel_figure(len(group.runs), rows_per_panel=len(rows))
+        fig, axes = panel_figure(len(group.runs), rows_per_panel=len(rows), title=f"{group.title}: {title}")
         data = {(n, j): _values(run, n) for n in names for j, run in enumerate(group.runs)}
         present = [d for d in data.values() if d is not None]
         chosen = choose_scale([d[1] for d in present], scale)
@@ -174,12 +175,11 @@ def series_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: str
                 ax.grid(True, alpha=0.3)
         if chosen == "log":
             axes[0, 0].set_yscale("log")
-        fig.supxlabel(present[0][2] if present else "time", fontsize=9)
+        ylabel = None
         if names[0] in variables:
             ylabel = label_of(variables[names[0]], names[0]) if len(rows) == 1 else \
                 f"[{variables[names[0]].attrs.get('units', '')}]"
-            fig.supylabel(ylabel, fontsize=9)
-        fig.suptitle(f"{group.title}: {title}", fontsize=10)
+        side_labels(fig, present[0][2] if present else "time", ylabel)
         return fig
 
     note = "Logarithmic value axis." if scale == "log" else ""
@@ -218,7 +218,8 @@ def histogram_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: 
 
     def draw() -> Figure:
         n = len(group.runs)
-        fig, axes = panel_figure(n, rows_per_panel=len(rows), extra_width=COLORBAR_WIDTH)
+        fig, axes = panel_figure(n, rows_per_panel=len(rows), extra_width=COLORBAR_WIDTH,
+                                 title=f"{group.title}: {title}")
         data = {(name, j): _histogram(run, name) for name in names for j, run in enumerate(group.runs)}
         positive = [d[2][d[2] > 0] for d in data.values() if d is not None]
         positive = [p for p in positive if p.size]
@@ -249,8 +250,7 @@ def histogram_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: 
         if mappable is not None:
             fig.colorbar(mappable, cax=colorbar_axes(fig, COLORBAR_WIDTH), label="fraction of particles per bin")
         tlabels = [d[3] for d in data.values() if d is not None]
-        fig.supxlabel(tlabels[0] if tlabels else "time", fontsize=9)
-        fig.suptitle(f"{group.title}: {title}", fontsize=10)
+        side_labels(fig, tlabels[0] if tlabels else "time")
         return fig
 
     worlds = any(variables[n].ndim == 3 for n in names if n in variables)
@@ -284,7 +284,7 @@ def step_log_figure(group: RunGroup, name: str, maker: str = "generic.steplog/1"
         return downsample(t, y)
 
     def draw() -> Figure:
-        fig, axes = panel_figure(len(group.runs))
+        fig, axes = panel_figure(len(group.runs), title=f"{group.title}: {label_of(var, name)} per step")
         data = [values(run) for run in group.runs]
         chosen = choose_scale([d[1] for d in data if d is not None])
         if chosen == "log":
@@ -306,9 +306,7 @@ def step_log_figure(group: RunGroup, name: str, maker: str = "generic.steplog/1"
             ax.grid(True, alpha=0.3)
         if chosen == "log":
             axes[0, 0].set_yscale("log")
-        fig.supxlabel("simulated time [s]", fontsize=9)
-        fig.supylabel(label_of(var, name), fontsize=9)
-        fig.suptitle(f"{group.title}: {label_of(var, name)} per step", fontsize=10)
+        side_labels(fig, "simulated time [s]", label_of(var, name))
         return fig
 
     worlds = "; runs of several worlds show the mean over worlds" if var.ndim == 2 and var.shape[1] > 1 else ""

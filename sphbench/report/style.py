@@ -27,6 +27,11 @@ MAX_COLUMNS = 4
 PANEL_SIZE = (3.3, 2.5)  # inches
 #: left, right, bottom, top margins of a panel figure [inches]: room for the shared labels and the title
 MARGINS = (1.0, 0.15, 0.65, 0.6)
+#: the figure title's font size [pt], the widest a figure grows to hold it on one line [inches], and the
+#: height of each further line where it is wrapped [inches]
+TITLE_SIZE = 10.0
+MAX_TITLE_WIDTH = 11.0
+TITLE_LINE = 0.2
 
 
 def method_color(method: str) -> str:
@@ -50,19 +55,54 @@ def grid_shape(n: int, max_columns: int = MAX_COLUMNS) -> tuple[int, int]:
     return math.ceil(max(n, 1) / cols), cols
 
 
-def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.0) -> tuple[Figure, np.ndarray]:
+def text_width(text: str, size: float = TITLE_SIZE) -> float:
+    """Width of one line of ``text`` in the default font at ``size`` points [inches] (from the font's
+    metrics, no figure needed)."""
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import TextToPath
+
+    width, _, _ = TextToPath().get_text_width_height_descent(text, FontProperties(size=size), ismath=False)
+    return width / 72.0
+
+
+def wrap_to(text: str, width: float, size: float = TITLE_SIZE) -> list[str]:
+    """``text`` broken at spaces into lines no wider than ``width`` inches (a single word wider than that
+    stays whole on its line)."""
+    lines: list[str] = []
+    for word in text.split():
+        if lines and text_width(f"{lines[-1]} {word}", size) <= width:
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(word)
+    return lines or [""]
+
+
+def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.0,
+                 title: str | None = None) -> tuple[Figure, np.ndarray]:
     """A figure of ``n_panels`` method panels, each a stack of ``rows_per_panel`` axes (e.g. near above
     bulk), at most :data:`MAX_COLUMNS` methods a row, every axis shared. Returns the figure and an array
-    of axes of shape (rows_per_panel, n_panels); unused cells are hidden."""
+    of axes of shape (rows_per_panel, n_panels); unused cells are hidden. ``title`` is the figure's
+    title: the figure is made wide enough for it on one line (up to :data:`MAX_TITLE_WIDTH`; a figure of
+    one method is narrower than most titles), and beyond that it is wrapped and the top margin grown, so
+    that it is never cut at the figure's edge nor drawn over the panels' titles."""
     blocks, cols = grid_shape(n_panels)
     grid_rows = blocks * rows_per_panel
     width = PANEL_SIZE[0] * cols + extra_width
     height = PANEL_SIZE[1] * grid_rows * (0.85 if rows_per_panel > 1 else 1.0)
+    lines: list[str] = []
+    if title:
+        room = 0.3  # inches kept free at either side of the title
+        width = max(width, min(text_width(title) + 2 * room, MAX_TITLE_WIDTH))
+        lines = wrap_to(title, width - 2 * room)
+    top = MARGINS[3] + TITLE_LINE * max(len(lines) - 1, 0)
+    height += top - MARGINS[3]
     fig = Figure(figsize=(width, height))
     # Fixed margins in inches instead of a layout engine: the panels share their axes, so only the outer
     # ones carry tick labels, and constrained layout would cost more than drawing the figure itself.
     fig.subplots_adjust(left=MARGINS[0] / width, right=1 - (MARGINS[1] + extra_width) / width,
-                        bottom=MARGINS[2] / height, top=1 - MARGINS[3] / height, wspace=0.12, hspace=0.3)
+                        bottom=MARGINS[2] / height, top=1 - top / height, wspace=0.12, hspace=0.3)
+    if lines:
+        fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE, y=1 - 0.06 / height, va="top")
     grid = fig.subplots(grid_rows, cols, sharex=True, sharey=True, squeeze=False)
     out = np.empty((rows_per_panel, n_panels), dtype=object)
     used = set()
@@ -80,11 +120,21 @@ def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.
     return fig, out
 
 
+def side_labels(fig: Figure, xlabel: str | None = None, ylabel: str | None = None, size: float = 9.0) -> None:
+    """The figure's shared axis labels, each wrapped to the figure's width (x) or height (y) so that a
+    long name with its units is never cut at the figure's edge (a one-row figure is 2.5 inches tall)."""
+    width, height = fig.get_size_inches()
+    if xlabel:
+        fig.supxlabel("\n".join(wrap_to(xlabel, width - 0.4, size)), fontsize=size)
+    if ylabel:
+        fig.supylabel("\n".join(wrap_to(ylabel, height - 0.3, size)), fontsize=size)
+
+
 def colorbar_axes(fig: Figure, extra_width: float):
     """An axes for a colour bar in the ``extra_width`` inches that :func:`panel_figure` kept on the right."""
     width, height = fig.get_size_inches()
     left = 1 - (extra_width - 0.2) / width
-    bottom, top = MARGINS[2] / height, 1 - MARGINS[3] / height
+    bottom, top = fig.subplotpars.bottom, fig.subplotpars.top
     return fig.add_axes((left, bottom, 0.15 / width, top - bottom))
 
 
