@@ -412,13 +412,29 @@ def fake_run(root: Path, experiment: str, solver: str, boundary: str, metrics: d
 SINGLE_METRICS = {"D_rel_mean": 1.0, "D_rel_std": 1.0, "H_rel_std": 1.0, "E_avg_mean": 1.0, "E_avg_std": 1.0}
 
 
+def single_row_weights(tmp_path: Path) -> Path:
+    """A use case that weights only the row the fake stores hold (no_motion.single): `score` refuses one
+    whose rows have no run at all."""
+    return write(tmp_path, "single.toml", 'name = "resting drop"\n[weights]\n"no_motion.single" = 1\n')
+
+
+def _mixed(store: Path, variant: str = "") -> Path:
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant=variant)
+    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS, variant=variant)
+    fake_run(store, "no_motion_single", "dfsph", "mls", SINGLE_METRICS, physics={"time_step": 0.1}, variant=variant)
+    return store
+
+
 @pytest.fixture
 def mixed_store(tmp_path) -> Path:
-    store = tmp_path / "store"
-    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS)
-    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS)
-    fake_run(store, "no_motion_single", "dfsph", "mls", SINGLE_METRICS, physics={"time_step": 0.1})
-    return store
+    return _mixed(tmp_path / "store")
+
+
+@pytest.fixture
+def rated_mixed_store(tmp_path) -> Path:
+    """The mixed store in the variant the ratings read (no_motion_single's generic site): its runs feed the
+    no_motion.single row, so a use case weighting that row has something to score."""
+    return _mixed(tmp_path / "rated_store", "generic")
 
 
 def test_ratings_refuse_a_store_that_mixes_setups(mixed_store, tmp_path):
@@ -442,13 +458,16 @@ def test_score_refuses_a_store_that_mixes_setups(mixed_store):
 
 def test_one_method_with_two_configs_is_an_error(tmp_path):
     store = tmp_path / "store"
-    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": True})
-    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": False})
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": True},
+             variant="generic")
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, solver_table={"warm_start": False},
+             variant="generic")
     text = expect(invoke("score", "--weights", "shallow", "--runs", store), 2, "PM+DFSPH has 2 configs",
                   "dfsph.warm_start = ", "true (", "false (", "--select CONFIG_HASH")
     first = re.search(r"run config hashes ([0-9a-f]{12})", text).group(1)
-    picked = invoke("score", "--weights", "shallow", "--runs", store, "--select", first, "--json")
-    assert picked.exit_code == 0 and json.loads(picked.stdout)["runs"]["no_motion_single"]["PM+DFSPH"].startswith(first)
+    picked = invoke("score", "--weights", single_row_weights(tmp_path), "--runs", store, "--select", first, "--json")
+    assert picked.exit_code == 0, picked.output
+    assert json.loads(picked.stdout)["runs"]["no_motion_single-generic"]["PM+DFSPH"].startswith(first)
 
 
 @pytest.mark.parametrize("args, message", [
@@ -461,7 +480,7 @@ def test_score_selection_errors(mixed_store, args, message):
     expect(invoke("score", "--weights", "shallow", "--runs", mixed_store, *args), 2, message)
 
 
-def test_score_config_that_matches_nothing_or_has_a_typo(mixed_store, tmp_path):
+def test_score_config_that_matches_nothing_or_has_a_typo(mixed_store, rated_mixed_store, tmp_path):
     nothing = write(tmp_path, "m.toml", "[physics]\ntime_step = 0.5\n")
     expect(invoke("score", "--weights", "shallow", "--runs", mixed_store, "--config", nothing), 2,
            "no stored run agrees")
@@ -469,8 +488,10 @@ def test_score_config_that_matches_nothing_or_has_a_typo(mixed_store, tmp_path):
     expect(invoke("score", "--weights", "shallow", "--runs", mixed_store, "--config", typo), 2,
            "unknown config key 'physcs'; did you mean 'physics'?")
     good = write(tmp_path, "g.toml", "[physics]\ntime_step = 0.1\n")
-    ok = invoke("score", "--weights", "shallow", "--runs", mixed_store, "--config", good, "--json")
-    assert ok.exit_code == 0 and list(json.loads(ok.stdout)["runs"]["no_motion_single"]) == ["setup", "MLS+DFSPH"]
+    ok = invoke("score", "--weights", single_row_weights(tmp_path), "--runs", rated_mixed_store, "--config", good,
+                "--json")
+    assert ok.exit_code == 0, ok.output
+    assert list(json.loads(ok.stdout)["runs"]["no_motion_single-generic"]) == ["setup", "MLS+DFSPH"]
 
 
 @pytest.mark.parametrize("text, message", [
@@ -560,12 +581,36 @@ def test_ratings_output_is_checked_before_rating(mixed_store, tmp_path):
 
 def test_unreadable_files_in_a_store_are_reported_not_rated(tmp_path):
     store = tmp_path / "store"
-    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS)
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic")
     write(store, "junk.nc", b"\x89HDF garbage")
-    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS, schema_version=99)
-    result = invoke("score", "--weights", "shallow", "--runs", store, "--json")
-    assert result.exit_code == 0
+    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS, schema_version=99, variant="generic")
+    result = invoke("score", "--weights", single_row_weights(tmp_path), "--runs", store, "--json")
+    assert result.exit_code == 0, result.output
     assert "left out" in result.output and "junk.nc" in result.output and "schema version 99" in result.output
+
+
+def test_score_of_a_store_without_any_weighted_row_is_an_error(tmp_path):
+    # the store holds no_motion_single only: shallow water weights tangential.sheet and corner.sheet
+    store = tmp_path / "store"
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic")
+    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS, variant="generic")
+    before = files_under(tmp_path)
+    for extra in ([], ["--json"]):
+        result = invoke("score", "--weights", "shallow", "--runs", store, *extra)
+        expect(result, 2, "nothing to score: none of use case 'shallow water''s rows (tangential.sheet, "
+               "corner.sheet) has a run in", "the store has runs for no_motion.single",
+               "sphbench matrix --exp tangential_sheet,corner_sheet")
+        assert not result.stdout.strip()  # no JSON document with every total missing
+    assert files_under(tmp_path) == before
+    # a ratings file without those rows is refused the same way
+    empty = write(tmp_path, "r.toml", 'name = "empty"\nmethods = ["PM+DFSPH"]\n[ratings]\n')
+    expect(invoke("score", "--weights", "shallow", "--ratings", empty), 2, "nothing to score")
+    # a row that was run, even if not rated (a lone method), is scored with a warning, not refused
+    lone = tmp_path / "lone"
+    fake_run(lone, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic")
+    result = invoke("score", "--weights", single_row_weights(tmp_path), "--runs", lone, "--json")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["winner"] is None
 
 
 # ---------------------------------------------------------------------------------------- show ---

@@ -245,9 +245,18 @@ def test_ratings_command_from_a_run_store(tmp_path):
     assert np.isfinite(single).all() and single.min() >= 1 and single.max() <= 6  # the fixed scale
     assert np.isnan(table.row("no_motion.bulk")).all()
     assert (tmp_path / "reports/ratings.nc").is_file()
-    sc = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(runs), "--json"])
-    doc = json.loads(sc.output)
+    # a use case whose rows the store holds in part: scored, the missing row's totals missing, with a warning
+    part = tmp_path / "part.toml"
+    part.write_text('name = "drop and tank"\n[weights]\n"no_motion.single" = 0.5\n"no_motion.bulk" = 0.5\n')
+    sc = runner.invoke(app, ["score", "--weights", str(part), "--runs", str(runs), "--json"])
+    assert sc.exit_code == 0, sc.output
+    doc = json.loads(sc.stdout)
     assert doc["winner"] is None and any("missing" in w for w in doc["warnings"])
+    assert all(v is not None for v in doc["rows"]["no_motion.single"].values())
+    # one whose rows the store holds none of (pouring: normal.bulk, no_motion.bulk): an error, not a table of
+    # missing cells
+    none = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(runs), "--json"])
+    assert none.exit_code == 2 and "nothing to score" in none.output and not none.stdout.strip()
     empty = runner.invoke(app, ["score", "--weights", str(POURING), "--runs", str(tmp_path / "nothing")])
     assert empty.exit_code == 2 and "does not exist" in empty.output
 

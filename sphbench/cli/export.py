@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from enum import Enum
 from pathlib import Path
@@ -26,15 +27,19 @@ def export(
     out: Path = typer.Option(None, "--out", help="output folder (default: exports/<experiment>[-<variant>]/"
                              "<run file name>-<format>)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress and no summary (errors still print)"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout instead of the summary"),
 ) -> None:
     """Write the run's stored frames and snapshots (positions and every stored per-particle field) for
     ParaView; open the .pvd or .xdmf file it names: one item with the whole time series. Boundary samples
-    are a second block where the run file stores them. Exit code 2: bad input, nothing written."""
+    are a second block where the run file stores them. Exit code 2: bad input, nothing written. With
+    --json: one document {"folder", "collections", "files", "boundary", "series": [{"name", "count",
+    "t_first", "t_last", "fields"}], "notes"} on stdout."""
     from sphbench.export import export_run
 
     view = Console(stderr=True, markup=False, emoji=False)
     with Progress(TextColumn("export", style="bold"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TimeElapsedColumn(), console=view, disable=quiet or not sys.stderr.isatty(), transient=True) as bar:
+                  TimeElapsedColumn(), console=view, disable=quiet or as_json or not sys.stderr.isatty(),
+                  transient=True) as bar:
         task = bar.add_task("", total=None)
 
         def on_file(k: int, total: int) -> None:
@@ -46,6 +51,15 @@ def export(
     for note in result.notes:
         if note != NO_BOUNDARY:
             _warn(note)
+    if as_json:
+        print(json.dumps({"folder": str(result.folder), "collections": [str(c) for c in result.collections],
+                          "files": result.files, "boundary": result.boundary,
+                          "series": [{"name": s.name, "count": len(s.times),
+                                      "t_first": float(s.times[0]) if len(s.times) else None,
+                                      "t_last": float(s.times[-1]) if len(s.times) else None,
+                                      "fields": ["position", *s.fields, "particle_world"]} for s in result.series],
+                          "notes": list(result.notes)}, indent=2))
+        return
     if quiet:
         return
     for s in result.series:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -29,13 +30,16 @@ def report(
     force: bool = typer.Option(False, "--force", help="redraw every figure, even those whose runs did not change"),
     dpi: int = typer.Option(110, "--dpi", min=50, max=600, help="resolution of the PNG figures"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress and no summary line (errors still print)"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout instead of the summary line"),
 ) -> None:
     """Write <out>/<name>/index.html and index.md: the rating table, use-case scores, the comparison with
     published ratings (--compare), each experiment's figures with every method side by side, run times,
     and stability and time-vs-error results where they exist. Uses the same run selection as
     `sphbench score`. Figures whose runs did not change are reused (manifest.json); the report deletes and
     overwrites only files its manifest proves it wrote. Exit code 2: bad input, nothing written; 4: a figure
-    could not be drawn (the rest was written, an earlier copy of that figure kept)."""
+    could not be drawn (the rest was written, an earlier copy of that figure kept). With --json: one
+    document {"folder", "html", "markdown", "figures", "drawn", "reused", "removed", "runs", "seconds",
+    "warnings", "failed"} on stdout (also when a figure failed, with exit code 4)."""
     from sphbench.report.build import ReportOptions, build_report
 
     selection = _selection(select, match)
@@ -46,7 +50,7 @@ def report(
     view = Console(stderr=True, markup=False, emoji=False)
     with Progress(TextColumn("report", style="bold"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TextColumn("{task.description}", markup=False), TimeElapsedColumn(), console=view,
-                  disable=quiet or not sys.stderr.isatty(), transient=True) as bar:
+                  disable=quiet or as_json or not sys.stderr.isatty(), transient=True) as bar:
         task = bar.add_task("reading the run store", total=None)
 
         def on_figure(k: int, total: int, title: str) -> None:
@@ -55,7 +59,12 @@ def report(
         result = build_report(options, on_figure=on_figure)
     for warning in result.warnings:
         _warn(warning)
-    if not quiet:
+    if as_json:
+        print(json.dumps({"folder": str(result.folder), "html": str(result.html), "markdown": str(result.markdown),
+                          "figures": result.figures, "drawn": result.drawn, "reused": result.reused,
+                          "removed": result.removed, "runs": result.runs, "seconds": round(result.seconds, 3),
+                          "warnings": list(result.warnings), "failed": list(result.failed)}, indent=2))
+    elif not quiet:
         console.print(f"wrote {result.html} and {result.markdown.name}: {result.figures} figures ({result.drawn} "
                       f"drawn, {result.reused} unchanged{f', {result.removed} removed' if result.removed else ''}) "
                       f"from {result.runs} runs in {result.seconds:.1f} s", soft_wrap=True)

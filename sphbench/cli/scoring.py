@@ -60,6 +60,32 @@ def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None
     return ratings_from_runs(chosen, measures_cfg, name=f"runs in {runs}")
 
 
+def nothing_to_score(weights, table, runs: Path | None) -> None:
+    """Stop with exit code 2 where none of the use case's weighted rows was run for any method: every total
+    would be 'missing' and there would be no winner (a row that was run but not rated, such as one of a
+    single method, still counts as there and is scored with a warning)."""
+    from sphbench.ratings import NOT_RUN
+
+    rows = [r for r, v in weights.weights.items() if v > 0]
+    if any(table.reason(row, m) != NOT_RUN for row in rows for m in table.methods):
+        return
+    named = ", ".join(rows)
+    if runs is None:
+        raise SphbenchError(f"nothing to score: the ratings {table.name or 'file'} have no score in any of use case "
+                            f"{weights.name!r}'s rows ({named})")
+    experiments = ",".join(r.replace(".", "_") for r in rows)
+    held = sorted({row for row in _rows_with_runs(table)})
+    raise SphbenchError(f"nothing to score: none of use case {weights.name!r}'s rows ({named}) has a run in {runs}"
+                        f" (the store has runs for {', '.join(held) if held else 'no rated row'}); run their "
+                        f"experiments first, e.g. sphbench matrix --exp {experiments}, or pass --ratings FILE")
+
+
+def _rows_with_runs(table) -> list[str]:
+    from sphbench.ratings import ALL_ROWS, NOT_RUN
+
+    return [row for row in ALL_ROWS if any(table.reason(row, m) != NOT_RUN for m in table.methods)]
+
+
 def _reference(compare_with: str):
     from sphbench.ratings import load_ratings
     from sphbench.shipped import find_ratings
@@ -87,6 +113,7 @@ def score(
 
     w = load_weights(find_weights(weights))
     table = _ratings_source(runs, ratings_file, measures, select, match)
+    nothing_to_score(w, table, runs if ratings_file is None else None)
     result = compute(w, table)
     comparison = reference_result = None
     if compare_with:
@@ -151,9 +178,12 @@ def ratings(
     select: list[str] = typer.Option([], "--select", help=SELECT_HELP),
     match: Path = typer.Option(None, "--config", help=MATCH_HELP),
     out: Path = typer.Option(Path("reports"), "--out", help="directory for ratings.nc and ratings.toml"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout instead of the table"),
 ) -> None:
     """Compute the rating table from stored runs; write it as NetCDF and TOML (usable with --ratings). The
-    TOML file records the setup and run config hashes of the rated runs."""
+    TOML file records the setup and run config hashes of the rated runs. With --json: one document
+    {"ratings_toml", "ratings_nc", "methods", "rows": {row: {method: score or null}}, "not_rated": {row:
+    {method: why}}, "runs"}; warnings go to stderr."""
     import os
     import tempfile
 
@@ -173,6 +203,9 @@ def ratings(
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if as_json:
+        print(json.dumps(ratings_json(table, out), indent=2))
+        return
     view = Table(title=f"ratings from {runs}", header_style="bold", caption=table.description)
     view.add_column("row")
     for m in table.methods:
@@ -184,3 +217,20 @@ def ratings(
                                                                              strict=True)])
     console.print(view)
     console.print(f"wrote {out / 'ratings.nc'} and {out / 'ratings.toml'}")
+
+
+def ratings_json(table, out: Path) -> dict:
+    """`sphbench ratings --json`: the written files and the table (null where a cell has no score, with the
+    reason under not_rated)."""
+    import math
+
+    from sphbench.ratings import ALL_ROWS
+
+    def clean(v: float) -> float | None:
+        return round(float(v), 6) if math.isfinite(v) else None
+
+    rows = {row: {m: clean(v) for m, v in zip(table.methods, table.row(row), strict=True)} for row in ALL_ROWS}
+    why = {row: {m: table.reason(row, m) for m in table.methods if table.reason(row, m)} for row in ALL_ROWS}
+    return {"ratings_toml": str(out / "ratings.toml"), "ratings_nc": str(out / "ratings.nc"), "name": table.name,
+            "methods": list(table.methods), "rows": rows, "not_rated": {r: w for r, w in why.items() if w},
+            "runs": table.runs}
