@@ -18,7 +18,7 @@ from typing import Any, Literal
 import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from sphbench.errors import ConfigError
+from sphbench.errors import ConfigError, RunFileError
 from sphbench.strict_numbers import booleans_rejected
 
 Vec3 = tuple[float, float, float]
@@ -237,6 +237,20 @@ def format_validation_error(err: ValidationError, prefix: str = "", model: type[
             continue
         parts.append(f"{loc or '<config>'}: {msg}{shown}")
     return "; ".join(parts)
+
+
+def stored_table(model: type[BaseModel], values: Any, path: Path | str, section: str,
+                 context: dict[str, Any] | None = None) -> Any:
+    """A run file's stored ``[section]`` validated against today's ``model``. A table that no longer
+    validates (a field renamed or removed, a bound tightened since the file was written, a hand-edited
+    file) is a RunFileError naming the file, each field, its value and what is allowed, instead of
+    pydantic's multi-line dump."""
+    try:
+        return model.model_validate(values, context=context)
+    except ValidationError as exc:
+        raise RunFileError(f"run file {path}: its stored [{section}] config no longer validates with this sphbench: "
+                           f"{format_validation_error(exc, section, model)}; rerun the experiment to write a "
+                           "current run file") from None
 
 
 def read_toml_file(path: Path, what: str) -> dict[str, Any]:

@@ -209,11 +209,9 @@ def _outcomes(runs: list, results: list, where: str, t0: float) -> list[Outcome]
 
 
 def _holder_text(holder: dict[str, Any] | None) -> str:
-    if not holder:
-        return "claimed by another sphbench process"
-    since = holder.get("time")
-    age = f", for {time.time() - float(since):.0f} s" if isinstance(since, int | float) else ""
-    return f"claimed by process {holder.get('pid', '?')} on {holder.get('host', '?')}{age}"
+    from sphbench.store import describe_holder
+
+    return describe_holder(holder)
 
 
 # -- backends --------------------------------------------------------------------------------------------

@@ -44,8 +44,12 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
         return out
     exp_name = ds.attrs["experiment"]
     exp_cls = registry.load("experiments", exp_name)
-    params = json.loads(ds.attrs["config"]).get(exp_name, {})
-    experiment = exp_cls(exp_cls.Config(**params))
+    from sphbench.config import PhysicsConfig, stored_table
+
+    config = json.loads(ds.attrs["config"])
+    physics = stored_table(PhysicsConfig, config.get("physics", {}), path, "physics")  # what the metrics read
+    experiment = exp_cls(stored_table(exp_cls.Config, config.get(exp_name, {}), path, exp_name,
+                                      {"physics": physics, "variant": ds.attrs.get("variant", "")}))
     old_names = [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
     data = ds.drop_vars(old_names)
     new = experiment.metrics(data)

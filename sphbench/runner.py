@@ -51,6 +51,7 @@ from sphbench.store import (
     SCHEMA_VERSION,
     claim_run,
     clear_stale_lock,
+    describe_holder,
     lock_holder,
     open_run,
     read_run,
@@ -282,7 +283,8 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
             claim = claim_run(runs[k].path)
             if claim is None:
                 raise RunClaimedError(f"{runs[k].path} is being computed by another sphbench process "
-                                      f"(lock {runs[k].path}.lock); wait for it or remove a stale lock", runs[k].path)
+                                      f"(lock {runs[k].path}.lock: {describe_holder(lock_holder(runs[k].path))}); "
+                                      "wait for it, or remove the lock if you know that run is gone", runs[k].path)
             claimed.append(claim)
         # another process may have finished a run between the check above and its claim: reuse that file
         for k in list(todo):

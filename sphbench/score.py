@@ -50,6 +50,10 @@ def load_weights(path: Path) -> Weights:
         if key in raw and not isinstance(raw[key], str):
             raise ConfigError(f"weights file {path}: {key} must be a string, got {raw[key]!r}")
     total = sum(weights.values())
+    if not math.isfinite(total):  # each weight is finite, but their sum is past the largest float
+        raise ConfigError(f"weights file {path}: the weights sum to more than the largest float "
+                          f"({max(weights.values()):g} is the largest); give weights of an ordinary size, e.g. "
+                          "fractions that sum to 1")
     if total <= 0:
         raise ConfigError(f"weights file {path}: the weights sum to 0; give at least one row a positive weight")
     warnings = []

@@ -201,9 +201,13 @@ def energy_with_spills(e_mech: np.ndarray, n_removed: np.ndarray, count: int,
 
 def solver_limits(ds: xr.Dataset, registry) -> dict[str, tuple[float, int]]:
     """The solver's {solve: (tolerance, iteration cap)} for the run's config (from its plugin)."""
+    from sphbench.config import stored_table
+
     config = json.loads(ds.attrs["config"])
-    cls = registry.load("solvers", ds.attrs["solver"])
-    return cls(cls.Config(**config.get(ds.attrs["solver"], {}))).convergence_limits()
+    solver = ds.attrs["solver"]
+    cls = registry.load("solvers", solver)
+    where = ds.encoding.get("source", "(run file)")
+    return cls(stored_table(cls.Config, config.get(solver, {}), where, solver)).convergence_limits()
 
 
 def classify(run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[float, int]] | None = None,

@@ -11,7 +11,13 @@ run is reused only if its config hash, schema version, sphbench version and Warp
 
 Before a run starts, it is claimed with an exclusive lock file ``<name>.nc.lock`` (created atomically,
 holding host, process id and time), so that two sweeps writing into one store never compute the same
-run twice or write the same file at once; a lock whose process has died on this host is taken over.
+run twice or write the same file at once. A lock is stale, and taken over, when (:func:`lock_is_stale`):
+its process has died (a lock of this host); it is empty or unreadable and older than
+:data:`LOCK_WRITE_GRACE_S` (a lock is written within milliseconds of its creation, so this is what a failed
+write leaves); or it comes from another host, whose processes cannot be checked from here, and neither it
+nor the run's ``.nc.partial`` (synced every few seconds while the run steps) has changed for
+``SPHBENCH_LOCK_STALE_S`` seconds (default :data:`LOCK_STALE_S`; clocks of the hosts must agree to well
+within it).
 """
 
 from __future__ import annotations
@@ -63,6 +69,15 @@ def write_run(ds: xr.Dataset, path: Path) -> None:
 REQUIRED_ATTRS = ("experiment", "variant", "solver", "boundary", "status", "config", "config_hash", "versions")
 #: attributes holding JSON text
 JSON_ATTRS = ("config", "versions", "phases", "solver_iterations", "scene_info", "citations")
+#: what each attribute must hold where a file has it: text, a number, or JSON text of an object or a list
+TEXT_ATTRS = ("experiment", "variant", "solver", "boundary", "method", "status", "config_hash", "created", "device",
+              "device_name", "preset", "unstable_reason", "unreached_phase", "unreached_reason", "stability",
+              "stability_reason", "graph")
+NUMBER_ATTRS = ("steps", "simulated_time_s", "wall_time_s", "prepare_time_s", "steps_per_second", "time_step",
+                "particle_mass", "support_radius", "n_fluid", "n_boundary", "n_worlds", "unstable_step",
+                "unstable_worlds", "frames", "relaxation_capped")
+JSON_SHAPES = {"config": dict, "versions": dict, "phases": list, "solver_iterations": dict, "scene_info": dict,
+               "citations": dict}
 
 
 def read_run(path: Path) -> xr.Dataset:
@@ -123,9 +138,40 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
     for key in JSON_ATTRS:
         if key in a:
             try:
-                json.loads(a[key])
+                value = json.loads(a[key])
             except (TypeError, ValueError):
                 raise RunFileError(f"{path}: attribute {key!r} is not valid JSON; the file is damaged") from None
+            shape = JSON_SHAPES.get(key)
+            if shape is not None and not isinstance(value, shape):
+                raise RunFileError(f"{path}: attribute {key!r} holds JSON {type(value).__name__}, not "
+                                   f"{'an object' if shape is dict else 'a list'}; the file is damaged")
+    _check_attribute_types(a, path)
+
+
+def _check_attribute_types(a: dict, path: Path) -> None:
+    """Text attributes hold text and number attributes one number (not a string, a boolean or an array):
+    a file edited by hand or written by another tool is named with the attribute, not met later as an
+    internal error."""
+    import numpy as np
+
+    for key in TEXT_ATTRS:
+        if key in a and not isinstance(a[key], str):
+            raise RunFileError(f"{path}: attribute {key!r} is {_shown(a[key])}, not text; the file is damaged or "
+                               "was not written by sphbench")
+    for key in NUMBER_ATTRS:
+        if key not in a:
+            continue
+        v = a[key]
+        if isinstance(v, np.ndarray) and v.size == 1:
+            v = v.reshape(()).item()
+        if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+            raise RunFileError(f"{path}: attribute {key!r} is {_shown(v)}, not a number; the file is damaged or "
+                               "was not written by sphbench")
+
+
+def _shown(value) -> str:
+    text = repr(value.tolist() if hasattr(value, "tolist") else value)
+    return f"{text[:60] + '...' if len(text) > 60 else text} ({type(value).__name__})"
 
 
 def stored_run(path: Path, config_hash: str, versions: dict[str, str]) -> xr.Dataset | None:
@@ -162,6 +208,81 @@ def lock_path(path: Path) -> Path:
     return Path(str(path) + ".lock")
 
 
+#: an empty or unreadable lock younger than this may be being written: held; older: what a failed write left [s]
+LOCK_WRITE_GRACE_S = 30.0
+#: a lock of another host whose run shows no sign of life for this long is stale [s] (SPHBENCH_LOCK_STALE_S)
+LOCK_STALE_S = 600.0
+
+
+def lock_stale_after() -> float:
+    """Seconds without a sign of life after which another host's lock is stale (SPHBENCH_LOCK_STALE_S)."""
+    try:
+        value = float(os.environ.get("SPHBENCH_LOCK_STALE_S", LOCK_STALE_S))
+    except ValueError:
+        return LOCK_STALE_S
+    return value if value > 0 and value == value else LOCK_STALE_S
+
+
+def _last_sign_of_life(path: Path) -> float | None:
+    """The newest modification time of the run's lock and its partial file (None if neither exists)."""
+    times = []
+    for p in (lock_path(path), Path(str(path) + ".partial")):
+        try:
+            times.append(p.stat().st_mtime)
+        except OSError:
+            pass
+    return max(times) if times else None
+
+
+def _pid(holder: dict[str, Any]) -> int:
+    try:
+        return int(holder.get("pid", -1))
+    except (TypeError, ValueError):
+        return -1
+
+
+def lock_is_stale(path: Path, holder: dict[str, Any], now: float | None = None) -> bool:
+    """Whether the lock of the run file ``path``, holding ``holder`` (its parsed content; {} if empty or
+    unreadable), is stale by the rule of this module's docstring."""
+    import socket
+
+    now = time.time() if now is None else now
+    if holder and holder.get("host") == socket.gethostname():
+        return not _alive(_pid(holder))
+    seen = _last_sign_of_life(path)
+    if seen is None:
+        return False  # gone meanwhile: nothing to take over
+    return now - seen > (LOCK_WRITE_GRACE_S if not holder else lock_stale_after())
+
+
+def _read_lock(lock: Path) -> dict[str, Any]:
+    """The lock's content; {} where it is empty, unreadable or not a JSON object. FileNotFoundError passes."""
+    try:
+        other = json.loads(lock.read_text() or "{}")
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError):
+        return {}
+    return other if isinstance(other, dict) else {}
+
+
+def describe_holder(holder: dict[str, Any] | None) -> str:
+    """Who holds a run, and when its claim will count as stale, for messages."""
+    if not holder:
+        return (f"claimed by another sphbench process (its lock is empty or unreadable; taken over once it is "
+                f"{LOCK_WRITE_GRACE_S:g} s old)")
+    since = holder.get("time")
+    age = f", for {time.time() - float(since):.0f} s" if isinstance(since, int | float) else ""
+    import socket
+
+    if holder.get("host") == socket.gethostname():
+        rule = "taken over when that process ends"
+    else:
+        rule = (f"another host: taken over after {lock_stale_after():g} s without a change to the lock or the "
+                "run's .nc.partial (SPHBENCH_LOCK_STALE_S)")
+    return f"claimed by process {holder.get('pid', '?')} on {holder.get('host', '?')}{age}; {rule}"
+
+
 def claim_run(path: Path) -> Path | None:
     """Claim the run file ``path`` for this process: the lock file's path, or None if a live process
     (on this host) holds it. A lock of a process that no longer exists is taken over."""
@@ -175,14 +296,14 @@ def claim_run(path: Path) -> Path | None:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
             try:
-                other = json.loads(lock.read_text() or "{}")
-            except (OSError, ValueError):
-                other = {}
-            if other.get("host") == me["host"] and not _alive(int(other.get("pid", -1))):
-                lock.unlink(missing_ok=True)  # stale: its process is gone
-                continue
-            if other.get("host") == me["host"] and int(other.get("pid", -1)) == me["pid"]:
+                other = _read_lock(lock)
+            except FileNotFoundError:
+                continue  # released meanwhile
+            if other.get("host") == me["host"] and _pid(other) == me["pid"]:
                 return lock
+            if lock_is_stale(path, other):
+                lock.unlink(missing_ok=True)  # its process is gone, its write failed, or its host fell silent
+                continue
             return None
         with os.fdopen(fd, "w") as f:
             json.dump(me, f)
@@ -191,19 +312,15 @@ def claim_run(path: Path) -> Path | None:
 
 
 def lock_holder(path: Path) -> dict[str, Any] | None:
-    """Who holds the run file ``path``: the lock's content (host, pid, time) while it is held by a live
-    process, or by a process on another host (whose life cannot be checked from here); None if the run
-    is not claimed or its lock is stale (its process on this host is gone)."""
-    import socket
-
+    """Who holds the run file ``path``: the lock's content (host, pid, time; {} for an empty lock still in
+    its grace) while it is not stale (:func:`lock_is_stale`); None if the run is not claimed or its lock is
+    stale."""
     lock = lock_path(path)
     try:
-        other = json.loads(lock.read_text() or "{}")
+        other = _read_lock(lock)  # {}: being written right now, or damaged: held until the grace has passed
     except FileNotFoundError:
         return None
-    except (OSError, ValueError):
-        other = {}  # being written right now, or damaged: treat as held
-    if other.get("host") == socket.gethostname() and not _alive(int(other.get("pid", -1))):
+    if lock_is_stale(path, other):
         return None
     return other
 

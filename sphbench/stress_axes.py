@@ -285,6 +285,21 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
     return integer, "", name
 
 
+def fields_of(name: str, combos: list[Combination]) -> set[str]:
+    """The config fields (``table.field``) an axis sets in the runs of ``combos``: how two axes are told to
+    be the same (``dt`` and ``physics.time_step``; ``radius`` also sets ``physics.support_radius``)."""
+    live = [c for c in combos if not c.error]
+    if name == "dt":
+        return {"physics.time_step"}
+    if name == "radius":
+        return {"physics.particle_radius", "physics.support_radius", "physics.boundary_spacing"}
+    if name == "jitter":
+        return {f"{c.experiment}.jitter" for c in live}
+    if name in ("tolerance", "max_iterations"):
+        return {f"{c.solver}.{solver_field(c, name)}" for c in live}
+    return {name}
+
+
 def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combination], registry) -> list[Axis]:
     if not specs:
         raise ConfigError("no --axis given; e.g. --axis dt=0.0005,0.001,0.002,0.004 (named axes: "
@@ -292,12 +307,20 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
     if len(specs) > 2:
         raise ConfigError(f"{len(specs)} axes given; a stress map has one or two")
     axes = []
+    sets: list[set[str]] = []
     for spec in specs:
         name, text = split_axis(spec)
         if name in [a.name for a in axes]:
             raise ConfigError(f"axis {name} is given twice")
         values, log = parse_values(text, f"--axis {name}")
         integer, units, long_name = check_axis(name, values, combos, registry)
+        mine = fields_of(name, combos)
+        for other, theirs in zip(axes, sets, strict=True):
+            if mine & theirs:  # one field swept twice: the map's labels would not say what ran
+                both = ", ".join(sorted(mine & theirs))
+                raise ConfigError(f"axes {other.name} and {name} both set {both}; they are one axis (sweep it "
+                                  "once)")
+        sets.append(mine)
         direction = NAMED_AXES[name][3] if name in NAMED_AXES else None
         axes.append(Axis(name, values, direction, integer, units, long_name, log))  # type: ignore[arg-type]
     for name, direction in harder.items():

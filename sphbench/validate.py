@@ -309,6 +309,20 @@ def check_output_dir(folder: Path, what: str = "run store") -> None:
     os.rmdir(probe)
 
 
+def check_output_file(path: Path, what: str = "output file") -> None:
+    """``path`` can be written as a file: not an existing folder (or other non-file, such as a named pipe
+    that would block) and in a folder that :func:`check_output_dir` accepts. Checked before any work, so
+    that a target found unusable only at the end does not waste a simulation or leave a partial behind."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {path} is a folder; the file cannot be written there (remove or rename the "
+                          "folder, or choose another --out)")
+    if path.exists() and not path.is_file():
+        raise ConfigError(f"{what} {path} exists and is not a regular file (a named pipe or device); remove it "
+                          "or choose another --out")
+    check_output_dir(path.parent, f"folder of {what}")
+
+
 def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cls: type, boundary_cls: type,
               experiment_cls: type, device: str, run_file: Path) -> list[str]:
     """Every check of this module for one resolved run; returns warnings, raises ConfigError."""
@@ -325,6 +339,8 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
     est = estimate_memory(scene, cfg, protocol, log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
     check_memory(est, cfg, scene, device)
     check_output_dir(run_file.parent, "run folder")
+    for target in (run_file, run_file.with_name(run_file.name + ".partial")):  # where it is written and published
+        check_output_file(target, "run file")
     check_disk(est, run_file.parent, scene)
     check_compression(cfg)
     return warnings

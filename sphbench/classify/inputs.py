@@ -51,20 +51,14 @@ class Sequence:
 
 # -- sphbench run files ---------------------------------------------------------------------------------
 def _scene_of(ds, path: Path):
-    from sphbench.config import PhysicsConfig, format_validation_error
+    from sphbench.config import PhysicsConfig, stored_table
     from sphbench.registry import Registry
 
     cfg = json.loads(ds.attrs["config"])
     name, variant = ds.attrs["experiment"], ds.attrs.get("variant", "")
     exp_cls = Registry().load("experiments", name)
-    physics = PhysicsConfig(**cfg["physics"])
-    from pydantic import ValidationError
-
-    try:
-        params = exp_cls.Config.model_validate(cfg.get(name, {}), context={"physics": physics, "variant": variant})
-    except ValidationError as exc:
-        raise ConfigError(f"run file {path}: its stored [{name}] config no longer validates: "
-                          f"{format_validation_error(exc)}") from None
+    physics = stored_table(PhysicsConfig, cfg.get("physics", {}), path, "physics")
+    params = stored_table(exp_cls.Config, cfg.get(name, {}), path, name, {"physics": physics, "variant": variant})
     return exp_cls(params).build_scene(physics, variant), physics
 
 

@@ -56,7 +56,13 @@ def classify(
     from sphbench.classify import ROWS, classify_sequences, load_inputs, thresholds
     from sphbench.classify.result import figure_png, rounded_weights, weights_toml
     from sphbench.report.cache import write_atomic
+    from sphbench.validate import check_output_file
 
+    for target, what in ((out, "weights file"), (figure, "figure file")):
+        if target is not None:  # before any frame is read: a bad target is found at once, not at the end
+            check_output_file(target, what)
+    if out is not None and figure is None:
+        check_output_file(out.with_suffix(".png"), "figure file")
     th = thresholds(reach=reach, rest_speed=rest_speed, normal_angle=normal_angle, corner_angle=corner_angle,
                     single_max=single_max, sheet_spread=sheet_spread)
     seqs = load_inputs(inputs, boundary_particles=boundary_particles, boundary_mesh=boundary_mesh,

@@ -142,11 +142,15 @@ def metrics(run_files: list[Path] = typer.Argument(..., help="run files (.nc) wh
             check: bool = typer.Option(False, "--check", help="only report stale metrics; rewrite nothing"),
             as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
     """Recompute the metrics of stored runs from their recorded data (no simulation) and rewrite the files;
-    says which stored values were stale. Exit code 1 with --check if any were."""
+    says which stored values were stale. Every file is read and recomputed before any is rewritten, so a
+    bad one among several (exit code 2) leaves all of them as they were. Exit code 1 with --check if any
+    were stale."""
     from sphbench.recompute import recompute
 
     reg = _registry()
-    results = [recompute(p, reg, write=not check) for p in run_files]
+    results = [recompute(p, reg, write=False) for p in run_files]  # every file checked before any is rewritten
+    if not check:
+        results = [recompute(r.path, reg, write=True) if r.stale else r for r in results]
     if as_json:
         print(json.dumps([{"path": str(r.path), "stale": r.stale, "changed": r.changed, "added": r.added,
                            "removed": r.removed, "skipped": r.skipped or None} for r in results], indent=2,

@@ -187,9 +187,11 @@ def ratings(
     import os
     import tempfile
 
-    from sphbench.validate import check_output_dir
+    from sphbench.validate import check_output_dir, check_output_file
 
     check_output_dir(out, "output folder")
+    for name in ("ratings.nc", "ratings.toml"):
+        check_output_file(out / name, "ratings file")
     table = _ratings_source(runs, None, measures, select, match)
     out.mkdir(parents=True, exist_ok=True)
     from sphbench.store import write_run
