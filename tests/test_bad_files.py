@@ -251,3 +251,15 @@ def test_two_axes_that_set_one_field_are_one_axis(tmp_path, no_simulation, comma
     result = invoke(command, *SWEEP, *[a for axis in axes for a in ("--axis", axis)], "--out", out)
     assert result.exit_code == 2 and message in flat(result), result.output
     assert not out.exists()
+
+
+@pytest.mark.parametrize("command, folder", [("stress", "_stress"), ("bench", "_bench")])
+def test_a_sweeps_result_folder_is_checked_before_any_run(tmp_path, no_simulation, command, folder):
+    out = tmp_path / "runs"
+    out.mkdir()
+    (out / folder).write_text("a file where the results go")
+    axis = "dt=0.001,0.002" if command == "stress" else "tolerance=0.001,0.01"
+    result = invoke(command, *SWEEP, "--axis", axis, "--out", out, *FAST)
+    assert result.exit_code == 2, result.output
+    assert f"result folder {out / folder} is a file, not a folder" in flat(result)
+    assert [p.name for p in out.iterdir()] == [folder]  # no run file, lock or partial

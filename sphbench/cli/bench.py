@@ -74,8 +74,9 @@ def bench(
     computes only what is missing. Writes <out>/_bench/<name>.nc and a PNG of wall time against error
     with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
     sweep not confirmed, nothing run."""
-    from sphbench.bench import BenchSpec, plan
+    from sphbench.bench import BenchSpec, plan, result_name
     from sphbench.bench_result import inert_axes, save
+    from sphbench.cli.stress import check_result_targets
 
     options = executor_options(workers, scheduler, dask, claimed)
     experiments = sweep_experiments(exp, limit, "benchmark")
@@ -85,6 +86,7 @@ def bench(
                      variants=_split(variants, "--variants"), base=base, reference_tolerance=reference_tolerance,
                      reference_max_iterations=reference_max_iterations, error=error)
     sweep = plan(spec, _registry(), out)
+    check_result_targets(out / "_bench", result_name(sweep), plot)
     warn_plan([item.run for item in [*sweep.points, *sweep.references]], sweep.combos)
     todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
     confirm_sweep(f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)",

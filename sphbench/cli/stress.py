@@ -101,7 +101,7 @@ def stress(
 
     from sphbench.stability import Bounds
     from sphbench.stress import StressSpec, plan
-    from sphbench.stress_map import save
+    from sphbench.stress_map import map_name, save
 
     options = executor_options(workers, scheduler, dask, claimed)
     given = {k: v for k, v in (("energy_growth", energy_growth), ("penetration_fraction", penetration_fraction),
@@ -126,6 +126,7 @@ def stress(
                       bisect=bisect, bisect_rtol=bisect_rtol, bisect_steps=bisect_steps)
     reg = _registry()
     sweep = plan(spec, reg, out)
+    check_result_targets(out / "_stress", map_name(sweep), plot)
     warn_plan([p.run for p in sweep.points], sweep.combos)
     todo, probes = sweep.to_compute()
     if redo:
@@ -159,6 +160,16 @@ def stress(
     if failed:
         err_console.print(f"{len(failed)} point(s) could not run (see the map's reason column); the others are mapped")
         raise typer.Exit(code=EXIT_NOT_STARTED)
+
+
+def check_result_targets(folder: Path, name: str, plot: bool) -> None:
+    """Where a sweep's result goes (``<folder>/<name>.nc`` and, with ``plot``, its PNG), checked before any
+    run: a folder, a pipe or an unwritable place there is found at once, not after the sweep."""
+    from sphbench.validate import check_output_dir, check_output_file
+
+    check_output_dir(folder, "result folder")
+    for suffix in (".nc", ".png") if plot else (".nc",):
+        check_output_file(folder / f"{name}{suffix}", "result file")
 
 
 def _interactive() -> bool:
