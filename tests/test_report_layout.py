@@ -62,7 +62,14 @@ def test_figure_titles_are_never_cut_at_the_edge_and_clear_the_panel_titles(meth
         assert _texts_inside(fig) == [], spec.slug
         canvas = FigureCanvasAgg(fig)
         canvas.draw()
+        renderer = canvas.get_renderer()
+        ylabel = fig._supylabel.get_window_extent(renderer)
+        for ax in fig.axes:  # the shared y label stays clear of the tick labels
+            for tick in ax.get_yticklabels():
+                if tick.get_visible() and tick.get_text():
+                    assert ylabel.x1 <= tick.get_window_extent(renderer).x0 + 1, "y label over the tick labels"
         title = fig._suptitle.get_window_extent(canvas.get_renderer())
+        assert not title.overlaps(ylabel) and not fig._supxlabel.get_window_extent(renderer).overlaps(ylabel)
         for ax in fig.axes:
             if ax.get_visible() and ax.get_title():
                 assert title.y0 >= ax.title.get_window_extent(canvas.get_renderer()).y1 - 1, "title over a panel"
@@ -152,3 +159,25 @@ def test_a_file_of_another_layout_is_still_drawn_generically(tmp_path):
     info = sweeps.describe(path, "digest")
     assert info.layout == "" and info.plotted == ["stable"]
     assert sweeps.figure("stress", info, tmp_path) is not None
+
+
+def test_the_report_page_shows_both_sections_in_their_layout(stress_file, bench_file, tmp_path):
+    from test_bad_input import SINGLE_METRICS, fake_run
+    from typer.testing import CliRunner
+
+    from sphbench.cli import app
+
+    store = stress_file.parents[1]
+    assert bench_file.parents[1] == store
+    for solver in ("dfsph", "iisph"):
+        fake_run(store, "no_motion_single", solver, "pm", SINGLE_METRICS, variant="generic")
+    result = CliRunner().invoke(app, ["report", "--runs", str(store), "--out", str(tmp_path / "reports"),
+                                      "--name", "sweeps", "--json"])
+    assert result.exit_code == 0, result.output
+    folder = tmp_path / "reports" / "sweeps"
+    md = (folder / "index.md").read_text()
+    assert "dt [s] = 0.0005, 0.001, 0.002" in md and "| PM+DFSPH | no_motion_single/generic |" in md
+    assert "largest relative metric deviation [-]" in md and "Pareto front" in md
+    assert "(index)" not in md and "sphbench_kind" not in md and "base_config" not in md
+    for slug in ("stress/map", "bench/result"):
+        assert (folder / "figures" / f"{slug}.png").read_bytes()[:4] == b"\x89PNG", slug

@@ -121,13 +121,25 @@ def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.
 
 
 def side_labels(fig: Figure, xlabel: str | None = None, ylabel: str | None = None, size: float = 9.0) -> None:
-    """The figure's shared axis labels, each wrapped to the figure's width (x) or height (y) so that a
-    long name with its units is never cut at the figure's edge (a one-row figure is 2.5 inches tall)."""
+    """The figure's shared axis labels, never cut at the figure's edge: the x label wrapped to the width;
+    the y label (a one-row figure is 2.5 inches tall) in at most two lines, in a smaller font where two
+    lines of 9 pt do not hold it, so that it stays clear of the tick labels in the left margin."""
     width, height = fig.get_size_inches()
     if xlabel:
         fig.supxlabel("\n".join(wrap_to(xlabel, width - 0.4, size)), fontsize=size)
     if ylabel:
-        fig.supylabel("\n".join(wrap_to(ylabel, height - 0.3, size)), fontsize=size)
+        bottom, top = fig.subplotpars.bottom, fig.subplotpars.top
+        room = (top - bottom) * height + 0.3  # beside the panels: clear of the title above and x label below
+        for y_size in (size, size - 1, size - 2, 6.0):
+            lines = wrap_to(ylabel, room, y_size)
+            if len(lines) <= 2:
+                break
+        if len(lines) > 2:  # still too long at 6 pt: two lines, the rest left out visibly
+            lines = [lines[0], " ".join(lines[1:])]
+            while len(lines[1]) > 3 and text_width(lines[1] + " ...", 6.0) > room:
+                lines[1] = lines[1][:-1]
+            lines[1] += " ..."
+        fig.supylabel("\n".join(lines), fontsize=y_size, x=0.08 / width, ha="left", y=(bottom + top) / 2)
 
 
 def colorbar_axes(fig: Figure, extra_width: float):

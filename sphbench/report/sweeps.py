@@ -33,6 +33,8 @@ BENCH_MAKER = "sweeps.bench/1"
 MAX_PANELS = 24
 #: the most bench points listed in the page's table (the figure shows them all)
 MAX_BENCH_ROWS = 200
+#: the stress classes in the order the section's table lists them (those that occur)
+CLASS_ORDER = ("stable", "degraded", "unstable", "skipped", "error", "claimed", "not_run")
 #: what a file of each kind must hold to be shown in that command's own layout
 LAYOUT = {"stress": ("state", "method", "experiment", "variant", "detector"),
           "bench": ("method", "experiment", "variant", "status", "wall_time_s", "error", "pareto")}
@@ -187,8 +189,7 @@ def stress_blocks(info: SweepFile) -> list:
         swept = [f"{axis_label(ds[a], a)} = {_values_text(ds[a].values)} (harder: "
                  f"{ds[a].attrs.get('harder', 'none')})" for a in axes]
         state = np.asarray(ds["state"].values)
-        classes = [name for name, code in sorted(STATE_CODES.items(), key=lambda kv: -kv[1])
-                   if (state == code).any()]
+        classes = [name for name in CLASS_ORDER if (state == STATE_CODES[name]).any()]
         header = ["combination", "scene", *classes]
         one_axis = len(axes) == 1
         if one_axis:
@@ -258,8 +259,12 @@ def bench_blocks(info: SweepFile) -> list:
                          cell(status, bad=status not in ("ok", "capped")),
                          number(float(ds["wall_time_s"].values[i]), "{:.3g}", missing="-"),
                          number(float(ds["error"].values[i]), "{:.3g}", missing="-"),
-                         cell("yes" if int(ds["pareto"].values[i]) else "", best=bool(int(ds["pareto"].values[i])))])
-    text = ("Each point against its reference run (" + str(info.attrs.get("reference", "a tighter solve")) + ").")
+                         cell("yes" if int(ds["pareto"].values[i]) else "")])
+    settings = ", ".join(f"{k} = {info.attrs[k]:g}" for k in ("reference_tolerance", "reference_max_iterations")
+                         if isinstance(info.attrs.get(k), int | float | np.integer | np.floating))
+    text = (f"Each point against its reference run ({info.attrs.get('reference', 'a tighter solve')}"
+            f"{'; ' + settings if settings else ''}). Pareto front: no other point of its scene is both faster "
+            "and more accurate.")
     blocks: list = [Table(header, rows, text)]
     if n > MAX_BENCH_ROWS:
         blocks.append(Paragraph(f"{n - MAX_BENCH_ROWS} more points are in {info.path.name} and the figure."))
