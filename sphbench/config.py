@@ -255,6 +255,9 @@ def stored_table(model: type[BaseModel], values: Any, path: Path | str, section:
 
 def read_toml_file(path: Path, what: str) -> dict[str, Any]:
     """A TOML file as a dict; unreadable, non-UTF-8 or invalid TOML is a ConfigError naming the file."""
+    if Path(path).exists() and not Path(path).is_dir() and not Path(path).is_file():
+        # a named pipe or device: reading it would wait for a writer that may never come
+        raise ConfigError(f"{what} {path} is not a regular file (a named pipe or device); give a TOML file")
     try:
         data = Path(path).read_bytes()
     except IsADirectoryError:

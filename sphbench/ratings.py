@@ -413,6 +413,10 @@ def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRe
     for path in paths:
         if any(part.startswith("_") for part in path.relative_to(runs_dir).parts[:-1]):
             continue  # _states/ and other internal folders of a run store hold no run files
+        if not path.is_file():  # a named pipe or device would block the reader forever; a folder is no file
+            if skipped is not None:
+                skipped.append(f"{path} is not a regular file (a folder, named pipe or device); left out")
+            continue
         partial = path.name.endswith(PARTIAL)
         if partial:
             final = path.with_name(path.name[:-len(".partial")])

@@ -100,6 +100,8 @@ def open_run(path: Path) -> xr.Dataset:
         hint = f"; run files in it: {', '.join(map(str, found))}" if found else "; it holds no run file (.nc)"
         raise RunFileError(f"{path} is a folder, not a run file{hint}")
     if not path.is_file():
+        if path.exists():  # a named pipe or device: opening it would block
+            raise RunFileError(f"run file {path} is not a regular file (a named pipe or device)")
         raise RunFileError(f"run file {path} does not exist")
     try:
         ds = xr.open_dataset(path, engine="netcdf4")

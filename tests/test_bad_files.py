@@ -263,3 +263,27 @@ def test_a_sweeps_result_folder_is_checked_before_any_run(tmp_path, no_simulatio
     assert result.exit_code == 2, result.output
     assert f"result folder {out / folder} is a file, not a folder" in flat(result)
     assert [p.name for p in out.iterdir()] == [folder]  # no run file, lock or partial
+
+
+def test_named_pipes_are_refused_or_left_out_instead_of_blocking(tmp_path):
+    config = tmp_path / "config.toml"
+    os.mkfifo(config)
+    result = invoke("run", "--config", config, "--out", tmp_path / "runs")
+    assert result.exit_code == 2 and f"config file {config} is not a regular file (a named pipe" in flat(result)
+    weights = tmp_path / "w.toml"
+    os.mkfifo(weights)
+    result = invoke("score", "--weights", weights, "--ratings", "reference")
+    assert result.exit_code == 2 and "is not a regular file" in flat(result)
+    store = tmp_path / "store"
+    fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic")
+    fake_run(store, "no_motion_single", "iisph", "pm", SINGLE_METRICS, variant="generic")
+    pipe = store / "no_motion_single-generic" / "pipe.nc"
+    os.mkfifo(pipe)
+    w = tmp_path / "single.toml"
+    w.write_text('[weights]\n"no_motion.single" = 1\n')
+    result = invoke("score", "--weights", w, "--runs", store, "--json")
+    assert result.exit_code == 0, result.output
+    assert f"{pipe} is not a regular file (a folder, named pipe or device); left out" in flat(result)
+    shown = invoke("show", pipe)
+    assert shown.exit_code == 2 and "is not a regular file (a named pipe or device)" in flat(shown)
+    assert not (tmp_path / "runs").exists()
