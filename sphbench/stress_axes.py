@@ -92,6 +92,12 @@ class Axis:
         return str(int(v)) if self.integer else f"{v:g}"
 
 
+#: the most values one axis may have, and the most points of a grid: checked before any value is made, so
+#: that a typo (a count of 10^9) is an error, not gigabytes allocated or thousands of configs resolved first
+MAX_AXIS_VALUES = 1000
+MAX_GRID_POINTS = 10000
+
+
 def parse_values(spec: str, option: str) -> tuple[tuple[float, ...], bool]:
     """``v1,v2,...`` or ``start:stop:count[:log]`` -> ascending values, and whether they were spaced
     geometrically. Non-numbers, non-finite values, repeats and bad ranges are ConfigErrors."""
@@ -113,12 +119,18 @@ def parse_values(spec: str, option: str) -> tuple[tuple[float, ...], bool]:
             raise ConfigError(f"{option}: the count {parts[2]!r} of range {text!r} must be a whole number") from None
         if count < 1:
             raise ConfigError(f"{option}: range {text!r} needs a count >= 1")
+        if count > MAX_AXIS_VALUES:
+            raise ConfigError(f"{option}: range {text!r} asks for {count} values; an axis has at most "
+                              f"{MAX_AXIS_VALUES}")
         if log and not (start > 0 and stop > 0):
             raise ConfigError(f"{option}: a log range needs positive ends (got {start:g} and {stop:g})")
         values = np.geomspace(start, stop, count) if log else np.linspace(start, stop, count)
         out = [float(v) for v in values]
     else:
-        out = [_number(p, option) for p in text.split(",") if p.strip()]
+        items = [p for p in text.split(",") if p.strip()]
+        if len(items) > MAX_AXIS_VALUES:
+            raise ConfigError(f"{option}: {len(items)} values given; an axis has at most {MAX_AXIS_VALUES}")
+        out = [_number(p, option) for p in items]
         if not out:
             raise ConfigError(f"{option}: no values in {text!r}")
         log = len(out) > 2 and all(v > 0 for v in out) and max(out) / min(out) >= 10.0
@@ -313,6 +325,11 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
         if name in [a.name for a in axes]:
             raise ConfigError(f"axis {name} is given twice")
         values, log = parse_values(text, f"--axis {name}")
+        sizes = [len(a.values) for a in axes] + [len(values), max(len(combos), 1)]
+        if math.prod(sizes) > MAX_GRID_POINTS:
+            shape = " x ".join(f"{n} values" for n in sizes[:-1]) + f" x {sizes[-1]} combination(s)"
+            raise ConfigError(f"the sweep has {math.prod(sizes)} points ({shape}); a sweep has at most "
+                              f"{MAX_GRID_POINTS}: give fewer values or combinations")
         integer, units, long_name = check_axis(name, values, combos, registry)
         mine = fields_of(name, combos)
         for other, theirs in zip(axes, sets, strict=True):

@@ -287,3 +287,20 @@ def test_named_pipes_are_refused_or_left_out_instead_of_blocking(tmp_path):
     shown = invoke("show", pipe)
     assert shown.exit_code == 2 and "is not a regular file (a named pipe or device)" in flat(shown)
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("axes, message", [
+    (["dt=0.001:0.002:1000000000"], "range '0.001:0.002:1000000000' asks for 1000000000 values; an axis has at most "
+     "1000"),
+    (["dt=" + ",".join(f"{k * 1e-5:g}" for k in range(1, 1202))], "1201 values given; an axis has at most 1000"),
+    (["dt=0.0001:0.002:200", "radius=0.03:0.05:100"], "the sweep has 20000 points (200 values x 100 values x 1 "
+     "combination(s)); a sweep has at most 10000"),
+])
+def test_axes_are_bounded_before_their_values_are_made(tmp_path, no_simulation, axes, message):
+    import time as clock
+
+    out = tmp_path / "runs"
+    started = clock.perf_counter()
+    result = invoke("stress", *SWEEP, *[a for axis in axes for a in ("--axis", axis)], "--out", out)
+    assert result.exit_code == 2 and message in flat(result), result.output
+    assert clock.perf_counter() - started < 30 and not out.exists()
