@@ -115,19 +115,25 @@ def test_ratings_json_names_the_files_and_holds_the_table(rated_store, tmp_path)
     assert "wrote" not in result.stdout
 
 
-def test_report_json_is_one_document_and_the_summary_line_is_left_out(small_store, tmp_path):
-    result = invoke("report", "--runs", small_store, "--out", tmp_path / "reports", "--name", "j", "--json")
+def test_report_json_is_one_document_and_the_summary_line_is_left_out(rated_store, tmp_path):
+    result = invoke("report", "--runs", rated_store, "--out", tmp_path / "reports", "--name", "j", "--json")
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
-    assert Path(doc["html"]).is_file() and doc["runs"] == 6 and doc["figures"] == doc["drawn"] + doc["reused"]
+    assert Path(doc["html"]).is_file() and doc["runs"] == 2 and doc["figures"] == doc["drawn"] + doc["reused"] > 0
     assert doc["failed"] == [] and "wrote" not in result.stdout
-    again = json.loads(invoke("report", "--runs", small_store, "--out", tmp_path / "reports", "--name", "j",
+    again = json.loads(invoke("report", "--runs", rated_store, "--out", tmp_path / "reports", "--name", "j",
                               "--json").stdout)
     assert again["drawn"] == 0 and again["reused"] == doc["figures"]
 
 
-def test_export_json_lists_the_collections_and_series(small_store, tmp_path):
-    run = next(p for p in sorted(small_store.rglob("*.nc")) if "no_motion_single" in str(p))
+def test_export_json_lists_the_collections_and_series(tmp_path):
+    from conftest import FAST_RELAXATION
+
+    made = invoke("run", "--exp", "no_motion_single", "--solver", "dfsph", "--boundary", "pm", "--device", "cpu",
+                  "--out", tmp_path / "runs", "--json", *[f"--set=relaxation.{k}={v}" for k, v in
+                                                          FAST_RELAXATION.items()])
+    assert made.exit_code == 0, made.output
+    run = json.loads(made.stdout)["path"]
     result = invoke("export", run, "--format", "vtu", "--out", tmp_path / "vtu", "--json")
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)

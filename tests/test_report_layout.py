@@ -122,6 +122,7 @@ def test_a_stress_map_is_shown_by_its_axes_and_classes_with_the_commands_heat_ma
     blocks = sweeps.stress_blocks(info)
     text = _all_text(blocks)
     assert "dt [s] = 0.0005, 0.001, 0.002" in text and "(index)" not in text
+    assert "Bounds of the classes: " in text and "penetration_fraction = " in text
     table = next(b for b in blocks if isinstance(b, Table))
     assert table.header[:2] == ["combination", "scene"] and "stable" in table.header and "unstable" in table.header
     (row,) = table.rows

@@ -213,8 +213,21 @@ def stress_blocks(info: SweepFile) -> list:
             rows.append(row)
     text = ("Points per stability class (stable: no detector fired; degraded: a bound was crossed; unstable: "
             "the run failed; skipped: beyond a failure along a monotone axis, not run).")
-    return [Paragraph("Swept: " + "; ".join(swept) + "." if swept else "Swept: nothing (one point)."),
-            Table(header, rows, text)]
+    blocks: list = [Paragraph("Swept: " + "; ".join(swept) + "." if swept else "Swept: nothing (one point).")]
+    bounds = _json_dict(info.attrs.get("bounds"))
+    if bounds:
+        blocks.append(Paragraph("Bounds of the classes: " + ", ".join(f"{k} = {v}" for k, v in bounds.items()) + "."))
+    return [*blocks, Table(header, rows, text)]
+
+
+def _json_dict(text) -> dict:
+    import json
+
+    try:
+        value = json.loads(text) if isinstance(text, str) else None
+    except ValueError:
+        return {}
+    return value if isinstance(value, dict) else {}
 
 
 def _units(var: xr.DataArray) -> str:
