@@ -141,3 +141,19 @@ def test_export_json_lists_the_collections_and_series(tmp_path):
     frames = next(s for s in doc["series"] if s["name"] == "frames")
     assert frames["count"] > 0 and frames["fields"][0] == "position" and frames["t_last"] >= frames["t_first"]
     assert doc["files"] == sum(1 for p in (tmp_path / "vtu").rglob("*") if p.is_file())
+
+
+def test_sweep_commands_take_the_singular_method_options_of_run(tmp_path):
+    def plan(*flags: str) -> list[tuple[str, str, str]]:
+        result = invoke("matrix", "--exp", "no_motion_single,no_motion_sheet", *flags, "--device", "cpu",
+                        "--dry-run", "--json", "--out", tmp_path / "runs")
+        assert result.exit_code == 0, result.output
+        return sorted((r["solver"], r["boundary"], r["variant"]) for r in json.loads(result.stdout)["runs"])
+
+    singular = plan("--solver", "dfsph", "--boundary", "pm", "--variant", "generic,ring1")
+    assert singular == plan("--solvers", "dfsph", "--boundaries", "pm", "--variants", "generic,ring1")
+    assert singular == [("dfsph", "pm", "generic"), ("dfsph", "pm", "ring1")]
+    assert not (tmp_path / "runs").exists()
+    for command in ("stress", "bench"):
+        text = invoke(command, "--help").output
+        assert "--solvers, --solver" in text and "--boundaries, --boundary" in text, command

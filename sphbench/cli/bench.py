@@ -37,9 +37,12 @@ from sphbench.defaults import SWEEP_CONFIRM_LIMIT
 @command()
 def bench(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments to benchmark (required)"),
-    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    solvers: str = typer.Option(None, "--solvers", "--solver",
+                                help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
+                                   help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", "--variant",
+                                 help="comma-separated variants (default: all of each)"),
     axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice (default: tolerance=0.001,"
                                    "0.0003,0.0001). NAME: tolerance, dt, radius or a config path; VALUES: v1,v2,... "
                                    "or start:stop:count[:log]"),

@@ -36,10 +36,13 @@ from sphbench.cli.progress import SweepView
 def matrix(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments (default: all registered: the "
                             "catalogue)"),
-    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: each experiment's "
-                                 "rated variants; with --controls all of them)"),
+    solvers: str = typer.Option(None, "--solvers", "--solver",
+                                help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
+                                   help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", "--variant",
+                                 help="comma-separated variants (default: each experiment's "
+                                      "rated variants; with --controls all of them)"),
     controls: bool = typer.Option(False, "--controls", help="also the symmetric control variants that feed no "
                                   "rating (no_motion_single cell_centre, on_sample, ...)"),
     preset: str = typer.Option("paper", "--preset", help="scene sizes: paper (full size) or quick (bulk scenes "

@@ -42,9 +42,12 @@ STYLE = {"stable": "green", "degraded": "yellow", "unstable": "bold red", "skipp
 @command()
 def stress(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments to stress (required)"),
-    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    solvers: str = typer.Option(None, "--solvers", "--solver",
+                                help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
+                                   help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", "--variant",
+                                 help="comma-separated variants (default: all of each)"),
     axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice. NAME: dt, jitter, radius, "
                                    "tolerance, max_iterations or a config path such as physics.viscosity; VALUES: "
                                    "v1,v2,... or start:stop:count[:log]"),
