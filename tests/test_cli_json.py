@@ -157,3 +157,9 @@ def test_sweep_commands_take_the_singular_method_options_of_run(tmp_path):
     for command in ("stress", "bench"):
         text = invoke(command, "--help").output
         assert "--solvers, --solver" in text and "--boundaries, --boundary" in text, command
+
+
+@pytest.mark.parametrize("command", ["list", "doctor", "ratings", "report", "export"])
+def test_json_is_in_every_commands_help(command):
+    result = invoke(command, "--help")
+    assert result.exit_code == 0 and "--json" in result.output and "JSON" in result.output, command
