@@ -37,9 +37,12 @@ from sphbench.defaults import SWEEP_CONFIRM_LIMIT
 @command()
 def bench(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments to benchmark (required)"),
-    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    solvers: str = typer.Option(None, "--solvers", "--solver",
+                                help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
+                                   help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", "--variant",
+                                 help="comma-separated variants (default: all of each)"),
     axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice (default: tolerance=0.001,"
                                    "0.0003,0.0001). NAME: tolerance, dt, radius or a config path; VALUES: v1,v2,... "
                                    "or start:stop:count[:log]"),
@@ -74,7 +77,8 @@ def bench(
     computes only what is missing. Writes <out>/_bench/<name>.nc and a PNG of wall time against error
     with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
     sweep not confirmed, nothing run."""
-    from sphbench.sweeps.bench import BenchSpec, plan
+    from sphbench.cli.stress import check_result_targets
+    from sphbench.sweeps.bench import BenchSpec, plan, result_name
     from sphbench.sweeps.bench_result import inert_axes, save
 
     options = executor_options(workers, scheduler, dask, claimed)
@@ -85,6 +89,7 @@ def bench(
                      variants=_split(variants, "--variants"), base=base, reference_tolerance=reference_tolerance,
                      reference_max_iterations=reference_max_iterations, error=error)
     sweep = plan(spec, _registry(), out)
+    check_result_targets(out / "_bench", result_name(sweep), plot)
     warn_plan([item.run for item in [*sweep.points, *sweep.references]], sweep.combos)
     todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
     confirm_sweep(f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)",

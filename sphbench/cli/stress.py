@@ -42,9 +42,12 @@ STYLE = {"stable": "green", "degraded": "yellow", "unstable": "bold red", "skipp
 @command()
 def stress(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments to stress (required)"),
-    solvers: str = typer.Option(None, "--solvers", help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", help="comma-separated variants (default: all of each)"),
+    solvers: str = typer.Option(None, "--solvers", "--solver",
+                                help="comma-separated solvers (default: all registered)"),
+    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
+                                   help="comma-separated boundaries (default: all)"),
+    variants: str = typer.Option(None, "--variants", "--variant",
+                                 help="comma-separated variants (default: all of each)"),
     axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice. NAME: dt, jitter, radius, "
                                    "tolerance, max_iterations or a config path such as physics.viscosity; VALUES: "
                                    "v1,v2,... or start:stop:count[:log]"),
@@ -101,7 +104,7 @@ def stress(
 
     from sphbench.run.stability import Bounds
     from sphbench.sweeps.stress import StressSpec, plan
-    from sphbench.sweeps.stress_map import map_dataset, save
+    from sphbench.sweeps.stress_map import map_dataset, map_name, save
 
     options = executor_options(workers, scheduler, dask, claimed)
     given = {k: v for k, v in (("energy_growth", energy_growth), ("penetration_fraction", penetration_fraction),
@@ -126,6 +129,7 @@ def stress(
                       bisect=bisect, bisect_rtol=bisect_rtol, bisect_steps=bisect_steps)
     reg = _registry()
     sweep = plan(spec, reg, out)
+    check_result_targets(out / "_stress", map_name(sweep), plot)
     warn_plan([p.run for p in sweep.points], sweep.combos)
     todo, probes = sweep.to_compute()
     if redo:
@@ -159,6 +163,16 @@ def stress(
     if failed:
         err_console.print(f"{len(failed)} point(s) could not run (see the map's reason column); the others are mapped")
         raise typer.Exit(code=EXIT_NOT_STARTED)
+
+
+def check_result_targets(folder: Path, name: str, plot: bool) -> None:
+    """Where a sweep's result goes (``<folder>/<name>.nc`` and, with ``plot``, its PNG), checked before any
+    run: a folder, a pipe or an unwritable place there is found at once, not after the sweep."""
+    from sphbench.run.preflight import check_output_dir, check_output_file
+
+    check_output_dir(folder, "result folder")
+    for suffix in (".nc", ".png") if plot else (".nc",):
+        check_output_file(folder / f"{name}{suffix}", "result file")
 
 
 def _interactive() -> bool:

@@ -48,7 +48,15 @@ from sphbench.run.resolve import ResolvedRun, batch_key
 from sphbench.run.result import RunResult, reused_result
 from sphbench.run.state import RunFile, WorldState
 from sphbench.scene import Scene
-from sphbench.store import PARTIAL_STATUS, claim_run, clear_stale_lock, lock_holder, release_run, stored_run
+from sphbench.store import (
+    PARTIAL_STATUS,
+    claim_run,
+    clear_stale_lock,
+    describe_holder,
+    lock_holder,
+    release_run,
+    stored_run,
+)
 
 if TYPE_CHECKING:
     from sphbench.core.phases import PhaseSnapshot
@@ -95,7 +103,8 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
             claim = claim_run(runs[k].path)
             if claim is None:
                 raise RunClaimedError(f"{runs[k].path} is being computed by another sphbench process "
-                                      f"(lock {runs[k].path}.lock); wait for it or remove a stale lock", runs[k].path)
+                                      f"(lock {runs[k].path}.lock: {describe_holder(lock_holder(runs[k].path))}); "
+                                      "wait for it, or remove the lock if you know that run is gone", runs[k].path)
             claimed.append(claim)
         # another process may have finished a run between the check above and its claim: reuse that file
         for k in list(todo):
