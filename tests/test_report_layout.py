@@ -80,10 +80,12 @@ def test_figure_titles_are_never_cut_at_the_edge_and_clear_the_panel_titles(meth
 def stress_file(monkeypatch, registry, tmp_path):
     from test_stress import fake_sweep
 
+    from sphbench.sweeps.stress_map import map_dataset
+
     sweep = fake_sweep(monkeypatch, registry, tmp_path, ["dt=0.0005,0.001,0.002"], lambda dt: dt <= 0.001)
     path = tmp_path / "runs" / "_stress" / "map.nc"
     path.parent.mkdir(parents=True, exist_ok=True)
-    sweep.dataset().to_netcdf(path)
+    map_dataset(sweep).to_netcdf(path)
     return path
 
 
