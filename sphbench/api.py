@@ -120,7 +120,7 @@ class SimulationContext:
             sweeps' neighbour sums) and ``error_sum`` (how a sweep's error is summed) from it.
     """
 
-    device: wp.context.Device
+    device: wp.Device
     physics: PhysicsConfig
     params: SphParams
     model: Model

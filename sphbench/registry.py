@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
+from typing import Literal, overload
 
 from sphbench.api import Boundary, Experiment, Plugin, Solver
 from sphbench.errors import RegistryError
@@ -95,6 +96,16 @@ class Registry:
     def all_names(self) -> set[str]:
         return {name for g in GROUPS for name in self.entries(g)}
 
+    # the group names the interface the loaded class subclasses (checked by _check_class), so a literal group
+    # gives callers that interface's attributes (an experiment's variants, a solver's stats_names)
+    @overload
+    def load(self, group: Literal["solvers"], name: str) -> type[Solver]: ...
+    @overload
+    def load(self, group: Literal["boundaries"], name: str) -> type[Boundary]: ...
+    @overload
+    def load(self, group: Literal["experiments"], name: str) -> type[Experiment]: ...
+    @overload
+    def load(self, group: str, name: str) -> type[Plugin]: ...
     def load(self, group: str, name: str) -> type[Plugin]:
         key = (group, name)
         if key in self._loaded:

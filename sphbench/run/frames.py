@@ -107,8 +107,10 @@ def frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndarr
         if f.name == "position":
             out[f.name] = st.x64.numpy()
         elif f.name == "velocity":
+            assert v is not None  # copied above: "velocity" is in names
             out[f.name] = v
         elif f.name == "speed":
+            assert v is not None  # copied above: "speed" is in names
             out[f.name] = np.linalg.norm(v, axis=1)
         elif f.name in ("pressure", "density"):
             out[f.name] = means[f.name] if f.mode == "mean" else (st.pressure if f.name == "pressure"

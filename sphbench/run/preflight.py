@@ -32,6 +32,7 @@ from sphbench.config import CORE_KEYS, RunConfig, validate_plugin_table
 from sphbench.errors import ConfigError, RegistryError
 
 if TYPE_CHECKING:
+    from sphbench.api import Boundary, Experiment, Solver
     from sphbench.registry import Registry
     from sphbench.scene import Scene
 
@@ -309,8 +310,9 @@ def check_output_dir(folder: Path, what: str = "run store") -> None:
     os.rmdir(probe)
 
 
-def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cls: type, boundary_cls: type,
-              experiment_cls: type, device: str, run_file: Path) -> list[str]:
+def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cls: type[Solver],
+              boundary_cls: type[Boundary], experiment_cls: type[Experiment], device: str,
+              run_file: Path) -> list[str]:
     """Every check of this module for one resolved run; returns warnings, raises ConfigError."""
     warnings = check_other_plugin_tables(raw, registry, {cfg.solver, cfg.boundary, cfg.experiment}, cfg)
     experiment = experiment_cls(experiment_cls.Config(**cfg.experiment_params))

@@ -73,8 +73,8 @@ class Rate:
 
 
 def remaining(protocol: Protocol, p: int, elapsed: float, cfg: RunConfig, monitor: RelaxationMonitor | None,
-               dt: float) -> tuple[float, float | None]:
-    """(at least, at most or None for no bound) simulated seconds left of a world's protocol, in phase ``p``
+               dt: float) -> tuple[float, float]:
+    """(at least, at most) simulated seconds left of a world's protocol, in phase ``p``
     for ``elapsed`` seconds. A fixed phase counts its length; a relaxation at least what the criterion still
     needs (the window and lag not yet seen, then the hold still missing, rounded up to the check grid) and at
     most its cap; a trigger phase at least nothing and at most its cap."""
@@ -109,7 +109,8 @@ def progress(protocol: Protocol, state, worlds: list[WorldState], step: int, dt:
     w = min(live, key=lambda k: phase[k])
     ph = protocol.phases[int(phase[w])]
     limit = ph.duration or (cfg.relaxation.max_time if ph.until_relaxed else (ph.max_duration or 0.0))
-    rel = worlds[w].monitor.last_rel if ph.until_relaxed and worlds[w].monitor else None
+    mon_w = worlds[w].monitor
+    rel = mon_w.last_rel if ph.until_relaxed and mon_w else None
     # the estimate follows the world with the most left (at least), which the run waits for
     spans = [remaining(protocol, int(phase[k]), (step - int(start[k])) * dt, cfg, worlds[k].monitor, dt)
              for k in live]

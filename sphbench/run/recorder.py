@@ -35,7 +35,8 @@ FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
 }
 #: netCDF4 filter options per ``recording.compression``: zstd compresses a 961-world step log as well as zlib
 #: at about the speed of writing it raw (zlib level 4 took 2.6 s of a 3.5 s run's host time on the CPU)
-COMPRESSION = {"zstd": {"compression": "zstd", "complevel": 1}, "zlib": {"zlib": True, "complevel": 4}, "none": {}}
+COMPRESSION: dict[str, dict[str, Any]] = {"zstd": {"compression": "zstd", "complevel": 1},
+                                          "zlib": {"zlib": True, "complevel": 4}, "none": {}}
 
 
 @functools.cache

@@ -87,7 +87,7 @@ def load_state(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | Non
         return None
     if int(ds.attrs.get("schema", -1)) != STATE_SCHEMA:
         return None
-    arrays = {name.replace("__", "."): var.values for name, var in ds.data_vars.items()}
+    arrays = {str(name).replace("__", "."): var.values for name, var in ds.data_vars.items()}
     attrs = {}
     for k, v in ds.attrs.items():
         try:
@@ -108,6 +108,7 @@ def relaxation_ends(protocol: Protocol, state, rows: np.ndarray, live: list[int]
         if p >= len(protocol.phases) or not protocol.phases[p].until_relaxed or worlds[w].status != "ok":
             continue
         info = worlds[w]
+        assert info.monitor is not None  # every world gets one when the run starts (resume.begin)
         if info.relax_phase != p:
             info.relax_phase = p
             info.monitor = RelaxationMonitor(info.monitor.cfg, dt)
@@ -141,8 +142,9 @@ def reuse_relaxed_state(runs, experiments, files: list[RunFile], sim, protocol: 
     keys = state_keys(runs, experiments, protocol)
     if keys is None or protocol.phases[0].record:  # a recorded relaxation is itself the measurement
         return 0
-    loaded = [load_state(state_path(r.path.parent.parent, k)) for r, k in zip(runs, keys, strict=True)]
-    if any(s is None for s in loaded) or len({int(s[1]["step"]) for s in loaded}) != 1:
+    found = [load_state(state_path(r.path.parent.parent, k)) for r, k in zip(runs, keys, strict=True)]
+    loaded = [s for s in found if s is not None]
+    if len(loaded) != len(found) or len({int(s[1]["step"]) for s in loaded}) != 1:
         return 0
     step = int(loaded[0][1]["step"])
     arrays = sim.persistent_arrays()

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import sphbench
+from sphbench.api import Boundary, Experiment, Solver
 from sphbench.config import RunConfig
 from sphbench.protocol import Protocol
 from sphbench.registry import Registry
@@ -22,9 +23,9 @@ class ResolvedRun:
     """A validated config with its plugin classes, device and identity."""
 
     config: RunConfig
-    solver_cls: type
-    boundary_cls: type
-    experiment_cls: type
+    solver_cls: type[Solver]
+    boundary_cls: type[Boundary]
+    experiment_cls: type[Experiment]
     device: str
     config_hash: str
     versions: dict[str, str]
@@ -34,7 +35,7 @@ class ResolvedRun:
     #: run file, not part of its identity (the overrides are)
     preset: str = ""
 
-    def experiment(self):
+    def experiment(self) -> Experiment:
         return self.experiment_cls(self.experiment_cls.Config(**self.config.experiment_params))
 
     def protocol(self) -> Protocol:

@@ -91,7 +91,11 @@ def save_checkpoint(path: Path, meta: dict[str, Any], arrays: dict[str, np.ndarr
         with os.fdopen(fd, "wb") as fh:
             # no fsync: the rename is atomic for the processes of this machine, which is what a kill needs
             # (a power cut may lose the checkpoint, and with it the resume; the run then starts over)
-            np.savez(fh, __meta__=np.array(json.dumps(meta)), **{f"a:{k}": v for k, v in arrays.items()})
+            # one mapping of every entry (in the same order): unpacking only the arrays beside ``__meta__`` made
+            # numpy's stubs take a key for savez's ``allow_pickle`` flag
+            entries: dict[str, Any] = {"__meta__": np.array(json.dumps(meta)),
+                                       **{f"a:{k}": v for k, v in arrays.items()}}
+            np.savez(fh, **entries)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -134,9 +138,10 @@ def _check(ck: Checkpoint, runs, out_arrays: dict[str, Any]) -> None:
     got = {k: ck.meta.get(k) for k in want}
     if got["schema"] != want["schema"]:
         raise ResumeError(f"checkpoint schema {got['schema']} (this sphbench writes {RESUME_SCHEMA})")
-    if [r["path"] for r in got["runs"] or []] != [r["path"] for r in want["runs"]]:
+    got_runs = got["runs"] or []
+    if [r["path"] for r in got_runs] != [r["path"] for r in want["runs"]]:
         raise ResumeError("it was computed in another batch of runs")
-    for g, w in zip(got["runs"], want["runs"], strict=True):
+    for g, w in zip(got_runs, want["runs"], strict=True):
         if g["config_hash"] != w["config_hash"]:
             raise ResumeError("its config hash differs (another config)")
         if g["versions"] != w["versions"]:
