@@ -124,7 +124,9 @@ class Scene:
             offset += bsl.stop - bsl.start
         normals = None
         if all(s.boundary_normals is not None for s in scenes):
-            normals = np.concatenate([s.boundary_normals[bsl] for s, _, bsl, _ in pieces])
+            # (the filter only narrows the type: every scene has normals here)
+            normals = np.concatenate([s.boundary_normals[bsl] for s, _, bsl, _ in pieces
+                                      if s.boundary_normals is not None])
         return Scene(
             fluid_x=np.concatenate([s.fluid_x[fsl] for s, fsl, _, _ in pieces]),
             fluid_v=np.concatenate([s.fluid_v[fsl] for s, fsl, _, _ in pieces]),
@@ -238,13 +240,13 @@ def cubic_lattice(origin, counts: tuple[int, int, int], spacing: float) -> np.nd
 def hex_sheet(rings: int, spacing: float, center) -> np.ndarray:
     """Planar hexagonal sheet in the XY plane: the centre particle and ``rings`` hexagonal rings
     (ring k holds 6 k particles) at nearest-neighbour distance ``spacing`` [m]."""
-    pts = []
+    rows = []
     for q in range(-rings, rings + 1):
         for r in range(max(-rings, -q - rings), min(rings, -q + rings) + 1):
             x = spacing * (q + 0.5 * r)
             y = spacing * (np.sqrt(3.0) / 2.0) * r
-            pts.append((x, y, 0.0))
-    pts = np.array(pts, dtype=np.float64)
+            rows.append((x, y, 0.0))
+    pts = np.array(rows, dtype=np.float64)
     # Centre first, then by ring distance, for readable particle ids.
     order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)))
     return pts[order] + np.asarray(center, dtype=np.float64)

@@ -234,7 +234,7 @@ def _alive(pid: int) -> bool:
 
 
 def metric_names(ds: xr.Dataset) -> list[str]:
-    return [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
+    return [str(n) for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]  # netCDF names: str
 
 
 def scalar_metrics(ds: xr.Dataset) -> dict[str, tuple[float, str, str]]:

@@ -36,13 +36,14 @@ def classify_sequences(seqs: list[Sequence], th: Thresholds, name: str | None = 
     for seq in seqs:
         t = seq.time_unit
         rth = th.resolved(seq.support_radius)
+        reach = rth.resolved_reach
         resolved = resolved or rth
         if resolved.reach != rth.reach:
             notes.append(f"reach differs between inputs: {resolved.reach:g} m and {rth.reach:g} m (their support "
                          "radii)")
-        if rth.sheet_spread * seq.spacing >= 2.0 * rth.reach:
+        if rth.sheet_spread * seq.spacing >= 2.0 * reach:
             notes.append(f"sheet_spread = {rth.sheet_spread:g} spacings spans the whole neighbourhood (2 x reach = "
-                         f"{2 * rth.reach:g} m): no particle can be bulk")
+                         f"{2 * reach:g} m): no particle can be bulk")
         ts = np.array([f.time for f in seq.frames])
         for f in seq.frames:
             counts.append(_row_counts(classify_frame(f.x, f.v, f.world, f.wall, seq.spacing, rth)))
@@ -50,6 +51,8 @@ def classify_sequences(seqs: list[Sequence], th: Thresholds, name: str | None = 
         times.append(ts)
         weights.append(frame_weights(ts))
         notes += [f"{seq.label}: {n}" for n in seq.notes]
+    if resolved is None:  # load_inputs never gives no sequence
+        raise ConfigError("no input to classify")
     c = Classified(name or (seqs[0].label if len(seqs) == 1 else "+".join(s.label for s in seqs)),
                    [s.source or s.label for s in seqs], resolved, np.concatenate(times), t,
                    np.array(counts, dtype=np.int64), np.concatenate(weights), np.array(totals), notes)
@@ -105,6 +108,7 @@ def load_inputs(paths: list[Path], *, boundary_particles: Path | None = None, bo
     if boundary_mesh is not None:
         wall = inputs.read_boundary_mesh(boundary_mesh, boundary_spacing or 0.8 * particle_radius)
     else:
+        assert boundary_particles is not None  # exactly one of the two, checked above
         wall = inputs.read_boundary_particles(boundary_particles)
     return [inputs.read_particle_frames(paths, wall, particle_radius, support_radius, time_step, velocity_field)]
 

@@ -84,6 +84,13 @@ class Thresholds:
         """These thresholds with ``reach`` set (the support radius where it was left open)."""
         return self if self.reach is not None else Thresholds(**{**asdict(self), "reach": float(support_radius)})
 
+    @property
+    def resolved_reach(self) -> float:
+        """``reach`` of resolved thresholds (:meth:`resolved`) [m]; an error where it is still open."""
+        if self.reach is None:
+            raise ValueError("threshold reach is open: resolve it with the input's support radius first")
+        return self.reach
+
     def as_dict(self) -> dict[str, float | int]:
         return {k: v for k, v in asdict(self).items() if v is not None}
 
@@ -124,7 +131,7 @@ def classify_frame(x: np.ndarray, v: np.ndarray, world: np.ndarray, wall: Wall, 
     """
     from scipy.spatial import cKDTree
 
-    reach = float(th.reach)
+    reach = float(th.resolved_reach)
     codes = np.full(x.shape[0], UNCLASSIFIED, dtype=np.int64)
     live = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(v), axis=1)
     if not live.any() or wall.x.shape[0] == 0:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -290,7 +291,8 @@ def _linear(order: list[tuple[str, float]], tol: float, lo: float, hi: float, do
     return out
 
 
-_RULES = {"linear": _linear, "dense": _dense, "mean_rank": _spread}
+#: rule -> its spread(order, tol, lo, hi, doubt=...) (mean_rank and dense ignore doubt)
+_RULES: dict[str, Callable[..., dict[str, float]]] = {"linear": _linear, "dense": _dense, "mean_rank": _spread}
 
 
 def _whole(score: float) -> float:
@@ -321,7 +323,8 @@ def score_measure(values: dict[str, float | None], direction: str, tie_tolerance
     if counted < MIN_METHODS:
         return {}
     # worst first: a larger "badness" key is worse
-    badness = {"min": lambda v: v, "max": lambda v: -v, "zero": abs}[direction]
+    badness_of: dict[str, Callable[[float], float]] = {"min": lambda v: v, "max": lambda v: -v, "zero": abs}
+    badness = badness_of[direction]
     good_order = sorted(((m, badness(v)) for m, v in good), key=lambda t: -t[1])
     bad_order = sorted(((m, abs(v)) for m, v in bad), key=lambda t: -t[1])
     spread = _RULES[rule]
@@ -464,26 +467,26 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
                         row_scores[row][m].append(s)
                     if not scores:
                         too_few[row] |= had
-    values = np.full((len(ALL_ROWS), n), np.nan)
+    cells = np.full((len(ALL_ROWS), n), np.nan)
     reasons: dict[str, dict[str, str]] = {}
     for i, row in enumerate(ALL_ROWS):
         for j, m in enumerate(methods):
             if m in blocked[row]:
                 reasons.setdefault(row, {})[m] = blocked[row][m]  # never a score from part of a row
             elif row_scores[row][m]:
-                values[i, j] = float(np.mean(row_scores[row][m]))
+                cells[i, j] = float(np.mean(row_scores[row][m]))
             elif m in too_few[row]:
                 reasons.setdefault(row, {})[m] = TOO_FEW
-    runs: dict[str, dict[str, str]] = {}
+    rated_runs: dict[str, dict[str, str]] = {}
     for r in sorted(records, key=lambda r: (r.experiment, r.variant, _method_sort_key(r.method))):
-        entry = runs.setdefault(f"{r.experiment}{'-' + r.variant if r.variant else ''}", {})
+        entry = rated_runs.setdefault(f"{r.experiment}{'-' + r.variant if r.variant else ''}", {})
         if r.setup:
             entry.setdefault("setup", r.setup)
         entry[r.method] = r.config_hash
     description = (f"ratings computed from stored runs on the paper's fixed scale 1..6 (-6..-1 unreasonable; "
                    f"rule {measures.rule}, relative tie tolerance {measures.tolerance:g}"
                    f"{', whole scores' if measures.integer else ''})")
-    return RatingsTable(methods, values, name, description, "", measure_scores, runs, reasons)
+    return RatingsTable(methods, cells, name, description, "", measure_scores, rated_runs, reasons)
 
 
 def load_paper_tables(path: Path = PAPER_TABLES_FILE) -> dict[str, dict[str, dict[str, float]]]:

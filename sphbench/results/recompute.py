@@ -16,7 +16,7 @@ import xarray as xr
 
 from sphbench.errors import RunFileError
 from sphbench.registry import Registry
-from sphbench.store import METRIC_ROLE, is_partial, read_run
+from sphbench.store import is_partial, metric_names, read_run
 
 
 @dataclass
@@ -46,10 +46,11 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
     exp_cls = registry.load("experiments", exp_name)
     params = json.loads(ds.attrs["config"]).get(exp_name, {})
     experiment = exp_cls(exp_cls.Config(**params))
-    old_names = [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
+    old_names = metric_names(ds)
     data = ds.drop_vars(old_names)
     new = experiment.metrics(data)
-    for name in new.data_vars:
+    for var_name in new.data_vars:
+        name = str(var_name)  # netCDF variable names are strings
         if name not in ds:
             out.added.append(name)
             continue
