@@ -22,11 +22,16 @@ import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from sphbench.errors import ConfigError, RegistryError
+
+if TYPE_CHECKING:
+    from pydantic import BaseModel
+
+    from sphbench.api import Plugin
 
 #: named axes: the path they set (templated), units, long name, default harder direction
 NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
@@ -52,7 +57,7 @@ class Combination:
     boundary: str
     raw: dict[str, Any]
     error: str = ""
-    classes: dict[str, type] = field(default_factory=dict)  # group -> plugin class
+    classes: dict[str, type[Plugin]] = field(default_factory=dict)  # group -> plugin class
 
     @property
     def method(self) -> str:
@@ -191,9 +196,11 @@ def apply_axis(raw: dict[str, Any], axis: Axis, value: float, combo: Combination
 
 def base_physics(combo: Combination):
     """The physics a point of ``combo`` starts from: defaults, the experiment's own, the user's."""
+    from sphbench.api import Experiment
     from sphbench.config import PhysicsConfig
 
     exp = combo.classes["experiments"]
+    assert issubclass(exp, Experiment)  # loaded from the experiments group, whose classes the registry checks
     user = combo.raw.get("physics", {}) or {}
     return PhysicsConfig(**{**exp().physics_overrides(combo.variant), **user})
 
@@ -248,9 +255,9 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
     table, fld = name.split(".", 1)
     if "." in fld:
         raise ConfigError(f"axis {name!r}: a config path is table.field (one level), e.g. physics.viscosity")
-    core = {"physics": PhysicsConfig, "relaxation": RelaxationConfig, "recording": RecordingConfig,
-            "numerics": NumericsConfig}
-    models = []
+    core: dict[str, type[BaseModel]] = {"physics": PhysicsConfig, "relaxation": RelaxationConfig,
+                                        "recording": RecordingConfig, "numerics": NumericsConfig}
+    models: list[type[BaseModel] | None] = []
     for c in live:
         if table in core:
             models.append(core[table])
@@ -279,9 +286,9 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
                               "sweeps numbers")
         if only_int:
             integer = True
-            bad = [v for v in values if v != int(v)]
-            if bad:
-                raise ConfigError(f"axis {name!r}: {name} takes whole numbers, got {bad[0]:g}")
+            not_whole = [v for v in values if v != int(v)]
+            if not_whole:
+                raise ConfigError(f"axis {name!r}: {name} takes whole numbers, got {not_whole[0]:g}")
     return integer, "", name
 
 
@@ -291,7 +298,7 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
                           f"{', '.join(NAMED_AXES)}, or a config path such as physics.viscosity)")
     if len(specs) > 2:
         raise ConfigError(f"{len(specs)} axes given; a stress map has one or two")
-    axes = []
+    axes: list[Axis] = []
     for spec in specs:
         name, text = split_axis(spec)
         if name in [a.name for a in axes]:

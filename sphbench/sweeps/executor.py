@@ -221,6 +221,7 @@ class _InProcess:
     """Runs tasks one at a time in the calling process (``workers=1``)."""
 
     name = "in-process"
+    description = ""  # what it runs on, for the executor's description (set by Executor._make_backend)
 
     def __init__(self, on_message: Callable[[int, str, Any], None]) -> None:
         self._on_message = on_message
@@ -267,6 +268,7 @@ class _LocalPool:
     """A pool of spawned worker processes, each bound to one device slot."""
 
     name = "local"
+    description = ""  # what it runs on, for the executor's description (set by Executor._make_backend)
 
     def __init__(self, slots: list[str | None], on_message: Callable[[int, str, Any], None]) -> None:
         self._ctx = mp.get_context("spawn")
@@ -359,6 +361,7 @@ class _DaskPool:
     """Tasks on a Dask distributed cluster: one given by its scheduler address, or a LocalCluster."""
 
     name = "dask"
+    description = ""  # what it runs on, for the executor's description (set by Executor._make_backend)
 
     def __init__(self, scheduler: str | None, n_workers: int | None, pin_device: str | None) -> None:
         try:
@@ -627,23 +630,23 @@ class Executor:
             done += self._backends[kind].wait(by_kind[kind], timeout / len(busy))
         return done
 
-    def _make_backend(self, run, expected: int | None = None):
+    def _make_backend(self, run, expected: int | None = None) -> _DaskPool | _InProcess | _LocalPool:
         if self.scheduler or self.dask:
             pin = run.device if run.device.startswith("cuda") and run.config.device not in ("auto", "cuda") else None
-            backend = _DaskPool(self.scheduler, self.workers, pin)
+            dask = _DaskPool(self.scheduler, self.workers, pin)
             where = self.scheduler or "a LocalCluster"
-            backend.description = f"Dask on {where}: {backend.size} worker(s)"
-            return backend
+            dask.description = f"Dask on {where}: {dask.size} worker(s)"
+            return dask
         slots = local_slots(run, self.workers, expected)
         in_use = any(isinstance(b, _InProcess) for b in self._backends.values())
         if len(slots) == 1 and self.workers in (None, 1) and slots[0] in (None, run.device) and not in_use:
-            backend = _InProcess(self._message)
-            backend.description = f"in this process ({run.device})"
-            return backend
+            here = _InProcess(self._message)
+            here.description = f"in this process ({run.device})"
+            return here
         devices = sorted({s or run.device for s in slots})
-        backend = _LocalPool(slots, self._message)
-        backend.description = f"{len(slots)} local worker process(es) on {', '.join(devices)}"
-        return backend
+        pool = _LocalPool(slots, self._message)
+        pool.description = f"{len(slots)} local worker process(es) on {', '.join(devices)}"
+        return pool
 
     def _message(self, task_id: int, kind: str, payload: Any) -> None:
         task = self._tasks.get(task_id)
@@ -660,7 +663,7 @@ class Executor:
         if task is None:  # a task of a pool that broke meanwhile: relaunched already
             self._handle_kind.pop(handle, None)
             return
-        kind = self._handle_kind.pop(handle, None)
+        kind = self._handle_kind.pop(handle, "")  # "" (no backend's kind): a handle without one fails as lost
         try:
             outcomes = self._backends[kind].result(handle)
         except KeyboardInterrupt:
@@ -706,7 +709,8 @@ class Executor:
                 task.waiting_since = None
                 self._launch(task)
                 continue
-            if self.claim_timeout is not None and now - task.waiting_since > self.claim_timeout:
+            waited = now - task.waiting_since if task.waiting_since is not None else 0.0  # set by _defer
+            if self.claim_timeout is not None and waited > self.claim_timeout:
                 self._deferred.remove(task)
                 self._tasks.pop(task.task_id, None)
                 self._answer(key, run, Outcome(key, run.path, "claimed",
@@ -715,7 +719,7 @@ class Executor:
                 continue
             task.next_check = now + self.poll_interval
 
-    def _worker_lost(self, task: _Pending, exc: BaseException, kind: str | None) -> None:
+    def _worker_lost(self, task: _Pending, exc: BaseException, kind: str) -> None:
         """A worker died (or the cluster failed the task). Local pool: every task in flight on that pool
         fails with it; restart the pool and relaunch them, charging an attempt only to the task whose
         worker died (the others did nothing wrong). The pools of other device kinds go on. Dask has
@@ -812,7 +816,8 @@ def run_configs(raws: list[dict[str, Any]], registry, out_dir: Path, **options: 
     options are :class:`Executor`'s."""
     from sphbench.run.resolve import resolve
 
-    resolved, problems = [], {}
+    resolved = []
+    problems: dict[str, list[int]] = {}
     for k, raw in enumerate(raws):
         try:
             resolved.append(resolve(raw, registry, out_dir))

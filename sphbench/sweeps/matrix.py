@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -199,16 +199,26 @@ def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, re
                 on_done(k, entry)
     options = dict(executor or {})
     options.setdefault("expected", len(todo))
-    with Executor(redo=redo, on_start=(lambda k, worker: on_start(k, entries[k], worker)) if on_start else None,
-                  on_progress=on_progress, **options) as ex:
+    with Executor(redo=redo,
+                  on_start=(lambda k, worker: on_start(_index(k), entries[_index(k)], worker)) if on_start else None,
+                  on_progress=(lambda k, pr: on_progress(_index(k), pr)) if on_progress else None,
+                  **options) as ex:
         for k, run in todo:
             ex.submit(k, run)
         for outcome in ex.as_completed():
-            entry = entries[outcome.key]
+            k = _index(outcome.key)
+            entry = entries[k]
             apply_outcome(entry, outcome)
             if on_done:
-                on_done(outcome.key, entry)
+                on_done(k, entry)
     return entries
+
+
+def _index(key: Hashable) -> int:
+    """An executor key of :func:`run_matrix` as the entry index it is (the executor takes any hashable)."""
+    if not isinstance(key, int):
+        raise TypeError(f"run_matrix submits entry indices as keys, got {key!r}")
+    return key
 
 
 def apply_outcome(entry: MatrixEntry, outcome) -> None:

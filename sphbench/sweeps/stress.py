@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -187,7 +187,7 @@ class StressSweep:
         from sphbench.sweeps.executor import Executor
 
         self._on_done, self._on_plan = on_done, on_plan
-        by_id = {p.id: p for p in self.points}
+        by_id: dict[Hashable, Point] = {p.id: p for p in self.points}  # keyed as the executor hands keys back
         options = dict(executor or {})
         with Executor(redo=redo, on_start=(lambda k, w: on_start(by_id[k], w)) if on_start else None,
                       on_progress=(lambda k, pr: on_progress(by_id[k], pr)) if on_progress else None,
@@ -239,6 +239,7 @@ class StressSweep:
             return
         line = self.lines[point.line]
         k = self.bisect_axis()
+        assert k is not None  # bisections exist only along a bisection axis
         value = point.values[k]
         line.probes.append((value, point.result, str(point.outcome.path) if point.outcome is not None else ""))
         b = self._bisections[point.line]
@@ -255,6 +256,7 @@ class StressSweep:
 
     def _predecessors(self, point: Point, grid: dict) -> list[Point]:
         """The next easier grid point along each monotone axis."""
+        assert point.index is not None  # a grid point
         out = []
         for k, axis in enumerate(self.axes):
             if not axis.monotone:

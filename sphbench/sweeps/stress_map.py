@@ -60,6 +60,7 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
     num = {name: np.full(shape, np.nan) for name in ("energy_growth", "penetration_fraction", "cap_fraction",
                                                      "density_error", "wall_time_s")}
     for p in sweep.grid_points():
+        assert p.index is not None  # a grid point
         at = (p.combo,) + p.index
         state[at] = STATE_CODES.get(p.result, STATE_CODES["not_run"])
         c = p.classification
@@ -67,8 +68,8 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
         if c is not None:
             text["detector"][at] = c.detector
             text["fired"][at] = ",".join(c.fired)
-            for k, v in c.measures.items():
-                num[k][at] = v
+            for measure, v in c.measures.items():
+                num[measure][at] = v
         if p.run is not None:
             text["config_hash"][at] = p.run.config_hash
             if p.outcome is not None and p.result not in ("skipped",):
@@ -103,8 +104,8 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
         "solver": ("combination", [c.solver for c in combos], {"long_name": "pressure solver"}),
         "boundary": ("combination", [c.boundary for c in combos], {"long_name": "boundary method"}),
     }
-    for k, a in enumerate(axes):
-        coords[f"axis_{k}"] = (f"axis_{k}", np.asarray(a.values), {
+    for j, a in enumerate(axes):
+        coords[f"axis_{j}"] = (f"axis_{j}", np.asarray(a.values), {
             "long_name": a.long_name or a.name, "units": a.units or "1", "axis_name": a.name,
             "harder": a.harder or "none", "config_path": NAMED_AXES[a.name][0] if a.name in NAMED_AXES else a.name})
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()},
