@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -86,6 +86,10 @@ class JitteredConfig(PluginConfig):
     jitter: float = Field(0.0, ge=0.0, lt=0.5, description="initial fluid position jitter, as a fraction of "
                           "the fluid spacing (uniform in [-jitter, jitter] x spacing per axis); 0: none")
     jitter_seed: int = Field(0, ge=0, description="seed of the jitter's random draw")
+
+
+#: an experiment's parameter model (its ``Config``), for typing ``self.config``: ``class X(Experiment[XConfig])``
+ConfigT = TypeVar("ConfigT", bound=PluginConfig)
 
 
 class Plugin(ABC):
@@ -260,8 +264,15 @@ class Solver(Plugin):
         """Solve name -> (tolerance, max iterations); the stats hold ``<name>_iterations`` and ``<name>_error``."""
 
 
-class Experiment(Plugin):
-    """A benchmark experiment: a scene, a protocol of phases and the metrics computed from a run file."""
+class Experiment(Plugin, Generic[ConfigT]):
+    """A benchmark experiment: a scene, a protocol of phases and the metrics computed from a run file.
+
+    Parametrised by its parameter model for the type checker only (``class X(Experiment[XConfig])`` with
+    ``Config = XConfig``): ``self.config`` is then typed as that model; a bare ``Experiment`` works as before.
+    """
+
+    #: the validated parameters, an instance of ``Config`` (set by :class:`Plugin`)
+    config: ConfigT
 
     #: variants (e.g. sheet sizes); empty if the experiment has none
     variants: ClassVar[tuple[str, ...]] = ()

@@ -44,7 +44,7 @@ class Scene:
     domain_hi: np.ndarray
     boundary_groups: dict[str, np.ndarray] = field(default_factory=dict)
     fluid_pairs: bool = True
-    info: dict[str, float | int | str] = field(default_factory=dict)
+    info: dict[str, float | int | str | list[float]] = field(default_factory=dict)  # JSON-able (run file)
     fluid_world: np.ndarray | None = None
     boundary_world: np.ndarray | None = None
     world_origin: np.ndarray | None = None

@@ -72,7 +72,7 @@ class CornerSingleConfig(JitteredConfig):
         return self
 
 
-class CornerSingle(Experiment):
+class CornerSingle(Experiment[CornerSingleConfig]):
     name = "corner_single"
     description = "one particle pushed along the floor into a concave corner"
     citation = CITATION
@@ -199,7 +199,7 @@ def paper_count_sheet(side: float, gap: float, rest_spacing: float, count: int) 
                      "or count_mode = 'geometry'")
 
 
-class CornerSheet(Experiment):
+class CornerSheet(Experiment[CornerSheetConfig]):
     name = "corner_sheet"
     description = "a one-layer sheet pushed from one section of a divided container into its far wall"
     citation = CITATION
@@ -354,7 +354,7 @@ class DamBreakConfig(JitteredConfig):
         return data
 
 
-class CornerBulk(Experiment):
+class CornerBulk(Experiment[DamBreakConfig]):
     name = "corner_bulk"
     description = "the classical dam break: a column released from a divided tank for 11 s"
     citation = CITATION

@@ -77,7 +77,7 @@ def planar_metrics(run: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-class _Planar(Experiment):
+class _Planar(Experiment[PlanarConfig]):
     Config = PlanarConfig
     citation = CITATION
 
@@ -183,7 +183,7 @@ class BulkConfig(FroudeScaledConfig):
         return self
 
 
-class NoMotionBulk(Experiment):
+class NoMotionBulk(Experiment[BulkConfig]):
     name = "no_motion_bulk"
     description = "a fluid column settling in a tall box container"
     citation = CITATION

@@ -34,13 +34,13 @@ speeds, by sqrt(k).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 import xarray as xr
 from pydantic import Field
 
-from sphbench.api import Experiment, JitteredConfig
+from sphbench.api import ConfigT, Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
 from sphbench.protocol import FrameField, Phase, Probe, Protocol, Trigger
 from sphbench.scene import Scene, centred_plane, hex_sheet
@@ -54,7 +54,7 @@ CONTACT = Probe(name="contact", quantity="boundary_contact", reduction="max", un
 SPEED_XY = Probe(name="v_xy_mean", quantity="speed_xy", reduction="mean", units="m/s", long_name="mean |v_xy|")
 
 
-class _Normal(Experiment):
+class _Normal(Experiment[ConfigT]):
     citation = CITATION
 
     def physics_overrides(self, variant: str) -> dict:
@@ -71,7 +71,7 @@ class NormalSingleConfig(JitteredConfig):
                                 "support radius + 0.2 m)")
 
 
-class NormalSingle(_Normal):
+class NormalSingle(_Normal[NormalSingleConfig]):
     name = "normal_single"
     description = "one particle shot at the plane from each of 31 x 31 positions over a boundary cell (batched)"
     Config = NormalSingleConfig
@@ -263,7 +263,11 @@ def particle_mean_abs_vz(run: xr.Dataset, start: float, end: float) -> float:
     return float(np.nanmean(np.nanmean(vz, axis=1)))
 
 
-class _NormalShape(_Normal):
+#: the parameter model of a shape shot at the plane (a NormalConfig, or a subclass such as BallConfig)
+ShapeConfigT = TypeVar("ShapeConfigT", bound=NormalConfig)
+
+
+class _NormalShape(_Normal[ShapeConfigT]):
     Config = NormalConfig
 
     def shape(self, physics: PhysicsConfig) -> tuple[np.ndarray, int]:
@@ -327,7 +331,7 @@ class _NormalShape(_Normal):
         return impact_metrics(run, self.config)
 
 
-class NormalSheet(_NormalShape):
+class NormalSheet(_NormalShape[NormalConfig]):
     name = "normal_sheet"
     description = "a flat hexagonal sheet of 37 particles shot at the plane"
     rating_rows = ("normal.sheet",)
@@ -354,19 +358,19 @@ def close_packed_ball(radius: float, volume: float) -> np.ndarray:
     d = (np.sqrt(2.0) * volume) ** (1.0 / 3.0)
     dz = d * np.sqrt(2.0 / 3.0)
     n = int(np.ceil(radius / d)) + 2
-    pts = []
+    rows = []
     for k in range(-n, n + 1):
         shift = (0.0, 0.0) if k % 2 == 0 else (0.5 * d, d * np.sqrt(3.0) / 6.0)
         for j in range(-2 * n, 2 * n + 1):
             for i in range(-n, n + 1):
                 x = (i + 0.5 * (j % 2)) * d + shift[0]
                 y = j * d * np.sqrt(3.0) / 2.0 + shift[1]
-                pts.append((x, y, k * dz))
-    pts = np.asarray(pts)
+                rows.append((x, y, k * dz))
+    pts = np.asarray(rows)
     return pts[np.linalg.norm(pts, axis=1) <= radius + 1e-9]
 
 
-class NormalBulk(_NormalShape):
+class NormalBulk(_NormalShape[BallConfig]):
     name = "normal_bulk"
     description = "a ball of close-packed particles (the paper's 359) shot at the plane"
     Config = BallConfig

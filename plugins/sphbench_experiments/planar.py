@@ -81,7 +81,8 @@ def site_of(variant: str, cfg: PlanarConfig) -> tuple[float, float]:
     for name, offset in SITES.items():
         if variant.endswith(name):
             return offset
-    return tuple(cfg.lattice_offset)
+    x, y = cfg.lattice_offset
+    return x, y
 
 
 def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, variant: str) -> Scene:

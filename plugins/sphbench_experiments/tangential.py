@@ -90,7 +90,7 @@ def exponential_rate(t: np.ndarray, energy: np.ndarray, a: float) -> tuple[float
     return b, residual
 
 
-class _TangentialPlanar(Experiment):
+class _TangentialPlanar(Experiment[TangentialPlanarConfig]):
     Config = TangentialPlanarConfig
     citation = CITATION
 
@@ -210,7 +210,7 @@ def cylinder_particles(radius: float, count: int, spacing: float, z0: float) -> 
     return pts[:count]
 
 
-class TangentialBulk(Experiment):
+class TangentialBulk(Experiment[CylinderConfig]):
     name = "tangential_bulk"
     description = "a fluid cylinder held by a barrel while it relaxes, then released on the plane for 2 s"
     citation = CITATION

@@ -40,7 +40,7 @@ class SloshingConfig(PluginConfig):
                                "for this thin layer, and an example scene needs no relaxed state)")
 
 
-class UsecaseSloshing(Experiment):
+class UsecaseSloshing(Experiment[SloshingConfig]):
     name = "usecase_sloshing"
     description = "example use case (not rated): a shallow layer sloshing in a closed tank"
     citation = CITATION
@@ -132,7 +132,7 @@ def glass_samples(radius: float, height: float, spacing: float) -> tuple[np.ndar
     return np.concatenate([floor, wall]), normals
 
 
-class UsecasePouring(Experiment):
+class UsecasePouring(Experiment[PouringConfig]):
     name = "usecase_pouring"
     description = "example use case (not rated): a column of water poured into a cylindrical glass"
     citation = CITATION
