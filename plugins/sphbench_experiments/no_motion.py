@@ -133,7 +133,8 @@ class BulkConfig(FroudeScaledConfig):
     @property
     def sized_container(self) -> tuple[float, float, float]:
         """The container at this scale [m]."""
-        return tuple(self.length(side) for side in self.container)  # type: ignore[return-value]
+        x, y, z = self.container
+        return self.length(x), self.length(y), self.length(z)
 
     @property
     def sized_count(self) -> int:

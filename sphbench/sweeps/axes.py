@@ -305,8 +305,8 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
             raise ConfigError(f"axis {name} is given twice")
         values, log = parse_values(text, f"--axis {name}")
         integer, units, long_name = check_axis(name, values, combos, registry)
-        direction = NAMED_AXES[name][3] if name in NAMED_AXES else None
-        axes.append(Axis(name, values, direction, integer, units, long_name, log))  # type: ignore[arg-type]
+        harder_way = _harder(NAMED_AXES[name][3]) if name in NAMED_AXES else None
+        axes.append(Axis(name, values, harder_way, integer, units, long_name, log))
     for name, direction in harder.items():
         match = [k for k, a in enumerate(axes) if a.name == name]
         if not match:
@@ -315,9 +315,19 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
         if direction not in ("up", "down", "none"):
             raise ConfigError(f"--harder {name}={direction!r}: allowed: up, down, none")
         a = axes[match[0]]
-        axes[match[0]] = Axis(a.name, a.values, None if direction == "none" else direction,  # type: ignore[arg-type]
-                              a.integer, a.units, a.long_name, a.log)
+        axes[match[0]] = Axis(a.name, a.values, _harder(direction), a.integer, a.units, a.long_name, a.log)
     return axes
+
+
+def _harder(direction: str) -> Literal["up", "down"] | None:
+    """An axis's harder direction from its text (up, down, or none: not monotone)."""
+    if direction == "up":
+        return "up"
+    if direction == "down":
+        return "down"
+    if direction == "none":
+        return None
+    raise ValueError(f"harder direction {direction!r}; allowed: up, down, none")
 
 
 def plan_combinations(registry, base: dict[str, Any], experiments: list[str], solvers: list[str] | None,
