@@ -35,7 +35,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -88,6 +88,10 @@ class JitteredConfig(PluginConfig):
     jitter_seed: int = Field(0, ge=0, description="seed of the jitter's random draw")
 
 
+#: an experiment's parameter model (its ``Config``), for typing ``self.config``: ``class X(Experiment[XConfig])``
+ConfigT = TypeVar("ConfigT", bound=PluginConfig)
+
+
 class Plugin(ABC):
     """Common metadata of every plugin."""
 
@@ -120,7 +124,7 @@ class SimulationContext:
             sweeps' neighbour sums) and ``error_sum`` (how a sweep's error is summed) from it.
     """
 
-    device: wp.context.Device
+    device: wp.Device
     physics: PhysicsConfig
     params: SphParams
     model: Model
@@ -260,8 +264,15 @@ class Solver(Plugin):
         """Solve name -> (tolerance, max iterations); the stats hold ``<name>_iterations`` and ``<name>_error``."""
 
 
-class Experiment(Plugin):
-    """A benchmark experiment: a scene, a protocol of phases and the metrics computed from a run file."""
+class Experiment(Plugin, Generic[ConfigT]):
+    """A benchmark experiment: a scene, a protocol of phases and the metrics computed from a run file.
+
+    Parametrised by its parameter model for the type checker only (``class X(Experiment[XConfig])`` with
+    ``Config = XConfig``): ``self.config`` is then typed as that model; a bare ``Experiment`` works as before.
+    """
+
+    #: the validated parameters, an instance of ``Config`` (set by :class:`Plugin`)
+    config: ConfigT
 
     #: variants (e.g. sheet sizes); empty if the experiment has none
     variants: ClassVar[tuple[str, ...]] = ()

@@ -77,7 +77,7 @@ def planar_metrics(run: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-class _Planar(Experiment):
+class _Planar(Experiment[PlanarConfig]):
     Config = PlanarConfig
     citation = CITATION
 
@@ -133,7 +133,8 @@ class BulkConfig(FroudeScaledConfig):
     @property
     def sized_container(self) -> tuple[float, float, float]:
         """The container at this scale [m]."""
-        return tuple(self.length(side) for side in self.container)  # type: ignore[return-value]
+        x, y, z = self.container
+        return self.length(x), self.length(y), self.length(z)
 
     @property
     def sized_count(self) -> int:
@@ -183,7 +184,7 @@ class BulkConfig(FroudeScaledConfig):
         return self
 
 
-class NoMotionBulk(Experiment):
+class NoMotionBulk(Experiment[BulkConfig]):
     name = "no_motion_bulk"
     description = "a fluid column settling in a tall box container"
     citation = CITATION

@@ -16,7 +16,7 @@ import xarray as xr
 
 from sphbench.errors import RunFileError
 from sphbench.registry import Registry
-from sphbench.store import METRIC_ROLE, is_partial, read_run
+from sphbench.store import is_partial, metric_names, read_run
 
 
 @dataclass
@@ -50,10 +50,11 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
     physics = stored_table(PhysicsConfig, config.get("physics", {}), path, "physics")  # what the metrics read
     experiment = exp_cls(stored_table(exp_cls.Config, config.get(exp_name, {}), path, exp_name,
                                       {"physics": physics, "variant": ds.attrs.get("variant", "")}))
-    old_names = [n for n, v in ds.data_vars.items() if v.attrs.get("role") == METRIC_ROLE]
+    old_names = metric_names(ds)
     data = ds.drop_vars(old_names)
     new = experiment.metrics(data)
-    for name in new.data_vars:
+    for var_name in new.data_vars:
+        name = str(var_name)  # netCDF variable names are strings
         if name not in ds:
             out.added.append(name)
             continue

@@ -22,11 +22,16 @@ import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from sphbench.errors import ConfigError, RegistryError
+
+if TYPE_CHECKING:
+    from pydantic import BaseModel
+
+    from sphbench.api import Plugin
 
 #: named axes: the path they set (templated), units, long name, default harder direction
 NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
@@ -52,7 +57,7 @@ class Combination:
     boundary: str
     raw: dict[str, Any]
     error: str = ""
-    classes: dict[str, type] = field(default_factory=dict)  # group -> plugin class
+    classes: dict[str, type[Plugin]] = field(default_factory=dict)  # group -> plugin class
 
     @property
     def method(self) -> str:
@@ -203,9 +208,11 @@ def apply_axis(raw: dict[str, Any], axis: Axis, value: float, combo: Combination
 
 def base_physics(combo: Combination):
     """The physics a point of ``combo`` starts from: defaults, the experiment's own, the user's."""
+    from sphbench.api import Experiment
     from sphbench.config import PhysicsConfig
 
     exp = combo.classes["experiments"]
+    assert issubclass(exp, Experiment)  # loaded from the experiments group, whose classes the registry checks
     user = combo.raw.get("physics", {}) or {}
     return PhysicsConfig(**{**exp().physics_overrides(combo.variant), **user})
 
@@ -260,9 +267,9 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
     table, fld = name.split(".", 1)
     if "." in fld:
         raise ConfigError(f"axis {name!r}: a config path is table.field (one level), e.g. physics.viscosity")
-    core = {"physics": PhysicsConfig, "relaxation": RelaxationConfig, "recording": RecordingConfig,
-            "numerics": NumericsConfig}
-    models = []
+    core: dict[str, type[BaseModel]] = {"physics": PhysicsConfig, "relaxation": RelaxationConfig,
+                                        "recording": RecordingConfig, "numerics": NumericsConfig}
+    models: list[type[BaseModel] | None] = []
     for c in live:
         if table in core:
             models.append(core[table])
@@ -291,9 +298,9 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
                               "sweeps numbers")
         if only_int:
             integer = True
-            bad = [v for v in values if v != int(v)]
-            if bad:
-                raise ConfigError(f"axis {name!r}: {name} takes whole numbers, got {bad[0]:g}")
+            not_whole = [v for v in values if v != int(v)]
+            if not_whole:
+                raise ConfigError(f"axis {name!r}: {name} takes whole numbers, got {not_whole[0]:g}")
     return integer, "", name
 
 
@@ -318,7 +325,7 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
                           f"{', '.join(NAMED_AXES)}, or a config path such as physics.viscosity)")
     if len(specs) > 2:
         raise ConfigError(f"{len(specs)} axes given; a stress map has one or two")
-    axes = []
+    axes: list[Axis] = []
     sets: list[set[str]] = []
     for spec in specs:
         name, text = split_axis(spec)
@@ -338,8 +345,8 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
                 raise ConfigError(f"axes {other.name} and {name} both set {both}; they are one axis (sweep it "
                                   "once)")
         sets.append(mine)
-        direction = NAMED_AXES[name][3] if name in NAMED_AXES else None
-        axes.append(Axis(name, values, direction, integer, units, long_name, log))  # type: ignore[arg-type]
+        harder_way = _harder(NAMED_AXES[name][3]) if name in NAMED_AXES else None
+        axes.append(Axis(name, values, harder_way, integer, units, long_name, log))
     for name, direction in harder.items():
         match = [k for k, a in enumerate(axes) if a.name == name]
         if not match:
@@ -348,9 +355,19 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
         if direction not in ("up", "down", "none"):
             raise ConfigError(f"--harder {name}={direction!r}: allowed: up, down, none")
         a = axes[match[0]]
-        axes[match[0]] = Axis(a.name, a.values, None if direction == "none" else direction,  # type: ignore[arg-type]
-                              a.integer, a.units, a.long_name, a.log)
+        axes[match[0]] = Axis(a.name, a.values, _harder(direction), a.integer, a.units, a.long_name, a.log)
     return axes
+
+
+def _harder(direction: str) -> Literal["up", "down"] | None:
+    """An axis's harder direction from its text (up, down, or none: not monotone)."""
+    if direction == "up":
+        return "up"
+    if direction == "down":
+        return "down"
+    if direction == "none":
+        return None
+    raise ValueError(f"harder direction {direction!r}; allowed: up, down, none")
 
 
 def plan_combinations(registry, base: dict[str, Any], experiments: list[str], solvers: list[str] | None,
