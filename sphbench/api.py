@@ -245,6 +245,13 @@ class Solver(Plugin):
     stats_units: ClassVar[tuple[str, ...]] = ()
     #: the pressure solves of one step, in order (each gets its boundary pressure array)
     solves: ClassVar[tuple[str, ...]] = ("density",)
+    #: the Config fields that the named sweep axes of ``stress`` and ``bench`` set: axis name (``tolerance``,
+    #: ``max_iterations``) -> field; an axis a solver does not declare falls back to a field of that name
+    sweep_fields: ClassVar[dict[str, str]] = {}
+    #: a ``bench`` reference run: Config fields set to the reference tolerance times a factor besides the
+    #: swept tolerance (field -> factor), and the iteration caps raised to the reference's cap
+    reference_tolerances: ClassVar[dict[str, float]] = {}
+    reference_caps: ClassVar[tuple[str, ...]] = ()
 
     @abstractmethod
     def bind(self, ctx: SimulationContext, boundary: Boundary) -> None:

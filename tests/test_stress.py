@@ -399,3 +399,36 @@ def test_a_two_point_dt_sweep_on_the_cpu(tmp_path):
     assert all(p["reused"] for p in again["points"]) and again["map"] == doc["map"]
     shown = runner.invoke(app, ["show", str(nc)])
     assert shown.exit_code == 2 and "is an sphbench stress map" in shown.output
+
+
+def test_the_named_solver_axes_set_the_fields_each_solver_declares(registry):
+    """No harness module names a solver's fields: a solver declares what `tolerance` and `max_iterations`
+    set (Solver.sweep_fields); one that declares nothing is swept by a field of the axis's name, or told
+    to sweep its field by path."""
+    from pydantic import BaseModel
+
+    from sphbench.api import Solver
+    from sphbench.errors import ConfigError
+    from sphbench.sweeps.axes import Combination, solver_field
+
+    def combo(cls) -> Combination:
+        return Combination("no_motion_single", "generic", cls.name, "pm", {}, classes={"solvers": cls})
+
+    dfsph, iisph = registry.load("solvers", "dfsph"), registry.load("solvers", "iisph")
+    assert solver_field(combo(dfsph), "tolerance") == "density_tolerance"
+    assert solver_field(combo(iisph), "max_iterations") == "max_iterations"
+
+    class Cfg(BaseModel):
+        eta: float = 1e-3
+        max_iterations: int = 50
+
+    class Plugin(Solver):  # a third-party solver with its own field names
+        name = "plugin"
+        Config = Cfg
+        sweep_fields = {"tolerance": "eta"}
+
+    assert solver_field(combo(Plugin), "tolerance") == "eta"
+    assert solver_field(combo(Plugin), "max_iterations") == "max_iterations"  # same name: found without a map
+    Plugin.sweep_fields = {}
+    with pytest.raises(ConfigError, match=r"solver plugin has no known tolerance field \(it declares: none\)"):
+        solver_field(combo(Plugin), "tolerance")

@@ -250,6 +250,11 @@ class DFSPHSolver(Solver):
         "density_iterations", "density_error", "divergence_iterations", "divergence_error")
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1", "1", "1")
     solves: ClassVar[tuple[str, ...]] = ("divergence", "density")
+    sweep_fields: ClassVar[dict[str, str]] = {"tolerance": "density_tolerance",
+                                              "max_iterations": "density_max_iterations"}
+    # the reference's divergence solve at ten times its density tolerance: the ratio of the defaults
+    reference_tolerances: ClassVar[dict[str, float]] = {"divergence_tolerance": 10.0}
+    reference_caps: ClassVar[tuple[str, ...]] = ("density_max_iterations", "divergence_max_iterations")
 
     def bind(self, ctx: SimulationContext, boundary: Boundary) -> None:
         cfg: DFSPHConfig = self.config

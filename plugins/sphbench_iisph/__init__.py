@@ -68,6 +68,8 @@ class IISPHSolver(Solver):
     stats_names: ClassVar[tuple[str, ...]] = ("density_iterations", "density_error")
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1")
     solves: ClassVar[tuple[str, ...]] = ("density",)
+    sweep_fields: ClassVar[dict[str, str]] = {"tolerance": "tolerance", "max_iterations": "max_iterations"}
+    reference_caps: ClassVar[tuple[str, ...]] = ("max_iterations",)
 
     def bind(self, ctx: SimulationContext, boundary: Boundary) -> None:
         cfg: IISPHConfig = self.config

@@ -42,9 +42,6 @@ NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
     "tolerance": ("<solver>.<tolerance>", "1", "pressure solver tolerance", "up"),
     "max_iterations": ("<solver>.<iteration cap>", "1", "pressure solver iteration cap", "down"),
 }
-#: the solver fields the named solver axes set
-SOLVER_FIELDS = {"dfsph": {"tolerance": "density_tolerance", "max_iterations": "density_max_iterations"},
-                 "iisph": {"tolerance": "tolerance", "max_iterations": "max_iterations"}}
 CORE_TABLES = ("physics", "relaxation", "recording", "numerics")
 
 
@@ -218,15 +215,16 @@ def base_physics(combo: Combination):
 
 
 def solver_field(combo: Combination, axis: str) -> str:
-    fields = combo.classes["solvers"].Config.model_fields
-    known = SOLVER_FIELDS.get(combo.solver, {}).get(axis)
+    solver_cls = combo.classes["solvers"]
+    fields = solver_cls.Config.model_fields
+    known = solver_cls.sweep_fields.get(axis)  # declared by the solver (sphbench.api.Solver.sweep_fields)
     if known and known in fields:
         return known
     if axis in fields:
         return axis
-    raise ConfigError(f"axis {axis}: solver {combo.solver} has no known {axis.replace('_', ' ')} field (known: "
-                      f"{', '.join(f'{s}.{f[axis]}' for s, f in SOLVER_FIELDS.items())}); sweep its field by path, "
-                      f"e.g. --axis {combo.solver}.<field>=...")
+    declared = ", ".join(f"{k} -> {v}" for k, v in solver_cls.sweep_fields.items()) or "none"
+    raise ConfigError(f"axis {axis}: solver {combo.solver} has no known {axis.replace('_', ' ')} field (it declares: "
+                      f"{declared}); sweep its field by path, e.g. --axis {combo.solver}.<field>=...")
 
 
 def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], registry) -> tuple[bool, str, str]:

@@ -37,10 +37,6 @@ import xarray as xr
 from sphbench.errors import ConfigError, RegistryError
 from sphbench.sweeps.axes import Axis, Combination, apply_axis, parse_axes, plan_combinations, result_stem
 
-#: fields of the reference run per solver besides the swept tolerance: (field, factor of the reference tolerance)
-REFERENCE_EXTRA = {"dfsph": (("divergence_tolerance", 10.0),)}
-#: iteration caps raised for the reference run
-REFERENCE_CAPS = {"dfsph": ("density_max_iterations", "divergence_max_iterations"), "iisph": ("max_iterations",)}
 ERROR_MEASURES = ("metrics", "density")
 
 
@@ -214,9 +210,10 @@ def _reference_raw(sweep: BenchSweep, combo: Combination, values: tuple[float, .
         apply_axis(raw, axis, min(axis.values) if axis.name == "dt" else value, combo)
     apply_axis(raw, tol_axis, spec.reference_tolerance, combo)
     table = raw.setdefault(combo.solver, {})
-    for name, factor in REFERENCE_EXTRA.get(combo.solver, ()):
+    solver_cls = combo.classes["solvers"]  # what a reference run tightens, as the solver declares it
+    for name, factor in solver_cls.reference_tolerances.items():
         table[name] = spec.reference_tolerance * factor
-    for name in REFERENCE_CAPS.get(combo.solver, ()):
+    for name in solver_cls.reference_caps:
         table[name] = spec.reference_max_iterations
     return raw
 
