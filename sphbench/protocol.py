@@ -202,9 +202,28 @@ class Protocol(_Data):
         return d
 
 
-#: names of the driver's own probes (sphbench.core.simulation.CORE_PROBES)
-CORE_PROBE_NAMES = ("v_avg", "v_max", "e_kin", "density_error_mean", "density_error_max", "n_outside",
-                    "v_mean_x", "v_mean_y", "v_mean_z", "e_mech", "n_behind", "n_removed", "e_removed")
+#: the driver's own probes, logged every step of every run (sphbench.core.simulation builds its probe
+#: kernel from them, the protocol validates triggers against their names): (name, quantity, reduction,
+#: units, long name); the quantities are those of sphbench.core.probes
+CORE_PROBES = (
+    ("v_avg", "speed", "mean", "m/s", "mean particle speed"),
+    ("v_max", "speed", "max", "m/s", "largest particle speed"),
+    ("e_kin", "kinetic_energy", "mean", "J", "mean kinetic energy per particle"),
+    ("density_error_mean", "density_error", "mean", "1", "mean measured density error max(rho - rho0, 0)/rho0"),
+    ("density_error_max", "density_error", "max", "1", "largest measured density error max(rho - rho0, 0)/rho0"),
+    ("n_outside", "outside", "sum", "1", "fluid particles outside the domain box"),
+    ("v_mean_x", "velocity_x", "mean", "m/s", "mean x velocity"),
+    ("v_mean_y", "velocity_y", "mean", "m/s", "mean y velocity"),
+    ("v_mean_z", "velocity_z", "mean", "m/s", "mean z velocity"),
+    ("e_mech", "mechanical_energy", "mean", "J", "mean kinetic plus gravitational potential energy per particle"),
+    ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
+     "neighbour (penetration; needs the scene's boundary normals)"),
+    ("n_removed", "removed", "sum", "1", "fluid particles taken out of the simulation after leaving the domain box"),
+    ("e_removed", "removed_energy", "sum", "J", "mechanical energy the particles taken out of the simulation "
+     "carried away (each at its exit), summed"),
+)
+#: their names, in log-column order
+CORE_PROBE_NAMES = tuple(p[0] for p in CORE_PROBES)
 
 
 class RelaxationMonitor:

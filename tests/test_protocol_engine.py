@@ -170,10 +170,3 @@ def test_bad_worlds_are_refused():
     with pytest.raises(ValueError, match="no fluid particle"):
         bad.validate_worlds()
 
-
-def test_a_phase_may_end_on_every_probe_the_driver_logs():
-    # the protocol validates triggers against its own list of the driver's probes (it sits below the core)
-    from sphbench.core.simulation import CORE_PROBES
-    from sphbench.protocol import CORE_PROBE_NAMES
-
-    assert CORE_PROBE_NAMES == tuple(name for name, *_ in CORE_PROBES)

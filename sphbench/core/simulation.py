@@ -25,26 +25,8 @@ from sphbench.core.neighbors import NeighborLists
 from sphbench.core.params import SphParams
 from sphbench.core.phases import END_HOST, PhaseEngine
 from sphbench.core.sph_terms import Neighborhood
+from sphbench.protocol import CORE_PROBES
 from sphbench.scene import Scene
-
-#: the driver's own per-step diagnostics: (name, quantity, reduction, units, long name)
-CORE_PROBES = (
-    ("v_avg", "speed", "mean", "m/s", "mean particle speed"),
-    ("v_max", "speed", "max", "m/s", "largest particle speed"),
-    ("e_kin", "kinetic_energy", "mean", "J", "mean kinetic energy per particle"),
-    ("density_error_mean", "density_error", "mean", "1", "mean measured density error max(rho - rho0, 0)/rho0"),
-    ("density_error_max", "density_error", "max", "1", "largest measured density error max(rho - rho0, 0)/rho0"),
-    ("n_outside", "outside", "sum", "1", "fluid particles outside the domain box"),
-    ("v_mean_x", "velocity_x", "mean", "m/s", "mean x velocity"),
-    ("v_mean_y", "velocity_y", "mean", "m/s", "mean y velocity"),
-    ("v_mean_z", "velocity_z", "mean", "m/s", "mean z velocity"),
-    ("e_mech", "mechanical_energy", "mean", "J", "mean kinetic plus gravitational potential energy per particle"),
-    ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
-     "neighbour (penetration; needs the scene's boundary normals)"),
-    ("n_removed", "removed", "sum", "1", "fluid particles taken out of the simulation after leaving the domain box"),
-    ("e_removed", "removed_energy", "sum", "J", "mechanical energy the particles taken out of the simulation "
-     "carried away (each at its exit), summed"),
-)
 
 
 @dataclass(frozen=True)

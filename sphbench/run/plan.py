@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
     """Device tables of a protocol: probes, per-phase end conditions and accelerations, averaged fields."""
     from sphbench.core.phases import END_DURATION, END_HOST, END_TRIGGER, OPS
-    from sphbench.core.simulation import CORE_PROBES, ProbeSpec, StepPlan
+    from sphbench.core.simulation import ProbeSpec, StepPlan
+    from sphbench.protocol import CORE_PROBES
 
     probes = [ProbeSpec(p.name, p.quantity, p.reduction, p.units, p.long_name, p.group) for p in protocol.probes]
     names = [p[0] for p in CORE_PROBES] + [p.name for p in probes]

@@ -118,7 +118,7 @@ def check_protocol_against_scene(protocol, scene: Scene, cfg: RunConfig) -> None
     """The groups the protocol removes or probes exist in the scene; the probe quantities exist; the worlds
     are well formed (indices in range, contiguous, none empty)."""
     from sphbench.core.probes import MAX_PROBES, QUANTITIES
-    from sphbench.core.simulation import CORE_PROBES
+    from sphbench.protocol import CORE_PROBES
 
     where = f"experiment {cfg.experiment}"
     groups = set(scene.boundary_groups)
@@ -335,7 +335,7 @@ def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cl
     scene = experiment.build_scene(cfg.physics, cfg.variant)
     check_scene(scene, cfg)
     check_protocol_against_scene(protocol, scene, cfg)
-    from sphbench.core.simulation import CORE_PROBES
+    from sphbench.protocol import CORE_PROBES
 
     log_columns = len(CORE_PROBES) + len(protocol.probes) + len(getattr(solver_cls, "stats_names", ())) + 1
     est = estimate_memory(scene, cfg, protocol, log_columns, bool(getattr(boundary_cls, "needs_boundary_lists", False)))
