@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from sphbench.atomic import atomic_path
 from sphbench.errors import RunFileError
 
 SCHEMA_VERSION = 3
@@ -56,14 +56,8 @@ def write_run(ds: xr.Dataset, path: Path) -> None:
         for name, var in ds.variables.items()
         if var.size > 1024 and var.dtype.kind in "fiu"
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc.tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".nc.tmp") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 #: attributes every run file has (what ``show``, ``summarize`` and the ratings read)

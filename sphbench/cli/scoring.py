@@ -184,8 +184,6 @@ def ratings(
     TOML file records the setup and run config hashes of the rated runs. With --json: one document
     {"ratings_toml", "ratings_nc", "methods", "rows": {row: {method: score or null}}, "not_rated": {row:
     {method: why}}, "runs"}; warnings go to stderr."""
-    import os
-    import tempfile
 
     from sphbench.run.preflight import check_output_dir, check_output_file
 
@@ -197,14 +195,9 @@ def ratings(
     from sphbench.store import write_run
 
     write_run(table.to_dataset().assign_attrs(schema_version=1), out / "ratings.nc")
-    fd, tmp = tempfile.mkstemp(dir=out, suffix=".toml.tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(table.to_toml())
-        os.replace(tmp, out / "ratings.toml")
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from sphbench.atomic import write_text
+
+    write_text(out / "ratings.toml", table.to_toml())
     if as_json:
         print(json.dumps(ratings_json(table, out), indent=2))
         return

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from sphbench.atomic import write_bytes
 
 MANIFEST_NAME = "manifest.json"
 #: bump when the manifest layout changes (an old manifest is then ignored: everything is redrawn)
@@ -36,18 +36,8 @@ def file_sha256(path: Path, chunk: int = 1 << 22) -> str:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``data`` to ``path`` atomically (:func:`sphbench.atomic.write_bytes`)."""
+    write_bytes(path, data)
 
 
 def _entries(raw: Any) -> dict[str, dict[str, Any]]:

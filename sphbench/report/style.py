@@ -7,7 +7,6 @@ global backend state, no display or network needed.
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from sphbench.report.cache import write_atomic
+from sphbench.atomic import write_png
 
 #: the boundary methods' colours (the others get the remaining colours of the palette by name)
 BOUNDARY_COLORS = {"PM": "#1f77b4", "PB": "#ff7f0e", "MLS": "#2ca02c"}
@@ -247,6 +246,4 @@ def no_data(ax, text: str = "no data") -> None:
 
 
 def save_png(fig: Figure, path: Path, dpi: int) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": "sphbench report"})
-    write_atomic(Path(path), buf.getvalue())
+    write_png(fig, Path(path), dpi, software="sphbench report")

@@ -6,14 +6,13 @@ can say which stored values were stale."""
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from sphbench.atomic import atomic_path
 from sphbench.errors import RunFileError
 from sphbench.registry import Registry
 from sphbench.store import is_partial, metric_names, read_run
@@ -72,17 +71,10 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
 
 
 def _replace(ds: xr.Dataset, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc.tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        encoding = {n: {"zlib": True, "complevel": 4} for n, v in ds.data_vars.items()
-                    if v.size > 1024 and v.dtype.kind in "fiu"}
+    encoding = {n: {"zlib": True, "complevel": 4} for n, v in ds.data_vars.items()
+                if v.size > 1024 and v.dtype.kind in "fiu"}
+    with atomic_path(path, suffix=".nc.tmp") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 __all__ = ["Recomputed", "RunFileError", "recompute"]

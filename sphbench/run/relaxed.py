@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
+from sphbench.atomic import atomic_path
 from sphbench.config import without_later_defaults
 from sphbench.protocol import Protocol, RelaxationMonitor
 from sphbench.run.plan import jitter_of
@@ -64,15 +63,8 @@ def save_state(path: Path, arrays: dict[str, np.ndarray], attrs: dict[str, Any])
         data[name.replace(".", "__")] = xr.DataArray(arr, dims=dims)
     attrs = dict(attrs, schema=STATE_SCHEMA)
     ds = xr.Dataset(data, attrs={k: json.dumps(v) if isinstance(v, dict | list) else v for k, v in attrs.items()})
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine="netcdf4")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_state(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ from typing import Any
 import netCDF4
 import numpy as np
 
+from sphbench.atomic import atomic_path
 from sphbench.config import RunConfig
 from sphbench.protocol import Protocol, RelaxationMonitor
 from sphbench.run.recorder import partial_path
@@ -84,22 +84,12 @@ def _name(path: Path) -> str:
 
 
 def save_checkpoint(path: Path, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
-    """Write a checkpoint atomically (a temporary file in the same folder, then a rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            # no fsync: the rename is atomic for the processes of this machine, which is what a kill needs
-            # (a power cut may lose the checkpoint, and with it the resume; the run then starts over)
-            # one mapping of every entry (in the same order): unpacking only the arrays beside ``__meta__`` made
-            # numpy's stubs take a key for savez's ``allow_pickle`` flag
-            entries: dict[str, Any] = {"__meta__": np.array(json.dumps(meta)),
-                                       **{f"a:{k}": v for k, v in arrays.items()}}
-            np.savez(fh, **entries)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write a checkpoint atomically (sphbench.atomic: a kill leaves the previous checkpoint or this one)."""
+    # one mapping of every entry (in the same order): unpacking only the arrays beside ``__meta__`` made
+    # numpy's stubs take a key for savez's ``allow_pickle`` flag
+    entries: dict[str, Any] = {"__meta__": np.array(json.dumps(meta)), **{f"a:{k}": v for k, v in arrays.items()}}
+    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **entries)
 
 
 def load_checkpoint(path: Path) -> Checkpoint:

@@ -146,9 +146,9 @@ def save(sweep: BenchSweep, plot: bool = True) -> tuple[Path, Path | None]:
 
 def time_error_figure(ds: xr.Dataset, path: Path) -> None:
     """The time-against-error figure (:func:`time_error_plot`) as a PNG, written atomically."""
-    from sphbench.report.style import save_png
+    from sphbench.atomic import write_png
 
-    save_png(time_error_plot(ds), path, dpi=110)
+    write_png(time_error_plot(ds), path, dpi=110, software="sphbench bench")
 
 
 def time_error_plot(ds: xr.Dataset):

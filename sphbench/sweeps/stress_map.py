@@ -165,20 +165,9 @@ def save(sweep: StressSweep, plot: bool = True) -> tuple[Path, Path | None]:
 
 def heat_map(ds: xr.Dataset, path: Path) -> None:
     """The map as a PNG (:func:`heat_map_figure`), written atomically."""
-    import os
-    import tempfile
+    from sphbench.atomic import write_png
 
-    fig = heat_map_figure(ds)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png.tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=130, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_png(heat_map_figure(ds), Path(path), dpi=130, software="sphbench stress")
 
 
 def heat_map_figure(ds: xr.Dataset):
