@@ -10,8 +10,11 @@ two packages), with the reason.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+from sphbench.api import Experiment
 from sphbench.errors import SphbenchError
 from sphbench.registry import GROUPS, Registry
 
@@ -33,12 +36,13 @@ def _check_plugin(registry: Registry, group: str, name: str) -> str:
     except Exception as exc:  # noqa: BLE001 - any failure is the plugin's state
         return f"its Config cannot be made with defaults: {type(exc).__name__}: {exc}"
     plugin = cls(config)
-    if group == "experiments":
+    # an experiment's class subclasses Experiment (the registry checked it when it loaded the class)
+    if group == "experiments" and isinstance(plugin, Experiment):
         from sphbench.config import PhysicsConfig, RunConfig
         from sphbench.run.preflight import check_scene
 
         physics = PhysicsConfig()
-        variants = tuple(cls.variants)
+        variants = tuple(type(plugin).variants)
         if not all(isinstance(v, str) and v for v in variants):
             return f"variants must be non-empty names, got {variants!r}"
         for variant in variants or ("",):
@@ -83,6 +87,8 @@ def check_data() -> list[Check]:
     from sphbench.results.score import load_weights
     from sphbench.shipped import DATA, RATINGS, shipped_configs, shipped_presets, shipped_weights
 
+    # each loader reads and validates one kind of file; only whether it raises matters here
+    jobs: list[tuple[str, Path, Callable[[Path], object]]]
     jobs = [(f"use case {n}", p, load_weights) for n, p in shipped_weights().items()]
     jobs += [(f"run config {n}", p, read_toml) for n, p in shipped_configs().items()]
     jobs += [(f"preset {n}", p, load_preset) for n, p in shipped_presets().items()]

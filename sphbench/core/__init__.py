@@ -3,6 +3,8 @@
 import warp as wp
 
 # Module-load chatter would bury the progress bar and tables; warnings and errors still show.
-wp.config.quiet = True
+# Warp releases before its logger (log_level) read config.quiet; later ones have no such setting.
+if hasattr(wp.config, "quiet"):
+    wp.config.quiet = True
 if hasattr(wp, "LOG_WARNING"):
     wp.config.log_level = wp.LOG_WARNING

@@ -121,7 +121,9 @@ class Manifest:
     def is_fresh(self, rel: str, key: str) -> bool:
         """The figure file exists as written and was drawn from exactly these inputs."""
         entry = self.previous_figures.get(rel)
-        return bool(entry) and entry.get("key") == key and self._unchanged(rel, entry.get("sha256"))
+        if not entry:
+            return False
+        return entry.get("key") == key and self._unchanged(rel, entry.get("sha256"))
 
     def record(self, rel: str, key: str, shows: list[str]) -> None:
         """A figure this report drew or reused, as it is on disk now."""

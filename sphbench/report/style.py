@@ -43,7 +43,8 @@ def method_color(method: str) -> str:
     if solver == "IISPH":
         return base
     shade = 0.62 if solver == "DFSPH" else 0.8
-    return to_hex(tuple(c * shade for c in to_rgb(base)))
+    red, green, blue = to_rgb(base)
+    return to_hex((red * shade, green * shade, blue * shade))
 
 
 def method_dash(method: str) -> str:

@@ -67,6 +67,8 @@ class ShepardPressure(Boundary):
     citation = "D. Shepard. A two-dimensional interpolation function for irregularly-spaced data. ACM 1968"
     description = "Shepard (kernel-weighted) average of the fluid pressures at every boundary sample"
     Config = ShepardConfig
+    #: the validated parameters, an instance of ``Config`` (made by the plugin base), typed as this method's model
+    config: ShepardConfig
     needs_boundary_lists: ClassVar[bool] = True
 
     @property
