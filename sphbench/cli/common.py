@@ -14,7 +14,7 @@ import sys
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -107,7 +107,7 @@ def bounded(message: str, limit: int = MAX_MESSAGE) -> str:
     return f"{message[:keep]} ... ({len(message) - 2 * keep} characters left out) ... {message[-keep:]}"
 
 
-def _fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
+def _fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
     """Print one literal error paragraph (with --debug: the traceback first) and exit."""
     _print_traceback()
     err_console.print(Text.assemble(("error: ", "bold red"), bounded(message)), soft_wrap=True)

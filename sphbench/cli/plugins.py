@@ -26,11 +26,15 @@ def _literal_variants(tree: ast.Module, cls: ast.ClassDef, depth: int = 0) -> tu
     module; () for a class whose bases end in sphbench's ``Experiment`` without assigning any; None where
     that cannot be told without running the code (a computed value, a base class from another module)."""
     for node in cls.body:
-        targets = (node.targets if isinstance(node, ast.Assign) else [node.target]
-                   if isinstance(node, ast.AnnAssign) and node.value is not None else [])
+        if isinstance(node, ast.Assign):
+            targets, assigned = node.targets, node.value
+        elif isinstance(node, ast.AnnAssign) and node.value is not None:
+            targets, assigned = [node.target], node.value
+        else:
+            continue
         if any(isinstance(t, ast.Name) and t.id == "variants" for t in targets):
             try:
-                value = ast.literal_eval(node.value)
+                value = ast.literal_eval(assigned)
             except ValueError:
                 return None
             ok = isinstance(value, tuple | list) and all(isinstance(v, str) for v in value)

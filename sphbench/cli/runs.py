@@ -105,8 +105,8 @@ def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
         summary["status"] = PARTIAL_STATUS
         summary["resumable_from_step"] = _checkpoint_step(run_file)
     if as_json:
-        meta = {k: ds.attrs[k] for k in ("config_hash", "versions", "device_name", "schema_version")}
-        print(json.dumps(dict(summary, metadata=meta), indent=2, default=str))
+        metadata = {k: ds.attrs[k] for k in ("config_hash", "versions", "device_name", "schema_version")}
+        print(json.dumps(dict(summary, metadata=metadata), indent=2, default=str))
         return
     meta = Table(title="run", show_header=False)
     for key in ("experiment", "variant", "solver", "boundary", "status", "unstable_reason", "device_name",

@@ -124,7 +124,7 @@ def score(
         doc = result.to_json()
         if table.runs:
             doc["runs"] = table.runs
-        if comparison is not None:
+        if comparison is not None and reference_result is not None:  # both set by --compare
             doc["compare"] = {
                 "reference": reference_result.ratings.name,
                 "reference_totals": reference_result.to_json()["totals"],
@@ -155,7 +155,7 @@ def score(
     console.print(Text.assemble("winner: ", (result.winner or "none (totals missing)", "bold green"),
                                 f" with {_fmt(result.totals[result.winner])}" if result.winner in result.totals
                                 else ""))
-    if comparison is not None:
+    if comparison is not None and reference_result is not None:
         cmp = Table(title=f"compared with {reference_result.ratings.name}", header_style="bold")
         for col in ("row", "ours (best first)", "reference (best first)", "tau", "ordering"):
             cmp.add_column(col)

@@ -7,6 +7,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Literal, cast
 
 import typer
 from rich.console import Console
@@ -125,7 +126,9 @@ def stress(
     base = _raw_config(config, None, None, None, None, device, sets)
     spec = StressSpec(experiments=experiments, axes=list(axis), solvers=_split(solvers, "--solvers"),
                       boundaries=_split(boundaries, "--boundaries"), variants=_split(variants, "--variants"),
-                      base=base, bounds=bounds, harder=harder_map, early_stop=early_stop, stop_on=stop_on,
+                      base=base, bounds=bounds, harder=harder_map, early_stop=early_stop,
+                      # as typed on the command line: plan() rejects any other value, naming the allowed ones
+                      stop_on=cast(Literal["unstable", "degraded"], stop_on),
                       bisect=bisect, bisect_rtol=bisect_rtol, bisect_steps=bisect_steps)
     reg = _registry()
     sweep = plan(spec, reg, out)
