@@ -241,7 +241,7 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
         winner = result.winner or "none (a weighted row was not run for every method)"
         text = f"{w.description}. Winner from the runs shown: {winner}."
         if ref_result is not None:
-            text += f" Winner in {reference.name}: {ref_result.winner}."
+            text += f" Winner in {ref_result.ratings.name}: {ref_result.winner}."
         sub.add(Paragraph(text), tables.use_case_table(result, ref_result))
         if result.warnings:
             sub.add(Items(result.warnings))
@@ -316,8 +316,8 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
             if info.skipped:
                 sub.add(Paragraph("Not drawn (more than two dimensions, not numeric, or past the panel limit): "
                                   + ", ".join(info.skipped) + "."))
-            if (spec := sweeps.figure(kind, info, view.root)) is not None:
-                specs.append((spec, sub))
+            if (sweep_spec := sweeps.figure(kind, info, view.root)) is not None:
+                specs.append((sweep_spec, sub))
         sweep_sections.append(sec)
 
     runs = Section("Runs shown")

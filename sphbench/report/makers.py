@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,7 +129,7 @@ def generic_figures(group: RunGroup, claimed: set[str]) -> list[FigureSpec]:
     return specs
 
 
-def series_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: str, title: str,
+def series_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug: str, title: str,
                   scale: str | None = None, ideal: str | None = None, maker: str = "generic.series/1") -> FigureSpec:
     """Time series of one or more 1D variables (one row each), one panel per method, shared axes."""
     variables = group.variables
@@ -195,7 +195,7 @@ def _histogram(run: ReportRun, name: str) -> tuple[np.ndarray, np.ndarray, np.nd
     return edges_from_centres(t), edges_from_centres(v), values, tlabel, vlabel, worlds
 
 
-def histogram_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: str, title: str,
+def histogram_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug: str, title: str,
                      ideal: str | None = None, reference: Callable[[ReportRun], list[tuple[float, str]]] | None = None,
                      maker: str = "generic.histogram/1", note: str = "") -> FigureSpec:
     """2D time x value histograms (one row per variable, one column per method), shared axes and one
@@ -213,10 +213,12 @@ def histogram_figure(group: RunGroup, rows: list[tuple[str | None, str]], slug: 
         data = {(name, j): _histogram(run, name) for name in names for j, run in enumerate(group.runs)}
         positive = [d[2][d[2] > 0] for d in data.values() if d is not None]
         positive = [p for p in positive if p.size]
-        norm = LogNorm(min(p.min() for p in positive), max(p.max() for p in positive)) if positive \
-            else Normalize(0.0, 1.0)
-        if positive and norm.vmin == norm.vmax:
-            norm = LogNorm(norm.vmin / 10, norm.vmax)
+        norm: Normalize
+        if positive:
+            low, high = min(p.min() for p in positive), max(p.max() for p in positive)
+            norm = LogNorm(low / 10 if low == high else low, high)  # one value only: a decade below it
+        else:
+            norm = Normalize(0.0, 1.0)
         mappable = None
         for r, (label, name) in enumerate(rows):
             for j, run in enumerate(group.runs):
@@ -284,10 +286,11 @@ def step_log_figure(group: RunGroup, name: str, maker: str = "generic.steplog/1"
             for k, other in enumerate(data):
                 if k != j and other is not None:
                     ax.plot(*other, color=OTHERS_COLOR, lw=0.7, zorder=1)
-            if data[j] is None:
+            own = data[j]
+            if own is None:
                 no_data(ax, f"no {name}")
             else:
-                ax.plot(*data[j], color=method_color(run.method), ls=method_dash(run.method), lw=1.2, zorder=2)
+                ax.plot(*own, color=method_color(run.method), ls=method_dash(run.method), lw=1.2, zorder=2)
             for t_end, phase in _phase_ends(run):
                 ax.axvline(t_end, color="0.3", lw=0.8, ls=":")
                 ax.text(t_end, 1.0, f" end of {phase}", transform=ax.get_xaxis_transform(), fontsize=7,

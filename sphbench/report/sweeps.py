@@ -155,7 +155,7 @@ def axis_label(var: xr.DataArray, fallback: str) -> str:
 
 def _axes(ds: xr.Dataset) -> list[str]:
     """The dataset's swept axes, ``axis_0``, ``axis_1``, ... in order."""
-    out = []
+    out: list[str] = []
     while f"axis_{len(out)}" in ds.variables:
         out.append(f"axis_{len(out)}")
     return out
