@@ -43,6 +43,8 @@ def _literal_variants(tree: ast.Module, cls: ast.ClassDef, depth: int = 0) -> tu
         return None
     found: tuple[str, ...] | None = None
     for base in cls.bases:
+        if isinstance(base, ast.Subscript):  # a parametrised base, Experiment[XConfig]: the class it names
+            base = base.value
         name = base.id if isinstance(base, ast.Name) else base.attr if isinstance(base, ast.Attribute) else None
         parent = _class_in(tree, name) if name else None
         if parent is not None:
