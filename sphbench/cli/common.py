@@ -129,11 +129,12 @@ ENVIRONMENT_ERRORS = {
 def _os_error_in(exc: BaseException) -> OSError | None:
     """The first OSError with an errno in ``exc``'s chain (causes and contexts)."""
     seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        if isinstance(exc, OSError) and exc.errno is not None:
-            return exc
-        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, OSError) and current.errno is not None:
+            return current
+        current = current.__cause__ or current.__context__
     return None
 
 
