@@ -14,7 +14,7 @@ import sys
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -107,7 +107,7 @@ def bounded(message: str, limit: int = MAX_MESSAGE) -> str:
     return f"{message[:keep]} ... ({len(message) - 2 * keep} characters left out) ... {message[-keep:]}"
 
 
-def _fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
+def _fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
     """Print one literal error paragraph (with --debug: the traceback first) and exit."""
     _print_traceback()
     err_console.print(Text.assemble(("error: ", "bold red"), bounded(message)), soft_wrap=True)
@@ -129,11 +129,12 @@ ENVIRONMENT_ERRORS = {
 def _os_error_in(exc: BaseException) -> OSError | None:
     """The first OSError with an errno in ``exc``'s chain (causes and contexts)."""
     seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        if isinstance(exc, OSError) and exc.errno is not None:
-            return exc
-        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, OSError) and current.errno is not None:
+            return current
+        current = current.__cause__ or current.__context__
     return None
 
 
