@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from sphbench.api import Solver
 from sphbench.errors import ConfigError, RegistryError
 
 if TYPE_CHECKING:
@@ -214,8 +215,16 @@ def base_physics(combo: Combination):
     return PhysicsConfig(**{**exp().physics_overrides(combo.variant), **user})
 
 
+def solver_class(combo: Combination) -> type[Solver]:
+    """The combination's solver class (the registry loaded it from the solvers group)."""
+    cls = combo.classes["solvers"]
+    if not (isinstance(cls, type) and issubclass(cls, Solver)):
+        raise TypeError(f"{combo.label}: {cls!r} is not a solver class")
+    return cls
+
+
 def solver_field(combo: Combination, axis: str) -> str:
-    solver_cls = combo.classes["solvers"]
+    solver_cls = solver_class(combo)
     fields = solver_cls.Config.model_fields
     known = solver_cls.sweep_fields.get(axis)  # declared by the solver (sphbench.api.Solver.sweep_fields)
     if known and known in fields:

@@ -35,7 +35,15 @@ import numpy as np
 import xarray as xr
 
 from sphbench.errors import ConfigError, RegistryError
-from sphbench.sweeps.axes import Axis, Combination, apply_axis, parse_axes, plan_combinations, result_stem
+from sphbench.sweeps.axes import (
+    Axis,
+    Combination,
+    apply_axis,
+    parse_axes,
+    plan_combinations,
+    result_stem,
+    solver_class,
+)
 
 ERROR_MEASURES = ("metrics", "density")
 
@@ -210,7 +218,7 @@ def _reference_raw(sweep: BenchSweep, combo: Combination, values: tuple[float, .
         apply_axis(raw, axis, min(axis.values) if axis.name == "dt" else value, combo)
     apply_axis(raw, tol_axis, spec.reference_tolerance, combo)
     table = raw.setdefault(combo.solver, {})
-    solver_cls = combo.classes["solvers"]  # what a reference run tightens, as the solver declares it
+    solver_cls = solver_class(combo)  # what a reference run tightens, as the solver declares it
     for name, factor in solver_cls.reference_tolerances.items():
         table[name] = spec.reference_tolerance * factor
     for name in solver_cls.reference_caps:
