@@ -45,7 +45,9 @@ class ReportRun:
     def ds(self) -> xr.Dataset:
         """The run file, opened lazily (variables load when read)."""
         if self._ds is None:
-            self._ds = xr.open_dataset(self.path, engine="netcdf4")
+            from sphbench.store import open_run
+
+            self._ds = open_run(self.path)
         return self._ds
 
     @property

@@ -402,10 +402,9 @@ def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRe
     A ``<name>.nc.partial`` file with no ``<name>.nc`` beside it and no live claim is a run that stopped
     before it finished (it raised, or its process was killed): it comes back with status ``error``. Files
     that are not readable run files of this schema are left out, each with a note in ``skipped``."""
-    import xarray as xr
 
     from sphbench.errors import RunFileError
-    from sphbench.store import lock_holder
+    from sphbench.store import lock_holder, open_run
 
     runs_dir = Path(runs_dir)
     if not runs_dir.is_dir():
@@ -426,7 +425,7 @@ def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRe
             if final.exists() or lock_holder(final) is not None:
                 continue  # finished since, or still being written
         try:
-            with xr.open_dataset(path, engine="netcdf4") as ds:
+            with open_run(path) as ds:
                 records.append(_record(path, ds, "error" if partial else None))
         except RunFileError as exc:
             if skipped is not None:

@@ -10,7 +10,6 @@ import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 import sphbench
 from sphbench.config import RunConfig
@@ -142,7 +141,7 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
     metrics_ok = status != "unstable"
     if metrics_ok:
         # lazily: the metrics read the variables they need, not the whole step log and every frame
-        with xr.open_dataset(f.writer.partial, engine="netcdf4") as ds:
+        with open_run(f.writer.partial) as ds:
             metrics = run.experiment().metrics(ds).load()
         write_metrics(f.writer.partial, metrics)
     write_stability(f.writer.partial, sim.solver.convergence_limits())

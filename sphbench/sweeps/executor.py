@@ -756,15 +756,14 @@ class Executor:
 
 def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
     """The outcome of an up-to-date run file, read here (no worker needed); None if it must be computed."""
-    import xarray as xr
 
     from sphbench.run.result import summarize
-    from sphbench.store import clear_stale_lock, is_up_to_date
+    from sphbench.store import clear_stale_lock, is_up_to_date, open_run
 
     if not is_up_to_date(run.path, run.config_hash, run.versions):
         return None
     clear_stale_lock(run.path)
-    with xr.open_dataset(run.path, engine="netcdf4") as ds:
+    with open_run(run.path) as ds:
         summary = summarize(ds)
     return Outcome(key, run.path, summary.get("status") or "ok", reused=True, summary=summary,
                    message=message or summary.get("unstable_reason") or "")

@@ -29,11 +29,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import xarray as xr
 
 from sphbench.defaults import SWEEP_CONFIRM_LIMIT as DEFAULT_LIMIT
 from sphbench.errors import ConfigError, RegistryError, SphbenchError
 from sphbench.run.stability import Bounds, Classification, classify, solver_limits
+from sphbench.store import open_run
 from sphbench.sweeps.axes import Axis, Combination, apply_axis, parse_axes, plan_combinations
 
 
@@ -222,7 +222,7 @@ class StressSweep:
     def classify_run(self, point: Point, path: Path) -> Classification:
         """The class of a point's run file (the solver's limits are looked up once per combination)."""
         if point.combo not in self._limits:
-            with xr.open_dataset(path, engine="netcdf4") as ds:
+            with open_run(path) as ds:
                 self._limits[point.combo] = solver_limits(ds, self.registry)
         return classify(path, self.spec.bounds, self._limits[point.combo])
 
