@@ -87,7 +87,7 @@ class NonPressureForces:
     """Computes v* from v with the terms the scene needs (allocated once)."""
 
     def __init__(self, n_fluid: int, xsph: bool, surface_tension: bool, world_phases: WorldPhases,
-                 device: wp.context.Device) -> None:
+                 device: wp.Device) -> None:
         self.device = device
         self.xsph = xsph
         self.surface_tension = surface_tension

@@ -69,7 +69,7 @@ class Model:
             container and is taken out).
     """
 
-    device: wp.context.Device
+    device: wp.Device
     n_fluid: int
     n_boundary: int
     n_worlds: int
@@ -112,7 +112,7 @@ class State:
     pressure: wp.array
 
 
-def make_model(scene: Scene, device: wp.context.Device) -> Model:
+def make_model(scene: Scene, device: wp.Device) -> Model:
     """Upload the static part of ``scene`` (volumes are computed later, with the neighbour grid)."""
     scene.validate_worlds()
     n_b = scene.n_boundary
@@ -158,7 +158,7 @@ def make_model(scene: Scene, device: wp.context.Device) -> Model:
     )
 
 
-def make_state(scene: Scene, device: wp.context.Device) -> State:
+def make_state(scene: Scene, device: wp.Device) -> State:
     n = scene.n_fluid
     x = wp.array(scene.fluid_x.astype(np.float32), dtype=wp.vec3, device=device)
     if scene.n_worlds == 1:
