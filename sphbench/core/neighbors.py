@@ -129,7 +129,8 @@ def grid_dims_for(extent: np.ndarray, h: float, device_kind: str = "cpu") -> tup
         dims.append(int(min(max_dim, 1 << (n - 1).bit_length())))
     while int(np.prod(dims)) > max_cells:
         dims[int(np.argmax(dims))] //= 2
-    return tuple(dims)
+    nx, ny, nz = dims
+    return nx, ny, nz
 
 
 class NeighborLists:
