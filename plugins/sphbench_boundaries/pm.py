@@ -32,6 +32,9 @@ class PressureMirroring(Boundary):
     )
     description = "Pressure mirroring: boundary samples mirror the fluid particle's pressure"
     Config = PMConfig
+    #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
+    #: for the type checker only (a bare annotation: no class attribute is created)
+    config: PMConfig
 
     @property
     def pair_factor(self) -> float:
@@ -39,5 +42,5 @@ class PressureMirroring(Boundary):
 
     @property
     def diagonal_factor(self) -> float:
-        cfg: PMConfig = self.config
+        cfg = self.config
         return float(cfg.pm_factor if cfg.diagonal_factor is None else cfg.diagonal_factor)
