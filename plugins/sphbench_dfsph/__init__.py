@@ -38,6 +38,7 @@ from sphbench.api import Boundary, PluginConfig, PressureSolveContext, Simulatio
 from sphbench.core.iteration import ConvergenceLoop, record_solve
 from sphbench.core.jacobi import DensityAndDiagonal, JacobiSolve
 from sphbench.core.params import SphParams
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood, pressure_terms
 
 __version__ = "0.2.0"
@@ -189,10 +190,10 @@ class _KappaSolves:
         self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.loops = {
             "density": ConvergenceLoop(ctx.model, ctx.frozen, cfg.density_tolerance, cfg.density_min_iterations,
-                                       cfg.density_max_iterations, error_sum=ctx.numerics.error_sum),
+                                       cfg.density_max_iterations, error_sum=ctx.numerics.error_sum, name="density"),
             "divergence": ConvergenceLoop(ctx.model, ctx.frozen, cfg.divergence_tolerance,
                                           cfg.divergence_min_iterations, cfg.divergence_max_iterations,
-                                          error_sum=ctx.numerics.error_sum),
+                                          error_sum=ctx.numerics.error_sum, name="divergence"),
         }
         self.contexts = {
             kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
@@ -210,7 +211,8 @@ class _KappaSolves:
         p_b = self.boundary.pressure_array(kind)
         dt = ctx.physics.time_step
         total.zero_()
-        self.boundary.begin_solve(pctx)
+        with part("boundary"):
+            self.boundary.begin_solve(pctx)
 
         def predict() -> None:
             if kind == "density":
@@ -223,7 +225,8 @@ class _KappaSolves:
                           outputs=[loop.error, self.p_incr], device=dev)
 
         def correct() -> None:
-            self.boundary.update_pressure(pctx)
+            with part("boundary"):
+                self.boundary.update_pressure(pctx)
             wp.launch(self.k.apply_pressure, n, inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm, loop.active],
                       outputs=[velocity, total], device=dev)
 

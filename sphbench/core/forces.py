@@ -21,6 +21,7 @@ import warp as wp
 from sphbench.core.kernels_sph import cohesion_c, cubic_grad, cubic_w
 from sphbench.core.params import SphParams
 from sphbench.core.phases import WorldPhases
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood
 
 
@@ -97,8 +98,9 @@ class NonPressureForces:
         self._advect = advection_kernel(xsph, surface_tension)
 
     def apply(self, x, v, rho, nb: Neighborhood, prm: SphParams, v_star) -> None:
-        if self.surface_tension:
-            wp.launch(surface_normals_kernel, self.n, inputs=[x, rho, nb, prm], outputs=[self.normals],
-                      device=self.device)
-        wp.launch(self._advect, self.n, inputs=[x, v, rho, self.normals, self.world_phases, nb, prm],
-                  outputs=[v_star], device=self.device)
+        with part("forces"):
+            if self.surface_tension:
+                wp.launch(surface_normals_kernel, self.n, inputs=[x, rho, nb, prm], outputs=[self.normals],
+                          device=self.device)
+            wp.launch(self._advect, self.n, inputs=[x, v, rho, self.normals, self.world_phases, nb, prm],
+                      outputs=[v_star], device=self.device)

@@ -20,6 +20,8 @@ from collections.abc import Callable
 
 import warp as wp
 
+from sphbench.core import launches
+
 REDUCE_THREADS = 1024
 #: the block form of the one-world sum: threads per block, and values per thread at least
 BLOCK_THREADS, BLOCK_MIN_VALUES = 256, 4
@@ -72,19 +74,20 @@ def count_and_check_kernel(
     flag: wp.array(dtype=wp.int32),
     final_error: wp.array(dtype=wp.float64),
 ):
-    """After a sweep, per world: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max;
-    flag = 1 while any world goes on (flag is zeroed before this kernel)."""
+    """After a sweep, per world: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max.
+    ``flag`` counts the worlds still iterating (a stopping world takes itself off), and the world's error sum
+    is zeroed for the next sweep, so no memset is needed between sweeps."""
     w = wp.tid()
     if active[w] == 0:
         return
     err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
+    err_sum[w] = wp.float64(0.0)
     final_error[w] = err
     it = iterations[w] + 1
     iterations[w] = it
     if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
         active[w] = 0
-    else:
-        wp.atomic_max(flag, 0, 1)
+        wp.atomic_sub(flag, 0, 1)
 
 
 @wp.kernel
@@ -100,31 +103,37 @@ def predict_check_kernel(
     final_error: wp.array(dtype=wp.float64),
 ):
     """Predict-correct form: after a prediction, a world stops once (l >= l_min and err <= eta) or
-    l >= l_max; otherwise it counts one more correction."""
+    l >= l_max; otherwise it counts one more correction. ``flag`` and the error sum as in
+    :func:`count_and_check_kernel`."""
     w = wp.tid()
     if active[w] == 0:
         return
     err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
+    err_sum[w] = wp.float64(0.0)
     final_error[w] = err
     it = iterations[w]
     if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
         active[w] = 0
+        wp.atomic_sub(flag, 0, 1)
     else:
         iterations[w] = it + 1
-        wp.atomic_max(flag, 0, 1)
 
 
 @wp.kernel
 def start_kernel(frozen: wp.array(dtype=wp.int32), done: int, iterations: wp.array(dtype=wp.int32),
-                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64)):
-    """Every world that has not finished its protocol takes part in the solve; ``done`` sweeps are counted
-    before the first check (those that run unconditionally)."""
+                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64),
+                 err_sum: wp.array(dtype=wp.float64), flag: wp.array(dtype=wp.int32)):
+    """Every world that has not finished its protocol takes part in the solve and is counted in ``flag``
+    (zeroed before); ``done`` sweeps are counted before the first check (those that run unconditionally)."""
     w = wp.tid()
     iterations[w] = done
     final_error[w] = wp.float64(0.0)
+    err_sum[w] = wp.float64(0.0)
     a = int(1)
     if frozen[w] != 0:
         a = 0
+    else:
+        wp.atomic_add(flag, 0, 1)
     active[w] = a
 
 
@@ -139,10 +148,11 @@ class ConvergenceLoop:
     """
 
     def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int,
-                 error_sum: str = "strided") -> None:
+                 error_sum: str = "strided", name: str = "") -> None:
         if error_sum not in ("strided", "blocks"):
             raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
         self.error_sum = error_sum
+        self.name = name  # the solve ("density", "divergence"): what launch counts are reported under
         self.n = model.n_fluid
         self.n_worlds = model.n_worlds
         self.world = model.f_world
@@ -161,7 +171,7 @@ class ConvergenceLoop:
         self.final_error = wp.zeros(self.n_worlds, dtype=wp.float64, device=dev)
 
     def _reduce(self) -> None:
-        self.err_sum.zero_()
+        """Sum ``error`` into ``err_sum`` (zero before: the start and every check leave it so)."""
         if self.n_worlds == 1 and self.error_sum == "blocks":
             blocks = max(1, min(REDUCE_THREADS, -(-self.n // (BLOCK_THREADS * BLOCK_MIN_VALUES))))
             wp.launch_tiled(sum_blocks_kernel, dim=[blocks], inputs=[self.error, self.n, blocks],
@@ -174,17 +184,21 @@ class ConvergenceLoop:
             wp.launch(sum_by_world_kernel, self.n, inputs=[self.error, self.world], outputs=[self.err_sum],
                       device=self.device)
 
-    def _check(self, kernel) -> None:
-        self._reduce()
-        self.flag.zero_()
+    def _check(self, kernel, reduce: bool = True) -> None:
+        """The convergence check after a sweep; ``reduce`` False where the sweep added its errors into
+        ``err_sum`` itself (a fused update kernel)."""
+        if reduce:
+            self._reduce()
         wp.launch(kernel, self.n_worlds,
                   inputs=[self.err_sum, self.counts, wp.float64(self.tolerance), self.min_iterations,
                           self.max_iterations, self.iterations, self.active],
                   outputs=[self.flag, self.final_error], device=self.device)
 
     def start(self, done: int = 0) -> None:
+        self.flag.zero_()
         wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen, done],
-                  outputs=[self.iterations, self.active, self.final_error], device=self.device)
+                  outputs=[self.iterations, self.active, self.final_error, self.err_sum, self.flag],
+                  device=self.device)
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
@@ -193,28 +207,55 @@ class ConvergenceLoop:
         self.start()
         predict()
         self._check(predict_check_kernel)
+        self._count_prelude(0)
         wp.capture_while(self.flag, self._predict_correct_body, predict=predict, correct=correct)
 
     def _predict_correct_body(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
+        counter, before = self._body_start()
         correct()
         predict()
         self._check(predict_check_kernel)
+        self._body_end(counter, before)
 
-    def run_sweeps(self, first: Callable[[], None], later: Callable[[], None]) -> None:
+    def run_sweeps(self, first: Callable[[], None], later: Callable[[], None], fused: bool = False) -> None:
         """Do-while form of a Jacobi solve: ``first`` is the first sweep, ``later`` every further one. The
         count is the number of sweeps. The first ``min_iterations - 1`` sweeps run without a convergence
-        check (no world can stop before the minimum), which saves a reduction and a check per sweep."""
+        check (no world can stop before the minimum), which saves a check per sweep. With ``fused`` the
+        sweeps add their errors into ``err_sum`` themselves (no separate reduction)."""
         unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
         self.start(unchecked)
         for k in range(unchecked):
             (first if k == 0 else later)()
+        if fused and unchecked:  # the unchecked sweeps added their errors too: only the checked one's count
+            self.err_sum.zero_()
         (first if unchecked == 0 else later)()
-        self._check(count_and_check_kernel)
-        wp.capture_while(self.flag, self._sweep_body, later=later)
+        self._check(count_and_check_kernel, reduce=not fused)
+        self._count_prelude(unchecked + 1)
+        wp.capture_while(self.flag, self._sweep_body, later=later, fused=fused)
 
-    def _sweep_body(self, later: Callable[[], None]) -> None:
+    def _sweep_body(self, later: Callable[[], None], fused: bool) -> None:
+        counter, before = self._body_start()
         later()
-        self._check(count_and_check_kernel)
+        self._check(count_and_check_kernel, reduce=not fused)
+        self._body_end(counter, before)
+
+    # -- launch counting (sphbench.core.launches; nothing happens while no counter is installed) ------------
+    def _count_prelude(self, sweeps: int) -> None:
+        counter = launches.active()
+        if counter is not None and self.name:
+            counter.loops.setdefault(self.name, launches.LoopCount()).prelude = sweeps
+
+    def _body_start(self):
+        counter = launches.active()
+        return counter, (counter.snapshot() if counter is not None else None)
+
+    def _body_end(self, counter, before) -> None:
+        if counter is None or not self.name:
+            return
+        after = counter.snapshot()
+        loop = counter.loops.setdefault(self.name, launches.LoopCount())
+        loop.body = {k: after[k] - before[k] for k in after}
+        loop.issued += 1
 
 
 @wp.kernel

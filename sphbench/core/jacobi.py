@@ -31,9 +31,10 @@ from types import SimpleNamespace
 import warp as wp
 
 from sphbench.api import Boundary, PressureSolveContext, SimulationContext
-from sphbench.core.iteration import ConvergenceLoop
+from sphbench.core.iteration import BLOCK_THREADS, ConvergenceLoop
 from sphbench.core.kernels_sph import tiny_diagonal_scale
 from sphbench.core.params import SphParams
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
 
 
@@ -124,13 +125,14 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
                        n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
                        eps: float, signed_error: int, error_scale: float, err: wp.array(dtype=float),
-                       p: wp.array(dtype=float)):
+                       p: wp.array(dtype=float)) -> float:
         """The relaxed Jacobi step of particle i from (Ap)_i / dt^2 (Ihmsen et al. 2014, eq. 18) and its
         error: max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
         pressure is positive and 0 elsewhere; times ``error_scale``; 0 for particles below
         ``min_neighbors``. SPlisHSPlasH's IISPH is the signed form with error_scale = 1 - omega: it
         evaluates the residual with the updated diagonal term, (a_ii p_new + sum_j a_ij p_j) dt^2 - s_i,
-        which for an unclamped update is (1 - omega) times the residual of the iterate."""
+        which for an unclamped update is (1 - omega) times the residual of the iterate. Returns the error
+        it wrote to ``err[i]``."""
         ap = prm.dt * prm.dt * sum_ap
         d = aii[i]
         new_p = float(0.0)
@@ -144,23 +146,38 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                 e = (ap - source[i]) / prm.rho0
         if n_neighbors[i] < min_neighbors:
             e = 0.0
-        err[i] = error_scale * e
+        out = error_scale * e
+        err[i] = out
+        return out
 
     @wp.kernel(module="unique")
     def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                       source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
                       nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      error_scale: float, active: wp.array(dtype=wp.int32), err: wp.array(dtype=float),
-                      p: wp.array(dtype=float)):
-        """(Ap)_i of the current iterate, its error and the relaxed update. Reads only neighbours'
-        accelerations (written by the previous kernel), so p is updated in place. A world that has
-        converged keeps its pressures."""
-        i = wp.tid()
-        if active[nb.f_world[i]] == 0:
-            return
-        s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
-        relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, error_scale,
-                       err, p)
+                      error_scale: float, active: wp.array(dtype=wp.int32), n: int, one_world: int,
+                      err: wp.array(dtype=float), err_sum: wp.array(dtype=wp.float64), p: wp.array(dtype=float)):
+        """(Ap)_i of the current iterate, its error and the relaxed update, with the error added into its
+        world's ``err_sum`` (so the convergence check needs no reduction launch of its own). Launched tiled,
+        one thread per particle in blocks: one world sums each block's errors by a block reduction and adds
+        them with one atomic per block; several worlds add each particle's error to its world's slot. Reads
+        only neighbours' accelerations (written by the previous kernel), so p is updated in place. A world
+        that has converged keeps its pressures. No early return: every lane of a block takes part in the
+        block reduction."""
+        blk, lane = wp.tid()
+        i = blk * wp.block_dim() + lane
+        e = float(0.0)
+        if i < n:
+            w = nb.f_world[i]
+            if active[w] != 0:
+                s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
+                e = relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
+                                   error_scale, err, p)
+                if one_world == 0:
+                    wp.atomic_add(err_sum, w, wp.float64(e))
+        if one_world != 0:
+            total = wp.tile_extract(wp.tile_sum(wp.tile(wp.float64(e))), 0)
+            if lane == 0:
+                wp.atomic_add(err_sum, 0, total)
 
     @wp.kernel
     def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
@@ -240,13 +257,15 @@ class DensityAndDiagonal:
         ctx, b = self.ctx, self.boundary
         n, st = ctx.n_fluid, ctx.state
         per_pair = b.per_pair_diagonal
-        wp.launch(self.k.density_and_diagonal, n,
-                  inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
-                  outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
-        b.after_density()
-        if per_pair:
-            wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
-                      outputs=[self.aii], device=ctx.device)
+        with part("density"):
+            wp.launch(self.k.density_and_diagonal, n,
+                      inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
+                      outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
+            with part("boundary"):
+                b.after_density()
+            if per_pair:
+                wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
+                          outputs=[self.aii], device=ctx.device)
 
 
 class JacobiSolve:
@@ -283,7 +302,10 @@ class JacobiSolve:
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations,
-                                    error_sum=ctx.numerics.error_sum)
+                                    error_sum=ctx.numerics.error_sum, name=kind)
+        # one thread per particle: the update kernel sums the sweep's error itself (numerics.error_sum then
+        # applies to the lane kernels only, which keep a separate reduction)
+        self.fused = ctx.numerics.lanes == 1
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
@@ -310,6 +332,20 @@ class JacobiSolve:
         else:
             wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
 
+    def _update(self) -> None:
+        """The relaxed update of every active particle with its error summed per world (see
+        ``jacobi_update``), or with ``numerics.lanes`` > 1 the lane kernel and a separate reduction."""
+        ctx, st, loop = self.ctx, self.ctx.state, self.loop
+        inputs = [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors, self.min_neighbors,
+                  ctx.nb, ctx.params, self.omega, self.eps, self.signed_error, self.error_scale, loop.active]
+        if not self.fused:
+            self._launch("jacobi_update", inputs, [loop.error, self.pressure])
+            return
+        width = 1 if ctx.device.is_cpu else BLOCK_THREADS  # Warp's CPU device runs a block as one thread
+        wp.launch_tiled(self.k.jacobi_update, dim=[-(-ctx.n_fluid // width)],
+                        inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1)],
+                        outputs=[loop.error, loop.err_sum, self.pressure], block_dim=width, device=ctx.device)
+
     def _accelerations(self) -> None:
         ctx, st = self.ctx, self.ctx.state
         self._launch("pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
@@ -330,24 +366,23 @@ class JacobiSolve:
                               self.warm_cap, self.warm_only_active],
                       outputs=[self.source, self.pressure], device=dev)
         pctx = self.context(velocity)
-        self.boundary.begin_solve(pctx)
+        with part("boundary"):
+            self.boundary.begin_solve(pctx)
 
         def sweep() -> None:
             self._accelerations()
-            self._launch("jacobi_update",
-                         [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
-                          self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error, self.error_scale,
-                          self.loop.active],
-                         [self.loop.error, self.pressure])
+            self._update()
 
         def later_sweep() -> None:
             # The boundary's unknowns take their Jacobi step from the same iterate as the fluid's last one
             # (PB rows read the acceleration of that iterate; MLS re-fits to the new fluid pressures).
-            self.boundary.update_pressure(pctx)
+            with part("boundary"):
+                self.boundary.update_pressure(pctx)
             sweep()
 
-        self.loop.run_sweeps(sweep, later_sweep)
-        self.boundary.update_pressure(pctx)
+        self.loop.run_sweeps(sweep, later_sweep, fused=self.fused)
+        with part("boundary"):
+            self.boundary.update_pressure(pctx)
         self._accelerations()
         wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out],
                   device=dev)

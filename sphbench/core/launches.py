@@ -37,6 +37,8 @@ class LaunchCounter:
     total: Counter = field(default_factory=Counter)
     by_kernel: Counter = field(default_factory=Counter)
     by_scope: dict[str, Counter] = field(default_factory=dict)
+    #: per iterative solve (its ConvergenceLoop's name), the loop structure as counted
+    loops: dict[str, LoopCount] = field(default_factory=dict)
     _open: list[str] = field(default_factory=list)
 
     def add(self, kind: str, name: str = "") -> None:

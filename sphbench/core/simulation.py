@@ -16,6 +16,7 @@ import warp as wp
 
 from sphbench.api import Boundary, SimulationContext, Solver
 from sphbench.config import NumericsConfig, PhysicsConfig
+from sphbench.core import launches
 from sphbench.core import probes as pr
 from sphbench.core.forces import NonPressureForces
 from sphbench.core.iteration import REDUCE_THREADS
@@ -24,6 +25,7 @@ from sphbench.core.model import compute_boundary_volumes, make_model, make_state
 from sphbench.core.neighbors import NeighborLists
 from sphbench.core.params import SphParams
 from sphbench.core.phases import END_HOST, PhaseEngine
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood
 from sphbench.scene import Scene
 
@@ -312,6 +314,10 @@ class Simulation:
         self.graph = None
         self.graph_error: str | None = None
         self.steps_done = 0
+        #: counts what the steps issue (sphbench.core.launches) where the environment asks for it; None: off
+        self.launch_counter: launches.LaunchCounter | None = (launches.LaunchCounter() if launches.enabled_by_env()
+                                                              else None)
+        self._steps_counted = 0
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _build_phases(self) -> None:
@@ -409,13 +415,22 @@ class Simulation:
     # -- stepping -------------------------------------------------------------------------------------
     def _step_launches(self) -> None:
         st, m, dev = self.state, self.model, self.device
-        self.neighbors.build(st.x, st.x_grid)
-        self.solver.step()
-        wp.launch(integrate_kernel, self.n_fluid,
-                  inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
-                          self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
-                          self._escape],
-                  outputs=[self.phases.failed], device=dev)
+        with part("neighbors"):
+            self.neighbors.build(st.x, st.x_grid)
+        with part("pressure_solve"):  # the solver's own work; its densities, forces and hooks are parts of their own
+            self.solver.step()
+        with part("integrate"):
+            wp.launch(integrate_kernel, self.n_fluid,
+                      inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
+                              self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
+                              self._escape],
+                      outputs=[self.phases.failed], device=dev)
+        with part("probes"):
+            self._probe_launches()
+
+    def _probe_launches(self) -> None:
+        """The frame-mean accumulators, the per-world probes, the protocol's phase changes and the log row."""
+        m, dev = self.model, self.device
         for name, acc in self._means.items():
             wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
         wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes], outputs=[self._probe_raw],
@@ -438,6 +453,30 @@ class Simulation:
                   outputs=[self._log], device=dev)
         wp.launch(count_kernel, 1, inputs=[self._counter], device=dev)
 
+    def _counted_step(self) -> None:
+        if self.launch_counter is None:
+            self._step_launches()
+            return
+        with launches.counting(self.launch_counter):
+            self._step_launches()
+        self._steps_counted += 1
+
+    def launch_summary(self, iterations: dict[str, float]) -> dict | None:
+        """Operations per step (per kind: kernels, memsets, copies, builds) and kernels per loop-body sweep of
+        each solve, from what the steps issued (None if not counted). ``iterations``: mean sweeps per step by
+        solve ("density", "divergence"); a captured step issued each loop body once, so its count is scaled
+        to the sweeps the steps ran (sphbench.core.launches.per_step)."""
+        c = self.launch_counter
+        if c is None or self._steps_counted == 0:
+            return None
+        issued = {k: v / self._steps_counted for k, v in c.snapshot().items()}
+        per = launches.per_step(issued, c.loops, iterations, self._steps_counted)
+        parts = {name: cnt["kernels"] / self._steps_counted for name, cnt in c.by_scope.items()}
+        return {"per_step": per, "kernels_per_sweep": {k: loop.body_kernels() for k, loop in c.loops.items()},
+                "prelude_sweeps": {k: loop.prelude for k, loop in c.loops.items()},
+                "issued_kernels_by_part": parts, "counted": "captured step" if self.graph is not None else
+                f"{self._steps_counted} eager steps"}
+
     def _mean_source(self, name: str) -> wp.array:
         sources = {"pressure": self.state.pressure, "density": self.state.rho}
         if name not in sources:
@@ -451,7 +490,7 @@ class Simulation:
             return
         try:
             with wp.ScopedCapture(device=self.device, force_module_load=True) as capture:
-                self._step_launches()
+                self._counted_step()
             self.graph = capture.graph
         except Exception as exc:  # capture is an optimisation: fall back to eager launches
             if mode == "on":
@@ -459,12 +498,16 @@ class Simulation:
             self.graph = None
             self.graph_error = f"{type(exc).__name__}: {exc}"
             wp.synchronize_device(self.device)
+            if self.launch_counter is not None:  # what the failed capture issued never runs
+                self.launch_counter, self._steps_counted = launches.LaunchCounter(), 0
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps. Steps are asynchronous; read the log to synchronise."""
         for _ in range(n):
             if self.graph is not None:
                 wp.capture_launch(self.graph)
+            elif self.launch_counter is not None:
+                self._counted_step()
             else:
                 self._step_launches()
         self.steps_done += n
