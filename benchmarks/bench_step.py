@@ -35,6 +35,7 @@ import warp as wp
 import sphbench
 import sphbench.core  # noqa: F401  (quiet Warp)
 from sphbench.config import NumericsConfig, PhysicsConfig, format_validation_error
+from sphbench.core import launches, regions
 from sphbench.core.simulation import Simulation
 from sphbench.ordering import cell_ordered
 from sphbench.registry import Registry
@@ -57,6 +58,8 @@ def resting_block(n_target: int, n_side: int, physics: PhysicsConfig, gap: float
 
 
 SIZES = {
+    # a few particles: for the tests of this script, not for timing
+    "tiny": lambda ph: resting_block(27, 3, ph),
     # the no_motion_bulk column's size
     "bulk": lambda ph: resting_block(1478, 7, ph),
     # the dam break's particle count (Akhunov et al. 2023, corner_bulk: 113189) as one resting block
@@ -188,10 +191,14 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     solver_obj = make_solver(solver_cls, case, behaviour)
     sim = Simulation(scene, physics, numerics, solver_obj, make_boundary(boundary_cls, behaviour), device)
     t0 = time.perf_counter()
+    # launches are counted while capturing (one step, loop bodies once) or over the eager warm-up steps,
+    # never in the timed window
+    sim.start_counting()
     sim.prepare()
     sim.reset_log()
     sim.step(warmup)
     sim.read_log(warmup)
+    counter, counted = sim.stop_counting()
     prep = time.perf_counter() - t0
     sim.reset_log()
     wp.synchronize_device(sim.device)
@@ -200,6 +207,9 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     wp.synchronize_device(sim.device)
     elapsed = time.perf_counter() - t0
     log = sim.read_log(steps)[:, 0, :]  # one world
+    iters = iteration_stats(sim, log)
+    counts = (launches.summary(counter, counted, {k.removesuffix("_iterations"): m for k, (m, _) in iters.items()},
+                               sim.graph is not None) if counter is not None and counted else None)
     gpu_mem = None
     if sim.device.is_cuda:  # the mempool's high-water mark: what this case's arrays and graph needed
         try:
@@ -214,7 +224,7 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "behaviour": behaviour, "lanes": lanes, "error_sum": error_sum, "order": order,
         "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
         "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
-        "iterations": iteration_stats(sim, log), "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
+        "iterations": iters, "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
         # added with the dam-break collapse (issue 12); the fields above keep their names and meaning
         "scene": case.kind, "particle_radius": case.radius, "support_radius": physics.support_radius,
         "boundary_spacing": physics.boundary_spacing, "time_step": physics.time_step,
@@ -224,38 +234,11 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
         "neighbor_overflow": int(sim.neighbor_overflow().max()),
         "last_step": last_step_stats(sim, log),
         "solver_config": solver_obj.config.model_dump(mode="json"),
+        # added with issue 27: kernel launches per timed step (scaled to its sweeps) and per checked sweep
+        "launches_per_step": counts["per_step"]["kernels"] if counts else None,
+        "launches_per_sweep": counts["kernels_per_sweep"] if counts else None,
+        "launch_counts": counts,
     }
-
-
-class SectionTimer:
-    """Wraps callables with device-synchronised wall clocks (eager runs only: it adds syncs)."""
-
-    def __init__(self, device) -> None:
-        self.device = device
-        self.totals: dict[str, float] = {}
-        self._depth: list[str] = []
-
-    def wrap(self, name: str, fn):
-        def timed(*args, **kwargs):
-            wp.synchronize_device(self.device)
-            t0 = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                wp.synchronize_device(self.device)
-                self.totals[name] = self.totals.get(name, 0.0) + time.perf_counter() - t0
-
-        return timed
-
-
-def _timed_sections(sim: Simulation, wrap) -> None:
-    """Route the step's parts through ``wrap(category, fn)``: neighbour search, boundary hooks,
-    non-pressure forces and the solver (whose own time is what remains after the nested parts)."""
-    sim.neighbors.build = wrap("neighbors", sim.neighbors.build)
-    for hook in ("begin_step", "begin_solve", "update_pressure"):
-        setattr(sim.boundary, hook, wrap("boundary", getattr(sim.boundary, hook)))
-    sim.forces.apply = wrap("forces", sim.forces.apply)
-    sim.solver.step = wrap("solver", sim.solver.step)
 
 
 def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
@@ -273,35 +256,37 @@ def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, 
     return sim, scene
 
 
+#: the split's columns: the step parts of sphbench.core.regions, then what no part covers
+SPLIT_PARTS = (*regions.PARTS, "other")
+
+
 def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundary: str, method: str,
                   steps: int, wall_s: float, parts_ms: dict[str, float]) -> dict:
     """One split row; ``parts_ms`` holds each part's own (exclusive) time per step [ms]."""
     row = {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary, "method": method,
            "iterations": iteration_stats(sim, sim.read_log(steps)[:, 0, :]), "ms_total_synced": 1e3 * wall_s / steps}
-    for key, part in (("neighbors", "neighbors"), ("boundary", "boundary"), ("forces", "forces"),
-                      ("pressure_solve", "solver"), ("other", "other")):
-        row[f"ms_{key}"] = parts_ms.get(part, 0.0)
+    for name in SPLIT_PARTS:
+        row[f"ms_{name}"] = parts_ms.get(name, 0.0)
     return row
 
 
 def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
                registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
                error_sum: str = "strided", order: str = "scene") -> dict:
-    """Per-step time split into neighbour search, boundary work, non-pressure forces and the rest of the
-    pressure solve, measured eagerly with a synchronisation around each part (wall clock; used on the
-    CPU, where every kernel runs synchronously anyway)."""
+    """Per-step time split into the step driver's named parts (sphbench.core.regions: neighbour search,
+    densities, boundary hooks, non-pressure forces, the rest of the pressure solve, integration, probes),
+    measured eagerly with a synchronisation around each part (wall clock; used on the CPU, where every
+    kernel runs synchronously anyway). Each part's time is its own (exclusive of nested parts); "other" is
+    the rest of the synchronised total."""
     sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum, order)
-    timer = SectionTimer(sim.device)
-    _timed_sections(sim, timer.wrap)
-    t0 = time.perf_counter()
-    sim.step(steps)
-    wp.synchronize_device(sim.device)
-    total = time.perf_counter() - t0
-    # the wall clocks nest (boundary hooks and forces run inside the solver): make them exclusive
-    t = {k: 1e3 * v / steps for k, v in timer.totals.items()}
-    solver_inclusive = t.get("solver", 0.0)
-    t["solver"] = solver_inclusive - t.get("boundary", 0.0) - t.get("forces", 0.0)
-    t["other"] = 1e3 * total / steps - t.get("neighbors", 0.0) - solver_inclusive
+    with regions.timing(sim.device) as timer:
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        sim.step(steps)
+        wp.synchronize_device(sim.device)
+        total = time.perf_counter() - t0
+    t = {k: 1e3 * v / steps for k, v in timer.seconds.items()}
+    t["other"] = 1e3 * total / steps - sum(t.values())
     return _split_result(sim, scene, size, solver, boundary, "synchronised wall clock per part", steps, total, t)
 
 
@@ -329,15 +314,22 @@ class KernelPhaseTracker:
         wp.launch(phase_marker_kernel, 1, inputs=[self._tag], device=self.device)
         self.sequence.append(self._stack[-1])
 
+    def enter(self, name: str) -> None:
+        """A step part begins (sphbench.core.regions listener)."""
+        self._stack.append(name)
+        self._mark()
+
+    def leave(self) -> None:
+        self._stack.pop()
+        self._mark()
+
     def wrap(self, name: str, fn):
         def tracked(*args, **kwargs):
-            self._stack.append(name)
-            self._mark()
+            self.enter(name)
             try:
                 return fn(*args, **kwargs)
             finally:
-                self._stack.pop()
-                self._mark()
+                self.leave()
 
         return tracked
 
@@ -368,12 +360,12 @@ def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps
     (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
     sim, scene = _split_sim(size, solver, boundary, device, warmup, steps, registry, radii, lanes, error_sum, order)
     tracker = KernelPhaseTracker(sim.device)
-    _timed_sections(sim, tracker.wrap)
-    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
-    t0 = time.perf_counter()
-    sim.step(steps)
-    results = wp.timing_end()
-    wall = time.perf_counter() - t0
+    with regions.listening(tracker):
+        wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+        t0 = time.perf_counter()
+        sim.step(steps)
+        results = wp.timing_end()
+        wall = time.perf_counter() - t0
     t = {k: v / steps for k, v in split_by_markers(results, tracker.sequence).items()}
     row = _split_result(sim, scene, size, solver, boundary, "GPU activity time per part (wp.timing_begin)", steps,
                         wall, t)
@@ -393,6 +385,19 @@ def per_kernel(results: list, steps: int, marker: str = KernelPhaseTracker.MARKE
         e[0] += r.elapsed / steps
         e[1] += 1.0 / steps
     return dict(sorted(acc.items(), key=lambda kv: -kv[1][0]))
+
+
+#: the split table's column headings
+SPLIT_HEADINGS = {"neighbors": "neighbours", "density": "densities", "boundary": "boundary", "forces": "non-pressure",
+                  "pressure_solve": "pressure solve", "integrate": "integrate", "probes": "probes", "other": "other"}
+
+
+def _launches(r: dict) -> str:
+    """Kernel launches per step | per checked sweep of each solve, or '-' where not counted."""
+    if r.get("launches_per_step") is None:
+        return "- | -"
+    sweeps = ", ".join(f"{k} {v}" for k, v in (r.get("launches_per_sweep") or {}).items()) or "-"
+    return f"{r['launches_per_step']:.1f} | {sweeps}"
 
 
 def _iters(r: dict) -> str:
@@ -547,15 +552,15 @@ def main() -> None:
         _write_json_atomically(args.out, {"meta": meta, "results": results, "splits": splits})
     print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
     print("| particles | method | settings | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
-          "| density error % (mean/max of per-step mean) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| density error % (mean/max of per-step mean) | launches/step | launches/sweep |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']}"
               f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])}"
               f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'}"
               f"{'' if r.get('order', 'scene') == 'scene' else ', cell order'} | {r['graph']} | "
               f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
-              f"{_density_error(r)} |")
+              f"{_density_error(r)} | {_launches(r)} |")
     for r in results:
         if r.get("graph_error"):
             print(f"capture failed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): {r['graph_error']}")
@@ -564,16 +569,15 @@ def main() -> None:
                   f"{r['neighbor_overflow']} entries dropped")
     if splits:
         print(f"\nsplit: {splits[0]['method']}, ms per step")
-        print("\n| particles | method | eager wall ms/step | busy | neighbours | boundary | non-pressure "
-              "| pressure solve | other | iterations (mean/max) |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("\n| particles | method | eager wall ms/step | busy | "
+              + " | ".join(SPLIT_HEADINGS[p] for p in SPLIT_PARTS) + " | iterations (mean/max) |")
+        print("|---|---|---|---|" + "---|" * len(SPLIT_PARTS) + "---|")
         for r in splits:
             busy = f"{r['ms_busy']:.3f}" if "ms_busy" in r else "-"
             order = "" if r.get("order", "scene") == "scene" else ", cell order"
             print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()}{order} | "
-                  f"{r['ms_total_synced']:.3f} | "
-                  f"{busy} | {r['ms_neighbors']:.3f} | {r['ms_boundary']:.3f} | {r['ms_forces']:.3f} | "
-                  f"{r['ms_pressure_solve']:.3f} | {r['ms_other']:.3f} | {_iters(r)} |")
+                  f"{r['ms_total_synced']:.3f} | {busy} | "
+                  + " | ".join(f"{r.get('ms_' + p, 0.0):.3f}" for p in SPLIT_PARTS) + f" | {_iters(r)} |")
         for r in splits:
             if r.get("kernels"):
                 print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}, lanes "

@@ -228,9 +228,13 @@ class ConvergenceLoop:
             (first if k == 0 else later)()
         if fused and unchecked:  # the unchecked sweeps added their errors too: only the checked one's count
             self.err_sum.zero_()
+        counter, before = self._body_start()
         (first if unchecked == 0 else later)()
         self._check(count_and_check_kernel, reduce=not fused)
         self._count_prelude(unchecked + 1)
+        if unchecked and counter is not None and self.name:  # a later sweep and its check, as a loop body
+            after = counter.snapshot()
+            counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
         wp.capture_while(self.flag, self._sweep_body, later=later, fused=fused)
 
     def _sweep_body(self, later: Callable[[], None], fused: bool) -> None:

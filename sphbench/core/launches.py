@@ -134,15 +134,21 @@ def scope(name: str) -> Iterator[None]:
 @dataclass
 class LoopCount:
     """One iterative solve's loop structure as counted: ``prelude`` sweeps run before the loop's first
-    condition test (no loop body), ``body`` operations per loop-body execution (one checked sweep), and how
-    many loop-body executions were issued (``issued``: once per capture, once per executed body eagerly)."""
+    condition test (no loop body), ``body`` operations per loop-body execution (one checked sweep), how many
+    loop-body executions were issued (``issued``: once per capture, once per executed body eagerly), and
+    ``sweep`` the operations of the last prelude sweep with its check where that sweep is a later one (the
+    same work as a loop body: the per-sweep count where no body ran)."""
 
     prelude: int = 0
     body: dict[str, int] = field(default_factory=dict)
     issued: int = 0
+    sweep: dict[str, int] = field(default_factory=dict)
+
+    def per_sweep(self) -> dict[str, int]:
+        return self.body or self.sweep
 
     def body_kernels(self) -> int:
-        return int(self.body.get("kernels", 0))
+        return int(self.per_sweep().get("kernels", 0))
 
 
 def per_step(issued_per_step: dict[str, float], loops: dict[str, LoopCount], iterations: dict[str, float],
@@ -156,10 +162,25 @@ def per_step(issued_per_step: dict[str, float], loops: dict[str, LoopCount], ite
             continue
         ran = max(0.0, iterations[solve] - loop.prelude)
         issued = loop.issued / max(steps_issued, 1.0)
-        for kind, n in loop.body.items():
+        for kind, n in loop.per_sweep().items():
             out[kind] = out.get(kind, 0.0) + n * (ran - issued)
     return out
 
 
+def summary(counter: LaunchCounter, steps_counted: int, iterations: dict[str, float], captured: bool) -> dict:
+    """What a simulation's counted steps issued, per step: ``per_step`` operations by kind (scaled to the
+    sweeps the steps ran, :func:`per_step`), ``kernels_per_sweep`` of each solve's loop body (one checked
+    sweep: what every sweep beyond the minimum costs), the sweeps before each loop's first test and the
+    kernels each part of the step issued (sphbench.core.regions; as issued, not scaled)."""
+    steps = max(int(steps_counted), 1)
+    issued = {k: v / steps for k, v in counter.snapshot().items()}
+    return {"per_step": per_step(issued, counter.loops, iterations, steps),
+            "kernels_per_sweep": {k: loop.body_kernels() for k, loop in counter.loops.items()},
+            "prelude_sweeps": {k: loop.prelude for k, loop in counter.loops.items()},
+            "issued_kernels_by_part": {name: c["kernels"] / steps for name, c in counter.by_scope.items()},
+            "counted": "one captured step (loop bodies scaled to the sweeps run)" if captured
+            else f"{steps_counted} eager step(s)"}
+
+
 __all__ = ["ENV", "KINDS", "LaunchCounter", "LoopCount", "active", "counting", "enabled_by_env", "per_step",
-           "scope"]
+           "scope", "summary"]

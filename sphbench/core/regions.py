@@ -1,16 +1,17 @@
 """Named parts of a step, for timing and for launch counts.
 
 The step driver and the core solvers mark the parts of a step with ``with part(NAME):`` (names in
-:data:`PARTS`). While nothing is installed, :func:`part` returns one shared no-op context (a function call, no
-synchronisation; a step captured as a graph does not run this Python at all). While a :class:`RegionTimer` is
-installed (:func:`timing`), entering and leaving a part synchronises the device and adds the wall time in
-between to the part, *exclusive* of the parts nested in it (a boundary hook inside the pressure solve counts
-as boundary, not twice); the time of the step outside every part is "other". While a launch counter is
-installed (sphbench.core.launches), what a part issues is counted under its name as well.
+:data:`PARTS`). While nothing is installed, :func:`part` returns one shared no-op context (a function call,
+no synchronisation; a step captured as a graph does not run this Python at all). While a
+:class:`RegionTimer` is installed (:func:`timing`; any listener with ``enter``/``leave``: :func:`listening`),
+entering and leaving a part synchronises the device and adds the wall time in between to the part,
+*exclusive* of the parts nested in it (a boundary hook inside the pressure solve counts as boundary, not
+twice); the time of the step outside every part is "other". While a launch counter is installed
+(sphbench.core.launches), what a part issues is counted under its name as well.
 
-Timing adds a synchronisation at every part boundary, so it measures a step run eagerly (graph capture off):
-on Warp's CPU device every kernel runs synchronously anyway, on a GPU the split shows where the time goes at
-the cost of the overlap between parts.
+Timing adds a synchronisation at every part boundary, so it measures a step run eagerly (graph capture
+off): on Warp's CPU device every kernel runs synchronously anyway, on a GPU the split shows where the time
+goes at the cost of the overlap between parts.
 """
 
 from __future__ import annotations
@@ -27,7 +28,8 @@ from sphbench.core import launches
 #: the parts the core marks, in step order
 PARTS = ("neighbors", "density", "boundary", "forces", "pressure_solve", "integrate", "probes")
 
-_timer: RegionTimer | None = None
+#: what is told of every part entered and left: an object with ``enter(name)`` and ``leave()``
+_listener = None
 
 
 class _NoPart:
@@ -74,7 +76,7 @@ class RegionTimer:
 class _Part:
     __slots__ = ("name", "timer", "scope")
 
-    def __init__(self, name: str, timer: RegionTimer | None) -> None:
+    def __init__(self, name: str, timer) -> None:
         self.name, self.timer, self.scope = name, timer, None
 
     def __enter__(self) -> None:
@@ -94,22 +96,29 @@ class _Part:
 
 def part(name: str):
     """The context of one part of the step (a shared no-op unless a timer or a launch counter is installed)."""
-    if _timer is None and launches.active() is None:
+    if _listener is None and launches.active() is None:
         return _NO_PART
-    return _Part(name, _timer)
+    return _Part(name, _listener)
+
+
+@contextmanager
+def listening(listener) -> Iterator:
+    """Tell ``listener`` (``enter(name)``, ``leave()``) of every part entered and left in the ``with`` block."""
+    global _listener
+    if _listener is not None:
+        raise RuntimeError("a step-part listener is already installed")
+    _listener = listener
+    try:
+        yield listener
+    finally:
+        _listener = None
 
 
 @contextmanager
 def timing(device) -> Iterator[RegionTimer]:
     """Install a :class:`RegionTimer` for the ``with`` block (steps run inside it are timed by part)."""
-    global _timer
-    if _timer is not None:
-        raise RuntimeError("a region timer is already installed")
-    _timer = RegionTimer(device)
-    try:
-        yield _timer
-    finally:
-        _timer = None
+    with listening(RegionTimer(device)) as timer:
+        yield timer
 
 
-__all__ = ["PARTS", "RegionTimer", "part", "timing"]
+__all__ = ["PARTS", "RegionTimer", "listening", "part", "timing"]

@@ -461,21 +461,22 @@ class Simulation:
             self._step_launches()
         self._steps_counted += 1
 
+    def start_counting(self) -> None:
+        """Count what the following steps (or the capture of :meth:`prepare`) issue (sphbench.core.launches)."""
+        self.launch_counter, self._steps_counted = launches.LaunchCounter(), 0
+
+    def stop_counting(self) -> tuple[launches.LaunchCounter | None, int]:
+        """Stop counting; returns the counter and how many steps (captures included) it counted."""
+        out = (self.launch_counter, self._steps_counted)
+        self.launch_counter, self._steps_counted = None, 0
+        return out
+
     def launch_summary(self, iterations: dict[str, float]) -> dict | None:
-        """Operations per step (per kind: kernels, memsets, copies, builds) and kernels per loop-body sweep of
-        each solve, from what the steps issued (None if not counted). ``iterations``: mean sweeps per step by
-        solve ("density", "divergence"); a captured step issued each loop body once, so its count is scaled
-        to the sweeps the steps ran (sphbench.core.launches.per_step)."""
-        c = self.launch_counter
-        if c is None or self._steps_counted == 0:
+        """Launches per step and per sweep of what was counted (None if nothing was), see
+        sphbench.core.launches.summary; ``iterations``: mean sweeps per step by solve ("density", ...)."""
+        if self.launch_counter is None or self._steps_counted == 0:
             return None
-        issued = {k: v / self._steps_counted for k, v in c.snapshot().items()}
-        per = launches.per_step(issued, c.loops, iterations, self._steps_counted)
-        parts = {name: cnt["kernels"] / self._steps_counted for name, cnt in c.by_scope.items()}
-        return {"per_step": per, "kernels_per_sweep": {k: loop.body_kernels() for k, loop in c.loops.items()},
-                "prelude_sweeps": {k: loop.prelude for k, loop in c.loops.items()},
-                "issued_kernels_by_part": parts, "counted": "captured step" if self.graph is not None else
-                f"{self._steps_counted} eager steps"}
+        return launches.summary(self.launch_counter, self._steps_counted, iterations, self.graph is not None)
 
     def _mean_source(self, name: str) -> wp.array:
         sources = {"pressure": self.state.pressure, "density": self.state.rho}
