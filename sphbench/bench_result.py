@@ -23,6 +23,14 @@ def _iterations(summary: dict, solve: str) -> float:
     return float(v) if isinstance(v, int | float) else float("nan")
 
 
+def _launches(summary: dict, solve: str | None = None) -> float:
+    """Kernel launches per step (``solve`` None) or per checked sweep of one solve, where the run counted them."""
+    counts = summary.get("launches") or {}
+    v = (counts.get("per_step") or {}).get("kernels") if solve is None else \
+        (counts.get("kernels_per_sweep") or {}).get(solve)
+    return float(v) if isinstance(v, int | float) else float("nan")
+
+
 def bench_dataset(sweep: BenchSweep) -> xr.Dataset:
     """One row per point: what it cost, its errors, its metrics beside its reference's, and the front."""
     import sphbench
@@ -78,6 +86,12 @@ def bench_dataset(sweep: BenchSweep) -> xr.Dataset:
                                {"long_name": "mean density-solve iterations per step"}),
         "divergence_iterations": (("point",), np.array([_iterations(p.summary, "divergence") for p in points]),
                                   {"long_name": "mean divergence-solve iterations per step (DFSPH)"}),
+        "launches_per_step": (("point",), np.array([_launches(p.summary) for p in points]),
+                              {"long_name": "kernel launches per step (NaN: a stored run that did not count them)"}),
+        "density_launches_per_sweep": (("point",), np.array([_launches(p.summary, "density") for p in points]),
+                                       {"long_name": "kernel launches per checked density sweep"}),
+        "divergence_launches_per_sweep": (("point",), np.array([_launches(p.summary, "divergence") for p in points]),
+                                          {"long_name": "kernel launches per checked divergence sweep (DFSPH)"}),
         "density_error": (("point",), density_error,
                           {"units": "1", "long_name": "time mean of the measured mean density error"}),
         "metric_error": (("point",), metric_error,

@@ -1165,6 +1165,8 @@ def _finish(f: _File, sim, protocol: Protocol, worlds: list[_World], state, step
         "phase_timing": timing,
         "solver_iterations": iters,
         "frames": f.writer.n_frames,
+        # kernel launches per step and per sweep, where counted (SPHBENCH_COUNT_LAUNCHES; sphbench bench sets it)
+        "launches": sim.launch_summary({k.removesuffix("_iterations"): v["mean"] for k, v in iters.items()}) or "",
     })
     f.writer.close()
     metrics_ok = status != "unstable"
@@ -1295,6 +1297,7 @@ def summarize(ds: xr.Dataset) -> dict[str, Any]:
         "wall_time_s": float(a.get("wall_time_s", 0.0)),
         "steps_per_second": float(a.get("steps_per_second", 0.0)),
         "solver_iterations": _json(a.get("solver_iterations", "{}")),
+        **({"launches": _json(a["launches"])} if a.get("launches") else {}),  # where counted
         "phases": _json(a.get("phases", "[]")),
         "metrics": {k: {"value": v[0], "units": v[1]} for k, v in scalar_metrics(ds).items()},
     }

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import typer
@@ -92,7 +94,7 @@ def bench(
     quiet = quiet_flag or as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
     with SweepView(view, "bench", len(sweep.points) + len(sweep.references), disable=quiet,
-                   plain=not quiet_flag and not as_json and not sys.stderr.isatty()) as bar:
+                   plain=not quiet_flag and not as_json and not sys.stderr.isatty()) as bar, _counting_launches():
         sweep.run(redo=redo, executor=options,
                   on_start=lambda label, worker: bar.start(label, label, worker),
                   on_progress=lambda label, pr: bar.update(label, pr),
@@ -115,6 +117,23 @@ def bench(
         raise typer.Exit(code=EXIT_NOT_STARTED)
 
 
+@contextmanager
+def _counting_launches():
+    """The runs of a bench sweep count their kernel launches (sphbench.core.launches: during the step's
+    capture, or per eager step); worker processes inherit the setting."""
+    from sphbench.core.launches import ENV
+
+    before = os.environ.get(ENV)
+    os.environ[ENV] = "1"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(ENV, None)
+        else:
+            os.environ[ENV] = before
+
+
 def xr_open(path: Path):
     import xarray as xr
 
@@ -129,7 +148,9 @@ def _json_doc(ds, nc: Path, png: Path | None) -> dict:
     for i in range(ds.sizes["point"]):
         row = {k: ds[k].values[i] for k in ("experiment", "variant", "solver", "boundary", "status", "message",
                                             "wall_time_s", "steps_per_second", "density_iterations",
-                                            "divergence_iterations", "density_error", "metric_error", "error",
+                                            "divergence_iterations", "launches_per_step",
+                                            "density_launches_per_sweep", "divergence_launches_per_sweep",
+                                            "density_error", "metric_error", "error",
                                             "run_file", "reference_file")}
         row["axes"] = {name: float(ds[f"axis_{k}"].values[i]) for k, name in enumerate(names)}
         row["pareto"] = bool(ds["pareto"].values[i])
@@ -150,7 +171,7 @@ def _table(ds) -> None:
     table = Table(title=f"run time against error (error: {ds.attrs['error_measure']}; reference tolerance "
                         f"{ds.attrs['reference_tolerance']:g})", header_style="bold")
     for col in ["combination", *[ds[f"axis_{k}"].attrs["long_name"] for k in range(n_axes)], "status", "wall [s]",
-                "steps/s", "iterations", "density error", "metric dev.", "front"]:
+                "steps/s", "iterations", "launches/step", "launches/sweep", "density error", "metric dev.", "front"]:
         table.add_column(col)
     for i in range(ds.sizes["point"]):
         exp, var = str(ds["experiment"].values[i]), str(ds["variant"].values[i])
@@ -158,12 +179,19 @@ def _table(ds) -> None:
         div = float(ds["divergence_iterations"].values[i])
         if math.isfinite(div):
             its += f" + {_fmt(div)}"
+        sweeps = _fmt(float(ds["density_launches_per_sweep"].values[i]))
+        div_sweep = float(ds["divergence_launches_per_sweep"].values[i])
+        if math.isfinite(div_sweep):
+            sweeps += f" / {_fmt(div_sweep)}"
         table.add_row(f"{exp}{'/' + var if var else ''} {ds['method'].values[i]}",
                       *[f"{float(ds[f'axis_{k}'].values[i]):g}" for k in range(n_axes)],
                       str(ds["status"].values[i]), _fmt(float(ds["wall_time_s"].values[i])),
                       _fmt(float(ds["steps_per_second"].values[i]), 4), its,
+                      _fmt(float(ds["launches_per_step"].values[i]), 4), sweeps,
                       _fmt(float(ds["density_error"].values[i])), _fmt(float(ds["metric_error"].values[i])),
                       "*" if ds["pareto"].values[i] else "")
     console.print(table)
+    console.print("launches: kernel launches per step and per checked sweep (density / divergence), counted at "
+                  "the launch point ('-': a stored run from before counting)", style="dim")
     console.print("metric dev.: largest relative deviation of a scalar metric from the reference run; "
                   "front: on the Pareto front of wall time against error", style="dim")
