@@ -181,6 +181,12 @@ class Boundary(Plugin):
     #: ``diagonal_factor`` times the plain boundary gradient sum; a method may make it a property of its
     #: configuration
     per_pair_diagonal: bool = False
+    #: whether :meth:`update_pressure` only derives the boundary pressures from the fluid's current iterate
+    #: (no unknowns of its own that it iterates, like MLS's extrapolation), so that running it once more for a
+    #: world whose solve has just converged changes nothing: then the Jacobi solves check convergence inside
+    #: the next sweep's first kernel (one launch less per sweep), which may call it once more. False (the safe
+    #: default) for a method that iterates its own unknowns (pressure boundaries)
+    stateless_update: ClassVar[bool] = False
 
     @property
     @abstractmethod

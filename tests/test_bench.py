@@ -59,14 +59,14 @@ def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):
     assert ref and ref == points[1]["reference_file"] and Path(ref).is_file()  # one reference for the scene
     assert all(Path(p["run_file"]).is_file() and p["run_file"] != ref and p["status"] == "ok" for p in points)
     assert all(p["wall_time_s"] > 0 and p["density_iterations"] >= 1 and p["density_error"] > 0 for p in points)
-    # launches are counted for every run of the sweep: per step, and per checked sweep (PM: 3 kernels)
-    assert all(p["launches_per_step"] > 0 and p["density_launches_per_sweep"] == 3
-               and p["divergence_launches_per_sweep"] == 3 for p in points)
-    # a tighter tolerance runs more sweeps (or as many), each of them 3 launches
+    # launches are counted for every run of the sweep: per step, and per checked sweep (PM: 2 kernels)
+    assert all(p["launches_per_step"] > 0 and p["density_launches_per_sweep"] == 2
+               and p["divergence_launches_per_sweep"] == 2 for p in points)
+    # a tighter tolerance runs more sweeps (or as many), each of them 2 launches
     loose, tight = points[1], points[0]
     extra = (tight["density_iterations"] - loose["density_iterations"]
              + tight["divergence_iterations"] - loose["divergence_iterations"])
-    assert tight["launches_per_step"] - loose["launches_per_step"] == pytest.approx(3 * extra)
+    assert tight["launches_per_step"] - loose["launches_per_step"] == pytest.approx(2 * extra)
     with xr.open_dataset(ref) as r:
         cfg = json.loads(r.attrs["config"])["dfsph"]
     assert cfg["density_tolerance"] == 1e-6 and cfg["divergence_tolerance"] == pytest.approx(1e-5)

@@ -25,10 +25,12 @@ from sphbench_dfsph import DFSPHConfig, DFSPHSolver
 
 ROOT = Path(__file__).resolve().parents[1]
 BOUNDARIES = {"pm": PressureMirroring, "pb": PressureBoundaries, "mls": MLSPressure}
-#: kernels per checked Jacobi sweep (the loop body): the pressure accelerations, the relaxed update with its
-#: error summed per world, the convergence check; PB and MLS add their boundary update (PB's row sweep, MLS's
-#: extrapolation of the new fluid pressures) before the accelerations
-SWEEP_KERNELS = {"pm": 3, "pb": 4, "mls": 4}
+#: kernels per checked Jacobi sweep (the loop body): the pressure accelerations with the check of the sweep
+#: before folded in, and the relaxed update with its error summed per world; MLS adds its extrapolation of the
+#: new fluid pressures before the accelerations; PB (whose boundary rows are unknowns of their own, which must
+#: not take a step once their world has converged) keeps the check as a kernel of its own after the update,
+#: and its row sweep before the accelerations
+SWEEP_KERNELS = {"pm": 2, "pb": 4, "mls": 3}
 
 
 def tight_solver(name: str, tolerance: float = 1e-9):
@@ -171,5 +173,5 @@ def test_bench_step_split_runs_on_the_tiny_size_and_its_parts_sum_to_the_total(t
     assert 0.5 * row["ms_total_synced"] < named <= row["ms_total_synced"] * (1 + 1e-9)
     assert sum(parts.values()) == pytest.approx(row["ms_total_synced"])
     (case,) = data["results"]
-    assert case["launches_per_step"] > 0 and case["launches_per_sweep"] == {"divergence": 4, "density": 4}
+    assert case["launches_per_step"] > 0 and case["launches_per_sweep"] == {"divergence": 3, "density": 3}
     assert "launches/step" in done.stdout

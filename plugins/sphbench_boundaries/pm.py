@@ -11,7 +11,7 @@ applies the doubled force with the single-term diagonal (``pm_factor = 2, diagon
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field
 
@@ -32,6 +32,7 @@ class PressureMirroring(Boundary):
     )
     description = "Pressure mirroring: boundary samples mirror the fluid particle's pressure"
     Config = PMConfig
+    stateless_update: ClassVar[bool] = True  # no boundary pressure at all
 
     @property
     def pair_factor(self) -> float:

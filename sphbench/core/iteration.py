@@ -62,32 +62,42 @@ def sum_by_world_kernel(values: wp.array(dtype=float), world: wp.array(dtype=wp.
     wp.atomic_add(out, world[i], wp.float64(values[i]))
 
 
-@wp.kernel
-def count_and_check_kernel(
-    err_sum: wp.array(dtype=wp.float64),
-    counts: wp.array(dtype=wp.float64),
-    tolerance: wp.float64,
-    min_iterations: int,
-    max_iterations: int,
-    iterations: wp.array(dtype=wp.int32),
-    active: wp.array(dtype=wp.int32),
-    flag: wp.array(dtype=wp.int32),
-    final_error: wp.array(dtype=wp.float64),
-):
-    """After a sweep, per world: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max.
+@wp.struct
+class Convergence:
+    """A loop's convergence state, for a check folded into another kernel (:func:`check_world`)."""
+
+    err_sum: wp.array(dtype=wp.float64)
+    counts: wp.array(dtype=wp.float64)
+    tolerance: wp.float64
+    min_iterations: int
+    max_iterations: int
+    iterations: wp.array(dtype=wp.int32)
+    active: wp.array(dtype=wp.int32)
+    flag: wp.array(dtype=wp.int32)
+    final_error: wp.array(dtype=wp.float64)
+    n_worlds: int
+
+
+@wp.func
+def check_world(c: Convergence, w: int):
+    """After a sweep, world w: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max.
     ``flag`` counts the worlds still iterating (a stopping world takes itself off), and the world's error sum
     is zeroed for the next sweep, so no memset is needed between sweeps."""
-    w = wp.tid()
-    if active[w] == 0:
-        return
-    err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
-    err_sum[w] = wp.float64(0.0)
-    final_error[w] = err
-    it = iterations[w] + 1
-    iterations[w] = it
-    if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
-        active[w] = 0
-        wp.atomic_sub(flag, 0, 1)
+    if c.active[w] != 0:
+        err = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
+        c.err_sum[w] = wp.float64(0.0)
+        c.final_error[w] = err
+        it = c.iterations[w] + 1
+        c.iterations[w] = it
+        if (it >= c.min_iterations and err <= c.tolerance) or it >= c.max_iterations:
+            c.active[w] = 0
+            wp.atomic_sub(c.flag, 0, 1)
+
+
+@wp.kernel
+def count_and_check_kernel(c: Convergence):
+    """The check after a sweep, one thread per world (:func:`check_world`)."""
+    check_world(c, wp.tid())
 
 
 @wp.kernel
@@ -169,6 +179,13 @@ class ConvergenceLoop:
         self.active = wp.zeros(self.n_worlds, dtype=wp.int32, device=dev)
         self.flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.final_error = wp.zeros(self.n_worlds, dtype=wp.float64, device=dev)
+        c = Convergence()
+        c.err_sum, c.counts, c.tolerance = self.err_sum, self.counts, wp.float64(self.tolerance)
+        c.min_iterations, c.max_iterations = self.min_iterations, self.max_iterations
+        c.iterations, c.active, c.flag, c.final_error = self.iterations, self.active, self.flag, self.final_error
+        c.n_worlds = self.n_worlds
+        #: the state a check folded into a sweep kernel reads and updates (:func:`check_world`)
+        self.convergence = c
 
     def _reduce(self) -> None:
         """Sum ``error`` into ``err_sum`` (zero before: the start and every check leave it so)."""
@@ -189,6 +206,9 @@ class ConvergenceLoop:
         ``err_sum`` itself (a fused update kernel)."""
         if reduce:
             self._reduce()
+        if kernel is count_and_check_kernel:
+            wp.launch(kernel, self.n_worlds, inputs=[self.convergence], device=self.device)
+            return
         wp.launch(kernel, self.n_worlds,
                   inputs=[self.err_sum, self.counts, wp.float64(self.tolerance), self.min_iterations,
                           self.max_iterations, self.iterations, self.active],
@@ -236,6 +256,34 @@ class ConvergenceLoop:
             after = counter.snapshot()
             counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
         wp.capture_while(self.flag, self._sweep_body, later=later, fused=fused)
+
+    def run_sweeps_folded(self, first: Callable[[], None], later: Callable[[], None],
+                          body: Callable[[], None]) -> None:
+        """The do-while Jacobi loop with the convergence check folded into the next sweep: ``body`` is one
+        sweep whose first kernel also runs the check of the sweep before it (:func:`check_world` on
+        :attr:`convergence`) and whose update skips the worlds that check stopped; the sweeps add their errors
+        into ``err_sum`` themselves. The loop runs while the flag counts a world going on, so the last body
+        only checks: its update changes nothing, and what it computed before the update (the accelerations
+        of the final iterate) is what the solve applies. Counts as :meth:`run_sweeps`."""
+        unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
+        self.start(unchecked)
+        for k in range(unchecked):
+            (first if k == 0 else later)()
+        if unchecked:  # the unchecked sweeps added their errors too: only the checked one's count
+            self.err_sum.zero_()
+        counter, before = self._body_start()
+        (first if unchecked == 0 else later)()
+        # every loop body but the one that only checks is a sweep: bodies per step = iterations - unchecked
+        self._count_prelude(unchecked)
+        if unchecked and counter is not None and self.name:  # a later sweep, as a loop body issues it
+            after = counter.snapshot()
+            counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
+        wp.capture_while(self.flag, self._folded_body, body=body)
+
+    def _folded_body(self, body: Callable[[], None]) -> None:
+        counter, before = self._body_start()
+        body()
+        self._body_end(counter, before)
 
     def _sweep_body(self, later: Callable[[], None], fused: bool) -> None:
         counter, before = self._body_start()

@@ -31,7 +31,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from sphbench.api import Boundary, PressureSolveContext, SimulationContext
-from sphbench.core.iteration import BLOCK_THREADS, ConvergenceLoop
+from sphbench.core.iteration import BLOCK_THREADS, Convergence, ConvergenceLoop, check_world
 from sphbench.core.kernels_sph import tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.regions import part
@@ -121,6 +121,19 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         i = wp.tid()
         acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
+    @wp.kernel(module="unique")
+    def pressure_acceleration_check(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                                    p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, n: int,
+                                    conv: Convergence, acc: wp.array(dtype=wp.vec3)):
+        """The pressure accelerations of the current iterate and, in the first ``conv.n_worlds`` threads, the
+        convergence check of the sweep that produced it (launched over max(particles, worlds) threads). The
+        check writes only the loop's state, which no acceleration reads, so the two share one launch."""
+        i = wp.tid()
+        if i < conv.n_worlds:
+            check_world(conv, i)
+        if i < n:
+            acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
+
     @wp.func
     def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
                        n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
@@ -188,6 +201,7 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
                            density_source=density_source, divergence_source=divergence_source,
                            pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
+                           pressure_acceleration_check=pressure_acceleration_check,
                            relaxed_update=relaxed_update,
                            apply_acceleration=apply_acceleration)
 
@@ -304,8 +318,11 @@ class JacobiSolve:
         self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations,
                                     error_sum=ctx.numerics.error_sum, name=kind)
         # one thread per particle: the update kernel sums the sweep's error itself (numerics.error_sum then
-        # applies to the lane kernels only, which keep a separate reduction)
+        # applies to the lane kernels only, which keep a separate reduction), and where the boundary method's
+        # update may run once more for a world that has just converged (it keeps no unknowns of its own), the
+        # check rides in the next sweep's acceleration kernel: two launches per sweep plus the boundary's
         self.fused = ctx.numerics.lanes == 1
+        self.folded = self.fused and boundary.stateless_update
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
@@ -351,6 +368,13 @@ class JacobiSolve:
         self._launch("pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
                      [self.acceleration])
 
+    def _accelerations_and_check(self) -> None:
+        ctx, st = self.ctx, self.ctx.state
+        wp.launch(self.k.pressure_acceleration_check, max(ctx.n_fluid, ctx.n_worlds),
+                  inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params, ctx.n_fluid,
+                          self.loop.convergence],
+                  outputs=[self.acceleration], device=ctx.device)
+
     def solve(self, velocity: wp.array, out: wp.array) -> None:
         """Solve for the pressure that ``velocity`` [m/s] needs and write ``velocity + dt a^p`` to ``out``
         (which may be ``velocity``)."""
@@ -380,9 +404,19 @@ class JacobiSolve:
                 self.boundary.update_pressure(pctx)
             sweep()
 
-        self.loop.run_sweeps(sweep, later_sweep, fused=self.fused)
-        with part("boundary"):
-            self.boundary.update_pressure(pctx)
-        self._accelerations()
+        if self.folded:
+            def checked_sweep() -> None:
+                with part("boundary"):
+                    self.boundary.update_pressure(pctx)
+                self._accelerations_and_check()
+                self._update()
+
+            # the last loop body ran the boundary update and the accelerations of the final iterate
+            self.loop.run_sweeps_folded(sweep, later_sweep, checked_sweep)
+        else:
+            self.loop.run_sweeps(sweep, later_sweep, fused=self.fused)
+            with part("boundary"):
+                self.boundary.update_pressure(pctx)
+            self._accelerations()
         wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out],
                   device=dev)
