@@ -144,8 +144,11 @@ class PhaseEngine:
         wph.gravity = wp.array(np.asarray(gravity, dtype=np.float32), dtype=wp.vec3, device=device)
         self.world_phases = wph
 
-    def launch_advance(self, probes: wp.array) -> None:
-        wp.launch(count_step_kernel, 1, inputs=[self.step], device=self.device)
+    def launch_advance(self, probes: wp.array, counted: bool = False) -> None:
+        """The phase changes after a step; ``counted``: the step counter was advanced already (by the probe
+        kernel that precedes this, sphbench.core.probes.finalize_kernel)."""
+        if not counted:
+            wp.launch(count_step_kernel, 1, inputs=[self.step], device=self.device)
         wp.launch(advance_kernel, self.n_worlds,
                   inputs=[self.table, probes, self.step, self.failed],
                   outputs=[self.phase, self.phase_start, self.ended_at, self.capped, self.frozen], device=self.device)

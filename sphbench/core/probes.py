@@ -225,13 +225,21 @@ def probes_by_world_kernel(inp: ProbeInputs, codes: ProbeCodes, out: wp.array2d(
 
 @wp.kernel
 def finalize_kernel(codes: ProbeCodes, counts: wp.array(dtype=wp.float64), raw: wp.array2d(dtype=wp.float64),
+                    step: wp.array(dtype=wp.int32), rows: wp.array(dtype=wp.int32),
                     values: wp.array2d(dtype=wp.float64)):
     """Means divide by the world's particle count (those still in the simulation); a NaN anywhere in a sum
-    stays visible."""
+    stays visible. Each reduction's slot is set back to its start value for the next step (so the step
+    needs no initialising launch: :func:`init_kernel` runs once, before the first), and one thread advances
+    the step's counters by one: the protocol's step and the log's rows (nothing reads them between the probe
+    reductions and this kernel; the phase update and the log row after it read the advanced values)."""
     w, k = wp.tid()
+    if w == 0 and k == 0:
+        step[0] = step[0] + 1
+        rows[0] = rows[0] + 1
     if k >= codes.n:
         return
     r = raw[w, k]
+    raw[w, k] = initial_value(codes.reduction[k])
     if codes.reduction[k] == 0:
         r = r / wp.max(counts[w], wp.float64(1.0))
     values[w, k] = r

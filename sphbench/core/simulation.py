@@ -193,17 +193,12 @@ def write_log_kernel(values: wp.array2d(dtype=wp.float64), n_probes: int, solver
                      n_solver: int, phase: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
                      log: wp.array3d(dtype=wp.float64)):
     w = wp.tid()
-    slot = counter[0] % log.shape[0]
+    slot = (counter[0] - 1) % log.shape[0]  # the counter counts this step's row already
     for k in range(n_probes):
         log[slot, w, k] = values[w, k]
     for k in range(n_solver):
         log[slot, w, n_probes + k] = solver_stats[w, k]
     log[slot, w, n_probes + n_solver] = wp.float64(phase[w])
-
-
-@wp.kernel
-def count_kernel(counter: wp.array(dtype=wp.int32)):
-    counter[0] = counter[0] + 1
 
 
 def resolve_device(name: str) -> str:
@@ -378,6 +373,9 @@ class Simulation:
         inp.rho0 = self.physics.rest_density
         self._probe_inputs = inp
         self._probe_raw = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
+        # once: every step's finalising kernel sets the slots back to these start values
+        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[codes], outputs=[self._probe_raw],
+                  device=self.device)
         self.probe_values = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
         self.log_names = [p.name for p in specs] + list(self.solver.stats_names) + ["phase"]
         self.log_units = [p.units for p in specs] + list(self.solver.stats_units) + ["1"]
@@ -433,8 +431,6 @@ class Simulation:
         m, dev = self.model, self.device
         for name, acc in self._means.items():
             wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
-        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes], outputs=[self._probe_raw],
-                  device=dev)
         if self.n_worlds == 1:
             threads = max(1, min(self.n_fluid, REDUCE_THREADS))
             wp.launch(pr.probes_one_world_kernel, threads,
@@ -443,15 +439,16 @@ class Simulation:
         else:
             wp.launch(pr.probes_by_world_kernel, self.n_fluid, inputs=[self._probe_inputs, self._codes],
                       outputs=[self._probe_raw], device=dev)
-        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes, m.world_counts,
-                                                                               self._probe_raw],
+        # the reductions' slots are re-initialised and the step and log counters advanced by the finalising
+        # kernel (the first step's initial values come from __init__)
+        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES),
+                  inputs=[self._codes, m.world_counts, self._probe_raw, self.phases.step, self._counter],
                   outputs=[self.probe_values], device=dev)
-        self.phases.launch_advance(self.probe_values)
+        self.phases.launch_advance(self.probe_values, counted=True)
         wp.launch(write_log_kernel, self.n_worlds,
                   inputs=[self.probe_values, self._codes.n, self._solver_stats, len(self.solver.stats_names),
                           self.phases.phase, self._counter],
                   outputs=[self._log], device=dev)
-        wp.launch(count_kernel, 1, inputs=[self._counter], device=dev)
 
     def _counted_step(self) -> None:
         if self.launch_counter is None:
