@@ -175,3 +175,28 @@ def test_bench_step_split_runs_on_the_tiny_size_and_its_parts_sum_to_the_total(t
     (case,) = data["results"]
     assert case["launches_per_step"] > 0 and case["launches_per_sweep"] == {"divergence": 3, "density": 3}
     assert "launches/step" in done.stdout
+
+
+@pytest.mark.parametrize("solver,boundary", [("dfsph", "pm"), ("dfsph", "pb"), ("iisph", "mls")])
+def test_reading_the_loop_flag_every_few_sweeps_changes_nothing_but_wasted_launches(solver, boundary):
+    """Outside a capture the host may read the loop flag every k bodies (HOST_CHECK_EVERY): the bodies run
+    past convergence must leave every result as it was, and waste at most k - 1 bodies per solve."""
+    k, steps = 3, 3
+    results = []
+    for every in (1, k):
+        sim = make_sim(column_scene(4, 4), tight_solver(solver, 3e-7), BOUNDARIES[boundary](), graph="off",
+                       log_interval=8)
+        loops = ([sim.solver.divergence.loop, sim.solver.density.loop] if solver == "dfsph"
+                 else [sim.solver.solve.loop])
+        for loop in loops:
+            loop.host_check_every = every
+        counter, log = counted_steps(sim, steps)
+        results.append((log, sim.state.x64.numpy(), sim.state.pressure.numpy(), counter, mean_iterations(sim, log)))
+    (log1, x1, p1, c1, its), (logk, xk, pk, ck, _) = results
+    np.testing.assert_array_equal(log1, logk)
+    np.testing.assert_array_equal(x1, xk)
+    np.testing.assert_array_equal(p1, pk)
+    for solve, loop in ck.loops.items():
+        needed = (its[solve] - loop.prelude) * steps  # loop bodies the sweeps needed
+        assert c1.loops[solve].issued == pytest.approx(needed)
+        assert needed <= loop.issued <= needed + (k - 1) * steps

@@ -23,6 +23,12 @@ import warp as wp
 from sphbench.core import launches
 
 REDUCE_THREADS = 1024
+#: outside a graph capture, the host reads the loop flag once every this many loop bodies (by device kind).
+#: Bodies run after every world has converged change nothing (each kernel skips converged worlds, and what is
+#: recomputed for them is recomputed from unchanged pressures), so at most k - 1 bodies per solve are wasted
+#: launches, against one host synchronisation per sweep saved. On Warp's CPU device kernels run synchronously,
+#: a read costs nothing and a wasted body does: 1. Inside a capture the loop is a device-side conditional.
+HOST_CHECK_EVERY = {"cpu": 1, "cuda": 4}
 #: the block form of the one-world sum: threads per block, and values per thread at least
 BLOCK_THREADS, BLOCK_MIN_VALUES = 256, 4
 
@@ -163,6 +169,7 @@ class ConvergenceLoop:
             raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
         self.error_sum = error_sum
         self.name = name  # the solve ("density", "divergence"): what launch counts are reported under
+        self.host_check_every = HOST_CHECK_EVERY.get("cpu" if model.device.is_cpu else "cuda", 1)
         self.n = model.n_fluid
         self.n_worlds = model.n_worlds
         self.world = model.f_world
@@ -228,7 +235,19 @@ class ConvergenceLoop:
         predict()
         self._check(predict_check_kernel)
         self._count_prelude(0)
-        wp.capture_while(self.flag, self._predict_correct_body, predict=predict, correct=correct)
+        self._while(self._predict_correct_body, predict=predict, correct=correct)
+
+    def _while(self, loop_body: Callable[..., None], **kwargs) -> None:
+        """``loop_body`` while the flag counts a world still iterating: ``wp.capture_while`` (a device-side loop in a
+        capture, one host read per body outside), or outside a capture with :data:`HOST_CHECK_EVERY` > 1 one
+        host read per that many bodies."""
+        every = self.host_check_every
+        if every <= 1 or self.device.is_capturing:
+            wp.capture_while(self.flag, loop_body, **kwargs)
+            return
+        while int(self.flag.numpy()[0]) != 0:
+            for _ in range(every):
+                loop_body(**kwargs)
 
     def _predict_correct_body(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         counter, before = self._body_start()
@@ -255,7 +274,7 @@ class ConvergenceLoop:
         if unchecked and counter is not None and self.name:  # a later sweep and its check, as a loop body
             after = counter.snapshot()
             counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
-        wp.capture_while(self.flag, self._sweep_body, later=later, fused=fused)
+        self._while(self._sweep_body, later=later, fused=fused)
 
     def run_sweeps_folded(self, first: Callable[[], None], later: Callable[[], None],
                           body: Callable[[], None]) -> None:
@@ -278,7 +297,7 @@ class ConvergenceLoop:
         if unchecked and counter is not None and self.name:  # a later sweep, as a loop body issues it
             after = counter.snapshot()
             counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
-        wp.capture_while(self.flag, self._folded_body, body=body)
+        self._while(self._folded_body, body=body)
 
     def _folded_body(self, body: Callable[[], None]) -> None:
         counter, before = self._body_start()
