@@ -140,7 +140,8 @@ def start_kernel(frozen: wp.array(dtype=wp.int32), done: int, iterations: wp.arr
                  active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64),
                  err_sum: wp.array(dtype=wp.float64), flag: wp.array(dtype=wp.int32)):
     """Every world that has not finished its protocol takes part in the solve and is counted in ``flag``
-    (zeroed before); ``done`` sweeps are counted before the first check (those that run unconditionally)."""
+    (0 when a solve starts: the last one ended there); ``done`` sweeps are counted before the first check
+    (those that run unconditionally)."""
     w = wp.tid()
     iterations[w] = done
     final_error[w] = wp.float64(0.0)
@@ -169,6 +170,8 @@ class ConvergenceLoop:
             raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
         self.error_sum = error_sum
         self.name = name  # the solve ("density", "divergence"): what launch counts are reported under
+        #: whether the sweep being issued adds its errors into ``err_sum`` (read by a fused update at launch)
+        self.sum_errors = True
         self.host_check_every = HOST_CHECK_EVERY.get("cpu" if model.device.is_cpu else "cuda", 1)
         self.n = model.n_fluid
         self.n_worlds = model.n_worlds
@@ -222,7 +225,8 @@ class ConvergenceLoop:
                   outputs=[self.flag, self.final_error], device=self.device)
 
     def start(self, done: int = 0) -> None:
-        self.flag.zero_()
+        # the flag needs no memset: every solve ends with it back at 0 (the loop runs until then), and the
+        # array starts zeroed
         wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen, done],
                   outputs=[self.iterations, self.active, self.final_error, self.err_sum, self.flag],
                   device=self.device)
@@ -263,10 +267,10 @@ class ConvergenceLoop:
         sweeps add their errors into ``err_sum`` themselves (no separate reduction)."""
         unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
         self.start(unchecked)
+        self.sum_errors = False  # the unchecked sweeps' errors are never checked: a fused update skips the sum
         for k in range(unchecked):
             (first if k == 0 else later)()
-        if fused and unchecked:  # the unchecked sweeps added their errors too: only the checked one's count
-            self.err_sum.zero_()
+        self.sum_errors = True
         counter, before = self._body_start()
         (first if unchecked == 0 else later)()
         self._check(count_and_check_kernel, reduce=not fused)
@@ -286,10 +290,10 @@ class ConvergenceLoop:
         of the final iterate) is what the solve applies. Counts as :meth:`run_sweeps`."""
         unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
         self.start(unchecked)
+        self.sum_errors = False  # the unchecked sweeps' errors are never checked: a fused update skips the sum
         for k in range(unchecked):
             (first if k == 0 else later)()
-        if unchecked:  # the unchecked sweeps added their errors too: only the checked one's count
-            self.err_sum.zero_()
+        self.sum_errors = True
         counter, before = self._body_start()
         (first if unchecked == 0 else later)()
         # every loop body but the one that only checks is a sweep: bodies per step = iterations - unchecked

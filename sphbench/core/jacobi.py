@@ -168,14 +168,15 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                       source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
                       nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
                       error_scale: float, active: wp.array(dtype=wp.int32), n: int, one_world: int,
-                      err: wp.array(dtype=float), err_sum: wp.array(dtype=wp.float64), p: wp.array(dtype=float)):
+                      sum_errors: int, err: wp.array(dtype=float), err_sum: wp.array(dtype=wp.float64),
+                      p: wp.array(dtype=float)):
         """(Ap)_i of the current iterate, its error and the relaxed update, with the error added into its
         world's ``err_sum`` (so the convergence check needs no reduction launch of its own). Launched tiled,
         one thread per particle in blocks: one world sums each block's errors by a block reduction and adds
         them with one atomic per block; several worlds add each particle's error to its world's slot. Reads
         only neighbours' accelerations (written by the previous kernel), so p is updated in place. A world
         that has converged keeps its pressures. No early return: every lane of a block takes part in the
-        block reduction."""
+        block reduction (``sum_errors`` is uniform). Sweeps that no check reads (``sum_errors`` 0) add nothing."""
         blk, lane = wp.tid()
         i = blk * wp.block_dim() + lane
         e = float(0.0)
@@ -185,9 +186,9 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                 s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
                 e = relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
                                    error_scale, err, p)
-                if one_world == 0:
+                if one_world == 0 and sum_errors != 0:
                     wp.atomic_add(err_sum, w, wp.float64(e))
-        if one_world != 0:
+        if one_world != 0 and sum_errors != 0:
             total = wp.tile_extract(wp.tile_sum(wp.tile(wp.float64(e))), 0)
             if lane == 0:
                 wp.atomic_add(err_sum, 0, total)
@@ -360,7 +361,7 @@ class JacobiSolve:
             return
         width = 1 if ctx.device.is_cpu else BLOCK_THREADS  # Warp's CPU device runs a block as one thread
         wp.launch_tiled(self.k.jacobi_update, dim=[-(-ctx.n_fluid // width)],
-                        inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1)],
+                        inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1), int(loop.sum_errors)],
                         outputs=[loop.error, loop.err_sum, self.pressure], block_dim=width, device=ctx.device)
 
     def _accelerations(self) -> None:
