@@ -125,8 +125,10 @@ class NumericsConfig(_Strict):
         "64 threads per particle (the sums are split over the lanes and added by a block reduction)"
     )
     error_sum: Literal["strided", "blocks"] = Field(
-        "strided", description="how a sweep's error is summed over one world's particles: 1024 threads with "
-        "strided partial sums, or blocks of 256 threads with a block reduction each (one atomic per block)"
+        "strided", description="how a sweep's error is summed over one world's particles where a separate "
+        "reduction runs (lanes > 1, DFSPH's kappa formulation; with lanes = 1 the Jacobi update sums its errors "
+        "itself): 1024 threads with strided partial sums, or blocks of 256 threads with a block reduction each "
+        "(one atomic per block)"
     )
 
 

@@ -5,13 +5,20 @@ contributions of the iterate it started from; the errors are summed per world (f
 stops on its own (after at least ``min_iterations`` sweeps once its mean error is within the tolerance,
 or after ``max_iterations``). The loop goes on while any world is still active; a world that has stopped
 keeps its pressures (the solvers' update kernels skip it). The loop runs through ``wp.capture_while``:
-inside a CUDA graph the condition stays on the device (no host sync per iteration); outside a graph Warp
-reads the one-int flag on the host, which is the only sync a convergence check needs.
+inside a graph (CUDA, or Warp's CPU graphs) the condition stays on the device (no host sync per
+iteration); outside a graph the host reads the one-int flag, once per :data:`HOST_CHECK_EVERY` sweeps.
 
-One world sums its errors in strided per-thread partial sums (a few thousand float64 atomics instead
-of one per particle), or with ``numerics.error_sum = "blocks"`` in blocks of threads with a block
-reduction each (one atomic per block); several worlds add each particle's error to its world's slot
-(worlds are small, so the atomics hardly contend).
+Launches per sweep. The loop flag counts the worlds still iterating (each world takes itself off when it
+stops), and the check zeroes each world's error sum after reading it, so no memset is issued per sweep or
+per solve. With one thread per particle (``numerics.lanes`` = 1) the Jacobi update kernel adds its errors
+into the per-world sums itself (one world: a block reduction and one atomic per block; several worlds:
+each particle's error to its world's slot), so no reduction kernel is launched; and where the boundary
+method keeps no unknowns of its own, the check of a sweep runs inside the next sweep's first kernel
+(:meth:`ConvergenceLoop.run_sweeps_folded`): two launches per sweep plus the boundary method's. The lane
+kernels and the kappa formulation's predict-correct loop keep a separate reduction: one world in strided
+per-thread partial sums (a few thousand float64 atomics instead of one per particle), or with
+``numerics.error_sum = "blocks"`` in blocks of threads with a block reduction each; several worlds add each
+particle's error to its world's slot (worlds are small, so the atomics hardly contend).
 """
 
 from __future__ import annotations
