@@ -16,7 +16,7 @@ from sphbench.selection import matches, select_runs
 from sphbench.states import state_key
 from sphbench_boundaries.mls import MLSPressure
 from sphbench_boundaries.pm import PressureMirroring
-from sphbench_dfsph import DFSPHSolver
+from sphbench_dfsph import DFSPHConfig, DFSPHSolver
 
 
 @pytest.fixture
@@ -49,10 +49,13 @@ def test_lanes_give_the_single_thread_result(cpu_blocks, solver_cls, boundary_cl
     assert np.any(log1["density_iterations"] > 1)  # the sweeps ran, not just the first
 
 
-@pytest.mark.parametrize("solver_cls", [DFSPHSolver, IISPHSolver])
-def test_block_error_sum_gives_the_strided_result(cpu_blocks, solver_cls):
-    x1, log1 = _run(solver_cls(), PressureMirroring(), 1)
-    x2, log2 = _run(solver_cls(), PressureMirroring(), 1, error_sum="blocks")
+@pytest.mark.parametrize("solver,lanes", [(lambda: DFSPHSolver(DFSPHConfig(formulation="kappa")), 1),
+                                          (IISPHSolver, 32)])
+def test_block_error_sum_gives_the_strided_result(cpu_blocks, solver, lanes):
+    # where a separate reduction sums the errors: the kappa formulation, and the lane kernels (with one thread
+    # per particle the Jacobi update sums its errors itself)
+    x1, log1 = _run(solver(), PressureMirroring(), lanes)
+    x2, log2 = _run(solver(), PressureMirroring(), lanes, error_sum="blocks")
     assert np.abs(x1 - x2).max() < 1e-6
     np.testing.assert_allclose(log1["density_error"], log2["density_error"], rtol=1e-6, atol=1e-12)
     np.testing.assert_array_equal(log1["density_iterations"], log2["density_iterations"])

@@ -200,3 +200,29 @@ def test_reading_the_loop_flag_every_few_sweeps_changes_nothing_but_wasted_launc
         needed = (its[solve] - loop.prelude) * steps  # loop bodies the sweeps needed
         assert c1.loops[solve].issued == pytest.approx(needed)
         assert needed <= loop.issued <= needed + (k - 1) * steps
+
+
+def test_the_fused_block_sum_gives_the_one_thread_result():
+    """With real CPU blocks (Warp >= 1.20, wp.config.enable_cpu_blocks) the one-world update sums each block of
+    256 particles' errors by a block reduction, as on a GPU; the result must be that of one thread per block."""
+    if not hasattr(wp.config, "enable_cpu_blocks"):
+        pytest.skip("this Warp runs CPU blocks as one thread")
+    fluid = cubic_lattice((0.5, 0.5, 0.5), (8, 8, 6), 0.1 / 1.02)  # 384 particles: a full and a partial block
+    scene = Scene(fluid, np.zeros_like(fluid), np.zeros((0, 3)), np.zeros(3), np.full(3, 2.0))
+    runs = []
+    before = wp.config.enable_cpu_blocks
+    try:
+        for blocks in (False, True):
+            wp.config.enable_cpu_blocks = blocks
+            sim = make_sim(scene, tight_solver("iisph", 1e-5), PressureMirroring(), PhysicsConfig(gravity=(0, 0, 0)),
+                           graph="off", log_interval=4)
+            sim.step(4)
+            runs.append((sim.read_log(4)[:, 0, :], sim.state.pressure.numpy(), sim.log_names))
+    finally:
+        wp.config.enable_cpu_blocks = before
+    (log1, p1, names), (log2, p2, _) = runs
+    its = names.index("density_iterations")
+    np.testing.assert_array_equal(log1[:, its], log2[:, its])
+    assert np.any(log1[:, its] > 2)
+    np.testing.assert_allclose(log1, log2, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p1, p2, rtol=1e-6, atol=1e-6)

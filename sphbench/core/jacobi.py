@@ -359,7 +359,9 @@ class JacobiSolve:
         if not self.fused:
             self._launch("jacobi_update", inputs, [loop.error, self.pressure])
             return
-        width = 1 if ctx.device.is_cpu else BLOCK_THREADS  # Warp's CPU device runs a block as one thread
+        # Warp's CPU device runs a block as one thread unless asked for real blocks (wp.config.enable_cpu_blocks)
+        cpu_blocks = getattr(wp.config, "enable_cpu_blocks", False)
+        width = 1 if ctx.device.is_cpu and not cpu_blocks else BLOCK_THREADS
         wp.launch_tiled(self.k.jacobi_update, dim=[-(-ctx.n_fluid // width)],
                         inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1), int(loop.sum_errors)],
                         outputs=[loop.error, loop.err_sum, self.pressure], block_dim=width, device=ctx.device)
