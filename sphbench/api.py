@@ -160,6 +160,11 @@ class PressureSolveContext:
         omega: the solver's relaxation factor [-].
         world_active: per world, 1 while that world's solve still iterates, 0 once it has converged
             (a converged world's pressures, boundary pressures included, must stay as they are).
+        convergence: the solve's loop state (a sphbench.core.iteration.Convergence), or None.
+        check_pending: True while the update runs in a sweep whose check of the sweep before is still to
+            come (folded into that sweep's first kernel, see ``Boundary.folds_check``): a world that check
+            stops counts as converged already; ``sphbench.core.iteration.world_goes_on(convergence, w,
+            check_pending)`` tells on the device.
     """
 
     kind: str
@@ -169,6 +174,8 @@ class PressureSolveContext:
     acceleration: wp.array
     world_active: wp.array
     omega: float = 1.0
+    convergence: Any = None
+    check_pending: bool = False
 
 
 class Boundary(Plugin):
@@ -181,12 +188,13 @@ class Boundary(Plugin):
     #: ``diagonal_factor`` times the plain boundary gradient sum; a method may make it a property of its
     #: configuration
     per_pair_diagonal: bool = False
-    #: whether :meth:`update_pressure` only derives the boundary pressures from the fluid's current iterate
-    #: (no unknowns of its own that it iterates, like MLS's extrapolation), so that running it once more for a
-    #: world whose solve has just converged changes nothing: then the Jacobi solves check convergence inside
-    #: the next sweep's first kernel (one launch less per sweep), which may call it once more. False (the safe
-    #: default) for a method that iterates its own unknowns (pressure boundaries)
-    stateless_update: ClassVar[bool] = False
+    #: whether :meth:`update_pressure` may run in a sweep whose convergence check of the sweep before is still
+    #: pending (the Jacobi solves then fold the check into the sweep's first kernel: one launch less per sweep):
+    #: true for a method without unknowns of its own (its update only derives p_b from the fluid's iterate, so
+    #: running it once more for a world that has just converged changes nothing), or for one that skips the
+    #: worlds the pending check stops (``PressureSolveContext.check_pending``). False, the safe default: the
+    #: check keeps a kernel of its own before the update
+    folds_check: ClassVar[bool] = False
 
     @property
     @abstractmethod

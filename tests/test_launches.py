@@ -27,10 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 BOUNDARIES = {"pm": PressureMirroring, "pb": PressureBoundaries, "mls": MLSPressure}
 #: kernels per checked Jacobi sweep (the loop body): the pressure accelerations with the check of the sweep
 #: before folded in, and the relaxed update with its error summed per world; MLS adds its extrapolation of the
-#: new fluid pressures before the accelerations; PB (whose boundary rows are unknowns of their own, which must
-#: not take a step once their world has converged) keeps the check as a kernel of its own after the update,
-#: and its row sweep before the accelerations
-SWEEP_KERNELS = {"pm": 2, "pb": 4, "mls": 3}
+#: new fluid pressures, PB its row sweep (skipping the worlds that the pending check stops), before the
+#: accelerations
+SWEEP_KERNELS = {"pm": 2, "pb": 3, "mls": 3}
 
 
 def tight_solver(name: str, tolerance: float = 1e-9):
@@ -226,3 +225,31 @@ def test_the_fused_block_sum_gives_the_one_thread_result():
     assert np.any(log1[:, its] > 2)
     np.testing.assert_allclose(log1, log2, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(p1, p2, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("solver", ["dfsph", "iisph"])
+def test_pb_rows_with_the_folded_check_step_exactly_as_with_a_check_kernel(solver):
+    """With the check folded into the next sweep, PB's row sweep runs before that check: it must skip the
+    worlds the pending check stops (PressureSolveContext.check_pending), so that the rows end at the same
+    iterate as with a check kernel of their own. A block hitting the floor at 5 m/s gives the rows work."""
+    results = []
+    for folded in (True, False):
+        scene = column_scene(4, 4)
+        scene.fluid_v[:] = (0.0, 0.0, -5.0)
+        boundary = PressureBoundaries()
+        boundary.folds_check = folded
+        sim = make_sim(scene, tight_solver(solver, 1e-5), boundary, graph="off", log_interval=30)
+        solve = sim.solver.density if solver == "dfsph" else sim.solver.solve
+        assert solve.folded == folded
+        pb = []  # the rows' pressures after every step
+        for _ in range(30):
+            sim.step(1)
+            pb.append({k: v.numpy().copy() for k, (_, v) in boundary.persistent_arrays().items()})
+        results.append((sim.read_log(30)[:, 0, :], sim.state.x64.numpy(), pb))
+    (log1, x1, pb1), (log2, x2, pb2) = results
+    assert max(np.abs(v).max() for step in pb1 for v in step.values()) > 0  # the rows carried pressure
+    np.testing.assert_array_equal(log1, log2)
+    np.testing.assert_array_equal(x1, x2)
+    for step1, step2 in zip(pb1, pb2, strict=True):
+        for k in step1:
+            np.testing.assert_array_equal(step1[k], step2[k])

@@ -166,7 +166,7 @@ class MLSPressure(Boundary):
     )
     description = "Moving-least-squares extrapolation of fluid pressures to every boundary sample"
     Config = MLSConfig
-    stateless_update: ClassVar[bool] = True  # p_b is a function of the fluid pressures alone
+    folds_check: ClassVar[bool] = True  # p_b is a function of the fluid pressures alone
     needs_boundary_lists: ClassVar[bool] = True
 
     @property

@@ -63,6 +63,7 @@ import warp as wp
 from pydantic import Field
 
 from sphbench.api import Boundary, PluginConfig, PressureSolveContext, SimulationContext
+from sphbench.core.iteration import Convergence, active_only, world_goes_on
 from sphbench.core.kernels_sph import PRESSURE_GRADIENTS, cubic_w, cubic_w_numpy, tiny_diagonal_scale
 from sphbench.core.params import SphParams
 from sphbench.core.sph_terms import Neighborhood
@@ -282,9 +283,11 @@ def make_pb_kernels(gradient: str):
     def update_rows(x_f: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
                     nb: Neighborhood, prm: SphParams, rho_b: wp.array(dtype=float), a_bb: wp.array(dtype=float),
                     omega: float, omega_scale: wp.array(dtype=float), increments: int, eps: float,
-                    active: wp.array(dtype=wp.int32), p_b: wp.array(dtype=float)):
+                    conv: Convergence, pending: int, p_b: wp.array(dtype=float)):
         b = wp.tid()
-        if active[nb.b_world[b]] == 0:  # the sample's world has converged: keep its pressure
+        # the sample's world has converged (or the check still pending in this sweep stops it): keep its
+        # pressure, so the rows end at the iterate of the fluid's last checked sweep
+        if not world_goes_on(conv, nb.b_world[b], pending):
             return
         n = nb.bf_cnt[b]
         d = a_bb[b]
@@ -343,6 +346,7 @@ class PressureBoundaries(Boundary):
     description = "Pressure boundaries: one pressure unknown per boundary sample, solved with the fluid"
     Config = PBConfig
     needs_boundary_lists: ClassVar[bool] = True
+    folds_check: ClassVar[bool] = True  # the row sweep skips the worlds a pending check stops
 
     @property
     def pair_factor(self) -> float:
@@ -419,5 +423,6 @@ class PressureBoundaries(Boundary):
         wp.launch(self.update_rows, ctx.n_boundary,
                   inputs=[ctx.state.x, pctx.velocity, pctx.acceleration, ctx.nb, ctx.params, self.rho_b, self.a_bb,
                           self._base_omega(pctx), self.omega_scale, int(pctx.increments), self.eps,
-                          pctx.world_active],
+                          pctx.convergence if pctx.convergence is not None else active_only(pctx.world_active),
+                          int(pctx.check_pending)],
                   outputs=[self.pressure_array(pctx.kind)], device=ctx.device)

@@ -32,7 +32,7 @@ class PressureMirroring(Boundary):
     )
     description = "Pressure mirroring: boundary samples mirror the fluid particle's pressure"
     Config = PMConfig
-    stateless_update: ClassVar[bool] = True  # no boundary pressure at all
+    folds_check: ClassVar[bool] = True  # no boundary pressure at all
 
     @property
     def pair_factor(self) -> float:

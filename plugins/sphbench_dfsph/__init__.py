@@ -198,7 +198,7 @@ class _KappaSolves:
         self.contexts = {
             kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
                                        acceleration=self.no_acceleration, world_active=self.loops[kind].active,
-                                       omega=1.0)
+                                       omega=1.0, convergence=self.loops[kind].convergence)
             for kind, velocity in (("divergence", ctx.state.v), ("density", ctx.state.v_star))
         }
 

@@ -92,19 +92,46 @@ class Convergence:
 
 
 @wp.func
+def stops(c: Convergence, w: int) -> bool:
+    """Whether the check of the sweep just done stops world w: with l = the sweeps counted so far + 1,
+    (l >= l_min and err <= eta) or l >= l_max (read-only: what :func:`check_world` will decide)."""
+    err = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
+    it = c.iterations[w] + 1
+    return (it >= c.min_iterations and err <= c.tolerance) or it >= c.max_iterations
+
+
+@wp.func
+def world_goes_on(c: Convergence, w: int, pending: int) -> bool:
+    """Whether world w still iterates: active, and with ``pending`` (a check of the last sweep not yet run,
+    folded into a later kernel of this sweep) not stopped by that check. What a boundary method with unknowns
+    of its own tests before stepping them (sphbench.api.PressureSolveContext.check_pending)."""
+    goes_on = c.active[w] != 0
+    if goes_on and pending != 0:
+        goes_on = not stops(c, w)
+    return goes_on
+
+
+@wp.func
 def check_world(c: Convergence, w: int):
     """After a sweep, world w: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max.
     ``flag`` counts the worlds still iterating (a stopping world takes itself off), and the world's error sum
     is zeroed for the next sweep, so no memset is needed between sweeps."""
     if c.active[w] != 0:
-        err = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
+        stop = stops(c, w)
+        c.final_error[w] = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
         c.err_sum[w] = wp.float64(0.0)
-        c.final_error[w] = err
-        it = c.iterations[w] + 1
-        c.iterations[w] = it
-        if (it >= c.min_iterations and err <= c.tolerance) or it >= c.max_iterations:
+        c.iterations[w] = c.iterations[w] + 1
+        if stop:
             c.active[w] = 0
             wp.atomic_sub(c.flag, 0, 1)
+
+
+def active_only(active: wp.array) -> Convergence:
+    """A :class:`Convergence` that only says which worlds are active (for :func:`world_goes_on` with no
+    pending check, where a solver gives no loop state)."""
+    c = Convergence()
+    c.active = active
+    return c
 
 
 @wp.kernel

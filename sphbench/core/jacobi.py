@@ -320,10 +320,10 @@ class JacobiSolve:
                                     error_sum=ctx.numerics.error_sum, name=kind)
         # one thread per particle: the update kernel sums the sweep's error itself (numerics.error_sum then
         # applies to the lane kernels only, which keep a separate reduction), and where the boundary method's
-        # update may run once more for a world that has just converged (it keeps no unknowns of its own), the
-        # check rides in the next sweep's acceleration kernel: two launches per sweep plus the boundary's
+        # update may run before the check of the sweep before (Boundary.folds_check), the check rides in the
+        # next sweep's acceleration kernel: two launches per sweep plus the boundary's
         self.fused = ctx.numerics.lanes == 1
-        self.folded = self.fused and boundary.stateless_update
+        self.folded = self.fused and boundary.folds_check
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
@@ -336,7 +336,8 @@ class JacobiSolve:
         if self._pctx is None or self._pctx.velocity is not velocity:
             self._pctx = PressureSolveContext(kind=self.kind, increments=False, pressure=self.pressure,
                                               velocity=velocity, acceleration=self.acceleration,
-                                              world_active=self.loop.active, omega=self.omega)
+                                              world_active=self.loop.active, omega=self.omega,
+                                              convergence=self.loop.convergence)
         return self._pctx
 
     def _launch(self, kernel: str, inputs: list, outputs: list) -> None:
@@ -410,7 +411,11 @@ class JacobiSolve:
         if self.folded:
             def checked_sweep() -> None:
                 with part("boundary"):
-                    self.boundary.update_pressure(pctx)
+                    pctx.check_pending = True  # this sweep's first kernel checks the sweep before
+                    try:
+                        self.boundary.update_pressure(pctx)
+                    finally:
+                        pctx.check_pending = False
                 self._accelerations_and_check()
                 self._update()
 
