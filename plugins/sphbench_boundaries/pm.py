@@ -11,7 +11,7 @@ applies the doubled force with the single-term diagonal (``pm_factor = 2, diagon
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pydantic import Field
 
@@ -35,6 +35,7 @@ class PressureMirroring(Boundary):
     #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
     #: for the type checker only (a bare annotation: no class attribute is created)
     config: PMConfig
+    folds_check: ClassVar[bool] = True  # no boundary pressure at all
 
     @property
     def pair_factor(self) -> float:

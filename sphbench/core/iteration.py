@@ -5,13 +5,20 @@ contributions of the iterate it started from; the errors are summed per world (f
 stops on its own (after at least ``min_iterations`` sweeps once its mean error is within the tolerance,
 or after ``max_iterations``). The loop goes on while any world is still active; a world that has stopped
 keeps its pressures (the solvers' update kernels skip it). The loop runs through ``wp.capture_while``:
-inside a CUDA graph the condition stays on the device (no host sync per iteration); outside a graph Warp
-reads the one-int flag on the host, which is the only sync a convergence check needs.
+inside a graph (CUDA, or Warp's CPU graphs) the condition stays on the device (no host sync per
+iteration); outside a graph the host reads the one-int flag, once per :data:`HOST_CHECK_EVERY` sweeps.
 
-One world sums its errors in strided per-thread partial sums (a few thousand float64 atomics instead
-of one per particle), or with ``numerics.error_sum = "blocks"`` in blocks of threads with a block
-reduction each (one atomic per block); several worlds add each particle's error to its world's slot
-(worlds are small, so the atomics hardly contend).
+Launches per sweep. The loop flag counts the worlds still iterating (each world takes itself off when it
+stops), and the check zeroes each world's error sum after reading it, so no memset is issued per sweep or
+per solve. With one thread per particle (``numerics.lanes`` = 1) the Jacobi update kernel adds its errors
+into the per-world sums itself (one world: a block reduction and one atomic per block; several worlds:
+each particle's error to its world's slot), so no reduction kernel is launched; and where the boundary
+method keeps no unknowns of its own, the check of a sweep runs inside the next sweep's first kernel
+(:meth:`ConvergenceLoop.run_sweeps_folded`): two launches per sweep plus the boundary method's. The lane
+kernels and the kappa formulation's predict-correct loop keep a separate reduction: one world in strided
+per-thread partial sums (a few thousand float64 atomics instead of one per particle), or with
+``numerics.error_sum = "blocks"`` in blocks of threads with a block reduction each; several worlds add each
+particle's error to its world's slot (worlds are small, so the atomics hardly contend).
 """
 
 from __future__ import annotations
@@ -20,7 +27,15 @@ from collections.abc import Callable
 
 import warp as wp
 
+from sphbench.core import launches
+
 REDUCE_THREADS = 1024
+#: outside a graph capture, the host reads the loop flag once every this many loop bodies (by device kind).
+#: Bodies run after every world has converged change nothing (each kernel skips converged worlds, and what is
+#: recomputed for them is recomputed from unchanged pressures), so at most k - 1 bodies per solve are wasted
+#: launches, against one host synchronisation per sweep saved. On Warp's CPU device kernels run synchronously,
+#: a read costs nothing and a wasted body does: 1. Inside a capture the loop is a device-side conditional.
+HOST_CHECK_EVERY = {"cpu": 1, "cuda": 4}
 #: the block form of the one-world sum: threads per block, and values per thread at least
 BLOCK_THREADS, BLOCK_MIN_VALUES = 256, 4
 
@@ -60,31 +75,69 @@ def sum_by_world_kernel(values: wp.array(dtype=float), world: wp.array(dtype=wp.
     wp.atomic_add(out, world[i], wp.float64(values[i]))
 
 
+@wp.struct
+class Convergence:
+    """A loop's convergence state, for a check folded into another kernel (:func:`check_world`)."""
+
+    err_sum: wp.array(dtype=wp.float64)
+    counts: wp.array(dtype=wp.float64)
+    tolerance: wp.float64
+    min_iterations: int
+    max_iterations: int
+    iterations: wp.array(dtype=wp.int32)
+    active: wp.array(dtype=wp.int32)
+    flag: wp.array(dtype=wp.int32)
+    final_error: wp.array(dtype=wp.float64)
+    n_worlds: int
+
+
+@wp.func
+def stops(c: Convergence, w: int) -> bool:
+    """Whether the check of the sweep just done stops world w: with l = the sweeps counted so far + 1,
+    (l >= l_min and err <= eta) or l >= l_max (read-only: what :func:`check_world` will decide)."""
+    err = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
+    it = c.iterations[w] + 1
+    return (it >= c.min_iterations and err <= c.tolerance) or it >= c.max_iterations
+
+
+@wp.func
+def world_goes_on(c: Convergence, w: int, pending: int) -> bool:
+    """Whether world w still iterates: active, and with ``pending`` (a check of the last sweep not yet run,
+    folded into a later kernel of this sweep) not stopped by that check. What a boundary method with unknowns
+    of its own tests before stepping them (sphbench.api.PressureSolveContext.check_pending)."""
+    goes_on = c.active[w] != 0
+    if goes_on and pending != 0:
+        goes_on = not stops(c, w)
+    return goes_on
+
+
+@wp.func
+def check_world(c: Convergence, w: int):
+    """After a sweep, world w: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max.
+    ``flag`` counts the worlds still iterating (a stopping world takes itself off), and the world's error sum
+    is zeroed for the next sweep, so no memset is needed between sweeps."""
+    if c.active[w] != 0:
+        stop = stops(c, w)
+        c.final_error[w] = c.err_sum[w] / wp.max(c.counts[w], wp.float64(1.0))
+        c.err_sum[w] = wp.float64(0.0)
+        c.iterations[w] = c.iterations[w] + 1
+        if stop:
+            c.active[w] = 0
+            wp.atomic_sub(c.flag, 0, 1)
+
+
+def active_only(active: wp.array) -> Convergence:
+    """A :class:`Convergence` that only says which worlds are active (for :func:`world_goes_on` with no
+    pending check, where a solver gives no loop state)."""
+    c = Convergence()
+    c.active = active
+    return c
+
+
 @wp.kernel
-def count_and_check_kernel(
-    err_sum: wp.array(dtype=wp.float64),
-    counts: wp.array(dtype=wp.float64),
-    tolerance: wp.float64,
-    min_iterations: int,
-    max_iterations: int,
-    iterations: wp.array(dtype=wp.int32),
-    active: wp.array(dtype=wp.int32),
-    flag: wp.array(dtype=wp.int32),
-    final_error: wp.array(dtype=wp.float64),
-):
-    """After a sweep, per world: count it; the world stops once (l >= l_min and err <= eta) or l >= l_max;
-    flag = 1 while any world goes on (flag is zeroed before this kernel)."""
-    w = wp.tid()
-    if active[w] == 0:
-        return
-    err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
-    final_error[w] = err
-    it = iterations[w] + 1
-    iterations[w] = it
-    if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
-        active[w] = 0
-    else:
-        wp.atomic_max(flag, 0, 1)
+def count_and_check_kernel(c: Convergence):
+    """The check after a sweep, one thread per world (:func:`check_world`)."""
+    check_world(c, wp.tid())
 
 
 @wp.kernel
@@ -100,31 +153,38 @@ def predict_check_kernel(
     final_error: wp.array(dtype=wp.float64),
 ):
     """Predict-correct form: after a prediction, a world stops once (l >= l_min and err <= eta) or
-    l >= l_max; otherwise it counts one more correction."""
+    l >= l_max; otherwise it counts one more correction. ``flag`` and the error sum as in
+    :func:`count_and_check_kernel`."""
     w = wp.tid()
     if active[w] == 0:
         return
     err = err_sum[w] / wp.max(counts[w], wp.float64(1.0))
+    err_sum[w] = wp.float64(0.0)
     final_error[w] = err
     it = iterations[w]
     if (it >= min_iterations and err <= tolerance) or it >= max_iterations:
         active[w] = 0
+        wp.atomic_sub(flag, 0, 1)
     else:
         iterations[w] = it + 1
-        wp.atomic_max(flag, 0, 1)
 
 
 @wp.kernel
 def start_kernel(frozen: wp.array(dtype=wp.int32), done: int, iterations: wp.array(dtype=wp.int32),
-                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64)):
-    """Every world that has not finished its protocol takes part in the solve; ``done`` sweeps are counted
-    before the first check (those that run unconditionally)."""
+                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64),
+                 err_sum: wp.array(dtype=wp.float64), flag: wp.array(dtype=wp.int32)):
+    """Every world that has not finished its protocol takes part in the solve and is counted in ``flag``
+    (0 when a solve starts: the last one ended there); ``done`` sweeps are counted before the first check
+    (those that run unconditionally)."""
     w = wp.tid()
     iterations[w] = done
     final_error[w] = wp.float64(0.0)
+    err_sum[w] = wp.float64(0.0)
     a = int(1)
     if frozen[w] != 0:
         a = 0
+    else:
+        wp.atomic_add(flag, 0, 1)
     active[w] = a
 
 
@@ -139,10 +199,14 @@ class ConvergenceLoop:
     """
 
     def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int,
-                 error_sum: str = "strided") -> None:
+                 error_sum: str = "strided", name: str = "") -> None:
         if error_sum not in ("strided", "blocks"):
             raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
         self.error_sum = error_sum
+        self.name = name  # the solve ("density", "divergence"): what launch counts are reported under
+        #: whether the sweep being issued adds its errors into ``err_sum`` (read by a fused update at launch)
+        self.sum_errors = True
+        self.host_check_every = HOST_CHECK_EVERY.get("cpu" if model.device.is_cpu else "cuda", 1)
         self.n = model.n_fluid
         self.n_worlds = model.n_worlds
         self.world = model.f_world
@@ -159,9 +223,16 @@ class ConvergenceLoop:
         self.active = wp.zeros(self.n_worlds, dtype=wp.int32, device=dev)
         self.flag = wp.zeros(1, dtype=wp.int32, device=dev)
         self.final_error = wp.zeros(self.n_worlds, dtype=wp.float64, device=dev)
+        c = Convergence()
+        c.err_sum, c.counts, c.tolerance = self.err_sum, self.counts, wp.float64(self.tolerance)
+        c.min_iterations, c.max_iterations = self.min_iterations, self.max_iterations
+        c.iterations, c.active, c.flag, c.final_error = self.iterations, self.active, self.flag, self.final_error
+        c.n_worlds = self.n_worlds
+        #: the state a check folded into a sweep kernel reads and updates (:func:`check_world`)
+        self.convergence = c
 
     def _reduce(self) -> None:
-        self.err_sum.zero_()
+        """Sum ``error`` into ``err_sum`` (zero before: the start and every check leave it so)."""
         if self.n_worlds == 1 and self.error_sum == "blocks":
             blocks = max(1, min(REDUCE_THREADS, -(-self.n // (BLOCK_THREADS * BLOCK_MIN_VALUES))))
             wp.launch_tiled(sum_blocks_kernel, dim=[blocks], inputs=[self.error, self.n, blocks],
@@ -174,17 +245,25 @@ class ConvergenceLoop:
             wp.launch(sum_by_world_kernel, self.n, inputs=[self.error, self.world], outputs=[self.err_sum],
                       device=self.device)
 
-    def _check(self, kernel) -> None:
-        self._reduce()
-        self.flag.zero_()
+    def _check(self, kernel, reduce: bool = True) -> None:
+        """The convergence check after a sweep; ``reduce`` False where the sweep added its errors into
+        ``err_sum`` itself (a fused update kernel)."""
+        if reduce:
+            self._reduce()
+        if kernel is count_and_check_kernel:
+            wp.launch(kernel, self.n_worlds, inputs=[self.convergence], device=self.device)
+            return
         wp.launch(kernel, self.n_worlds,
                   inputs=[self.err_sum, self.counts, wp.float64(self.tolerance), self.min_iterations,
                           self.max_iterations, self.iterations, self.active],
                   outputs=[self.flag, self.final_error], device=self.device)
 
     def start(self, done: int = 0) -> None:
+        # the flag needs no memset: every solve ends with it back at 0 (the loop runs until then), and the
+        # array starts zeroed
         wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen, done],
-                  outputs=[self.iterations, self.active, self.final_error], device=self.device)
+                  outputs=[self.iterations, self.active, self.final_error, self.err_sum, self.flag],
+                  device=self.device)
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
@@ -193,28 +272,99 @@ class ConvergenceLoop:
         self.start()
         predict()
         self._check(predict_check_kernel)
-        wp.capture_while(self.flag, self._predict_correct_body, predict=predict, correct=correct)
+        self._count_prelude(0)
+        self._while(self._predict_correct_body, predict=predict, correct=correct)
+
+    def _while(self, loop_body: Callable[..., None], **kwargs) -> None:
+        """``loop_body`` while the flag counts a world still iterating: ``wp.capture_while`` (a device-side loop in a
+        capture, one host read per body outside), or outside a capture with :data:`HOST_CHECK_EVERY` > 1 one
+        host read per that many bodies."""
+        every = self.host_check_every
+        if every <= 1 or self.device.is_capturing:
+            wp.capture_while(self.flag, loop_body, **kwargs)
+            return
+        while int(self.flag.numpy()[0]) != 0:
+            for _ in range(every):
+                loop_body(**kwargs)
 
     def _predict_correct_body(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
+        counter, before = self._body_start()
         correct()
         predict()
         self._check(predict_check_kernel)
+        self._body_end(counter, before)
 
-    def run_sweeps(self, first: Callable[[], None], later: Callable[[], None]) -> None:
+    def run_sweeps(self, first: Callable[[], None], later: Callable[[], None], fused: bool = False) -> None:
         """Do-while form of a Jacobi solve: ``first`` is the first sweep, ``later`` every further one. The
         count is the number of sweeps. The first ``min_iterations - 1`` sweeps run without a convergence
-        check (no world can stop before the minimum), which saves a reduction and a check per sweep."""
+        check (no world can stop before the minimum), which saves a check per sweep. With ``fused`` the
+        sweeps add their errors into ``err_sum`` themselves (no separate reduction)."""
         unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
         self.start(unchecked)
+        self.sum_errors = False  # the unchecked sweeps' errors are never checked: a fused update skips the sum
         for k in range(unchecked):
             (first if k == 0 else later)()
+        self.sum_errors = True
+        counter, before = self._body_start()
         (first if unchecked == 0 else later)()
-        self._check(count_and_check_kernel)
-        wp.capture_while(self.flag, self._sweep_body, later=later)
+        self._check(count_and_check_kernel, reduce=not fused)
+        self._count_prelude(unchecked + 1)
+        if unchecked and counter is not None and self.name:  # a later sweep and its check, as a loop body
+            after = counter.snapshot()
+            counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
+        self._while(self._sweep_body, later=later, fused=fused)
 
-    def _sweep_body(self, later: Callable[[], None]) -> None:
+    def run_sweeps_folded(self, first: Callable[[], None], later: Callable[[], None],
+                          body: Callable[[], None]) -> None:
+        """The do-while Jacobi loop with the convergence check folded into the next sweep: ``body`` is one
+        sweep whose first kernel also runs the check of the sweep before it (:func:`check_world` on
+        :attr:`convergence`) and whose update skips the worlds that check stopped; the sweeps add their errors
+        into ``err_sum`` themselves. The loop runs while the flag counts a world going on, so the last body
+        only checks: its update changes nothing, and what it computed before the update (the accelerations
+        of the final iterate) is what the solve applies. Counts as :meth:`run_sweeps`."""
+        unchecked = max(0, min(self.min_iterations, self.max_iterations) - 1)
+        self.start(unchecked)
+        self.sum_errors = False  # the unchecked sweeps' errors are never checked: a fused update skips the sum
+        for k in range(unchecked):
+            (first if k == 0 else later)()
+        self.sum_errors = True
+        counter, before = self._body_start()
+        (first if unchecked == 0 else later)()
+        # every loop body but the one that only checks is a sweep: bodies per step = iterations - unchecked
+        self._count_prelude(unchecked)
+        if unchecked and counter is not None and self.name:  # a later sweep, as a loop body issues it
+            after = counter.snapshot()
+            counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
+        self._while(self._folded_body, body=body)
+
+    def _folded_body(self, body: Callable[[], None]) -> None:
+        counter, before = self._body_start()
+        body()
+        self._body_end(counter, before)
+
+    def _sweep_body(self, later: Callable[[], None], fused: bool) -> None:
+        counter, before = self._body_start()
         later()
-        self._check(count_and_check_kernel)
+        self._check(count_and_check_kernel, reduce=not fused)
+        self._body_end(counter, before)
+
+    # -- launch counting (sphbench.core.launches; nothing happens while no counter is installed) ------------
+    def _count_prelude(self, sweeps: int) -> None:
+        counter = launches.active()
+        if counter is not None and self.name:
+            counter.loops.setdefault(self.name, launches.LoopCount()).prelude = sweeps
+
+    def _body_start(self):
+        counter = launches.active()
+        return counter, (counter.snapshot() if counter is not None else None)
+
+    def _body_end(self, counter, before) -> None:
+        if counter is None or not self.name:
+            return
+        after = counter.snapshot()
+        loop = counter.loops.setdefault(self.name, launches.LoopCount())
+        loop.body = {k: after[k] - before[k] for k in after}
+        loop.issued += 1
 
 
 @wp.kernel

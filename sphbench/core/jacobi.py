@@ -31,9 +31,10 @@ from types import SimpleNamespace
 import warp as wp
 
 from sphbench.api import Boundary, PressureSolveContext, SimulationContext
-from sphbench.core.iteration import ConvergenceLoop
+from sphbench.core.iteration import BLOCK_THREADS, Convergence, ConvergenceLoop, check_world
 from sphbench.core.kernels_sph import tiny_diagonal_scale
 from sphbench.core.params import SphParams
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood, density_sum, pressure_terms
 
 
@@ -120,17 +121,31 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         i = wp.tid()
         acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
+    @wp.kernel(module="unique")
+    def pressure_acceleration_check(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
+                                    p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, n: int,
+                                    conv: Convergence, acc: wp.array(dtype=wp.vec3)):
+        """The pressure accelerations of the current iterate and, in the first ``conv.n_worlds`` threads, the
+        convergence check of the sweep that produced it (launched over max(particles, worlds) threads). The
+        check writes only the loop's state, which no acceleration reads, so the two share one launch."""
+        i = wp.tid()
+        if i < conv.n_worlds:
+            check_world(conv, i)
+        if i < n:
+            acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
+
     @wp.func
     def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
                        n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
                        eps: float, signed_error: int, error_scale: float, err: wp.array(dtype=float),
-                       p: wp.array(dtype=float)):
+                       p: wp.array(dtype=float)) -> float:
         """The relaxed Jacobi step of particle i from (Ap)_i / dt^2 (Ihmsen et al. 2014, eq. 18) and its
         error: max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
         pressure is positive and 0 elsewhere; times ``error_scale``; 0 for particles below
         ``min_neighbors``. SPlisHSPlasH's IISPH is the signed form with error_scale = 1 - omega: it
         evaluates the residual with the updated diagonal term, (a_ii p_new + sum_j a_ij p_j) dt^2 - s_i,
-        which for an unclamped update is (1 - omega) times the residual of the iterate."""
+        which for an unclamped update is (1 - omega) times the residual of the iterate. Returns the error
+        it wrote to ``err[i]``."""
         ap = prm.dt * prm.dt * sum_ap
         d = aii[i]
         new_p = float(0.0)
@@ -144,23 +159,39 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                 e = (ap - source[i]) / prm.rho0
         if n_neighbors[i] < min_neighbors:
             e = 0.0
-        err[i] = error_scale * e
+        out = error_scale * e
+        err[i] = out
+        return out
 
     @wp.kernel(module="unique")
     def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
                       source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
                       nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      error_scale: float, active: wp.array(dtype=wp.int32), err: wp.array(dtype=float),
+                      error_scale: float, active: wp.array(dtype=wp.int32), n: int, one_world: int,
+                      sum_errors: int, err: wp.array(dtype=float), err_sum: wp.array(dtype=wp.float64),
                       p: wp.array(dtype=float)):
-        """(Ap)_i of the current iterate, its error and the relaxed update. Reads only neighbours'
-        accelerations (written by the previous kernel), so p is updated in place. A world that has
-        converged keeps its pressures."""
-        i = wp.tid()
-        if active[nb.f_world[i]] == 0:
-            return
-        s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
-        relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, error_scale,
-                       err, p)
+        """(Ap)_i of the current iterate, its error and the relaxed update, with the error added into its
+        world's ``err_sum`` (so the convergence check needs no reduction launch of its own). Launched tiled,
+        one thread per particle in blocks: one world sums each block's errors by a block reduction and adds
+        them with one atomic per block; several worlds add each particle's error to its world's slot. Reads
+        only neighbours' accelerations (written by the previous kernel), so p is updated in place. A world
+        that has converged keeps its pressures. No early return: every lane of a block takes part in the
+        block reduction (``sum_errors`` is uniform). Sweeps that no check reads (``sum_errors`` 0) add nothing."""
+        blk, lane = wp.tid()
+        i = blk * wp.block_dim() + lane
+        e = float(0.0)
+        if i < n:
+            w = nb.f_world[i]
+            if active[w] != 0:
+                s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
+                e = relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
+                                   error_scale, err, p)
+                if one_world == 0 and sum_errors != 0:
+                    wp.atomic_add(err_sum, w, wp.float64(e))
+        if one_world != 0 and sum_errors != 0:
+            total = wp.tile_extract(wp.tile_sum(wp.tile(wp.float64(e))), 0)
+            if lane == 0:
+                wp.atomic_add(err_sum, 0, total)
 
     @wp.kernel
     def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
@@ -171,6 +202,7 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
                            density_source=density_source, divergence_source=divergence_source,
                            pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
+                           pressure_acceleration_check=pressure_acceleration_check,
                            relaxed_update=relaxed_update,
                            apply_acceleration=apply_acceleration)
 
@@ -240,13 +272,15 @@ class DensityAndDiagonal:
         ctx, b = self.ctx, self.boundary
         n, st = ctx.n_fluid, ctx.state
         per_pair = b.per_pair_diagonal
-        wp.launch(self.k.density_and_diagonal, n,
-                  inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
-                  outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
-        b.after_density()
-        if per_pair:
-            wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
-                      outputs=[self.aii], device=ctx.device)
+        with part("density"):
+            wp.launch(self.k.density_and_diagonal, n,
+                      inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
+                      outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
+            with part("boundary"):
+                b.after_density()
+            if per_pair:
+                wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
+                          outputs=[self.aii], device=ctx.device)
 
 
 class JacobiSolve:
@@ -283,7 +317,13 @@ class JacobiSolve:
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations,
-                                    error_sum=ctx.numerics.error_sum)
+                                    error_sum=ctx.numerics.error_sum, name=kind)
+        # one thread per particle: the update kernel sums the sweep's error itself (numerics.error_sum then
+        # applies to the lane kernels only, which keep a separate reduction), and where the boundary method's
+        # update may run before the check of the sweep before (Boundary.folds_check), the check rides in the
+        # next sweep's acceleration kernel: two launches per sweep plus the boundary's
+        self.fused = ctx.numerics.lanes == 1
+        self.folded = self.fused and boundary.folds_check
         ph = ctx.physics
         self.eps = 1.0e-9 * ph.time_step**2 / ph.rest_density**2 * tiny_diagonal_scale(ph)
         self.p_b = boundary.pressure_array(kind)
@@ -296,7 +336,8 @@ class JacobiSolve:
         if self._pctx is None or self._pctx.velocity is not velocity:
             self._pctx = PressureSolveContext(kind=self.kind, increments=False, pressure=self.pressure,
                                               velocity=velocity, acceleration=self.acceleration,
-                                              world_active=self.loop.active, omega=self.omega)
+                                              world_active=self.loop.active, omega=self.omega,
+                                              convergence=self.loop.convergence)
         return self._pctx
 
     def _launch(self, kernel: str, inputs: list, outputs: list) -> None:
@@ -310,10 +351,33 @@ class JacobiSolve:
         else:
             wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
 
+    def _update(self) -> None:
+        """The relaxed update of every active particle with its error summed per world (see
+        ``jacobi_update``), or with ``numerics.lanes`` > 1 the lane kernel and a separate reduction."""
+        ctx, st, loop = self.ctx, self.ctx.state, self.loop
+        inputs = [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors, self.min_neighbors,
+                  ctx.nb, ctx.params, self.omega, self.eps, self.signed_error, self.error_scale, loop.active]
+        if not self.fused:
+            self._launch("jacobi_update", inputs, [loop.error, self.pressure])
+            return
+        # Warp's CPU device runs a block as one thread unless asked for real blocks (wp.config.enable_cpu_blocks)
+        cpu_blocks = getattr(wp.config, "enable_cpu_blocks", False)
+        width = 1 if ctx.device.is_cpu and not cpu_blocks else BLOCK_THREADS
+        wp.launch_tiled(self.k.jacobi_update, dim=[-(-ctx.n_fluid // width)],
+                        inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1), int(loop.sum_errors)],
+                        outputs=[loop.error, loop.err_sum, self.pressure], block_dim=width, device=ctx.device)
+
     def _accelerations(self) -> None:
         ctx, st = self.ctx, self.ctx.state
         self._launch("pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
                      [self.acceleration])
+
+    def _accelerations_and_check(self) -> None:
+        ctx, st = self.ctx, self.ctx.state
+        wp.launch(self.k.pressure_acceleration_check, max(ctx.n_fluid, ctx.n_worlds),
+                  inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params, ctx.n_fluid,
+                          self.loop.convergence],
+                  outputs=[self.acceleration], device=ctx.device)
 
     def solve(self, velocity: wp.array, out: wp.array) -> None:
         """Solve for the pressure that ``velocity`` [m/s] needs and write ``velocity + dt a^p`` to ``out``
@@ -330,24 +394,37 @@ class JacobiSolve:
                               self.warm_cap, self.warm_only_active],
                       outputs=[self.source, self.pressure], device=dev)
         pctx = self.context(velocity)
-        self.boundary.begin_solve(pctx)
+        with part("boundary"):
+            self.boundary.begin_solve(pctx)
 
         def sweep() -> None:
             self._accelerations()
-            self._launch("jacobi_update",
-                         [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors,
-                          self.min_neighbors, nb, prm, self.omega, self.eps, self.signed_error, self.error_scale,
-                          self.loop.active],
-                         [self.loop.error, self.pressure])
+            self._update()
 
         def later_sweep() -> None:
             # The boundary's unknowns take their Jacobi step from the same iterate as the fluid's last one
             # (PB rows read the acceleration of that iterate; MLS re-fits to the new fluid pressures).
-            self.boundary.update_pressure(pctx)
+            with part("boundary"):
+                self.boundary.update_pressure(pctx)
             sweep()
 
-        self.loop.run_sweeps(sweep, later_sweep)
-        self.boundary.update_pressure(pctx)
-        self._accelerations()
+        if self.folded:
+            def checked_sweep() -> None:
+                with part("boundary"):
+                    pctx.check_pending = True  # this sweep's first kernel checks the sweep before
+                    try:
+                        self.boundary.update_pressure(pctx)
+                    finally:
+                        pctx.check_pending = False
+                self._accelerations_and_check()
+                self._update()
+
+            # the last loop body ran the boundary update and the accelerations of the final iterate
+            self.loop.run_sweeps_folded(sweep, later_sweep, checked_sweep)
+        else:
+            self.loop.run_sweeps(sweep, later_sweep, fused=self.fused)
+            with part("boundary"):
+                self.boundary.update_pressure(pctx)
+            self._accelerations()
         wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out],
                   device=dev)

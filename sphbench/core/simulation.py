@@ -16,6 +16,7 @@ import warp as wp
 
 from sphbench.api import Boundary, SimulationContext, Solver
 from sphbench.config import NumericsConfig, PhysicsConfig
+from sphbench.core import launches
 from sphbench.core import probes as pr
 from sphbench.core.forces import NonPressureForces
 from sphbench.core.iteration import REDUCE_THREADS
@@ -24,6 +25,7 @@ from sphbench.core.model import compute_boundary_volumes, make_model, make_state
 from sphbench.core.neighbors import NeighborLists
 from sphbench.core.params import SphParams
 from sphbench.core.phases import END_HOST, PhaseEngine
+from sphbench.core.regions import part
 from sphbench.core.sph_terms import Neighborhood
 from sphbench.protocol import CORE_PROBES
 from sphbench.scene import Scene
@@ -173,17 +175,12 @@ def write_log_kernel(values: wp.array2d(dtype=wp.float64), n_probes: int, solver
                      n_solver: int, phase: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
                      log: wp.array3d(dtype=wp.float64)):
     w = wp.tid()
-    slot = counter[0] % log.shape[0]
+    slot = (counter[0] - 1) % log.shape[0]  # the counter counts this step's row already
     for k in range(n_probes):
         log[slot, w, k] = values[w, k]
     for k in range(n_solver):
         log[slot, w, n_probes + k] = solver_stats[w, k]
     log[slot, w, n_probes + n_solver] = wp.float64(phase[w])
-
-
-@wp.kernel
-def count_kernel(counter: wp.array(dtype=wp.int32)):
-    counter[0] = counter[0] + 1
 
 
 def resolve_device(name: str) -> str:
@@ -294,6 +291,10 @@ class Simulation:
         self.graph = None
         self.graph_error: str | None = None
         self.steps_done = 0
+        #: counts what the steps issue (sphbench.core.launches) where the environment asks for it; None: off
+        self.launch_counter: launches.LaunchCounter | None = (launches.LaunchCounter() if launches.enabled_by_env()
+                                                              else None)
+        self._steps_counted = 0
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _build_phases(self) -> None:
@@ -354,6 +355,9 @@ class Simulation:
         inp.rho0 = self.physics.rest_density
         self._probe_inputs = inp
         self._probe_raw = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
+        # once: every step's finalising kernel sets the slots back to these start values
+        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[codes], outputs=[self._probe_raw],
+                  device=self.device)
         self.probe_values = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
         self.log_names = [p.name for p in specs] + list(self.solver.stats_names) + ["phase"]
         self.log_units = [p.units for p in specs] + list(self.solver.stats_units) + ["1"]
@@ -391,17 +395,24 @@ class Simulation:
     # -- stepping -------------------------------------------------------------------------------------
     def _step_launches(self) -> None:
         st, m, dev = self.state, self.model, self.device
-        self.neighbors.build(st.x, st.x_grid)
-        self.solver.step()
-        wp.launch(integrate_kernel, self.n_fluid,
-                  inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
-                          self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
-                          self._escape],
-                  outputs=[self.phases.failed], device=dev)
+        with part("neighbors"):
+            self.neighbors.build(st.x, st.x_grid)
+        with part("pressure_solve"):  # the solver's own work; its densities, forces and hooks are parts of their own
+            self.solver.step()
+        with part("integrate"):
+            wp.launch(integrate_kernel, self.n_fluid,
+                      inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
+                              self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
+                              self._escape],
+                      outputs=[self.phases.failed], device=dev)
+        with part("probes"):
+            self._probe_launches()
+
+    def _probe_launches(self) -> None:
+        """The frame-mean accumulators, the per-world probes, the protocol's phase changes and the log row."""
+        m, dev = self.model, self.device
         for name, acc in self._means.items():
             wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
-        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes], outputs=[self._probe_raw],
-                  device=dev)
         if self.n_worlds == 1:
             threads = max(1, min(self.n_fluid, REDUCE_THREADS))
             wp.launch(pr.probes_one_world_kernel, threads,
@@ -410,15 +421,41 @@ class Simulation:
         else:
             wp.launch(pr.probes_by_world_kernel, self.n_fluid, inputs=[self._probe_inputs, self._codes],
                       outputs=[self._probe_raw], device=dev)
-        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[self._codes, m.world_counts,
-                                                                               self._probe_raw],
+        # the reductions' slots are re-initialised and the step and log counters advanced by the finalising
+        # kernel (the first step's initial values come from __init__)
+        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES),
+                  inputs=[self._codes, m.world_counts, self._probe_raw, self.phases.step, self._counter],
                   outputs=[self.probe_values], device=dev)
-        self.phases.launch_advance(self.probe_values)
+        self.phases.launch_advance(self.probe_values, counted=True)
         wp.launch(write_log_kernel, self.n_worlds,
                   inputs=[self.probe_values, self._codes.n, self._solver_stats, len(self.solver.stats_names),
                           self.phases.phase, self._counter],
                   outputs=[self._log], device=dev)
-        wp.launch(count_kernel, 1, inputs=[self._counter], device=dev)
+
+    def _counted_step(self) -> None:
+        if self.launch_counter is None:
+            self._step_launches()
+            return
+        with launches.counting(self.launch_counter):
+            self._step_launches()
+        self._steps_counted += 1
+
+    def start_counting(self) -> None:
+        """Count what the following steps (or the capture of :meth:`prepare`) issue (sphbench.core.launches)."""
+        self.launch_counter, self._steps_counted = launches.LaunchCounter(), 0
+
+    def stop_counting(self) -> tuple[launches.LaunchCounter | None, int]:
+        """Stop counting; returns the counter and how many steps (captures included) it counted."""
+        out = (self.launch_counter, self._steps_counted)
+        self.launch_counter, self._steps_counted = None, 0
+        return out
+
+    def launch_summary(self, iterations: dict[str, float]) -> dict | None:
+        """Launches per step and per sweep of what was counted (None if nothing was), see
+        sphbench.core.launches.summary; ``iterations``: mean sweeps per step by solve ("density", ...)."""
+        if self.launch_counter is None or self._steps_counted == 0:
+            return None
+        return launches.summary(self.launch_counter, self._steps_counted, iterations, self.graph is not None)
 
     def _mean_source(self, name: str) -> wp.array:
         sources = {"pressure": self.state.pressure, "density": self.state.rho}
@@ -433,7 +470,7 @@ class Simulation:
             return
         try:
             with wp.ScopedCapture(device=self.device, force_module_load=True) as capture:
-                self._step_launches()
+                self._counted_step()
             self.graph = capture.graph
         except Exception as exc:  # capture is an optimisation: fall back to eager launches
             if mode == "on":
@@ -441,12 +478,16 @@ class Simulation:
             self.graph = None
             self.graph_error = f"{type(exc).__name__}: {exc}"
             wp.synchronize_device(self.device)
+            if self.launch_counter is not None:  # what the failed capture issued never runs
+                self.launch_counter, self._steps_counted = launches.LaunchCounter(), 0
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps. Steps are asynchronous; read the log to synchronise."""
         for _ in range(n):
             if self.graph is not None:
                 wp.capture_launch(self.graph)
+            elif self.launch_counter is not None:
+                self._counted_step()
             else:
                 self._step_launches()
         self.steps_done += n

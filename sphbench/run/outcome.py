@@ -136,6 +136,8 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
         "phase_timing": timing,
         "solver_iterations": iters,
         "frames": f.writer.n_frames,
+        # kernel launches per step and per sweep, where counted (SPHBENCH_COUNT_LAUNCHES; sphbench bench sets it)
+        "launches": sim.launch_summary({k.removesuffix("_iterations"): v["mean"] for k, v in iters.items()}) or "",
     })
     f.writer.close()
     metrics_ok = status != "unstable"

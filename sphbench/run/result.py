@@ -67,6 +67,7 @@ def summarize(ds: xr.Dataset) -> dict[str, Any]:
         "wall_time_s": float(a.get("wall_time_s", 0.0)),
         "steps_per_second": float(a.get("steps_per_second", 0.0)),
         "solver_iterations": json_value(a.get("solver_iterations", "{}")),
+        **({"launches": json_value(a["launches"])} if a.get("launches") else {}),  # where counted
         "phases": json_value(a.get("phases", "[]")),
         "metrics": {k: {"value": v[0], "units": v[1]} for k, v in scalar_metrics(ds).items()},
     }
