@@ -131,22 +131,6 @@ class NumericsConfig(_Strict):
         "(one atomic per block)"
     )
 
-
-#: settings added after runs were stored, with their defaults: at the default they are left out of what
-#: identifies a run (its hash, its relaxed state's key, the setups a rating table groups), so runs stored
-#: before them keep matching the runs computed since
-LATER_DEFAULTS: dict[str, dict[str, Any]] = {"numerics": {"lanes": 1, "error_sum": "strided"}}
-
-
-def without_later_defaults(config: dict[str, Any]) -> dict[str, Any]:
-    """A copy of a normalized config (TOML layout) without the LATER_DEFAULTS keys that hold their default."""
-    out = dict(config)
-    for section, defaults in LATER_DEFAULTS.items():
-        if isinstance(out.get(section), dict):
-            out[section] = {k: v for k, v in out[section].items() if not (k in defaults and v == defaults[k])}
-    return out
-
-
 #: top-level keys of a run config that are not plugin tables
 CORE_KEYS = ("solver", "boundary", "experiment", "variant", "device", "physics", "relaxation", "recording",
              "numerics")
@@ -179,7 +163,7 @@ class RunConfig(_Strict):
     def identity(self, resolved_device: str) -> dict[str, Any]:
         """What makes two runs the same computation: the normalized config on a device kind.
         (The device name, e.g. the card, is recorded but not part of the identity.)"""
-        d = without_later_defaults(self.normalized())
+        d = self.normalized()
         d["device"] = resolved_device.split(":")[0]
         d["recording"] = {k: v for k, v in d["recording"].items() if k != "compression"}
         return d

@@ -119,11 +119,27 @@ _V2_FAILURE_PHRASES = (("non-finite", "non_finite"), ("neighbour list overflow",
                        ("unstable_density_error", "density_blowup"))
 
 
+#: settings added to the core tables while the schema was 2, at the values every run before them ran with: a
+#: version-2 file that lacks them gets them, so that it compares (setups, --config) like a run made since
+_V2_ADDED_SETTINGS = {"numerics": {"lanes": 1, "error_sum": "strided"}}
+
+
 def _v2_to_v3(attrs: dict[str, Any]) -> None:
-    """Version 3 adds ``unstable_code``, the failure code of the first world that blew up ("" if none)."""
+    """Version 3 adds ``unstable_code``, the failure code of the first world that blew up ("" if none), and
+    stores every core setting in ``config`` (version 2's files from before numerics.lanes and
+    numerics.error_sum existed lack them; their identity left them out at their defaults)."""
     if "unstable_code" not in attrs:
         reason = str(attrs.get("unstable_reason", ""))
         attrs["unstable_code"] = next((code for text, code in _V2_FAILURE_PHRASES if text in reason), "")
+    try:
+        config = json.loads(attrs.get("config", "{}"))
+    except (TypeError, ValueError):
+        return  # a damaged config: check_run_schema names it
+    if isinstance(config, dict):
+        for section, added in _V2_ADDED_SETTINGS.items():
+            if isinstance(config.get(section), dict):
+                config[section] = {**added, **config[section]}
+        attrs["config"] = json.dumps(config, sort_keys=True)
 
 
 #: schema version -> the function that upgrades a run file's attributes from it to the next version

@@ -10,8 +10,7 @@ import warp as wp
 from sphbench_iisph import IISPHSolver
 
 from conftest import column_scene, make_sim
-from sphbench.config import NumericsConfig, RunConfig, without_later_defaults
-from sphbench.results.ratings import RunRecord
+from sphbench.config import NumericsConfig, RunConfig
 from sphbench.results.selection import matches, select_runs
 from sphbench.run.relaxed import state_key
 from sphbench_boundaries.mls import MLSPressure
@@ -61,7 +60,7 @@ def test_block_error_sum_gives_the_strided_result(cpu_blocks, solver, lanes):
     np.testing.assert_array_equal(log1["density_iterations"], log2["density_iterations"])
 
 
-def test_lanes_are_validated_and_left_out_of_the_hash_at_their_default():
+def test_lanes_are_validated_and_part_of_the_run_identity():
     with pytest.raises(ValueError, match="lanes"):
         NumericsConfig(lanes=16)
     with pytest.raises(ValueError, match="error_sum"):
@@ -69,26 +68,39 @@ def test_lanes_are_validated_and_left_out_of_the_hash_at_their_default():
     base = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single")
     same = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 1})
     other = RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": 32})
-    assert "lanes" not in base.identity("cpu")["numerics"]
+    assert base.identity("cpu")["numerics"]["lanes"] == 1  # every setting identifies a run: no hash shim
     assert base.config_hash("cpu") == same.config_hash("cpu") != other.config_hash("cpu")
-
-
-def test_runs_stored_before_the_new_settings_keep_matching_new_runs():
-    """A stored run's config lacks lanes and error_sum; a new run's config holds them at their defaults:
-    one setup for rating tables, one relaxed-state key, and --config with the defaults still selects it."""
-    new = RunConfig(solver="iisph", boundary="pm", experiment="no_motion_single").normalized()
-    old = json.loads(json.dumps(new))
-    del old["numerics"]["lanes"], old["numerics"]["error_sum"]
-    old["dfsph"] = old.pop("iisph")
-    recs = [RunRecord("no_motion_single", "", "PM+DFSPH", "ok", "1", {}, "a.nc", old, "a" * 16, "dfsph", "pm"),
-            RunRecord("no_motion_single", "", "PM+IISPH", "ok", "2", {}, "b.nc", new, "b" * 16, "iisph", "pm")]
-    assert len(select_runs(recs)) == 2  # raised "they differ in numerics.lanes" before
-    assert matches(recs[0], {"numerics": {"lanes": 1}}) and not matches(recs[0], {"numerics": {"lanes": 32}})
-    assert without_later_defaults(new)["numerics"] == old["numerics"]
     versions = {"sphbench": "x", "warp": "y"}
     keys = {lanes: state_key({"scene": 1}, RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single",
                                                       numerics={"lanes": lanes}), "cpu", versions)
             for lanes in (1, 32)}
-    default = state_key({"scene": 1}, RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single"),
-                        "cpu", versions)
-    assert keys[1] == default != keys[32]
+    assert keys[1] != keys[32]
+
+
+def test_a_version_2_file_from_before_the_new_settings_is_migrated_and_compares_like_a_new_run(tmp_path):
+    """A schema-2 file written before numerics.lanes and error_sum existed lacks them in its config; read
+    through the store's migration it holds them at the defaults it ran with: one setup with a new run in a
+    rating table, and --config with the defaults still selects it."""
+    import xarray as xr
+
+    from sphbench.results.ratings import collect_runs
+    from sphbench.store import SCHEMA_VERSION
+
+    def write(name: str, config: dict, solver: str, version: int) -> None:
+        attrs = {"schema_version": version, "experiment": "no_motion_single", "variant": "", "solver": solver,
+                 "boundary": "pm", "status": "ok", "config": json.dumps(config), "config_hash": name * 16,
+                 "versions": "{}", "created": "t"}
+        xr.Dataset(attrs=attrs).to_netcdf(tmp_path / f"{name}.nc", engine="netcdf4")
+
+    new = RunConfig(solver="iisph", boundary="pm", experiment="no_motion_single").normalized()
+    old = json.loads(json.dumps(new))
+    del old["numerics"]["lanes"], old["numerics"]["error_sum"]
+    old["dfsph"] = old.pop("iisph")
+    old["solver"] = "dfsph"
+    write("a", old, "dfsph", 2)
+    write("b", new, "iisph", SCHEMA_VERSION)
+    recs = sorted(collect_runs(tmp_path), key=lambda r: r.method)
+    assert [r.method for r in recs] == ["PM+DFSPH", "PM+IISPH"]
+    assert recs[0].config["numerics"] == new["numerics"]  # filled in by the migration
+    assert len(select_runs(recs)) == 2  # one setup: "they differ in numerics.lanes" without the migration
+    assert matches(recs[0], {"numerics": {"lanes": 1}}) and not matches(recs[0], {"numerics": {"lanes": 32}})

@@ -20,7 +20,6 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from sphbench.config import without_later_defaults
 from sphbench.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -36,7 +35,7 @@ def _digest(d: dict[str, Any]) -> str:
 
 def _setup(config: dict[str, Any], solver: str, boundary: str) -> dict[str, Any]:
     drop = {"solver", "boundary", "device", solver, boundary}
-    return {k: v for k, v in without_later_defaults(config).items() if k not in drop}
+    return {k: v for k, v in config.items() if k not in drop}
 
 
 def setup_of(rec: RunRecord) -> dict[str, Any]:
@@ -81,7 +80,7 @@ class DefaultSetups:
 
 def method_config_of(rec: RunRecord) -> dict[str, Any]:
     """The run's config without the device (what makes two runs of one method the same computation)."""
-    return {k: v for k, v in without_later_defaults(rec.config).items() if k != "device"}
+    return {k: v for k, v in rec.config.items() if k != "device"}
 
 
 def flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -110,10 +109,10 @@ def differences(configs: dict[str, dict[str, Any]], limit: int = 4) -> str:
 
 def matches(rec: RunRecord, wanted: dict[str, Any]) -> bool:
     """Whether the run's config agrees with every value of ``wanted`` (a run-config TOML layout). Tables of
-    plugins the run does not use, and the selection keys, are ignored; a setting added since the run was
-    stored (LATER_DEFAULTS) matches it at its default."""
-    config = flatten(without_later_defaults(rec.config))
-    for section, value in without_later_defaults(wanted).items():
+    plugins the run does not use, and the selection keys, are ignored. (A run file of an older schema holds
+    the settings added since at the defaults it ran with: sphbench.store.MIGRATIONS fills them in.)"""
+    config = flatten(rec.config)
+    for section, value in wanted.items():
         if section in SELECTION_KEYS or (isinstance(value, dict) and section not in rec.config):
             continue
         for key, v in flatten({section: value}).items():

@@ -20,7 +20,6 @@ import numpy as np
 import xarray as xr
 
 from sphbench.atomic import atomic_path
-from sphbench.config import without_later_defaults
 from sphbench.protocol import Protocol, RelaxationMonitor
 from sphbench.run.plan import jitter_of
 from sphbench.run.state import RunFile, WorldState
@@ -35,7 +34,7 @@ def state_key(scene_key: dict[str, Any], config, device_kind: str, versions: dic
         "scene": scene_key,
         "physics": config.physics.model_dump(mode="json"),
         "relaxation": config.relaxation.model_dump(mode="json"),
-        "numerics": without_later_defaults({"numerics": numerics})["numerics"],
+        "numerics": numerics,
         "solver": [config.solver, config.solver_params],
         "boundary": [config.boundary, config.boundary_params],
         "device": device_kind,
