@@ -271,7 +271,7 @@ def test_report_of_an_empty_store_is_an_error(tmp_path):
 
 
 def test_report_modules_do_not_import_warp():
-    code = ("import sys; import sphbench.report.build, sphbench.report.makers, sphbench.report.no_motion, "
+    code = ("import sys; import sphbench.report.build, sphbench.report.makers, sphbench_experiments.figures, "
             "sphbench.report.overview, sphbench.report.sweeps, sphbench.report.html, sphbench.report.markdown, "
             "sphbench.cli.report, sphbench.results.export; assert 'warp' not in sys.modules, 'warp imported'")
     subprocess.run([sys.executable, "-c", code], check=True)

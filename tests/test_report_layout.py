@@ -184,3 +184,21 @@ def test_the_report_page_shows_both_sections_in_their_layout(stress_file, bench_
     assert "(index)" not in md and "sphbench_kind" not in md and "base_config" not in md
     for slug in ("stress/map", "bench/result"):
         assert (folder / "figures" / f"{slug}.png").read_bytes()[:4] == b"\x89PNG", slug
+
+
+def test_figures_come_from_the_registered_figure_plugins_and_a_broken_one_is_left_out(monkeypatch):
+    """Experiment packages contribute figures through the sphbench.figures entry point (the built-in one
+    too); a module that fails to import is a warning, not a failed report."""
+    from importlib.metadata import EntryPoint
+
+    import sphbench.report.figures as figures
+
+    assert "sphbench_experiments" in figures.load_figure_plugins()
+    broken = EntryPoint(name="broken", value="no_such_module_anywhere.figures", group=figures.FIGURES_GROUP)
+    monkeypatch.setattr(figures, "entry_points", lambda group: [broken])
+    figures.load_figure_plugins.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="figure plugin 'broken'.*generic figures only"):
+            assert figures.load_figure_plugins() == ()
+    finally:
+        figures.load_figure_plugins.cache_clear()

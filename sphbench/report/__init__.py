@@ -4,8 +4,9 @@ with PNG figures).
 Modules, one job each: :mod:`.runs` (which stored runs the page shows, with content fingerprints),
 :mod:`.cache` (the manifest that keeps figures whose runs did not change), :mod:`.style` (shared
 plotting pieces), :mod:`.makers` (the registry of figure makers by experiment and the generic fallback
-that plots any experiment), :mod:`.no_motion` (the no-motion experiments' figures), :mod:`.figures` (a group's figures:
-its makers', then the generic fallback), :mod:`.ideals`
+that plots any experiment), :mod:`.figures` (a group's figures:
+the makers that experiment packages register through the ``sphbench.figures`` entry point, then the
+generic fallback), :mod:`.ideals`
 (captions: what ideal looks like), :mod:`.tables` (rating table, use cases, comparison, run times),
 :mod:`.overview` (figures across experiments), :mod:`.sweeps` (stress and time-vs-error results, where
 they exist), :mod:`.page` with :mod:`.html` and :mod:`.markdown` (the page and its two renderings) and

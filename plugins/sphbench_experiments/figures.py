@@ -1,4 +1,6 @@
-"""The no-motion experiments' figures, laid out as Akhunov et al. 2023 (section 5.1) show them: the
+"""The experiments' own figures for ``sphbench report`` (registered through the ``sphbench.figures`` entry
+point, as a third-party experiment package would add its own). The no-motion experiments' figures, laid out
+as Akhunov et al. 2023 (section 5.1) show them: the
 planar scenes' D_rel, height and E_avg over time (logarithmic where the values span decades and are
 positive), and the settling column's pressure and speed histograms over time near the wall and in the
 bulk, with the 95th-percentile series whose spread sigma_p and sigma_v rate."""
