@@ -202,6 +202,18 @@ def test_iisph_min_sweeps_above_max_is_a_config_error_with_exit_2(tmp_path):
     assert "allowed: min_iterations <= max_iterations" in res.output
 
 
+@pytest.mark.parametrize("setting", ["iisph.min_iterations=1000000", "dfsph.density_min_iterations=5000",
+                                     "dfsph.divergence_min_iterations=1001"])
+def test_a_minimum_of_sweeps_too_large_to_capture_is_refused_before_any_work(tmp_path, setting):
+    """The sweeps before the minimum are issued one by one into the captured step: a huge minimum would build
+    a graph of that many launches (minutes, gigabytes) instead of failing."""
+    solver = setting.split(".")[0]
+    res = CliRunner().invoke(app, ["run", "--solver", solver, "--boundary", "pm", "--exp", "normal_single",
+                                   "--device", "cpu", "--out", str(tmp_path), "--set", setting])
+    assert res.exit_code == 2 and "less than or equal to 1000" in res.output
+    assert not any(tmp_path.iterdir())
+
+
 def test_the_reason_names_every_unreached_phase_and_how_many_worlds_missed_it():
     from sphbench.config import PhysicsConfig, RunConfig
     from sphbench.run.outcome import unreached

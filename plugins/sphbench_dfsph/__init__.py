@@ -35,7 +35,7 @@ import warp as wp
 from pydantic import Field, model_validator
 
 from sphbench.api import Boundary, PluginConfig, PressureSolveContext, SimulationContext, Solver
-from sphbench.core.iteration import ConvergenceLoop, record_solve
+from sphbench.core.iteration import MAX_UNCHECKED_SWEEPS, ConvergenceLoop, record_solve
 from sphbench.core.jacobi import DensityAndDiagonal, JacobiSolve
 from sphbench.core.params import SphParams
 from sphbench.core.regions import part
@@ -50,12 +50,15 @@ class DFSPHConfig(PluginConfig):
         "Bender & Koschier 2017's one-sided per-iteration increments (the behaviour before sphbench 0.2)")
     density_tolerance: float = Field(1.0e-4, gt=0, description="mean density error eta [-] (0.01 %)")
     divergence_tolerance: float = Field(1.0e-3, gt=0, description="mean divergence error eta_v [-] (0.1 %)")
+    # at most MAX_UNCHECKED_SWEEPS: the sweeps before the minimum are issued one by one into the captured step
     density_min_iterations: int = Field(
-        10, ge=1, description="density sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows "
+        10, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        description="density sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows "
         "the iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)")
     density_max_iterations: int = Field(100, ge=1)
     divergence_min_iterations: int = Field(
-        5, ge=1, description="divergence sweeps at least (SPlisHSPlasH: 1; with 1 the pressure of a resting column "
+        5, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        description="divergence sweeps at least (SPlisHSPlasH: 1; with 1 the pressure of a resting column "
         "with PM walls came out 6 % steeper than hydrostatic, with 5 3 %, with 10 within 1 %)")
     divergence_max_iterations: int = Field(100, ge=1)
     divergence_solve: bool = Field(True, description="switch off only for an ablation (reported)")

@@ -27,7 +27,7 @@ import warp as wp
 from pydantic import Field, model_validator
 
 from sphbench.api import Boundary, PluginConfig, SimulationContext, Solver
-from sphbench.core.iteration import record_solve
+from sphbench.core.iteration import MAX_UNCHECKED_SWEEPS, record_solve
 from sphbench.core.jacobi import DensityAndDiagonal, JacobiSolve
 
 __version__ = "0.2.0"
@@ -36,8 +36,10 @@ __version__ = "0.2.0"
 class IISPHConfig(PluginConfig):
     omega: float = Field(0.5, gt=0, le=1, description="relaxation factor of the Jacobi iteration")
     tolerance: float = Field(1.0e-4, gt=0, description="mean predicted density error eta [-] (0.01 %)")
+    # at most MAX_UNCHECKED_SWEEPS: the sweeps before the minimum are issued one by one into the captured step
     min_iterations: int = Field(
-        10, ge=1, description="sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows the "
+        10, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        description="sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows the "
         "iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)")
     max_iterations: int = Field(100, ge=1)
     initial_pressure_factor: float = Field(

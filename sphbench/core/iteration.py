@@ -30,6 +30,10 @@ import warp as wp
 from sphbench.core import launches
 
 REDUCE_THREADS = 1024
+#: the most sweeps a solver may require before its first convergence check (its min_iterations): those sweeps
+#: are issued one by one into the captured step, so a minimum of a million would build a graph of millions of
+#: launches (minutes and gigabytes) instead of failing; 1000 is ten times the default iteration cap
+MAX_UNCHECKED_SWEEPS = 1000
 #: outside a graph capture, the host reads the loop flag once every this many loop bodies (by device kind).
 #: Bodies run after every world has converged change nothing (each kernel skips converged worlds, and what is
 #: recomputed for them is recomputed from unchanged pressures), so at most k - 1 bodies per solve are wasted
