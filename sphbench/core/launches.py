@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -70,6 +70,13 @@ def _kernel_name(kernel) -> str:
     return getattr(kernel, "key", None) or getattr(kernel, "__name__", None) or type(kernel).__name__
 
 
+def _patch_methods(zero_: Callable, fill_: Callable, build: Callable) -> None:
+    """Set ``warp.array.zero_`` / ``fill_`` and ``warp.HashGrid.build`` (by setattr: deliberate patches of class
+    methods, which the type checker refuses as plain assignments)."""
+    for owner, name, method in ((wp.array, "zero_", zero_), (wp.array, "fill_", fill_), (wp.HashGrid, "build", build)):
+        setattr(owner, name, method)
+
+
 @contextmanager
 def counting(counter: LaunchCounter | None = None) -> Iterator[LaunchCounter]:
     """Install ``counter`` (a new one by default) for the ``with`` block: the wrapped Warp entry points count
@@ -107,14 +114,14 @@ def counting(counter: LaunchCounter | None = None) -> Iterator[LaunchCounter]:
         return build(self, *args, **kwargs)
 
     wp.launch, wp.launch_tiled, wp.copy = launch, launch_tiled, copy
-    wp.array.zero_, wp.array.fill_, wp.HashGrid.build = counted_zero, counted_fill, counted_build
+    _patch_methods(counted_zero, counted_fill, counted_build)
     _active = c
     try:
         yield c
     finally:
         _active = None
         wp.launch, wp.launch_tiled, wp.copy = originals["launch"], originals["launch_tiled"], originals["copy"]
-        wp.array.zero_, wp.array.fill_, wp.HashGrid.build = zero_, fill_, build
+        _patch_methods(zero_, fill_, build)
 
 
 @contextmanager

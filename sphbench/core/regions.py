@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
+from typing import Literal
 
 import warp as wp
 
@@ -40,7 +41,7 @@ class _NoPart:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> Literal[False]:
         return False
 
 
@@ -51,7 +52,7 @@ _NO_PART = _NoPart()
 class RegionTimer:
     """Exclusive wall time per part [s] and how often each was entered, over every step run while installed."""
 
-    device: object
+    device: wp.Device | str | None
     seconds: dict[str, float] = field(default_factory=dict)
     entries: dict[str, int] = field(default_factory=dict)
     _stack: list[list] = field(default_factory=list)  # [name, start, nested seconds]
@@ -77,7 +78,8 @@ class _Part:
     __slots__ = ("name", "timer", "scope")
 
     def __init__(self, name: str, timer) -> None:
-        self.name, self.timer, self.scope = name, timer, None
+        self.name, self.timer = name, timer
+        self.scope: AbstractContextManager[None] | None = None
 
     def __enter__(self) -> None:
         if launches.active() is not None:
@@ -86,7 +88,7 @@ class _Part:
         if self.timer is not None:
             self.timer.enter(self.name)
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> Literal[False]:
         if self.timer is not None:
             self.timer.leave()
         if self.scope is not None:
@@ -115,7 +117,7 @@ def listening(listener) -> Iterator:
 
 
 @contextmanager
-def timing(device) -> Iterator[RegionTimer]:
+def timing(device: wp.Device | str | None) -> Iterator[RegionTimer]:
     """Install a :class:`RegionTimer` for the ``with`` block (steps run inside it are timed by part)."""
     with listening(RegionTimer(device)) as timer:
         yield timer
