@@ -166,6 +166,9 @@ class MLSPressure(Boundary):
     )
     description = "Moving-least-squares extrapolation of fluid pressures to every boundary sample"
     Config = MLSConfig
+    #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
+    #: for the type checker only (a bare annotation: no class attribute is created)
+    config: MLSConfig
     folds_check: ClassVar[bool] = True  # p_b is a function of the fluid pressures alone
     needs_boundary_lists: ClassVar[bool] = True
 
@@ -173,8 +176,10 @@ class MLSPressure(Boundary):
     def pair_factor(self) -> float:
         return 1.0
 
+    # Boundary declares per_pair_diagonal as a plain bool and invites a method to make it a property of its
+    # configuration (as here); mypy refuses a read-only property over a writeable attribute of the base.
     @property
-    def per_pair_diagonal(self) -> bool:
+    def per_pair_diagonal(self) -> bool:  # type: ignore[override]
         return self.config.diagonal_factor == "consistent"
 
     @property

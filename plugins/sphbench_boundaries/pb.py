@@ -345,6 +345,9 @@ class PressureBoundaries(Boundary):
     )
     description = "Pressure boundaries: one pressure unknown per boundary sample, solved with the fluid"
     Config = PBConfig
+    #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
+    #: for the type checker only (a bare annotation: no class attribute is created)
+    config: PBConfig
     needs_boundary_lists: ClassVar[bool] = True
     folds_check: ClassVar[bool] = True  # the row sweep skips the worlds a pending check stops
 

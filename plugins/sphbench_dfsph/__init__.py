@@ -249,6 +249,9 @@ class DFSPHSolver(Solver):
     )
     description = "Divergence-free SPH: divergence and density solves"
     Config = DFSPHConfig
+    #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
+    #: for the type checker only (a bare annotation: no class attribute is created)
+    config: DFSPHConfig
     stats_names: ClassVar[tuple[str, ...]] = (
         "density_iterations", "density_error", "divergence_iterations", "divergence_error")
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1", "1", "1")
@@ -269,18 +272,19 @@ class DFSPHSolver(Solver):
         self.diag = DensityAndDiagonal(ctx, boundary, cfg.deficiency_count)
         if cfg.formulation == "total":
             warm = cfg.warm_start
-            common = {"omega": cfg.omega, "warm_only_active": cfg.warm_start_where == "active"}
+            warm_only_active = cfg.warm_start_where == "active"
             self.divergence = JacobiSolve(
                 ctx, boundary, self.diag, "divergence", tolerance=cfg.divergence_tolerance,
                 min_iterations=cfg.divergence_min_iterations, max_iterations=cfg.divergence_max_iterations,
                 warm_factor=cfg.warm_start_divergence_factor if warm else 0.0,
                 warm_cap=cfg.warm_start_divergence_cap * ph.rest_density / ph.time_step,
-                min_neighbors=cfg.min_neighbors_divergence, **common)
+                min_neighbors=cfg.min_neighbors_divergence, omega=cfg.omega, warm_only_active=warm_only_active)
             self.density = JacobiSolve(
                 ctx, boundary, self.diag, "density", tolerance=cfg.density_tolerance,
                 min_iterations=cfg.density_min_iterations, max_iterations=cfg.density_max_iterations,
                 warm_factor=cfg.warm_start_density_factor if warm else 0.0,
-                warm_cap=cfg.warm_start_density_cap * ph.rest_density / ph.time_step**2, **common)
+                warm_cap=cfg.warm_start_density_cap * ph.rest_density / ph.time_step**2, omega=cfg.omega,
+                warm_only_active=warm_only_active)
             self.loops = {"density": self.density.loop, "divergence": self.divergence.loop}
         else:
             self.kappa = _KappaSolves(ctx, boundary, self.diag, cfg, self.diag_eps(ph))

@@ -65,6 +65,9 @@ class IISPHSolver(Solver):
     )
     description = "Implicit incompressible SPH: relaxed Jacobi on the pressure Poisson equation"
     Config = IISPHConfig
+    #: the validated parameters, an instance of ``Config`` (set by :class:`~sphbench.api.Plugin`); declared here
+    #: for the type checker only (a bare annotation: no class attribute is created)
+    config: IISPHConfig
     stats_names: ClassVar[tuple[str, ...]] = ("density_iterations", "density_error")
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1")
     solves: ClassVar[tuple[str, ...]] = ("density",)
