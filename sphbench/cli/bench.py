@@ -8,6 +8,7 @@ import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Literal, cast
 
 import typer
 from rich.console import Console
@@ -80,7 +81,7 @@ def bench(
     with the Pareto front. Exit code 0: complete; 1: some runs could not run; 2: bad input or a large
     sweep not confirmed, nothing run."""
     from sphbench.cli.stress import check_result_targets
-    from sphbench.sweeps.bench import BenchSpec, plan, result_name
+    from sphbench.sweeps.bench import BenchPoint, BenchSpec, Reference, plan, result_name
     from sphbench.sweeps.bench_result import inert_axes, save
 
     options = executor_options(workers, scheduler, dask, claimed)
@@ -89,10 +90,12 @@ def bench(
     spec = BenchSpec(experiments=experiments, axes=list(axis) or BenchSpec(experiments=[]).axes,
                      solvers=_split(solvers, "--solvers"), boundaries=_split(boundaries, "--boundaries"),
                      variants=_split(variants, "--variants"), base=base, reference_tolerance=reference_tolerance,
-                     reference_max_iterations=reference_max_iterations, error=error)
+                     reference_max_iterations=reference_max_iterations,
+                     error=cast(Literal["metrics", "density"], error))
     sweep = plan(spec, _registry(), out)
     check_result_targets(out / "_bench", result_name(sweep), plot)
-    warn_plan([item.run for item in [*sweep.points, *sweep.references]], sweep.combos)
+    measured: list[BenchPoint | Reference] = [*sweep.points, *sweep.references]
+    warn_plan([item.run for item in measured], sweep.combos)
     todo = sweep.to_compute() if not redo else len(sweep.points) + len(sweep.references)
     confirm_sweep(f"{todo} run(s) to compute ({len(sweep.points)} points and {len(sweep.references)} references)",
                   todo, limit, yes, sys.stdin.isatty())
@@ -115,7 +118,7 @@ def bench(
             err_console.print(f"ran on {sweep.executor_description}")
     for note in inert_axes(ds):
         _warn(note)
-    failed = [p for p in [*sweep.points, *sweep.references] if p.status in ("error", "claimed")]
+    failed = [p for p in measured if p.status in ("error", "claimed")]
     if failed:
         err_console.print(f"{len(failed)} run(s) could not run (see the result's message column); "
                           "the others are measured")

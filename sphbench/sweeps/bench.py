@@ -26,7 +26,7 @@ import copy
 import hashlib
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -117,12 +117,12 @@ class BenchSweep:
         """Run every point and reference (the executor reuses up-to-date files and shares identical runs)."""
         from sphbench.sweeps.executor import Executor
 
-        items: dict[str, BenchPoint | Reference] = {}
+        items: dict[Hashable, BenchPoint | Reference] = {}  # keyed as the executor hands keys back
         for p in self.points:
             items[f"p{p.id}"] = p
         for k, r in enumerate(self.references):
             items[f"r{k}"] = r
-        labels = {key: self.label(item) for key, item in items.items()}
+        labels: dict[Hashable, str] = {key: self.label(item) for key, item in items.items()}
         with Executor(redo=redo, on_start=(lambda k, w: on_start(labels[k], w)) if on_start else None,
                       on_progress=(lambda k, pr: on_progress(labels[k], pr)) if on_progress else None,
                       **dict(executor or {})) as ex:
