@@ -189,9 +189,12 @@ class Boundary(Plugin):
     needs_boundary_lists: ClassVar[bool] = False
     #: whether the solver's diagonal takes the per-particle vector ``diagonal_gradient`` (the sum over
     #: boundary neighbours b of c_ib Psi_b gradW_ib, filled in :meth:`after_density`) instead of
-    #: ``diagonal_factor`` times the plain boundary gradient sum; a method may make it a property of its
-    #: configuration
-    per_pair_diagonal: bool = False
+    #: ``diagonal_factor`` times the plain boundary gradient sum; a method overrides this property (from
+    #: its configuration) or sets a plain class attribute
+    @property
+    def per_pair_diagonal(self) -> bool:
+        return False
+
     #: whether :meth:`update_pressure` may run in a sweep whose convergence check of the sweep before is still
     #: pending (the Jacobi solves then fold the check into the sweep's first kernel: one launch less per sweep):
     #: true for a method without unknowns of its own (its update only derives p_b from the fluid's iterate, so
@@ -252,6 +255,9 @@ class Solver(Plugin):
     """A pressure solver. :meth:`step` turns ``state.v`` into ``state.v_star`` (the end-of-step
     velocity) and sets ``state.rho`` and ``state.pressure``; the driver integrates positions."""
 
+    #: the per-step values (float64 device array, one row per world, one column per ``stats_names``),
+    #: allocated by the solver in :meth:`bind` when it has any (a bare annotation: no class attribute)
+    stats: wp.array
     #: names of the per-step values the solver writes into ``self.stats`` (float64 device array, one row
     #: per world)
     stats_names: ClassVar[tuple[str, ...]] = ()

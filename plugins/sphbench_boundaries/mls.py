@@ -176,10 +176,9 @@ class MLSPressure(Boundary):
     def pair_factor(self) -> float:
         return 1.0
 
-    # Boundary declares per_pair_diagonal as a plain bool and invites a method to make it a property of its
-    # configuration (as here); mypy refuses a read-only property over a writeable attribute of the base.
+    # a property of the configuration, as Boundary.per_pair_diagonal invites
     @property
-    def per_pair_diagonal(self) -> bool:  # type: ignore[override]
+    def per_pair_diagonal(self) -> bool:
         return self.config.diagonal_factor == "consistent"
 
     @property

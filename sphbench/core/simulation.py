@@ -285,7 +285,7 @@ class Simulation:
         self._counter = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._log = wp.zeros((self.log_capacity, self.n_worlds, n_cols), dtype=wp.float64, device=self.device)
         # Solver documents self.stats (written where stats_names is not empty) but does not declare it
-        self._solver_stats = (solver.stats if len(solver.stats_names)  # type: ignore[attr-defined]
+        self._solver_stats = (solver.stats if len(solver.stats_names)
                               else wp.zeros((self.n_worlds, 1), dtype=wp.float64, device=self.device))
         self._means = {name: wp.zeros(self.n_fluid, dtype=float, device=self.device) for name in self.plan.mean_fields}
         self._mean_steps = 0
