@@ -32,3 +32,43 @@ def test_a_signalled_run_releases_its_lock_and_says_what_it_left(tmp_path: Path,
     assert ".nc.partial" in err
     assert not list(out.rglob("*.lock")), "the run's lock was left behind"
     assert not list(out.rglob("*.nc")), "an interrupted run must not look finished"
+
+
+def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) -> None:
+    """SIGKILL runs no cleanup in the sweep's process: its pool workers notice it is gone, stop their runs as
+    Ctrl-C would (partial file kept, claim released) and leave, instead of computing for no one."""
+    import json
+
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "sphbench", "matrix", "--exp", "no_motion_single", "--solvers", "dfsph",
+           "--boundaries", "pm,mls", "--workers", "2", "--device", "cpu", "--out", str(out), "--quiet",
+           "--set", "relaxation.max_time=300"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    deadline = time.monotonic() + 300
+    while len(list(out.rglob("*.nc.partial"))) < 2:  # both workers are stepping a run
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the runs never started"
+        time.sleep(0.2)
+    workers = {json.loads(lock.read_text())["pid"] for lock in out.rglob("*.lock")}
+    assert len(workers) == 2 and proc.pid not in workers
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 60
+    while any(_alive(pid) for pid in workers):
+        assert time.monotonic() < deadline, "a pool worker outlived its sweep by a minute"
+        time.sleep(0.5)
+    assert not list(out.rglob("*.lock")), "a worker left its claim behind"
+    assert len(list(out.rglob("*.nc.partial"))) == 2 and not list(out.rglob("*.nc"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (exited, not yet reaped by init) counts as gone
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False

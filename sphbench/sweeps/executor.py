@@ -40,6 +40,7 @@ import multiprocessing as mp
 import os
 import signal
 import socket
+import threading
 import time
 import traceback
 from collections.abc import Callable, Hashable, Iterator
@@ -91,10 +92,30 @@ _WORKER: dict[str, Any] = {"name": "main", "device": None, "progress": None}
 
 def _init_local_worker(slots, progress, busy, pids) -> None:
     """Initializer of a local pool process: take a (slot, name, device) slot; remember the progress queue
-    and the shared array in which it marks the task it is running; note its process id in ``pids``."""
+    and the shared array in which it marks the task it is running; note its process id in ``pids``; watch
+    the sweep's process (:func:`_watch_parent`)."""
     slot, name, device = slots.get()
     pids[slot] = os.getpid()
     _WORKER.update(name=name, device=device, progress=progress, busy=busy, slot=slot)
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), name="sphbench-parent-watch", daemon=True).start()
+
+
+#: seconds between a pool worker's looks at its sweep process, and the grace it gives its run to stop
+PARENT_WATCH_S = 1.0
+PARENT_GONE_GRACE_S = 10.0
+
+
+def _watch_parent(parent: int) -> None:
+    """A pool worker whose sweep process is gone (killed with SIGKILL, which runs no cleanup) would block on
+    the pool's queue forever, or finish a run nobody waits for: stop its run as Ctrl-C would (the run marks
+    its file partial and releases its claim, and the next sweep resumes it), then leave."""
+    import _thread
+
+    while os.getppid() == parent:
+        time.sleep(PARENT_WATCH_S)
+    _thread.interrupt_main()  # KeyboardInterrupt in the run: partial file, claim released
+    time.sleep(PARENT_GONE_GRACE_S)
+    os._exit(1)
 
 
 def _set_worker_device(name: str, device: str | None) -> str:
