@@ -7,6 +7,7 @@ Usage: python benchmarks/layout_stats.py [--root sphbench] [--json]
 function-level ``import`` of another module of the same tree; "floors" is the longest import chain after
 the circles (strongly connected components of two or more modules) are drawn as one room each.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,8 +34,9 @@ def type_only_nodes(tree: ast.AST) -> set[int]:
     return out
 
 
-def imported_modules(tree: ast.AST, this: str, is_package: bool, known: set[str],
-                     runtime_only: bool = False) -> set[str]:
+def imported_modules(
+    tree: ast.AST, this: str, is_package: bool, known: set[str], runtime_only: bool = False
+) -> set[str]:
     """Modules of ``known`` that ``this`` imports, relative imports resolved, ``from x import y`` mapped to
     ``x.y`` when that is a module and to ``x`` otherwise."""
     found: set[str] = set()
@@ -130,9 +132,11 @@ def longest_function(trees: dict[str, ast.AST]) -> tuple[str, int]:
 def by_folder(graph: dict[str, set[str]], root: str) -> dict[str, set[str]]:
     """The drawing with each sub-package one room (``sphbench.run.session`` -> ``sphbench.run``); modules
     directly in the root stay rooms of their own."""
+
     def room(m: str) -> str:
         parts = m.split(".")
         return ".".join(parts[:2]) if len(parts) > 2 or (len(parts) == 2 and f"{m}." in joined) else m
+
     joined = " ".join(f"{m}." for m in graph)
     out: dict[str, set[str]] = {}
     for m, deps in graph.items():
@@ -157,37 +161,50 @@ def stats(root: Path, runtime_only: bool = False) -> dict:
     per_folder = Counter(m.rpartition(".")[0] if m not in packages else m.rpartition(".")[0] or m for m in trees)
     longest_file = max(lines.items(), key=lambda kv: kv[1])
     fn, fn_lines = longest_function(trees)
-    return {"modules": len(trees), "rooms": len(comps), "floors": floors(graph, comps),
-            "circles": circles,
-            "folder_rooms": len(folder_comps), "folder_floors": floors(folders, folder_comps),
-            "folder_circles": [c for c in folder_comps if len(c) > 1],
-            "modules_per_folder": dict(sorted(per_folder.items())),
-            "longest_file": {"module": longest_file[0], "lines": longest_file[1]},
-            "longest_function": {"name": fn, "lines": fn_lines}, "total_lines": sum(lines.values())}
+    return {
+        "modules": len(trees),
+        "rooms": len(comps),
+        "floors": floors(graph, comps),
+        "circles": circles,
+        "folder_rooms": len(folder_comps),
+        "folder_floors": floors(folders, folder_comps),
+        "folder_circles": [c for c in folder_comps if len(c) > 1],
+        "modules_per_folder": dict(sorted(per_folder.items())),
+        "longest_file": {"module": longest_file[0], "lines": longest_file[1]},
+        "longest_function": {"name": fn, "lines": fn_lines},
+        "total_lines": sum(lines.values()),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", default="sphbench", help="package folder to draw (default: sphbench)")
     ap.add_argument("--json", action="store_true", help="print the numbers as JSON")
-    ap.add_argument("--runtime-only", action="store_true",
-                    help="leave out imports under `if TYPE_CHECKING:` (annotations only)")
+    ap.add_argument(
+        "--runtime-only", action="store_true", help="leave out imports under `if TYPE_CHECKING:` (annotations only)"
+    )
     args = ap.parse_args()
     s = stats(Path(args.root).resolve(), args.runtime_only)
     if args.json:
         print(json.dumps(s, indent=2))
         return
-    print(f"{s['modules']} modules, {s['total_lines']} lines; drawing: {s['rooms']} rooms on {s['floors']} floors, "
-          f"{len(s['circles'])} circles")
+    print(
+        f"{s['modules']} modules, {s['total_lines']} lines; drawing: {s['rooms']} rooms on {s['floors']} floors, "
+        f"{len(s['circles'])} circles"
+    )
     for c in s["circles"]:
         print("  circle: " + " <-> ".join(c))
-    print(f"sub-packages as one room each: {s['folder_rooms']} rooms on {s['folder_floors']} floors, "
-          f"{len(s['folder_circles'])} circles")
+    print(
+        f"sub-packages as one room each: {s['folder_rooms']} rooms on {s['folder_floors']} floors, "
+        f"{len(s['folder_circles'])} circles"
+    )
     for c in s["folder_circles"]:
         print("  circle: " + " <-> ".join(c))
     print("modules per folder: " + ", ".join(f"{k} {v}" for k, v in s["modules_per_folder"].items()))
-    print(f"longest file: {s['longest_file']['module']} ({s['longest_file']['lines']} lines); longest function: "
-          f"{s['longest_function']['name']} ({s['longest_function']['lines']} lines)")
+    print(
+        f"longest file: {s['longest_file']['module']} ({s['longest_file']['lines']} lines); longest function: "
+        f"{s['longest_function']['name']} ({s['longest_function']['lines']} lines)"
+    )
 
 
 if __name__ == "__main__":

@@ -83,8 +83,13 @@ class JitteredConfig(PluginConfig):
     config hash and of the relaxed-state key, and the run file records them (``jitter_m``).
     """
 
-    jitter: float = Field(0.0, ge=0.0, lt=0.5, description="initial fluid position jitter, as a fraction of "
-                          "the fluid spacing (uniform in [-jitter, jitter] x spacing per axis); 0: none")
+    jitter: float = Field(
+        0.0,
+        ge=0.0,
+        lt=0.5,
+        description="initial fluid position jitter, as a fraction of "
+        "the fluid spacing (uniform in [-jitter, jitter] x spacing per axis); 0: none",
+    )
     jitter_seed: int = Field(0, ge=0, description="seed of the jitter's random draw")
 
 
@@ -187,6 +192,7 @@ class Boundary(Plugin):
 
     #: whether the method needs boundary -> fluid neighbour lists (boundary-centric kernels)
     needs_boundary_lists: ClassVar[bool] = False
+
     #: whether the solver's diagonal takes the per-particle vector ``diagonal_gradient`` (the sum over
     #: boundary neighbours b of c_ib Psi_b gradW_ib, filled in :meth:`after_density`) instead of
     #: ``diagonal_factor`` times the plain boundary gradient sum; a method overrides this property (from
@@ -221,8 +227,9 @@ class Boundary(Plugin):
         self.ctx = ctx
         n = max(1, ctx.n_boundary)
         self.pressure = wp.zeros(n, dtype=float, device=ctx.device)
-        self.diagonal_gradient = wp.zeros(ctx.n_fluid if self.per_pair_diagonal else 1, dtype=wp.vec3,
-                                          device=ctx.device)
+        self.diagonal_gradient = wp.zeros(
+            ctx.n_fluid if self.per_pair_diagonal else 1, dtype=wp.vec3, device=ctx.device
+        )
 
     def pressure_array(self, kind: str) -> wp.array:
         """The per-sample boundary pressures p_b [Pa] that the solve ``kind`` applies. One shared array by

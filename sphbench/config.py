@@ -46,12 +46,14 @@ class PhysicsConfig(_Strict):
     boundary_spacing: float = Field(0.08, gt=0, description="boundary sampling grid spacing [m]")
     boundary_volume_gamma: float = Field(1.0, gt=0, le=1.0, description="Akinci/Band volume factor gamma [-]")
     pressure_gradient: Literal["spiky", "cubic"] = Field(
-        "spiky", description="gradient kernel of every pressure-solve term (one kernel for all of them keeps the "
-        "solver's diagonal consistent with its operator)"
+        "spiky",
+        description="gradient kernel of every pressure-solve term (one kernel for all of them keeps the "
+        "solver's diagonal consistent with its operator)",
     )
     particle_volume: Literal["cube", "sphere"] = Field(
-        "cube", description="volume of a fluid particle: (2 r)^3 as the evaluated paper's text says, or 4/3 pi r^3 "
-        "as its authors' framework (openMaelstrom) sets it; mass = rho0 V and the rest lattice spacing is V^(1/3)"
+        "cube",
+        description="volume of a fluid particle: (2 r)^3 as the evaluated paper's text says, or 4/3 pi r^3 "
+        "as its authors' framework (openMaelstrom) sets it; mass = rho0 V and the rest lattice spacing is V^(1/3)",
     )
 
     @model_validator(mode="after")
@@ -59,11 +61,15 @@ class PhysicsConfig(_Strict):
         # With h <= 2 r a particle at rest spacing has no fluid neighbour; with a boundary grid as
         # coarse as h a particle between samples may see none and fall through the wall.
         if self.support_radius <= 2.0 * self.particle_radius:
-            raise ValueError(f"support_radius = {self.support_radius!r} m must exceed the fluid spacing "
-                             f"2 particle_radius = {2.0 * self.particle_radius:g} m (default: 4 particle_radius)")
+            raise ValueError(
+                f"support_radius = {self.support_radius!r} m must exceed the fluid spacing "
+                f"2 particle_radius = {2.0 * self.particle_radius:g} m (default: 4 particle_radius)"
+            )
         if self.boundary_spacing >= self.support_radius:
-            raise ValueError(f"boundary_spacing = {self.boundary_spacing!r} m must be smaller than "
-                             f"support_radius = {self.support_radius!r} m, or fluid particles can miss the wall")
+            raise ValueError(
+                f"boundary_spacing = {self.boundary_spacing!r} m must be smaller than "
+                f"support_radius = {self.support_radius!r} m, or fluid particles can miss the wall"
+            )
         return self
 
     @property
@@ -92,12 +98,16 @@ class RelaxationConfig(_Strict):
     hold: float = Field(5.0, ge=0, description="rel must stay below delta for this long [s]")
     max_time: float = Field(300.0, gt=0, description="relaxation cap [s]")
     sign: Literal["abs", "signed"] = Field(
-        "signed", description="signed: rel < delta, as the paper's eq. (4) writes it (default; a fluid that keeps "
-        "slowing down is relaxed); abs: |rel| < delta (also waits until the slowing down levels off)"
+        "signed",
+        description="signed: rel < delta, as the paper's eq. (4) writes it (default; a fluid that keeps "
+        "slowing down is relaxed); abs: |rel| < delta (also waits until the slowing down levels off)",
     )
     check_interval: float = Field(
-        0.1, gt=0, description="the criterion ends the phase only on this grid of times from the phase start [s], "
-        "so that a relaxed state does not depend on how often frames are taken")
+        0.1,
+        gt=0,
+        description="the criterion ends the phase only on this grid of times from the phase start [s], "
+        "so that a relaxed state does not depend on how often frames are taken",
+    )
 
 
 class RecordingConfig(_Strict):
@@ -105,8 +115,10 @@ class RecordingConfig(_Strict):
         None, gt=0, description="time between snapshot frames [s]; default: the experiment's"
     )
     compression: Literal["auto", "zstd", "zlib", "none"] = Field(
-        "auto", description="run-file compression (auto: zstd where netCDF4 has it, else zlib; zlib is what "
-        "every HDF5 reader opens); not part of the run's identity: it changes the file, not the numbers")
+        "auto",
+        description="run-file compression (auto: zstd where netCDF4 has it, else zlib; zlib is what "
+        "every HDF5 reader opens); not part of the run's identity: it changes the file, not the numbers",
+    )
 
 
 class NumericsConfig(_Strict):
@@ -121,19 +133,21 @@ class NumericsConfig(_Strict):
     max_speed: float = Field(100.0, gt=0, description="a particle faster than this marks the run unstable [m/s]")
     log_interval: int = Field(100, ge=1, description="steps between host reads of the per-step log")
     lanes: Literal[1, 32, 64] = Field(
-        1, description="threads per particle in the pressure sweeps' neighbour sums: 1, or one block of 32 or "
-        "64 threads per particle (the sums are split over the lanes and added by a block reduction)"
+        1,
+        description="threads per particle in the pressure sweeps' neighbour sums: 1, or one block of 32 or "
+        "64 threads per particle (the sums are split over the lanes and added by a block reduction)",
     )
     error_sum: Literal["strided", "blocks"] = Field(
-        "strided", description="how a sweep's error is summed over one world's particles where a separate "
+        "strided",
+        description="how a sweep's error is summed over one world's particles where a separate "
         "reduction runs (lanes > 1, DFSPH's kappa formulation; with lanes = 1 the Jacobi update sums its errors "
         "itself): 1024 threads with strided partial sums, or blocks of 256 threads with a block reduction each "
-        "(one atomic per block)"
+        "(one atomic per block)",
     )
 
+
 #: top-level keys of a run config that are not plugin tables
-CORE_KEYS = ("solver", "boundary", "experiment", "variant", "device", "physics", "relaxation", "recording",
-             "numerics")
+CORE_KEYS = ("solver", "boundary", "experiment", "variant", "device", "physics", "relaxation", "recording", "numerics")
 
 
 class RunConfig(_Strict):
@@ -225,8 +239,9 @@ def format_validation_error(err: ValidationError, prefix: str = "", model: type[
     return "; ".join(parts)
 
 
-def stored_table(model: type[BaseModel], values: Any, path: Path | str, section: str,
-                 context: dict[str, Any] | None = None) -> Any:
+def stored_table(
+    model: type[BaseModel], values: Any, path: Path | str, section: str, context: dict[str, Any] | None = None
+) -> Any:
     """A run file's stored ``[section]`` validated against today's ``model``. A table that no longer
     validates (a field renamed or removed, a bound tightened since the file was written, a hand-edited
     file) is a RunFileError naming the file, each field, its value and what is allowed, instead of
@@ -234,9 +249,11 @@ def stored_table(model: type[BaseModel], values: Any, path: Path | str, section:
     try:
         return model.model_validate(values, context=context)
     except ValidationError as exc:
-        raise RunFileError(f"run file {path}: its stored [{section}] config no longer validates with this sphbench: "
-                           f"{format_validation_error(exc, section, model)}; rerun the experiment to write a "
-                           "current run file") from None
+        raise RunFileError(
+            f"run file {path}: its stored [{section}] config no longer validates with this sphbench: "
+            f"{format_validation_error(exc, section, model)}; rerun the experiment to write a "
+            "current run file"
+        ) from None
 
 
 def read_toml_file(path: Path, what: str) -> dict[str, Any]:
@@ -253,8 +270,10 @@ def read_toml_file(path: Path, what: str) -> dict[str, Any]:
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{what} {path} is not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r}); "
-                          "TOML files must be UTF-8") from None
+        raise ConfigError(
+            f"{what} {path} is not UTF-8 text (byte {exc.start}: {data[exc.start : exc.start + 1]!r}); "
+            "TOML files must be UTF-8"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -288,8 +307,10 @@ def check_top_level_keys(raw: dict[str, Any], known_plugins: set[str]) -> None:
             continue
         close = difflib.get_close_matches(str(key), allowed, n=2, cutoff=0.6)
         hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-        raise ConfigError(f"unknown config key {key!r}{hint} allowed top-level keys: {', '.join(CORE_KEYS)}; "
-                          f"plugin tables: {', '.join(sorted(known_plugins))}")
+        raise ConfigError(
+            f"unknown config key {key!r}{hint} allowed top-level keys: {', '.join(CORE_KEYS)}; "
+            f"plugin tables: {', '.join(sorted(known_plugins))}"
+        )
     for key in ("solver", "boundary", "experiment", "variant", "device"):
         if key in raw and not isinstance(raw[key], str):
             raise ConfigError(f"{key} must be a name (a string), got {raw[key]!r}")
@@ -320,8 +341,9 @@ def apply_override(raw: dict[str, Any], path: list[str], value: Any) -> None:
     node[path[-1]] = value
 
 
-def validate_plugin_table(cls, values: dict[str, Any], name: str, physics: PhysicsConfig | None,
-                          variant: str | None = None):
+def validate_plugin_table(
+    cls, values: dict[str, Any], name: str, physics: PhysicsConfig | None, variant: str | None = None
+):
     """A plugin's table validated against its Config model (with the run's physics, and the variant for
     the selected experiment, in the validation context). Raises ConfigError naming the fields."""
     context: dict[str, Any] = {"physics": physics}
@@ -338,16 +360,20 @@ def validate_plugin_table(cls, values: dict[str, Any], name: str, physics: Physi
     return params
 
 
-def build_run_config(raw: dict[str, Any], solver_cls, boundary_cls, experiment_cls,
-                     known_plugins: set[str]) -> RunConfig:
+def build_run_config(
+    raw: dict[str, Any], solver_cls, boundary_cls, experiment_cls, known_plugins: set[str]
+) -> RunConfig:
     """Validate ``raw`` (TOML layout) against the core models and the selected plugins' models.
 
     Tables named after other installed plugins are allowed here (a config can hold parameters for a
     sweep; :func:`sphbench.run.preflight.check_other_plugin_tables` validates them); any other unknown key is
     an error.
     """
-    selected = {solver_cls.name: ("solver_params", solver_cls), boundary_cls.name: ("boundary_params", boundary_cls),
-                experiment_cls.name: ("experiment_params", experiment_cls)}
+    selected = {
+        solver_cls.name: ("solver_params", solver_cls),
+        boundary_cls.name: ("boundary_params", boundary_cls),
+        experiment_cls.name: ("experiment_params", experiment_cls),
+    }
     core: dict[str, Any] = {}
     plugin_values: dict[str, Any] = {}
     for key, value in raw.items():

@@ -17,5 +17,4 @@ def cubic_w_numpy(r, h: float):
     set-up and as the tests' reference) [1/m^3]."""
     q = np.asarray(r, dtype=np.float64) / h
     sigma = 8.0 / (PI * h**3)
-    return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0),
-                    np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))
+    return np.where(q <= 0.5, sigma * (6.0 * (q**3 - q**2) + 1.0), np.where(q < 1.0, sigma * 2.0 * (1.0 - q) ** 3, 0.0))

@@ -27,8 +27,13 @@ MORTON_BITS = 21
 def _spread_bits(v: np.ndarray) -> np.ndarray:
     """The bits of ``v`` (< 2^21) moved to every third position (bit k to bit 3k)."""
     x = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+    for shift, mask in (
+        (32, 0x1F00000000FFFF),
+        (16, 0x1F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    ):
         x = (x | (x << np.uint64(shift))) & np.uint64(mask)
     return x
 
@@ -66,9 +71,12 @@ def cell_ordered(scene: Scene, cell: float) -> tuple[Scene, np.ndarray, np.ndarr
     new_index[bp] = np.arange(bp.size)
     ordered = replace(
         scene,
-        fluid_x=scene.fluid_x[fp], fluid_v=scene.fluid_v[fp], boundary_x=scene.boundary_x[bp],
-        boundary_groups={k: np.sort(new_index[np.asarray(v, dtype=np.int64)])
-                         for k, v in scene.boundary_groups.items()},
+        fluid_x=scene.fluid_x[fp],
+        fluid_v=scene.fluid_v[fp],
+        boundary_x=scene.boundary_x[bp],
+        boundary_groups={
+            k: np.sort(new_index[np.asarray(v, dtype=np.int64)]) for k, v in scene.boundary_groups.items()
+        },
         fluid_world=None if scene.fluid_world is None else scene.fluid_world[fp],
         boundary_world=None if scene.boundary_world is None else scene.boundary_world[bp],
         boundary_normals=None if scene.boundary_normals is None else scene.boundary_normals[bp],

@@ -58,8 +58,10 @@ def load_preset(value: str | Path, known_plugins: set[str] | None = None) -> Pre
         raise ConfigError(f"preset {path}: description must be a string, got {description!r}")
     for key, table in raw.items():
         if key in SELECTION_KEYS:
-            raise ConfigError(f"preset {path}: {key} = {table!r}: a preset sets parameters, not the selection; "
-                              f"allowed: description, the sections {', '.join(CORE_SECTIONS)} and plugin tables")
+            raise ConfigError(
+                f"preset {path}: {key} = {table!r}: a preset sets parameters, not the selection; "
+                f"allowed: description, the sections {', '.join(CORE_SECTIONS)} and plugin tables"
+            )
         if not isinstance(table, dict):
             raise ConfigError(f"preset {path}: {key} = {table!r} must be a table ([{key}] ...)")
         if known_plugins is not None and key not in CORE_SECTIONS and key not in known_plugins:

@@ -181,8 +181,10 @@ class Protocol(_Data):
                 raise ValueError(f"phase {ph.name!r} triggers on unknown probe {ph.until.probe!r}")
             host_actions = [a for a in ph.actions if a.kind == "remove_boundary"]
             if host_actions and k > 0 and not self.phases[k - 1].host_ended:
-                raise ValueError(f"phase {ph.name!r} removes a boundary group but follows a phase that the device "
-                                 "ends; removal needs the host, so the previous phase must end on the host")
+                raise ValueError(
+                    f"phase {ph.name!r} removes a boundary group but follows a phase that the device "
+                    "ends; removal needs the host, so the previous phase must end on the host"
+                )
         names = [ph.name for ph in self.phases]
         for f in self.frame_fields:
             if f.at and f.phase not in names:
@@ -216,11 +218,22 @@ CORE_PROBES = (
     ("v_mean_y", "velocity_y", "mean", "m/s", "mean y velocity"),
     ("v_mean_z", "velocity_z", "mean", "m/s", "mean z velocity"),
     ("e_mech", "mechanical_energy", "mean", "J", "mean kinetic plus gravitational potential energy per particle"),
-    ("n_behind", "behind_boundary", "sum", "1", "fluid particles behind the wall plane of their nearest boundary "
-     "neighbour (penetration; needs the scene's boundary normals)"),
+    (
+        "n_behind",
+        "behind_boundary",
+        "sum",
+        "1",
+        "fluid particles behind the wall plane of their nearest boundary "
+        "neighbour (penetration; needs the scene's boundary normals)",
+    ),
     ("n_removed", "removed", "sum", "1", "fluid particles taken out of the simulation after leaving the domain box"),
-    ("e_removed", "removed_energy", "sum", "J", "mechanical energy the particles taken out of the simulation "
-     "carried away (each at its exit), summed"),
+    (
+        "e_removed",
+        "removed_energy",
+        "sum",
+        "J",
+        "mechanical energy the particles taken out of the simulation carried away (each at its exit), summed",
+    ),
 )
 #: their names, in log-column order
 CORE_PROBE_NAMES = tuple(p[0] for p in CORE_PROBES)
@@ -259,8 +272,13 @@ class RelaxationMonitor:
         cumulative sums that later window means read (window + lag + 1 entries), the run of steps below
         delta, the relaxed step and the latest measure. Floats survive JSON exactly (repr round trip)."""
         keep = min(self._cum.size, self.window + self.lag + 1)
-        return {"base": self.n + 1 - keep, "cum": [float(c) for c in self._cum[-keep:]], "run": self._run,
-                "relaxed_step": self.relaxed_step, "last_rel": self.last_rel}
+        return {
+            "base": self.n + 1 - keep,
+            "cum": [float(c) for c in self._cum[-keep:]],
+            "run": self._run,
+            "relaxed_step": self.relaxed_step,
+            "last_rel": self.last_rel,
+        }
 
     @classmethod
     def restore(cls, cfg: RelaxationConfig, dt: float, state: dict) -> RelaxationMonitor:
@@ -287,8 +305,9 @@ class RelaxationMonitor:
         now = self.v5(k)
         before = self.v5(k - self.lag)
         with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(before > 0, (now - before) / np.where(before > 0, before, 1.0),
-                           np.where(now > 0, np.inf, 0.0))  # v5 = 0: a perfectly still fluid is relaxed
+            rel = np.where(
+                before > 0, (now - before) / np.where(before > 0, before, 1.0), np.where(now > 0, np.inf, 0.0)
+            )  # v5 = 0: a perfectly still fluid is relaxed
         measure = np.abs(rel) if self.cfg.sign == "abs" else rel
         if measure.size:
             self.last_rel = float(measure[-1])

@@ -87,8 +87,9 @@ class Registry:
 
     def _duplicate_error(self, group: str, name: str) -> RegistryError:
         found = ", ".join(f"{e.package} ({e.target})" for e in self.duplicates(group)[name])
-        return RegistryError(f"{KIND_OF_GROUP[group]} name {name!r} is registered twice: by {found}; "
-                             "uninstall one of them")
+        return RegistryError(
+            f"{KIND_OF_GROUP[group]} name {name!r} is registered twice: by {found}; uninstall one of them"
+        )
 
     def names(self, group: str) -> list[str]:
         return list(self.entries(group))
@@ -156,10 +157,14 @@ def _check_class(cls: object, group: str, name: str, entry: PluginEntry) -> None
         )
     citation = getattr(cls, "citation", None)
     if not isinstance(citation, str) or not citation.strip():
-        raise RegistryError(f"{kind} plugin {name!r} from package {entry.package} ({entry.target}) declares no "
-                            "citation; every method and experiment must cite its source (class attribute "
-                            "'citation')")
+        raise RegistryError(
+            f"{kind} plugin {name!r} from package {entry.package} ({entry.target}) declares no "
+            "citation; every method and experiment must cite its source (class attribute "
+            "'citation')"
+        )
     config = getattr(cls, "Config", None)
     if not (isinstance(config, type) and issubclass(config, BaseModel)):
-        raise RegistryError(f"{kind} plugin {name!r} ({entry.target}): 'Config' must be a pydantic model class "
-                            f"(sphbench.api.PluginConfig), got {config!r}")
+        raise RegistryError(
+            f"{kind} plugin {name!r} ({entry.target}): 'Config' must be a pydantic model class "
+            f"(sphbench.api.PluginConfig), got {config!r}"
+        )

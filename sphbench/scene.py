@@ -125,8 +125,9 @@ class Scene:
         normals = None
         if all(s.boundary_normals is not None for s in scenes):
             # (the filter only narrows the type: every scene has normals here)
-            normals = np.concatenate([s.boundary_normals[bsl] for s, _, bsl, _ in pieces
-                                      if s.boundary_normals is not None])
+            normals = np.concatenate(
+                [s.boundary_normals[bsl] for s, _, bsl, _ in pieces if s.boundary_normals is not None]
+            )
         return Scene(
             fluid_x=np.concatenate([s.fluid_x[fsl] for s, fsl, _, _ in pieces]),
             fluid_v=np.concatenate([s.fluid_v[fsl] for s, fsl, _, _ in pieces]),
@@ -136,10 +137,12 @@ class Scene:
             boundary_groups={k: np.concatenate(v) for k, v in groups.items()},
             fluid_pairs=any(s.fluid_pairs for s in scenes),
             info=dict(scenes[0].info, joined_worlds=len(pieces)),
-            fluid_world=np.concatenate([np.full(fsl.stop - fsl.start, k, np.int32)
-                                        for k, (_, fsl, _, _) in enumerate(pieces)]),
-            boundary_world=np.concatenate([np.full(bsl.stop - bsl.start, k, np.int32)
-                                           for k, (_, _, bsl, _) in enumerate(pieces)]),
+            fluid_world=np.concatenate(
+                [np.full(fsl.stop - fsl.start, k, np.int32) for k, (_, fsl, _, _) in enumerate(pieces)]
+            ),
+            boundary_world=np.concatenate(
+                [np.full(bsl.stop - bsl.start, k, np.int32) for k, (_, _, bsl, _) in enumerate(pieces)]
+            ),
             world_origin=origin,
             boundary_normals=normals,
         )

@@ -35,8 +35,10 @@ def data_dir() -> Path:
     checkout = Path(__file__).resolve().parent.parent / "configs"
     if (checkout / _MARKER).is_file():
         return checkout
-    raise ConfigError(f"sphbench's shipped data files are missing: neither {package} (an installed package) nor "
-                      f"{checkout} (a checkout) holds {_MARKER}; reinstall sphbench")
+    raise ConfigError(
+        f"sphbench's shipped data files are missing: neither {package} (an installed package) nor "
+        f"{checkout} (a checkout) holds {_MARKER}; reinstall sphbench"
+    )
 
 
 DATA = data_dir()

@@ -65,14 +65,50 @@ REQUIRED_ATTRS = ("experiment", "variant", "solver", "boundary", "status", "conf
 #: attributes holding JSON text
 JSON_ATTRS = ("config", "versions", "phases", "solver_iterations", "scene_info", "citations")
 #: what each attribute must hold where a file has it: text, a number, or JSON text of an object or a list
-TEXT_ATTRS = ("experiment", "variant", "solver", "boundary", "method", "status", "config_hash", "created", "device",
-              "device_name", "preset", "unstable_reason", "unreached_phase", "unreached_reason", "stability",
-              "stability_reason", "graph")
-NUMBER_ATTRS = ("steps", "simulated_time_s", "wall_time_s", "prepare_time_s", "steps_per_second", "time_step",
-                "particle_mass", "support_radius", "n_fluid", "n_boundary", "n_worlds", "unstable_step",
-                "unstable_worlds", "frames", "relaxation_capped")
-JSON_SHAPES = {"config": dict, "versions": dict, "phases": list, "solver_iterations": dict, "scene_info": dict,
-               "citations": dict}
+TEXT_ATTRS = (
+    "experiment",
+    "variant",
+    "solver",
+    "boundary",
+    "method",
+    "status",
+    "config_hash",
+    "created",
+    "device",
+    "device_name",
+    "preset",
+    "unstable_reason",
+    "unreached_phase",
+    "unreached_reason",
+    "stability",
+    "stability_reason",
+    "graph",
+)
+NUMBER_ATTRS = (
+    "steps",
+    "simulated_time_s",
+    "wall_time_s",
+    "prepare_time_s",
+    "steps_per_second",
+    "time_step",
+    "particle_mass",
+    "support_radius",
+    "n_fluid",
+    "n_boundary",
+    "n_worlds",
+    "unstable_step",
+    "unstable_worlds",
+    "frames",
+    "relaxation_capped",
+)
+JSON_SHAPES = {
+    "config": dict,
+    "versions": dict,
+    "phases": list,
+    "solver_iterations": dict,
+    "scene_info": dict,
+    "citations": dict,
+}
 
 
 def read_run(path: Path) -> xr.Dataset:
@@ -90,8 +126,11 @@ def open_run(path: Path) -> xr.Dataset:
     MB. Raises RunFileError with the reason if it is not a run file this sphbench can read."""
     path = Path(path)
     if path.is_dir():
-        found = sorted(p.relative_to(path) for p in path.rglob("*.nc")
-                       if not any(part.startswith("_") for part in p.relative_to(path).parts[:-1]))[:3]
+        found = sorted(
+            p.relative_to(path)
+            for p in path.rglob("*.nc")
+            if not any(part.startswith("_") for part in p.relative_to(path).parts[:-1])
+        )[:3]
         hint = f"; run files in it: {', '.join(map(str, found))}" if found else "; it holds no run file (.nc)"
         raise RunFileError(f"{path} is a folder, not a run file{hint}")
     if not path.is_file():
@@ -114,9 +153,13 @@ def open_run(path: Path) -> xr.Dataset:
 #: what version 2's run session wrote in ``unstable_reason`` for each failure, in the order it checked them:
 #: version 3 records the failure as a code (``unstable_code``), and this table is the one place left that
 #: reads the sentences, for files written before the code existed
-_V2_FAILURE_PHRASES = (("non-finite", "non_finite"), ("neighbour list overflow", "neighbour_overflow"),
-                       ("left the domain", "left_domain"), ("max_speed", "max_speed"),
-                       ("unstable_density_error", "density_blowup"))
+_V2_FAILURE_PHRASES = (
+    ("non-finite", "non_finite"),
+    ("neighbour list overflow", "neighbour_overflow"),
+    ("left the domain", "left_domain"),
+    ("max_speed", "max_speed"),
+    ("unstable_density_error", "density_blowup"),
+)
 
 
 #: settings added to the core tables while the schema was 2, at the values every run before them ran with: a
@@ -164,8 +207,10 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
     if a.get("sphbench_kind") == "ratings":
         raise RunFileError(f"{path} is an sphbench ratings table (written by 'sphbench ratings'), not a run file")
     if a.get("sphbench_kind") == "stress":
-        raise RunFileError(f"{path} is an sphbench stress map (written by 'sphbench stress'), not a run file; its "
-                           "variable run_file names the run file of each point")
+        raise RunFileError(
+            f"{path} is an sphbench stress map (written by 'sphbench stress'), not a run file; its "
+            "variable run_file names the run file of each point"
+        )
     if "schema_version" not in a:
         raise RunFileError(f"{path} is not an sphbench run file (no schema_version attribute)")
     try:
@@ -177,9 +222,11 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
         version = SCHEMA_VERSION
     if version != SCHEMA_VERSION:
         shown = repr(a["schema_version"]) if isinstance(a["schema_version"], str) else str(a["schema_version"])
-        raise RunFileError(f"{path} has run-file schema version {shown}; this sphbench reads "
-                           f"version {SCHEMA_VERSION} (and {', '.join(map(str, sorted(MIGRATIONS)))} through a "
-                           "migration; rerun the experiment, or use the sphbench that wrote it)")
+        raise RunFileError(
+            f"{path} has run-file schema version {shown}; this sphbench reads "
+            f"version {SCHEMA_VERSION} (and {', '.join(map(str, sorted(MIGRATIONS)))} through a "
+            "migration; rerun the experiment, or use the sphbench that wrote it)"
+        )
     missing = [k for k in REQUIRED_ATTRS if k not in a]
     if missing:
         raise RunFileError(f"{path} is not a complete sphbench run file: attribute(s) {', '.join(missing)} missing")
@@ -191,8 +238,10 @@ def check_run_schema(ds: xr.Dataset, path: Path) -> None:
                 raise RunFileError(f"{path}: attribute {key!r} is not valid JSON; the file is damaged") from None
             shape = JSON_SHAPES.get(key)
             if shape is not None and not isinstance(value, shape):
-                raise RunFileError(f"{path}: attribute {key!r} holds JSON {type(value).__name__}, not "
-                                   f"{'an object' if shape is dict else 'a list'}; the file is damaged")
+                raise RunFileError(
+                    f"{path}: attribute {key!r} holds JSON {type(value).__name__}, not "
+                    f"{'an object' if shape is dict else 'a list'}; the file is damaged"
+                )
     _check_attribute_types(a, path)
 
 
@@ -204,8 +253,10 @@ def _check_attribute_types(a: dict, path: Path) -> None:
 
     for key in TEXT_ATTRS:
         if key in a and not isinstance(a[key], str):
-            raise RunFileError(f"{path}: attribute {key!r} is {_shown(a[key])}, not text; the file is damaged or "
-                               "was not written by sphbench")
+            raise RunFileError(
+                f"{path}: attribute {key!r} is {_shown(a[key])}, not text; the file is damaged or "
+                "was not written by sphbench"
+            )
     for key in NUMBER_ATTRS:
         if key not in a:
             continue
@@ -213,8 +264,10 @@ def _check_attribute_types(a: dict, path: Path) -> None:
         if isinstance(v, np.ndarray) and v.size == 1:
             v = v.reshape(()).item()
         if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
-            raise RunFileError(f"{path}: attribute {key!r} is {_shown(v)}, not a number; the file is damaged or "
-                               "was not written by sphbench")
+            raise RunFileError(
+                f"{path}: attribute {key!r} is {_shown(v)}, not a number; the file is damaged or "
+                "was not written by sphbench"
+            )
 
 
 def _shown(value) -> str:
@@ -317,8 +370,10 @@ def _read_lock(lock: Path) -> dict[str, Any]:
 def describe_holder(holder: dict[str, Any] | None) -> str:
     """Who holds a run, and when its claim will count as stale, for messages."""
     if not holder:
-        return (f"claimed by another sphbench process (its lock is empty or unreadable; taken over once it is "
-                f"{LOCK_WRITE_GRACE_S:g} s old)")
+        return (
+            f"claimed by another sphbench process (its lock is empty or unreadable; taken over once it is "
+            f"{LOCK_WRITE_GRACE_S:g} s old)"
+        )
     since = holder.get("time")
     age = f", for {time.time() - float(since):.0f} s" if isinstance(since, int | float) else ""
     import socket
@@ -326,8 +381,10 @@ def describe_holder(holder: dict[str, Any] | None) -> str:
     if holder.get("host") == socket.gethostname():
         rule = "taken over when that process ends"
     else:
-        rule = (f"another host: taken over after {lock_stale_after():g} s without a change to the lock or the "
-                "run's .nc.partial (SPHBENCH_LOCK_STALE_S)")
+        rule = (
+            f"another host: taken over after {lock_stale_after():g} s without a change to the lock or the "
+            "run's .nc.partial (SPHBENCH_LOCK_STALE_S)"
+        )
     return f"claimed by process {holder.get('pid', '?')} on {holder.get('host', '?')}{age}; {rule}"
 
 
@@ -414,5 +471,6 @@ def scalar_metrics(ds: xr.Dataset) -> dict[str, tuple[float, str, str]]:
 
 def metric(value: Any, units: str, long_name: str, dims: tuple[str, ...] = (), coords=None) -> xr.DataArray:
     """A metric variable with the attributes every run-file variable carries."""
-    return xr.DataArray(np.asarray(value), dims=dims, coords=coords,
-                        attrs={"units": units, "long_name": long_name, "role": METRIC_ROLE})
+    return xr.DataArray(
+        np.asarray(value), dims=dims, coords=coords, attrs={"units": units, "long_name": long_name, "role": METRIC_ROLE}
+    )

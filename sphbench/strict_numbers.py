@@ -61,8 +61,11 @@ def booleans_rejected(model: type[BaseModel], data: Any) -> Any:
             raise ValueError(f"{key} = {str(value).lower()} is a boolean, not a number; give a number")
         if isinstance(value, int | float) and not isinstance(value, bool) and _bool_only(members):
             raise ValueError(f"{key} = {value!r} is a number, not a boolean; give true or false")
-        if (isinstance(value, list | tuple) and any(isinstance(v, bool) for v in value)
-                and _sequence_of_numbers(members)):
+        if (
+            isinstance(value, list | tuple)
+            and any(isinstance(v, bool) for v in value)
+            and _sequence_of_numbers(members)
+        ):
             shown = ", ".join(str(v).lower() if isinstance(v, bool) else repr(v) for v in value)
             raise ValueError(f"{key} = [{shown}] holds a boolean; give numbers")
     return data

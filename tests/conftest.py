@@ -16,8 +16,7 @@ wp.init()
 
 #: relaxation settings that end within a fraction of a second: short windows and a loose threshold (the
 #: criterion's logic is unchanged; tests/test_relaxation.py tests it with the real settings)
-FAST_RELAXATION = {"window": 0.02, "lag": 0.01, "hold": 0.02, "max_time": 0.2, "check_interval": 0.01,
-                   "delta": 10.0}
+FAST_RELAXATION = {"window": 0.02, "lag": 0.01, "hold": 0.02, "max_time": 0.2, "check_interval": 0.01, "delta": 10.0}
 
 
 @pytest.fixture(scope="session")
@@ -51,8 +50,10 @@ def small_store(tmp_path_factory):
     fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
     runner = CliRunner()
     common = ["--solvers", "dfsph", "--boundaries", "pm,pb", "--device", "cpu", "--out", str(store), "--quiet", *fast]
-    for exp, variants, extra in (("no_motion_single,no_motion_sheet", "generic,ring1", []),
-                                 ("no_motion_bulk", None, ["--set", "no_motion_bulk.measure_time=0.06"])):
+    for exp, variants, extra in (
+        ("no_motion_single,no_motion_sheet", "generic,ring1", []),
+        ("no_motion_bulk", None, ["--set", "no_motion_bulk.measure_time=0.06"]),
+    ):
         args = ["matrix", "--exp", exp, *(["--variants", variants] if variants else []), *common, *extra]
         result = runner.invoke(app, args)
         assert result.exit_code == 0, result.output

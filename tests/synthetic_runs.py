@@ -26,9 +26,17 @@ def phase_index(t: np.ndarray, phases: list[dict], step: bool) -> np.ndarray:
     return out
 
 
-def make_run(phases: list[dict], *, step_time: np.ndarray | None = None, steps: dict | None = None,
-             frame_time: np.ndarray | None = None, frames: dict | None = None, n_particles: int | None = None,
-             extra: dict | None = None, **attrs) -> xr.Dataset:
+def make_run(
+    phases: list[dict],
+    *,
+    step_time: np.ndarray | None = None,
+    steps: dict | None = None,
+    frame_time: np.ndarray | None = None,
+    frames: dict | None = None,
+    n_particles: int | None = None,
+    extra: dict | None = None,
+    **attrs,
+) -> xr.Dataset:
     """A run dataset of one world.
 
     steps: name -> (time,) array (the per-step log; ``phase`` is derived from ``phases``);
@@ -44,11 +52,13 @@ def make_run(phases: list[dict], *, step_time: np.ndarray | None = None, steps: 
             data[name] = (("time", "world"), np.asarray(values, dtype=np.float64)[:, None])
     if frame_time is not None:
         coords["frame_time"] = ("frame_time", np.asarray(frame_time, dtype=np.float64))
-        data["frame_phase"] = (("frame_time", "world"),
-                               phase_index(np.asarray(frame_time), phases, step=False)[:, None])
+        data["frame_phase"] = (
+            ("frame_time", "world"),
+            phase_index(np.asarray(frame_time), phases, step=False)[:, None],
+        )
         for name, values in (frames or {}).items():
             values = np.asarray(values, dtype=np.float64)
-            dims = ("frame_time", "particle", "component")[:values.ndim]
+            dims = ("frame_time", "particle", "component")[: values.ndim]
             data[name] = (dims, values)
     if n_particles is not None:
         coords["particle"] = ("particle", np.arange(n_particles))

@@ -60,14 +60,17 @@ def no_simulation(monkeypatch):
 
 
 # -- run files with attributes of the wrong type ----------------------------------------------------------
-@pytest.mark.parametrize("attrs, message", [
-    ({"experiment": np.int64(3)}, "attribute 'experiment' is 3 (int64), not text"),
-    ({"status": np.int64(7)}, "attribute 'status' is 7 (int64), not text"),
-    ({"steps": "many"}, "attribute 'steps' is 'many' (str), not a number"),
-    ({"steps": np.array([1, 2])}, "attribute 'steps' is [1, 2] (ndarray), not a number"),
-    ({"config": json.dumps([1, 2])}, "attribute 'config' holds JSON list, not an object"),
-    ({"phases": json.dumps({"relax": 1})}, "attribute 'phases' holds JSON dict, not a list"),
-])
+@pytest.mark.parametrize(
+    "attrs, message",
+    [
+        ({"experiment": np.int64(3)}, "attribute 'experiment' is 3 (int64), not text"),
+        ({"status": np.int64(7)}, "attribute 'status' is 7 (int64), not text"),
+        ({"steps": "many"}, "attribute 'steps' is 'many' (str), not a number"),
+        ({"steps": np.array([1, 2])}, "attribute 'steps' is [1, 2] (ndarray), not a number"),
+        ({"config": json.dumps([1, 2])}, "attribute 'config' holds JSON list, not an object"),
+        ({"phases": json.dumps({"relax": 1})}, "attribute 'phases' holds JSON dict, not a list"),
+    ],
+)
 def test_a_run_file_attribute_of_the_wrong_type_is_named_with_its_file(tmp_path, attrs, message):
     store = tmp_path / "store"
     bad = edited(fake_run(store, "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic"), **attrs)
@@ -87,10 +90,13 @@ def test_a_run_file_attribute_of_the_wrong_type_is_named_with_its_file(tmp_path,
 
 
 # -- stored configs that no longer validate ---------------------------------------------------------------
-@pytest.mark.parametrize("section, table, field", [
-    ("physics", {"time_step": "fast"}, "physics.time_step"),
-    ("no_motion_single", {"start_heigth": 0.1}, "no_motion_single.start_heigth: unknown key"),
-])
+@pytest.mark.parametrize(
+    "section, table, field",
+    [
+        ("physics", {"time_step": "fast"}, "physics.time_step"),
+        ("no_motion_single", {"start_heigth": 0.1}, "no_motion_single.start_heigth: unknown key"),
+    ],
+)
 def test_a_stored_config_that_no_longer_validates_is_one_line_naming_the_field(tmp_path, section, table, field):
     path = fake_run(tmp_path / "store", "no_motion_single", "dfsph", "pm", SINGLE_METRICS, variant="generic")
     with xr.open_dataset(path) as ds:
@@ -110,8 +116,21 @@ def test_a_stored_config_that_no_longer_validates_is_one_line_naming_the_field(t
 # -- several files: every one checked before any is rewritten --------------------------------------------------
 def test_metrics_of_several_files_rewrites_none_when_one_is_bad(tmp_path):
     out = tmp_path / "runs"
-    made = invoke("run", "--exp", "no_motion_single", "--solver", "dfsph", "--boundary", "pm", "--device", "cpu",
-                  "--out", out, "--json", *FAST)
+    made = invoke(
+        "run",
+        "--exp",
+        "no_motion_single",
+        "--solver",
+        "dfsph",
+        "--boundary",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        out,
+        "--json",
+        *FAST,
+    )
     assert made.exit_code == 0, made.output
     good = Path(json.loads(made.stdout)["path"])
     with xr.open_dataset(good) as ds:
@@ -140,15 +159,26 @@ def test_a_folder_where_the_run_file_must_go_is_refused_before_simulating(tmp_pa
     from sphbench.run.resolve import resolve
 
     out = tmp_path / "runs"
-    raw = _raw_config(None, "dfsph", "pm", "no_motion_single", None, "cpu",
-                      [s.removeprefix("--set=") for s in FAST])
+    raw = _raw_config(None, "dfsph", "pm", "no_motion_single", None, "cpu", [s.removeprefix("--set=") for s in FAST])
     for target in ("run", "partial"):
         path = resolve(raw, registry, out).path
         blocker = path if target == "run" else path.with_name(path.name + ".partial")
         blocker.mkdir(parents=True)
         before = {p for p in tmp_path.rglob("*")}
-        result = invoke("run", "--exp", "no_motion_single", "--solver", "dfsph", "--boundary", "pm", "--device",
-                        "cpu", "--out", out, *FAST)
+        result = invoke(
+            "run",
+            "--exp",
+            "no_motion_single",
+            "--solver",
+            "dfsph",
+            "--boundary",
+            "pm",
+            "--device",
+            "cpu",
+            "--out",
+            out,
+            *FAST,
+        )
         assert result.exit_code == 2, result.output
         assert f"run file {blocker} is a folder; the file cannot be written there" in flat(result)
         assert {p for p in tmp_path.rglob("*")} == before
@@ -234,18 +264,40 @@ def test_weights_whose_sum_overflows_are_refused(tmp_path):
 
 
 # -- sweep axes compared by the field they set -------------------------------------------------------------
-SWEEP = ["--exp", "no_motion_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries", "pm",
-         "--device", "cpu"]
+SWEEP = [
+    "--exp",
+    "no_motion_single",
+    "--variants",
+    "generic",
+    "--solvers",
+    "dfsph",
+    "--boundaries",
+    "pm",
+    "--device",
+    "cpu",
+]
 
 
-@pytest.mark.parametrize("command, axes, message", [
-    ("stress", ["dt=0.001,0.002", "physics.time_step=0.001,0.003"], "axes dt and physics.time_step both set "
-     "physics.time_step"),
-    ("stress", ["radius=0.04,0.05", "physics.support_radius=0.2,0.3"], "axes radius and physics.support_radius "
-     "both set physics.support_radius"),
-    ("bench", ["tolerance=0.001,0.01", "dfsph.density_tolerance=0.001,0.003"], "axes tolerance and "
-     "dfsph.density_tolerance both set dfsph.density_tolerance"),
-])
+@pytest.mark.parametrize(
+    "command, axes, message",
+    [
+        (
+            "stress",
+            ["dt=0.001,0.002", "physics.time_step=0.001,0.003"],
+            "axes dt and physics.time_step both set physics.time_step",
+        ),
+        (
+            "stress",
+            ["radius=0.04,0.05", "physics.support_radius=0.2,0.3"],
+            "axes radius and physics.support_radius both set physics.support_radius",
+        ),
+        (
+            "bench",
+            ["tolerance=0.001,0.01", "dfsph.density_tolerance=0.001,0.003"],
+            "axes tolerance and dfsph.density_tolerance both set dfsph.density_tolerance",
+        ),
+    ],
+)
 def test_two_axes_that_set_one_field_are_one_axis(tmp_path, no_simulation, command, axes, message):
     out = tmp_path / "runs"
     result = invoke(command, *SWEEP, *[a for axis in axes for a in ("--axis", axis)], "--out", out)
@@ -289,13 +341,20 @@ def test_named_pipes_are_refused_or_left_out_instead_of_blocking(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-@pytest.mark.parametrize("axes, message", [
-    (["dt=0.001:0.002:1000000000"], "range '0.001:0.002:1000000000' asks for 1000000000 values; an axis has at most "
-     "1000"),
-    (["dt=" + ",".join(f"{k * 1e-5:g}" for k in range(1, 1202))], "1201 values given; an axis has at most 1000"),
-    (["dt=0.0001:0.002:200", "radius=0.03:0.05:100"], "the sweep has 20000 points (200 values x 100 values x 1 "
-     "combination(s)); a sweep has at most 10000"),
-])
+@pytest.mark.parametrize(
+    "axes, message",
+    [
+        (
+            ["dt=0.001:0.002:1000000000"],
+            "range '0.001:0.002:1000000000' asks for 1000000000 values; an axis has at most 1000",
+        ),
+        (["dt=" + ",".join(f"{k * 1e-5:g}" for k in range(1, 1202))], "1201 values given; an axis has at most 1000"),
+        (
+            ["dt=0.0001:0.002:200", "radius=0.03:0.05:100"],
+            "the sweep has 20000 points (200 values x 100 values x 1 combination(s)); a sweep has at most 10000",
+        ),
+    ],
+)
 def test_axes_are_bounded_before_their_values_are_made(tmp_path, no_simulation, axes, message):
     import time as clock
 

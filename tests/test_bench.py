@@ -17,8 +17,20 @@ from sphbench.sweeps.bench import pareto_front, relative_deviation
 
 runner = CliRunner()
 FAST = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
-BASE = ["bench", "--exp", "no_motion_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries", "pm",
-        "--device", "cpu", *FAST]
+BASE = [
+    "bench",
+    "--exp",
+    "no_motion_single",
+    "--variants",
+    "generic",
+    "--solvers",
+    "dfsph",
+    "--boundaries",
+    "pm",
+    "--device",
+    "cpu",
+    *FAST,
+]
 
 
 def test_the_pareto_front_keeps_exactly_the_undominated_points():
@@ -34,14 +46,19 @@ def test_relative_deviation_falls_back_to_the_absolute_difference_at_a_zero_refe
     assert np.isnan(relative_deviation(float("nan"), 1.0))
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--axis", "tolerance=-0.001,0.001"], "tolerance"),
-    (["--axis", "tolerance=0.001,0.0001", "--reference-tolerance", "0.0001"],
-     "--reference-tolerance 0.0001 is not tighter than the swept tolerance 0.0001"),
-    (["--error", "speed"], "--error 'speed': allowed: metrics, density"),
-    (["--reference-tolerance", "0"], "--reference-tolerance 0.0: must be a number > 0"),
-    (["--axis", "physics.viscosty=0,0.1"], "did you mean physics.viscosity?"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--axis", "tolerance=-0.001,0.001"], "tolerance"),
+        (
+            ["--axis", "tolerance=0.001,0.0001", "--reference-tolerance", "0.0001"],
+            "--reference-tolerance 0.0001 is not tighter than the swept tolerance 0.0001",
+        ),
+        (["--error", "speed"], "--error 'speed': allowed: metrics, density"),
+        (["--reference-tolerance", "0"], "--reference-tolerance 0.0: must be a number > 0"),
+        (["--axis", "physics.viscosty=0,0.1"], "did you mean physics.viscosity?"),
+    ],
+)
 def test_bad_input_is_an_error_before_any_run(tmp_path, args, message):
     out = tmp_path / "runs"
     assert_refused_before_work([*BASE, "--out", str(out), *args], out, message)
@@ -60,12 +77,18 @@ def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):
     assert all(Path(p["run_file"]).is_file() and p["run_file"] != ref and p["status"] == "ok" for p in points)
     assert all(p["wall_time_s"] > 0 and p["density_iterations"] >= 1 and p["density_error"] > 0 for p in points)
     # launches are counted for every run of the sweep: per step, and per checked sweep (PM: 2 kernels)
-    assert all(p["launches_per_step"] > 0 and p["density_launches_per_sweep"] == 2
-               and p["divergence_launches_per_sweep"] == 2 for p in points)
+    assert all(
+        p["launches_per_step"] > 0 and p["density_launches_per_sweep"] == 2 and p["divergence_launches_per_sweep"] == 2
+        for p in points
+    )
     # a tighter tolerance runs more sweeps (or as many), each of them 2 launches
     loose, tight = points[1], points[0]
-    extra = (tight["density_iterations"] - loose["density_iterations"]
-             + tight["divergence_iterations"] - loose["divergence_iterations"])
+    extra = (
+        tight["density_iterations"]
+        - loose["density_iterations"]
+        + tight["divergence_iterations"]
+        - loose["divergence_iterations"]
+    )
     assert tight["launches_per_step"] - loose["launches_per_step"] == pytest.approx(2 * extra)
     with xr.open_dataset(ref) as r:
         cfg = json.loads(r.attrs["config"])["dfsph"]
@@ -86,9 +109,14 @@ def test_a_two_point_tolerance_sweep_with_its_reference_on_the_cpu(tmp_path):
 def test_points_that_differ_only_in_solver_settings_share_one_reference(tmp_path, registry):
     from sphbench.sweeps.bench import BenchSpec, plan
 
-    spec = BenchSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"], boundaries=["pm"],
-                     axes=["dfsph.density_min_iterations=2,5", "radius=0.04,0.05"],
-                     base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)})
+    spec = BenchSpec(
+        experiments=["no_motion_single"],
+        variants=["generic"],
+        solvers=["dfsph"],
+        boundaries=["pm"],
+        axes=["dfsph.density_min_iterations=2,5", "radius=0.04,0.05"],
+        base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)},
+    )
     sweep = plan(spec, registry, tmp_path)
     assert len(sweep.points) == 4 and len(sweep.references) == 2  # one per radius: a radius is another scene
     for ref in sweep.references:
@@ -103,14 +131,17 @@ def test_an_axis_whose_values_change_nothing_is_reported():
 
     def ds(iterations):
         n = len(iterations)
-        return xr.Dataset({
-            "axis_0": (("point",), np.array([1e-2, 1e-3, 1e-4][:n]), {"long_name": "tolerance"}),
-            "experiment": (("point",), np.array(["normal_sheet"] * n, dtype=object)),
-            "variant": (("point",), np.array([""] * n, dtype=object)),
-            "method": (("point",), np.array(["PM+DFSPH"] * n, dtype=object)),
-            "status": (("point",), np.array(["ok"] * n, dtype=object)),
-            "density_iterations": (("point",), np.asarray(iterations, dtype=float)),
-            "metric_value": (("point", "metric"), np.ones((n, 1)))})
+        return xr.Dataset(
+            {
+                "axis_0": (("point",), np.array([1e-2, 1e-3, 1e-4][:n]), {"long_name": "tolerance"}),
+                "experiment": (("point",), np.array(["normal_sheet"] * n, dtype=object)),
+                "variant": (("point",), np.array([""] * n, dtype=object)),
+                "method": (("point",), np.array(["PM+DFSPH"] * n, dtype=object)),
+                "status": (("point",), np.array(["ok"] * n, dtype=object)),
+                "density_iterations": (("point",), np.asarray(iterations, dtype=float)),
+                "metric_value": (("point", "metric"), np.ones((n, 1))),
+            }
+        )
 
     (note,) = inert_axes(ds([10.0, 10.0, 10.0]))
     assert note.startswith("tolerance: its values gave identical runs for normal_sheet PM+DFSPH")

@@ -38,8 +38,13 @@ def test_the_block_stands_in_the_tank_at_the_back_wall_on_the_floor(radius):
     assert scene.n_fluid == dambreak.particle_count(radius)
     # every sample lies on the floor z = 0 or a wall x = 0, 4 or y = 0, 1.5 (no lid), up to about 3 m
     lx, ly, lz = dambreak.TANK
-    on_face = (np.isclose(b[:, 2], 0.0) | np.isclose(b[:, 0], 0.0) | np.isclose(b[:, 0], lx)
-               | np.isclose(b[:, 1], 0.0) | np.isclose(b[:, 1], ly))
+    on_face = (
+        np.isclose(b[:, 2], 0.0)
+        | np.isclose(b[:, 0], 0.0)
+        | np.isclose(b[:, 0], lx)
+        | np.isclose(b[:, 1], 0.0)
+        | np.isclose(b[:, 1], ly)
+    )
     assert on_face.all()
     assert np.all(b >= -1e-12) and np.all(b <= np.array(dambreak.TANK) + 1e-12)
     assert b[:, 2].max() > lz - physics.boundary_spacing

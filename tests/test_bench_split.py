@@ -30,9 +30,18 @@ def test_nested_parts_get_their_own_time_and_the_outer_part_resumes():
     outer()
     # markers: enter solver, enter boundary, leave boundary (solver again), leave solver (other)
     assert tracker.sequence == ["solver", "boundary", "solver", "other"]
-    results = [_result("k0", 0.5), _result(MARK, 0.01), _result("s1", 1.0), _result(MARK, 0.01),
-               _result("b1", 2.0), _result("b2", 3.0), _result(MARK, 0.01), _result("s2", 4.0),
-               _result(MARK, 0.01), _result("integrate", 8.0)]
+    results = [
+        _result("k0", 0.5),
+        _result(MARK, 0.01),
+        _result("s1", 1.0),
+        _result(MARK, 0.01),
+        _result("b1", 2.0),
+        _result("b2", 3.0),
+        _result(MARK, 0.01),
+        _result("s2", 4.0),
+        _result(MARK, 0.01),
+        _result("integrate", 8.0),
+    ]
     totals = bench_step.split_by_markers(results, tracker.sequence, marker="phase_marker_kernel")
     assert totals == {"other": 8.5, "solver": 5.0, "boundary": 5.0}
 

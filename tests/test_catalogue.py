@@ -38,8 +38,9 @@ def test_placement_rule_on_a_faked_device_list():
 
 def test_bulk_scenes_are_the_bulk_rows(registry):
     exps = {name: registry.load("experiments", name) for name in registry.names("experiments")}
-    assert {n for n, cls in exps.items() if n.startswith(("no_motion", "tangential", "normal", "corner"))
-            and is_bulk(cls)} == BULK
+    assert {
+        n for n, cls in exps.items() if n.startswith(("no_motion", "tangential", "normal", "corner")) and is_bulk(cls)
+    } == BULK
 
     class Unrated:  # a third-party experiment that names no rows: nothing says it is small
         rating_rows = ()
@@ -67,10 +68,14 @@ def test_catalogue_is_every_experiments_rated_variants_controls_on_request(regis
     rated = {n for n in registry.names("experiments") if registry.load("experiments", n).rating_rows}
     assert {e for e, _ in got} == rated  # the unrated example scenes run only when named
     assert "usecase_pouring" not in rated and {"usecase_pouring"} == {
-        e.experiment for e in plan(registry, {}, ["usecase_pouring"], ["dfsph"], ["pm"])}
+        e.experiment for e in plan(registry, {}, ["usecase_pouring"], ["dfsph"], ["pm"])
+    }
     controls = plan(registry, {}, None, ["dfsph"], ["pm"], controls=True)
-    assert {v for e, v in ((x.experiment, x.variant) for x in controls) if e == "no_motion_single"} == \
-        {"generic", "cell_centre", "on_sample"}
+    assert {v for e, v in ((x.experiment, x.variant) for x in controls) if e == "no_motion_single"} == {
+        "generic",
+        "cell_centre",
+        "on_sample",
+    }
     picked = plan(registry, {}, ["no_motion_single"], ["dfsph"], ["pm"], ["on_sample"])
     assert [e.variant for e in picked] == ["on_sample"]  # --variants names them itself
 
@@ -79,8 +84,7 @@ def test_quick_preset_shrinks_the_bulk_scenes_only_and_the_hash_follows(registry
     quick, paper = load_preset("quick", registry.all_names()), load_preset("paper", registry.all_names())
     assert paper.overrides == {} and quick.description
     assert set(quick.overrides) <= BULK and all(0 < t["scale"] < 1 for t in quick.overrides.values())
-    entries = {(e.experiment, e.variant): e for e in plan(registry, dict(FAST), None, ["dfsph"], ["pm"],
-                                                          preset=quick)}
+    entries = {(e.experiment, e.variant): e for e in plan(registry, dict(FAST), None, ["dfsph"], ["pm"], preset=quick)}
     prepare(list(entries.values()), registry, tmp_path)
     for (exp, variant), e in entries.items():
         plain = resolve(dict(FAST, experiment=exp, variant=variant, solver="dfsph", boundary="pm"), registry, tmp_path)
@@ -95,12 +99,15 @@ def test_quick_preset_shrinks_the_bulk_scenes_only_and_the_hash_follows(registry
     assert mine["corner_bulk"]["scale"] == 0.5 and mine["no_motion_bulk"] == quick.overrides["no_motion_bulk"]
 
 
-@pytest.mark.parametrize("text, message", [
-    ('solver = "dfsph"\n', "sets parameters, not the selection"),
-    ("[corner_bulkk]\nscale = 0.5\n", "did you mean 'corner_bulk'"),
-    ("corner_bulk = 0.5\n", "must be a table"),
-    ("description = 3\n", "description must be a string"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('solver = "dfsph"\n', "sets parameters, not the selection"),
+        ("[corner_bulkk]\nscale = 0.5\n", "did you mean 'corner_bulk'"),
+        ("corner_bulk = 0.5\n", "must be a table"),
+        ("description = 3\n", "description must be a string"),
+    ],
+)
 def test_bad_presets_are_refused_with_the_field(registry, tmp_path, text, message):
     path = tmp_path / "mine.toml"
     path.write_text(text)
@@ -112,8 +119,9 @@ def test_bad_presets_are_refused_with_the_field(registry, tmp_path, text, messag
 
 def test_scaled_bulk_scenes_follow_the_froude_rule(registry, tmp_path):
     def built(exp: str, **params):
-        run = resolve({"experiment": exp, "solver": "dfsph", "boundary": "pm", "device": "cpu", exp: params},
-                      registry, tmp_path)
+        run = resolve(
+            {"experiment": exp, "solver": "dfsph", "boundary": "pm", "device": "cpu", exp: params}, registry, tmp_path
+        )
         e = run.experiment()
         return run, e.build_scene(run.config.physics, run.config.variant), e.protocol(run.config.physics, "")
 
@@ -125,8 +133,9 @@ def test_scaled_bulk_scenes_follow_the_froude_rule(registry, tmp_path):
     assert scene.boundary_x[:, 2].max() == pytest.approx(10.0) and scene.info["time_factor"] == math.sqrt(0.5)
     # p_max = rho0 |g| V / A scales by k (V by k^3, A by k^2), up to the count rounded to whole particles
     p_full = full.experiment().reference_pressure(1478, full.config.physics)
-    assert half.experiment().reference_pressure(round(1478 / 8), half.config.physics) == \
-        pytest.approx(0.5 * p_full, rel=2e-3)
+    assert half.experiment().reference_pressure(round(1478 / 8), half.config.physics) == pytest.approx(
+        0.5 * p_full, rel=2e-3
+    )
     _, scene, proto = built("tangential_bulk", scale=0.5)
     assert scene.n_fluid == round(3876 / 8) and math.isclose(proto.phases[1].duration, 2.0 * math.sqrt(0.5))
     _, scene, proto = built("normal_bulk", scale=0.5, count_mode="paper")
@@ -154,10 +163,24 @@ def test_estimate_uses_measured_times_of_alike_runs(registry, tmp_path):
 
 def test_dry_run_of_the_whole_catalogue_lists_the_plan_and_runs_nothing(tmp_path):
     out = tmp_path / "runs"
-    res = CliRunner().invoke(app, ["matrix", "--dry-run", "--json", "--preset", "quick", "--solvers", "dfsph",
-                                   "--boundaries", "pm", "--out", str(out)])
+    res = CliRunner().invoke(
+        app,
+        [
+            "matrix",
+            "--dry-run",
+            "--json",
+            "--preset",
+            "quick",
+            "--solvers",
+            "dfsph",
+            "--boundaries",
+            "pm",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.output
-    doc = json.loads(res.output[res.output.index("{"):])
+    doc = json.loads(res.output[res.output.index("{") :])
     assert doc["preset"] == "quick" and doc["to_compute"] == len(doc["runs"]) and doc["reused"] == 0
     runs = {(r["experiment"], r["variant"]): r for r in doc["runs"]}
     assert ("no_motion_sheet", "ring2") in runs and ("no_motion_single", "cell_centre") not in runs
@@ -171,9 +194,27 @@ def test_dry_run_of_the_whole_catalogue_lists_the_plan_and_runs_nothing(tmp_path
 
 def _matrix_cmd(out: Path) -> list[str]:
     fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
-    return [sys.executable, "-m", "sphbench", "matrix", "--exp", "no_motion_single,no_motion_bulk", "--solvers",
-            "dfsph", "--boundaries", "pm", "--device", "cpu", "--workers", "1", "--out", str(out), "--quiet",
-            *[f"--set=no_motion_bulk.{k}={v}" for k, v in SMALL_BULK.items()], *fast]
+    return [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "matrix",
+        "--exp",
+        "no_motion_single,no_motion_bulk",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm",
+        "--device",
+        "cpu",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+        *[f"--set=no_motion_bulk.{k}={v}" for k, v in SMALL_BULK.items()],
+        *fast,
+    ]
 
 
 def test_a_killed_catalogue_resumes_reusing_its_finished_runs(registry, tmp_path):

@@ -42,8 +42,13 @@ SMALLEST: dict[str, dict] = {
     "corner_sheet": {"section": 0.4, "wall_height": 0.3, "evaluate_time": 0.02, "acceleration": 100.0},
     "corner_bulk": {"scale": 0.1, "paper_count": 20000, "flow_time": 0.1, "picture_time": 0.05},
     "usecase_sloshing": {"tank": (0.6, 0.3, 0.4), "half_period": 0.02, "half_waves": 1, "slosh_time": 0.02},
-    "usecase_pouring": {"column": (2, 3), "drop_height": 0.1, "glass_radius": 0.3, "glass_height": 0.4,
-                        "pour_time": 0.05},
+    "usecase_pouring": {
+        "column": (2, 3),
+        "drop_height": 0.1,
+        "glass_radius": 0.3,
+        "glass_height": 0.4,
+        "pour_time": 0.05,
+    },
 }
 
 
@@ -57,8 +62,14 @@ def test_every_combination_runs_to_a_result(experiment, registry, tmp_path):
     seen = []
     for solver in SOLVERS:
         for boundary in BOUNDARIES:
-            raw = {"solver": solver, "boundary": boundary, "experiment": experiment, "device": "cpu",
-                   "relaxation": dict(FAST_RELAXATION), experiment: SMALLEST[experiment]}
+            raw = {
+                "solver": solver,
+                "boundary": boundary,
+                "experiment": experiment,
+                "device": "cpu",
+                "relaxation": dict(FAST_RELAXATION),
+                experiment: SMALLEST[experiment],
+            }
             result = execute(resolve(raw, registry, tmp_path))
             assert result.status in RESULTS, (solver, boundary, result.status)
             seen.append(f"{boundary}+{solver}: {result.status}")

@@ -60,9 +60,17 @@ def test_the_rows_are_the_rating_table_rows():
     assert ROWS == ALL_ROWS
 
 
-@pytest.mark.parametrize("v,motion", [((0.0, 0.0, 0.0), "no_motion"), ((0.03, 0.0, -0.05), "no_motion"),
-                                      ((1.0, 0.0, 0.0), "tangential"), ((0.7, 0.0, -0.5), "tangential"),
-                                      ((0.0, 0.0, -1.0), "normal"), ((0.5, 0.2, -0.7), "normal")])
+@pytest.mark.parametrize(
+    "v,motion",
+    [
+        ((0.0, 0.0, 0.0), "no_motion"),
+        ((0.03, 0.0, -0.05), "no_motion"),
+        ((1.0, 0.0, 0.0), "tangential"),
+        ((0.7, 0.0, -0.5), "tangential"),
+        ((0.0, 0.0, -1.0), "normal"),
+        ((0.5, 0.2, -0.7), "normal"),
+    ],
+)
 def test_a_lone_particle_on_a_floor_is_single_with_its_motion(v, motion):
     assert rows_of([0.013, 0.021, R], v) == [f"{motion}.single"]
 
@@ -100,8 +108,7 @@ def test_worlds_do_not_see_each_other():
     x = np.array([[0.0, 0.0, R], [0.05, 0.0, R], [0.0, 0.05, R]])
     w = np.array([0, 1, 1])
     wall = plane()
-    wall2 = Wall(np.concatenate([wall.x, wall.x]), np.concatenate([wall.n, wall.n]),
-                 np.repeat([0, 1], len(wall.x)))
+    wall2 = Wall(np.concatenate([wall.x, wall.x]), np.concatenate([wall.n, wall.n]), np.repeat([0, 1], len(wall.x)))
     codes = classify_frame(x, np.zeros_like(x), w, wall2, DX, TH)
     assert [ROWS[c] for c in codes] == ["no_motion.single"] * 3  # two neighbours at most: single
 
@@ -149,9 +156,16 @@ def _sequence(frames) -> Sequence:
 def test_shares_are_particle_time_and_the_file_loads_as_weights(tmp_path):
     wall = plane()
     one = np.array([[0.0, 0.0, R]])
-    frames = [Frame(0.1 * k, np.concatenate([sheet(), one + [0.6, 0, 0]]),
-                    np.concatenate([np.tile([1.0, 0, 0], (25, 1)), [[0, 0, -1.0 if k < 3 else 0.0]]]),
-                    np.zeros(26, np.int64), wall) for k in range(4)]
+    frames = [
+        Frame(
+            0.1 * k,
+            np.concatenate([sheet(), one + [0.6, 0, 0]]),
+            np.concatenate([np.tile([1.0, 0, 0], (25, 1)), [[0, 0, -1.0 if k < 3 else 0.0]]]),
+            np.zeros(26, np.int64),
+            wall,
+        )
+        for k in range(4)
+    ]
     c = classify_sequences([_sequence(frames)], Thresholds())
     shares = dict(zip(ROWS, c.shares, strict=True))
     assert shares["tangential.sheet"] == pytest.approx(100 / 104)
@@ -186,8 +200,7 @@ def _write_frames(folder: Path, fmt: str, velocity: str | None = "velocity", n: 
             data = {"vx": np.ones(len(x)), "vy": np.zeros(len(x)), "vz": np.zeros(len(x))}
         elif velocity:
             data = {velocity: np.tile([1.0, 0.0, 0.0], (len(x), 1))}
-        meshio.write_points_cells(p, x + [0.01 * k, 0, 0], [("vertex", np.arange(len(x))[:, None])],
-                                  point_data=data)
+        meshio.write_points_cells(p, x + [0.01 * k, 0, 0], [("vertex", np.arange(len(x))[:, None])], point_data=data)
         paths.append(p)
     return paths
 
@@ -200,15 +213,22 @@ def _floor_mesh(path: Path) -> Path:
 
 def _floor_particles(path: Path, with_normals: bool) -> Path:
     w = plane()
-    meshio.write_points_cells(path, w.x, [("vertex", np.arange(len(w.x))[:, None])],
-                              point_data={"normal": w.n} if with_normals else {})
+    meshio.write_points_cells(
+        path, w.x, [("vertex", np.arange(len(w.x))[:, None])], point_data={"normal": w.n} if with_normals else {}
+    )
     return path
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # meshio probing an ASCII STL
-@pytest.mark.parametrize("fmt,velocity,boundary", [
-    ("vtu", "velocity", "mesh-obj"), ("vtk", "Vel", "mesh-stl"), ("ply", "vxyz", "particles"),
-    ("vtu", "velocity", "particles-no-normals")])
+@pytest.mark.parametrize(
+    "fmt,velocity,boundary",
+    [
+        ("vtu", "velocity", "mesh-obj"),
+        ("vtk", "Vel", "mesh-stl"),
+        ("ply", "vxyz", "particles"),
+        ("vtu", "velocity", "particles-no-normals"),
+    ],
+)
 def test_frames_of_other_codes_classify_into_a_weights_file(tmp_path, fmt, velocity, boundary):
     frames = _write_frames(tmp_path / "frames", fmt, velocity)
     if boundary.startswith("mesh"):
@@ -216,8 +236,9 @@ def test_frames_of_other_codes_classify_into_a_weights_file(tmp_path, fmt, veloc
     else:
         opt = ["--boundary-particles", _floor_particles(tmp_path / "floor.vtu", boundary == "particles")]
     out = tmp_path / "w.toml"
-    r = invoke("classify", *reversed(frames), "--particle-radius", R, "--time-step", 0.01, *opt, "--out", out,
-               "--quiet")
+    r = invoke(
+        "classify", *reversed(frames), "--particle-radius", R, "--time-step", 0.01, *opt, "--out", out, "--quiet"
+    )
     assert r.exit_code == 0, r.output
     w = load_weights(out)
     assert w.weights == {"tangential.sheet": 1.0}
@@ -245,8 +266,16 @@ def test_no_boundary_within_reach_is_a_clear_error(tmp_path):
 
 def test_frames_without_velocities_are_a_clear_error(tmp_path):
     frames = _write_frames(tmp_path / "frames", "vtu", velocity=None)
-    r = invoke("classify", *frames, "--particle-radius", R, "--boundary-mesh", _floor_mesh(tmp_path / "f.obj"),
-               "--out", tmp_path / "out.toml")
+    r = invoke(
+        "classify",
+        *frames,
+        "--particle-radius",
+        R,
+        "--boundary-mesh",
+        _floor_mesh(tmp_path / "f.obj"),
+        "--out",
+        tmp_path / "out.toml",
+    )
     _one_line_error(r, tmp_path, "no velocity", "--velocity-field")
 
 
@@ -258,9 +287,15 @@ def test_a_mesh_without_triangles_is_a_clear_error(tmp_path):
     _one_line_error(r, tmp_path, "no triangles")
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--rest-speed", "-1"], "rest_speed"), (["--normal-angle", "90"], "normal_angle"),
-    (["--time-step", "0"], "--time-step"), ([], "--boundary-particles")])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--rest-speed", "-1"], "rest_speed"),
+        (["--normal-angle", "90"], "normal_angle"),
+        (["--time-step", "0"], "--time-step"),
+        ([], "--boundary-particles"),
+    ],
+)
 def test_bad_options_are_clear_errors(tmp_path, args, needle):
     frames = _write_frames(tmp_path / "frames", "vtu")
     extra = [] if not args else ["--boundary-mesh", _floor_mesh(tmp_path / "f.obj")]
@@ -271,14 +306,28 @@ def test_bad_options_are_clear_errors(tmp_path, args, needle):
 def test_a_file_that_is_not_a_frame_is_a_clear_error(tmp_path):
     bad = tmp_path / "frame.vtu"
     bad.write_text("not a vtu file")
-    r = invoke("classify", bad, "--particle-radius", R, "--boundary-mesh", _floor_mesh(tmp_path / "f.obj"),
-               "--out", tmp_path / "out.toml")
+    r = invoke(
+        "classify",
+        bad,
+        "--particle-radius",
+        R,
+        "--boundary-mesh",
+        _floor_mesh(tmp_path / "f.obj"),
+        "--out",
+        tmp_path / "out.toml",
+    )
     _one_line_error(r, tmp_path, "cannot read particle frame")
 
 
 # -- sphbench run files: the boundary rebuilt from the stored config, removed walls left out ---------------
-def _fake_run(exp_name: str, params: dict, position: np.ndarray, velocity: np.ndarray, frame_phase: np.ndarray,
-              stored=("position", "velocity")):
+def _fake_run(
+    exp_name: str,
+    params: dict,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    frame_phase: np.ndarray,
+    stored=("position", "velocity"),
+):
     import json
 
     import xarray as xr
@@ -291,16 +340,26 @@ def _fake_run(exp_name: str, params: dict, position: np.ndarray, velocity: np.nd
     exp = cls(cls.Config(**params))
     protocol = exp.protocol(physics, exp.default_variant())
     f = position.shape[0]
-    data = {"particle_world": ("particle", np.zeros(position.shape[1], np.int32)),
-            "frame_phase": (("frame_time", "world"), frame_phase.reshape(f, 1))}
+    data = {
+        "particle_world": ("particle", np.zeros(position.shape[1], np.int32)),
+        "frame_phase": (("frame_time", "world"), frame_phase.reshape(f, 1)),
+    }
     for name, arr in (("position", position), ("velocity", velocity)):
         if name in stored:
             data[name] = (("frame_time", "particle", "component"), arr)
-    return xr.Dataset(data, coords={"frame_time": 0.1 * np.arange(f)}, attrs={
-        "experiment": exp_name, "variant": exp.default_variant(), "status": "ok", "n_worlds": 1,
-        "support_radius": physics.support_radius,
-        "config": json.dumps({"physics": physics.model_dump(mode="json"), exp_name: params}),
-        "protocol": json.dumps(protocol.model_dump(mode="json"))})
+    return xr.Dataset(
+        data,
+        coords={"frame_time": 0.1 * np.arange(f)},
+        attrs={
+            "experiment": exp_name,
+            "variant": exp.default_variant(),
+            "status": "ok",
+            "n_worlds": 1,
+            "support_radius": physics.support_radius,
+            "config": json.dumps({"physics": physics.model_dump(mode="json"), exp_name: params}),
+            "protocol": json.dumps(protocol.model_dump(mode="json")),
+        },
+    )
 
 
 def test_a_run_file_s_boundary_is_rebuilt_and_a_removed_barrel_stops_counting(monkeypatch, tmp_path):
@@ -325,8 +384,7 @@ def test_a_run_file_s_boundary_is_rebuilt_and_a_removed_barrel_stops_counting(mo
 
 
 def test_a_run_file_without_velocity_frames_is_a_clear_error(monkeypatch, tmp_path):
-    ds = _fake_run("no_motion_single", {}, np.zeros((2, 1, 3)), np.zeros((2, 1, 3)), np.zeros(2),
-                   stored=("position",))
+    ds = _fake_run("no_motion_single", {}, np.zeros((2, 1, 3)), np.zeros((2, 1, 3)), np.zeros(2), stored=("position",))
     monkeypatch.setattr("sphbench.store.read_run", lambda path: ds)
     path = tmp_path / "run.nc"
     path.write_bytes(b"")
@@ -337,12 +395,37 @@ def test_a_run_file_without_velocity_frames_is_a_clear_error(monkeypatch, tmp_pa
 def test_a_time_window_keeps_only_its_frames(tmp_path):
     frames = _write_frames(tmp_path / "frames", "vtu", n=4)
     mesh = _floor_mesh(tmp_path / "f.obj")
-    r = invoke("classify", *frames, "--particle-radius", R, "--boundary-mesh", mesh, "--time-step", 0.1,
-               "--start", 0.15, "--out", tmp_path / "w.toml", "--quiet")
+    r = invoke(
+        "classify",
+        *frames,
+        "--particle-radius",
+        R,
+        "--boundary-mesh",
+        mesh,
+        "--time-step",
+        0.1,
+        "--start",
+        0.15,
+        "--out",
+        tmp_path / "w.toml",
+        "--quiet",
+    )
     assert r.exit_code == 0, r.output
     assert read_provenance(tmp_path / "w.toml")["frames"] == 2
-    r = invoke("classify", *frames, "--particle-radius", R, "--boundary-mesh", mesh, "--time-step", 0.1,
-               "--start", 5, "--out", tmp_path / "out.toml")
+    r = invoke(
+        "classify",
+        *frames,
+        "--particle-radius",
+        R,
+        "--boundary-mesh",
+        mesh,
+        "--time-step",
+        0.1,
+        "--start",
+        5,
+        "--out",
+        tmp_path / "out.toml",
+    )
     _one_line_error(r, tmp_path, "no frame between")
 
 
@@ -354,7 +437,13 @@ def test_the_shipped_measured_weights_load_and_say_how_they_were_measured(name):
     w = load_weights(path)
     assert not w.warnings and sum(w.weights.values()) == pytest.approx(1.0)
     prov = read_provenance(path)
-    assert set(prov["thresholds"]) == {"reach", "rest_speed", "normal_angle", "corner_angle", "single_max",
-                                       "sheet_spread"}
+    assert set(prov["thresholds"]) == {
+        "reach",
+        "rest_speed",
+        "normal_angle",
+        "corner_angle",
+        "single_max",
+        "sheet_spread",
+    }
     for row, share in prov["shares"].items():
         assert w.weights.get(row, 0.0) == pytest.approx(share, abs=1e-4)

@@ -27,21 +27,44 @@ def fast_flags():
         (["--solver", "sph9", "--boundary", "pm", "--exp", "no_motion_single"], "unknown solver 'sph9'"),
         (["--solver", "dfsph", "--boundary", "wall", "--exp", "no_motion_single"], "installed boundaries: mls, pb, pm"),
         (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion"], "installed experiments:"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_sheet", "--variant", "ring9"],
-         "allowed: ring1, ring2"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set",
-          "physics.pressure_gradient=wendland"], "physics.pressure_gradient"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "physics.time_step=-1"],
-         "physics.time_step"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "pm.pm_factor=3"],
-         "pm.pm_factor"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "dfsph.tolerance=1"],
-         "dfsph.tolerance"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "bogus.x=1"],
-         "unknown config key 'bogus'"),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_sheet", "--variant", "ring9"],
+            "allowed: ring1, ring2",
+        ),
+        (
+            [
+                "--solver",
+                "dfsph",
+                "--boundary",
+                "pm",
+                "--exp",
+                "no_motion_single",
+                "--set",
+                "physics.pressure_gradient=wendland",
+            ],
+            "physics.pressure_gradient",
+        ),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "physics.time_step=-1"],
+            "physics.time_step",
+        ),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "pm.pm_factor=3"],
+            "pm.pm_factor",
+        ),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "dfsph.tolerance=1"],
+            "dfsph.tolerance",
+        ),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--set", "bogus.x=1"],
+            "unknown config key 'bogus'",
+        ),
         (["--boundary", "pm", "--exp", "no_motion_single"], "no solver given"),
-        (["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--device", "tpu"],
-         "unknown device 'tpu'"),
+        (
+            ["--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--device", "tpu"],
+            "unknown device 'tpu'",
+        ),
         (["--config", "does/not/exist.toml"], "config file 'does/not/exist.toml' does not exist"),
     ],
 )
@@ -88,8 +111,19 @@ def test_run_json_then_show_then_skip(tmp_path):
 
 def test_flags_override_the_config_file(tmp_path):
     out = tmp_path / "runs"
-    result = invoke("run", "--config", CONFIGS / "no_motion_sheet.toml", "--variant", "ring1", "--device", "cpu",
-                    "--out", out, "--json", *fast_flags())
+    result = invoke(
+        "run",
+        "--config",
+        CONFIGS / "no_motion_sheet.toml",
+        "--variant",
+        "ring1",
+        "--device",
+        "cpu",
+        "--out",
+        out,
+        "--json",
+        *fast_flags(),
+    )
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["variant"] == "ring1" and "no_motion_sheet-ring1" in summary["path"]
@@ -102,16 +136,52 @@ def test_show_of_a_missing_file_is_an_error(tmp_path):
 
 def test_matrix_goes_on_past_unstable_runs_and_bad_names(tmp_path):
     out = tmp_path / "runs"
-    result = invoke("matrix", "--exp", "no_motion_sheet", "--variants", "ring1", "--solvers", "iisph,nosuch",
-                    "--boundaries", "pm", "--device", "cpu", "--out", out, "--json", *fast_flags(),
-                    "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
+    result = invoke(
+        "matrix",
+        "--exp",
+        "no_motion_sheet",
+        "--variants",
+        "ring1",
+        "--solvers",
+        "iisph,nosuch",
+        "--boundaries",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        out,
+        "--json",
+        *fast_flags(),
+        "--set",
+        "no_motion_sheet.start_height=0.01",
+        "--set",
+        "numerics.max_speed=2.0",
+    )
     assert result.exit_code == 1  # one combination could not be started
     rows = json.loads(result.stdout)
     status = {r["solver"]: r for r in rows}
     assert status["iisph"]["status"] == "unstable" and "exceeds" in status["iisph"]["message"]
     assert status["nosuch"]["status"] == "error" and "unknown solver 'nosuch'" in status["nosuch"]["message"]
     assert Path(status["iisph"]["path"]).is_file()
-    again = invoke("matrix", "--exp", "no_motion_sheet", "--variants", "ring1", "--solvers", "iisph",
-                   "--boundaries", "pm", "--device", "cpu", "--out", out, "--json", *fast_flags(),
-                   "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
+    again = invoke(
+        "matrix",
+        "--exp",
+        "no_motion_sheet",
+        "--variants",
+        "ring1",
+        "--solvers",
+        "iisph",
+        "--boundaries",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        out,
+        "--json",
+        *fast_flags(),
+        "--set",
+        "no_motion_sheet.start_height=0.01",
+        "--set",
+        "numerics.max_speed=2.0",
+    )
     assert again.exit_code == 3 and json.loads(again.stdout)[0]["status"] == "skipped-unstable"  # 3: unstable

@@ -46,12 +46,15 @@ def test_list_reads_variants_like_the_classes_declare_them(registry):
 
 
 def test_list_does_not_import_warp_or_the_experiments():
-    code = ("import sys; from typer.testing import CliRunner; from sphbench.cli import app; "
-            "r = CliRunner().invoke(app, ['list']); assert r.exit_code == 0, r.output; "
-            "bad = [m for m in ('warp', 'sphbench_experiments.no_motion', 'scipy.stats') if m in sys.modules]; "
-            "print('imported:', bad)")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "plugins"),
-                                                       os.environ.get("PYTHONPATH", "")]))
+    code = (
+        "import sys; from typer.testing import CliRunner; from sphbench.cli import app; "
+        "r = CliRunner().invoke(app, ['list']); assert r.exit_code == 0, r.output; "
+        "bad = [m for m in ('warp', 'sphbench_experiments.no_motion', 'scipy.stats') if m in sys.modules]; "
+        "print('imported:', bad)"
+    )
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "plugins"), os.environ.get("PYTHONPATH", "")])
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "imported: []" in out.stdout, out.stdout
@@ -61,14 +64,17 @@ def test_an_experiment_whose_variants_need_its_code_is_imported_and_a_broken_one
     pkg = tmp_path / "fake_exps"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "computed.py").write_text("from sphbench.api import Experiment\n\n\nclass Computed(Experiment):\n"
-                                     "    name = 'computed'\n    citation = 'a paper'\n"
-                                     "    variants = tuple(f'v{k}' for k in range(2))\n")
-    (pkg / "broken.py").write_text("raise ImportError('no such dependency')\nclass Broken:\n"
-                                   "    variants = 3\n")
+    (pkg / "computed.py").write_text(
+        "from sphbench.api import Experiment\n\n\nclass Computed(Experiment):\n"
+        "    name = 'computed'\n    citation = 'a paper'\n"
+        "    variants = tuple(f'v{k}' for k in range(2))\n"
+    )
+    (pkg / "broken.py").write_text("raise ImportError('no such dependency')\nclass Broken:\n    variants = 3\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    eps = [EntryPoint("computed", "fake_exps.computed:Computed", "sphbench.experiments"),
-           EntryPoint("broken", "fake_exps.broken:Broken", "sphbench.experiments")]
+    eps = [
+        EntryPoint("computed", "fake_exps.computed:Computed", "sphbench.experiments"),
+        EntryPoint("broken", "fake_exps.broken:Broken", "sphbench.experiments"),
+    ]
 
     def source(group: str):
         return eps if group == "experiments" else list(entry_points(group=f"sphbench.{group}"))
@@ -121,17 +127,30 @@ def test_report_json_is_one_document_and_the_summary_line_is_left_out(rated_stor
     doc = json.loads(result.stdout)
     assert Path(doc["html"]).is_file() and doc["runs"] == 2 and doc["figures"] == doc["drawn"] + doc["reused"] > 0
     assert doc["failed"] == [] and "wrote" not in result.stdout
-    again = json.loads(invoke("report", "--runs", rated_store, "--out", tmp_path / "reports", "--name", "j",
-                              "--json").stdout)
+    again = json.loads(
+        invoke("report", "--runs", rated_store, "--out", tmp_path / "reports", "--name", "j", "--json").stdout
+    )
     assert again["drawn"] == 0 and again["reused"] == doc["figures"]
 
 
 def test_export_json_lists_the_collections_and_series(tmp_path):
     from conftest import FAST_RELAXATION
 
-    made = invoke("run", "--exp", "no_motion_single", "--solver", "dfsph", "--boundary", "pm", "--device", "cpu",
-                  "--out", tmp_path / "runs", "--json", *[f"--set=relaxation.{k}={v}" for k, v in
-                                                          FAST_RELAXATION.items()])
+    made = invoke(
+        "run",
+        "--exp",
+        "no_motion_single",
+        "--solver",
+        "dfsph",
+        "--boundary",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        tmp_path / "runs",
+        "--json",
+        *[f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()],
+    )
     assert made.exit_code == 0, made.output
     run = json.loads(made.stdout)["path"]
     result = invoke("export", run, "--format", "vtu", "--out", tmp_path / "vtu", "--json")
@@ -145,8 +164,18 @@ def test_export_json_lists_the_collections_and_series(tmp_path):
 
 def test_sweep_commands_take_the_singular_method_options_of_run(tmp_path):
     def plan(*flags: str) -> list[tuple[str, str, str]]:
-        result = invoke("matrix", "--exp", "no_motion_single,no_motion_sheet", *flags, "--device", "cpu",
-                        "--dry-run", "--json", "--out", tmp_path / "runs")
+        result = invoke(
+            "matrix",
+            "--exp",
+            "no_motion_single,no_motion_sheet",
+            *flags,
+            "--device",
+            "cpu",
+            "--dry-run",
+            "--json",
+            "--out",
+            tmp_path / "runs",
+        )
         assert result.exit_code == 0, result.output
         return sorted((r["solver"], r["boundary"], r["variant"]) for r in json.loads(result.stdout)["runs"])
 

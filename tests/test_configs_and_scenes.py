@@ -20,8 +20,14 @@ def test_shipped_config_validates_and_steps(path, tmp_path, registry):
     cfg = run.config
     exp = run.experiment_cls(run.experiment_cls.Config(**cfg.experiment_params))
     scene = exp.build_scene(cfg.physics, cfg.variant)
-    sim = Simulation(scene, cfg.physics, cfg.numerics, run.solver_cls(run.solver_cls.Config(**cfg.solver_params)),
-                     run.boundary_cls(run.boundary_cls.Config(**cfg.boundary_params)), "cpu")
+    sim = Simulation(
+        scene,
+        cfg.physics,
+        cfg.numerics,
+        run.solver_cls(run.solver_cls.Config(**cfg.solver_params)),
+        run.boundary_cls(run.boundary_cls.Config(**cfg.boundary_params)),
+        "cpu",
+    )
     sim.reset_log()
     sim.step(5)
     assert np.isfinite(sim.read_log(5)).all()

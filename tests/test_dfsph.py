@@ -94,8 +94,14 @@ def _normal_single_metrics(tmp_path, solver: str, extra: dict | None = None) -> 
     from sphbench.run.session import execute
     from sphbench.store import read_run, scalar_metrics
 
-    raw = {"solver": solver, "boundary": "pm", "experiment": "normal_single", "device": "cpu",
-           "normal_single": {"grid": 5}, **({"dfsph": extra} if extra else {})}
+    raw = {
+        "solver": solver,
+        "boundary": "pm",
+        "experiment": "normal_single",
+        "device": "cpu",
+        "normal_single": {"grid": 5},
+        **({"dfsph": extra} if extra else {}),
+    }
     result = execute(resolve(raw, Registry(), tmp_path / f"{solver}-{extra}"))
     assert result.status == "ok"
     return {k: v[0] for k, v in scalar_metrics(read_run(result.path)).items()}

@@ -34,9 +34,15 @@ def with_escapee(scene: Scene) -> Scene:
 
 
 def simulate(scene: Scene, solver: str, remove: bool, steps: int = 60) -> Simulation:
-    sim = Simulation(scene, PhysicsConfig(), NumericsConfig(graph="off", log_interval=steps),
-                     REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", "pm")(), "cpu",
-                     StepPlan(remove_escaped=remove))
+    sim = Simulation(
+        scene,
+        PhysicsConfig(),
+        NumericsConfig(graph="off", log_interval=steps),
+        REGISTRY.load("solvers", solver)(),
+        REGISTRY.load("boundaries", "pm")(),
+        "cpu",
+        StepPlan(remove_escaped=remove),
+    )
     sim.reset_log()
     sim.step(steps)
     return sim
@@ -69,8 +75,7 @@ def test_a_removed_particle_leaves_the_rest_of_the_fluid_as_if_it_had_never_been
     assert not ref[:, 0, names.index("e_removed")].any()
     # means are over the particles still in: the parked one (at rest) does not dilute them
     for name in ("v_avg", "density_error_mean"):
-        np.testing.assert_allclose(log[:, 0, names.index(name)], ref[:, 0, names.index(name)], rtol=1e-4,
-                                   atol=1e-9)
+        np.testing.assert_allclose(log[:, 0, names.index(name)], ref[:, 0, names.index(name)], rtol=1e-4, atol=1e-9)
     # iteration counts equal from the second step on (the first solve still had the escapee)
     its = [names.index(c) for c in names if c.endswith("_iterations")]
     np.testing.assert_array_equal(log[1:, 0, its], ref[1:, 0, its])
@@ -88,7 +93,7 @@ def test_frame_statistics_leave_removed_particles_out():
     sim = simulate(with_escapee(base), "dfsph", remove=True, steps=3)
     spec = FrameStat(name="vz", quantity="velocity_z", quantiles=(0.0, 0.5, 1.0), bins=(-1.0, 1.0, 4))
     stats = FrameStats((spec,), sim._probe_inputs, sim.model.fluid_ranges, sim.device).compute(0)["vz"]
-    vz = sim.state.v.numpy()[:base.n_fluid, 2].astype(np.float64)
+    vz = sim.state.v.numpy()[: base.n_fluid, 2].astype(np.float64)
     np.testing.assert_allclose(stats[:3], np.quantile(vz, [0.0, 0.5, 1.0]), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(stats[3], vz.mean(), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(stats[7:].sum(), 1.0)  # the histogram is over the particles still in
@@ -120,10 +125,21 @@ def fountain(tmp_path, limit: float, name: str = "fountain"):
         extra = [EntryPoint(name=name, value=f"{__name__}:{name.title()}", group="sphbench.experiments")]
         return list(REGISTRY._source(group)) + (extra if group == "experiments" else [])
 
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": name, "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION),
-           name: {"scale": 0.1, "flow_time": 0.05, "spill_limit": limit, "impacts": [0.01, 0.02, 0.04],
-                  "picture_time": 0.02, "time_scaling": "none"}}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": name,
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        name: {
+            "scale": 0.1,
+            "flow_time": 0.05,
+            "spill_limit": limit,
+            "impacts": [0.01, 0.02, 0.04],
+            "picture_time": 0.02,
+            "time_scaling": "none",
+        },
+    }
     return execute(resolve(raw, Registry(source=source), tmp_path))
 
 
@@ -152,21 +168,44 @@ def test_a_particle_leaving_under_the_rim_is_a_leak_and_fails_the_run(tmp_path):
 def test_over_the_rim_or_out_of_the_top_is_a_spill_through_a_wall_is_not():
     """A container (footprint [0, 1] x [0, 1], rim at 1 m) with no walls at all: what counts is where a
     particle crosses the footprint's edge. Gravity off; each particle alone in its world."""
-    starts = {"over the rim": ([0.5, 0.9, 1.5], [0.0, 5.0, 0.0]),  # leaves the footprint at z 1.5
-              "through a wall": ([0.5, 0.9, 0.5], [0.0, 5.0, 0.0]),  # at z 0.5
-              "out of the top": ([0.5, 0.5, 2.9], [0.0, 0.0, 5.0]),  # above the box, inside the footprint
-              "falls steeply after the rim": ([0.5, 0.99, 1.15], [0.0, 2.0, -20.0]),
-              "falls steeply before the rim": ([0.5, 0.95, 1.2], [0.0, 2.0, -20.0])}
-    worlds = [Scene(np.array([x]), np.array([v]), np.zeros((0, 3)), np.array([-0.2, -0.2, -0.2]),
-                    np.array([1.2, 1.2, 3.0]), fluid_pairs=False) for x, v in starts.values()]
+    starts = {
+        "over the rim": ([0.5, 0.9, 1.5], [0.0, 5.0, 0.0]),  # leaves the footprint at z 1.5
+        "through a wall": ([0.5, 0.9, 0.5], [0.0, 5.0, 0.0]),  # at z 0.5
+        "out of the top": ([0.5, 0.5, 2.9], [0.0, 0.0, 5.0]),  # above the box, inside the footprint
+        "falls steeply after the rim": ([0.5, 0.99, 1.15], [0.0, 2.0, -20.0]),
+        "falls steeply before the rim": ([0.5, 0.95, 1.2], [0.0, 2.0, -20.0]),
+    }
+    worlds = [
+        Scene(
+            np.array([x]),
+            np.array([v]),
+            np.zeros((0, 3)),
+            np.array([-0.2, -0.2, -0.2]),
+            np.array([1.2, 1.2, 3.0]),
+            fluid_pairs=False,
+        )
+        for x, v in starts.values()
+    ]
     scene = Scene.concat(worlds, gap=1.0)
     plan = StepPlan(remove_escaped=True, spill_container=(0.0, 0.0, 1.0, 1.0, 1.0))
-    sim = Simulation(scene, PhysicsConfig(gravity=(0.0, 0.0, 0.0)), NumericsConfig(graph="off", log_interval=200),
-                     REGISTRY.load("solvers", "dfsph")(), REGISTRY.load("boundaries", "pm")(), "cpu", plan)
+    sim = Simulation(
+        scene,
+        PhysicsConfig(gravity=(0.0, 0.0, 0.0)),
+        NumericsConfig(graph="off", log_interval=200),
+        REGISTRY.load("solvers", "dfsph")(),
+        REGISTRY.load("boundaries", "pm")(),
+        "cpu",
+        plan,
+    )
     sim.step(200)
     removed = dict(zip(starts, sim.removed.numpy() > 0, strict=True))
     # falling at 20 m/s, 2 m/s outward: from y = 0.99 it crosses y = 1 at z = 1.15 - 0.1 = 1.05, over the rim,
     # and leaves the box through its bottom outside the container; from y = 0.95 it crosses at z = 0.7,
     # through a wall
-    assert removed == {"over the rim": True, "through a wall": False, "out of the top": True,
-                       "falls steeply after the rim": True, "falls steeply before the rim": False}
+    assert removed == {
+        "over the rim": True,
+        "through a wall": False,
+        "out of the top": True,
+        "falls steeply after the rim": True,
+        "falls steeply before the rim": False,
+    }

@@ -36,8 +36,9 @@ def test_local_pool_of_two_runs_a_matrix_and_a_rerun_computes_nothing(registry, 
     out = tmp_path / "runs"
     entries = tiny_matrix(registry, out)
     workers: dict[int, str] = {}
-    run_matrix(entries, registry, out, executor={"workers": 2},
-               on_start=lambda k, entry, worker: workers.setdefault(k, worker))
+    run_matrix(
+        entries, registry, out, executor={"workers": 2}, on_start=lambda k, entry, worker: workers.setdefault(k, worker)
+    )
     assert [e.status for e in entries] == ["ok", "ok"], [e.message for e in entries]
     assert {w.split(" ")[0] for w in workers.values()} <= {"local-1", "local-2"} and len(workers) == 2
     files = run_files(out)
@@ -56,11 +57,31 @@ def test_local_pool_of_two_runs_a_matrix_and_a_rerun_computes_nothing(registry, 
 def test_two_sweeps_into_one_store_compute_every_run_once(tmp_path):
     out = tmp_path / "runs"
     fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
-    cmd = [sys.executable, "-m", "sphbench", "matrix", "--exp", "no_motion_single", "--variants", "generic",
-           "--solvers", "dfsph,iisph", "--boundaries", "pm,mls", "--device", "cpu", "--out", str(out),
-           "--workers", "1", "--json", *fast]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-             for _ in range(2)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "matrix",
+        "--exp",
+        "no_motion_single",
+        "--variants",
+        "generic",
+        "--solvers",
+        "dfsph,iisph",
+        "--boundaries",
+        "pm,mls",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--json",
+        *fast,
+    ]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path) for _ in range(2)
+    ]
     docs = []
     for p in procs:
         stdout, stderr = p.communicate(timeout=600)
@@ -170,12 +191,15 @@ def test_executor_options_are_checked_before_any_work(tmp_path):
     from sphbench.cli import app
 
     out = tmp_path / "runs"
-    for args, message in ((["--workers", "0"], "--workers"),
-                          (["--scheduler", "tcp://x:1", "--dask"], "exclude each other"),
-                          (["--claimed", "maybe"], "allowed: wait, skip"),
-                          (["--scheduler", "tcp://x:1", "--workers", "2"], "does not apply with --scheduler")):
-        res = CliRunner().invoke(app, ["matrix", "--exp", "no_motion_single", "--device", "cpu", "--out", str(out),
-                                       *args])
+    for args, message in (
+        (["--workers", "0"], "--workers"),
+        (["--scheduler", "tcp://x:1", "--dask"], "exclude each other"),
+        (["--claimed", "maybe"], "allowed: wait, skip"),
+        (["--scheduler", "tcp://x:1", "--workers", "2"], "does not apply with --scheduler"),
+    ):
+        res = CliRunner().invoke(
+            app, ["matrix", "--exp", "no_motion_single", "--device", "cpu", "--out", str(out), *args]
+        )
         assert res.exit_code == 2 and message in " ".join(res.output.split()), res.output
     assert not out.exists()
 

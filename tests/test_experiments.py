@@ -24,27 +24,47 @@ CASES = [
     ("no_motion_bulk", "", {"paper_count": 98, "measure_time": 0.05}, "iisph", "mls"),
     ("tangential_single", "generic", {"measure_time": 0.2}, "dfsph", "pm"),
     ("tangential_sheet", "ring1", {"measure_time": 0.2}, "iisph", "pm"),
-    ("tangential_bulk", "", {"radius": 0.3, "paper_count": 60, "plane_size": 1.6, "release_time": 0.05},
-     "dfsph", "pb"),
+    ("tangential_bulk", "", {"radius": 0.3, "paper_count": 60, "plane_size": 1.6, "release_time": 0.05}, "dfsph", "pb"),
     ("corner_single", "", {"approach": 0.3}, "dfsph", "mls"),
     # PB of this version cannot push the sheet to its speed (the run is incomplete: push at its 2 s cap, see
     # tests/test_catalogue_smoke.py); MLS here until it can, PB runs corner_sheet in the catalogue smoke test
     ("corner_sheet", "", {"section": 0.4, "evaluate_time": 0.05}, "iisph", "mls"),
-    ("corner_bulk", "", {"scale": 0.1, "flow_time": 0.1, "impacts": [0.02, 0.04, 0.08], "picture_time": 0.05,
-                         "time_scaling": "none"}, "dfsph", "pm"),
+    (
+        "corner_bulk",
+        "",
+        {"scale": 0.1, "flow_time": 0.1, "impacts": [0.02, 0.04, 0.08], "picture_time": 0.05, "time_scaling": "none"},
+        "dfsph",
+        "pm",
+    ),
     ("normal_single", "", {"grid": 2}, "iisph", "mls"),
     ("normal_sheet", "", {"after_time": 0.05}, "dfsph", "pb"),
     ("normal_bulk", "", {"radius": 0.2, "height": 0.3, "after_time": 0.05}, "iisph", "pm"),
-    ("usecase_sloshing", "", {"tank": (0.6, 0.3, 0.4), "half_period": 0.02, "half_waves": 1, "slosh_time": 0.02},
-     "dfsph", "pb"),
-    ("usecase_pouring", "", {"column": (2, 3), "drop_height": 0.1, "glass_radius": 0.3, "glass_height": 0.4,
-                             "pour_time": 0.05}, "iisph", "mls"),
+    (
+        "usecase_sloshing",
+        "",
+        {"tank": (0.6, 0.3, 0.4), "half_period": 0.02, "half_waves": 1, "slosh_time": 0.02},
+        "dfsph",
+        "pb",
+    ),
+    (
+        "usecase_pouring",
+        "",
+        {"column": (2, 3), "drop_height": 0.1, "glass_radius": 0.3, "glass_height": 0.4, "pour_time": 0.05},
+        "iisph",
+        "mls",
+    ),
 ]
 
 
 def run_case(tmp_path, exp, variant, params, solver, boundary):
-    raw = {"solver": solver, "boundary": boundary, "experiment": exp, "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), exp: params}
+    raw = {
+        "solver": solver,
+        "boundary": boundary,
+        "experiment": exp,
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        exp: params,
+    }
     if variant:
         raw["variant"] = variant
     return execute(resolve(raw, REGISTRY, tmp_path))
@@ -108,8 +128,15 @@ def test_a_shrunk_dam_break_runs_its_times_and_windows_at_froude_scale(tmp_path)
     # picture is taken at 0.1 sqrt(0.1) s and v_x decay compares the windows t < 0.02 sqrt(0.1) and
     # [0.06, 0.25] sqrt(0.1) s, not the full-size ones
     params = {"scale": 0.1, "flow_time": 0.3, "impacts": [0.02, 0.06, 0.25], "picture_time": 0.1}
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "corner_bulk", "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), "recording": {"snapshot_interval": 0.002}, "corner_bulk": params}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": "corner_bulk",
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        "recording": {"snapshot_interval": 0.002},
+        "corner_bulk": params,
+    }
     result = execute(resolve(raw, REGISTRY, tmp_path))
     assert result.status == "ok", result.summary.get("unstable_reason")
     ds = read_run(result.path)
@@ -118,7 +145,7 @@ def test_a_shrunk_dam_break_runs_its_times_and_windows_at_froude_scale(tmp_path)
     assert flow["end_time"] - flow["start_time"] == pytest.approx(0.3 * k, abs=1.5e-3)
     assert float(ds["snapshot_time"].values[0]) - flow["start_time"] == pytest.approx(0.1 * k, abs=1.5e-3)
     t = ds["eval_frame_time"].values
-    p95 = ds["vx_frame_quantile"].values[:, 0, 2][-t.size:]
+    p95 = ds["vx_frame_quantile"].values[:, 0, 2][-t.size :]
     scaled = p95[t < 0.02 * k].max() / p95[(t >= 0.06 * k) & (t <= 0.25 * k)].max()
     unscaled = p95[t < 0.02].max() / p95[(t >= 0.06) & (t <= 0.25)].max()
     assert float(ds["vx_decay"]) == pytest.approx(scaled, rel=1e-9)

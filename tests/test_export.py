@@ -131,7 +131,8 @@ def test_nothing_to_export_and_bad_files_are_errors(tmp_path, small_store):
     with xr.open_dataset(source) as ds:
         ds = ds.load()
     ds.drop_vars([v for v in ds.data_vars if "particle" in ds[v].dims and ds[v].dims[0] == "frame_time"]).to_netcdf(
-        tmp_path / "stats_only.nc")
+        tmp_path / "stats_only.nc"
+    )
     cases = [
         (tmp_path / "stats_only.nc", "nothing to export"),
         (tmp_path / "nope.nc", "does not exist"),

@@ -18,14 +18,17 @@ from sphbench.cli.common import EXIT_BAD_INPUT, EXIT_INTERNAL, MAX_MESSAGE, boun
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("exc,words,code", [
-    (OSError(errno.ENOSPC, "No space left on device", "/x/run.nc"), "the disk is full (/x/run.nc)", EXIT_INTERNAL),
-    (OSError(errno.EROFS, "Read-only file system"), "the file system is read-only", EXIT_INTERNAL),
-    (OSError(errno.ENAMETOOLONG, "File name too long"), "longer than the file system allows", EXIT_BAD_INPUT),
-    (RuntimeError("NetCDF: HDF error"), "usual causes are a full disk", EXIT_INTERNAL),
-    (RecursionError("maximum recursion depth exceeded"), "nested too deeply", EXIT_BAD_INPUT),
-    (OverflowError("int too large to convert to float"), "too large", EXIT_BAD_INPUT),
-])
+@pytest.mark.parametrize(
+    "exc,words,code",
+    [
+        (OSError(errno.ENOSPC, "No space left on device", "/x/run.nc"), "the disk is full (/x/run.nc)", EXIT_INTERNAL),
+        (OSError(errno.EROFS, "Read-only file system"), "the file system is read-only", EXIT_INTERNAL),
+        (OSError(errno.ENAMETOOLONG, "File name too long"), "longer than the file system allows", EXIT_BAD_INPUT),
+        (RuntimeError("NetCDF: HDF error"), "usual causes are a full disk", EXIT_INTERNAL),
+        (RecursionError("maximum recursion depth exceeded"), "nested too deeply", EXIT_BAD_INPUT),
+        (OverflowError("int too large to convert to float"), "too large", EXIT_BAD_INPUT),
+    ],
+)
 def test_environment_failures_are_named(exc, words, code):
     message, exit_code = environment_error(exc)
     assert words in message and exit_code == code
@@ -61,15 +64,31 @@ def test_a_deeply_nested_config_is_bad_input(tmp_path: Path):
 
 
 def test_a_scheduler_address_without_a_port_is_bad_input(tmp_path: Path):
-    result = runner.invoke(app, ["matrix", "--exp", "no_motion_single", "--scheduler", "tcp://localhost",
-                                 "--device", "cpu", "--out", str(tmp_path / "out")])
+    result = runner.invoke(
+        app,
+        [
+            "matrix",
+            "--exp",
+            "no_motion_single",
+            "--scheduler",
+            "tcp://localhost",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+    )
     assert result.exit_code == EXIT_BAD_INPUT, result.output
     assert "host and port" in result.output and not (tmp_path / "out").exists()
 
 
 def test_a_terminal_that_cannot_show_unicode_gets_the_output_anyway():
     env = {**os.environ, "PYTHONIOENCODING": "ascii"}
-    done = subprocess.run([sys.executable, "-m", "sphbench", "score", "--ratings", "reference", "--weights", "shallow"],
-                          capture_output=True, env=env, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "sphbench", "score", "--ratings", "reference", "--weights", "shallow"],
+        capture_output=True,
+        env=env,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     assert b"winner" in done.stdout and b"Traceback" not in done.stderr

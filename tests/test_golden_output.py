@@ -34,12 +34,27 @@ def write_paper_store(store: Path) -> int:
         boundary, _, solver = rec.method.lower().partition("+")
         config = {"solver": solver, "boundary": boundary, "experiment": rec.experiment, "variant": rec.variant}
         digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:12]
-        data = {name: ((), value, {"role": "metric", "units": "1", "long_name": name})
-                for name, value in sorted(rec.metrics.items())}
-        attrs = {"schema_version": SCHEMA_VERSION, "experiment": rec.experiment, "variant": rec.variant,
-                 "solver": solver, "boundary": boundary, "status": "ok", "config": json.dumps(config),
-                 "config_hash": digest, "versions": "{}", "created": "2023-01-01T00:00:00",
-                 "method": rec.method, "wall_time_s": 1.0, "steps": 1, "device_name": "paper", "phases": "[]"}
+        data = {
+            name: ((), value, {"role": "metric", "units": "1", "long_name": name})
+            for name, value in sorted(rec.metrics.items())
+        }
+        attrs = {
+            "schema_version": SCHEMA_VERSION,
+            "experiment": rec.experiment,
+            "variant": rec.variant,
+            "solver": solver,
+            "boundary": boundary,
+            "status": "ok",
+            "config": json.dumps(config),
+            "config_hash": digest,
+            "versions": "{}",
+            "created": "2023-01-01T00:00:00",
+            "method": rec.method,
+            "wall_time_s": 1.0,
+            "steps": 1,
+            "device_name": "paper",
+            "phases": "[]",
+        }
         folder = store / (f"{rec.experiment}-{rec.variant}" if rec.variant else rec.experiment)
         folder.mkdir(parents=True, exist_ok=True)
         xr.Dataset(data, attrs=attrs).to_netcdf(folder / f"{solver}-{boundary}-{digest}.nc", engine="netcdf4")
@@ -72,7 +87,8 @@ def check(name: str, text: str) -> None:
         path.write_text(text, encoding="utf-8")
     assert path.exists(), f"{path} missing: run with SPHBENCH_UPDATE_GOLDEN=1 once and commit it"
     assert text == path.read_text(encoding="utf-8"), (
-        f"{name} differs from tests/golden/{name}; if the change is intended, regenerate (module docstring)")
+        f"{name} differs from tests/golden/{name}; if the change is intended, regenerate (module docstring)"
+    )
 
 
 @pytest.mark.parametrize("weights", ["shallow", "pouring"])
@@ -85,8 +101,22 @@ def test_score_of_the_papers_numbers_is_the_golden_one(paper_store, weights):
 
 def test_report_of_the_papers_numbers_is_the_golden_one(paper_store, tmp_path):
     out = tmp_path / "reports"
-    res = CliRunner().invoke(app, ["report", "--runs", str(paper_store), "--out", str(out), "--name", "paper",
-                                   "--weights", "shallow", "--compare", "reference"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "report",
+            "--runs",
+            str(paper_store),
+            "--out",
+            str(out),
+            "--name",
+            "paper",
+            "--weights",
+            "shallow",
+            "--compare",
+            "reference",
+        ],
+    )
     assert res.exit_code == 0, res.output
     page = (out / "paper" / "index.md").read_text(encoding="utf-8")
     check("report-index.md", normalized(page, paper_store, out))

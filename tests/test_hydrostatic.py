@@ -21,8 +21,15 @@ from sphbench.registry import Registry
 REGISTRY = Registry()
 
 
-def settled_column(solver: str, boundary: str, physics: PhysicsConfig, boundary_config: dict | None = None,
-                   settle_steps: int = 2000, samples: int = 30, every: int = 100):
+def settled_column(
+    solver: str,
+    boundary: str,
+    physics: PhysicsConfig,
+    boundary_config: dict | None = None,
+    settle_steps: int = 2000,
+    samples: int = 30,
+    every: int = 100,
+):
     """Time-averaged (3 s) pressure, height and kappa_zz of an 8 x 8 x 12 column that fills its box."""
     scene, side = filled_column(8, 12, physics)
     b_cls = REGISTRY.load("boundaries", boundary)
@@ -36,8 +43,9 @@ def settled_column(solver: str, boundary: str, physics: PhysicsConfig, boundary_
         p += sim.state.pressure.numpy()
         z += x[:, 2]
         if k % 3 == 0:  # the neighbourhoods change slowly; every third sample suffices
-            kappa += gradient_normalization(x, sim.state.rho.numpy(), physics.fluid_mass, physics.support_radius,
-                                            physics.pressure_gradient)
+            kappa += gradient_normalization(
+                x, sim.state.rho.numpy(), physics.fluid_mass, physics.support_radius, physics.pressure_gradient
+            )
     x = sim.state.x64.numpy()
     z /= samples
     # away from the side walls (one support radius and more) and from the floor and the free surface
@@ -47,8 +55,10 @@ def settled_column(solver: str, boundary: str, physics: PhysicsConfig, boundary_
     return hydrostatic_slope(z, p / samples, inner), float(kappa[inner].mean()), sim
 
 
-@pytest.mark.parametrize("solver,boundary,boundary_config,tolerance", [
-    ("iisph", "mls", {}, 0.03), ("dfsph", "mls", {}, 0.03), ("iisph", "pm", {"pm_factor": 1}, 0.05)])
+@pytest.mark.parametrize(
+    "solver,boundary,boundary_config,tolerance",
+    [("iisph", "mls", {}, 0.03), ("dfsph", "mls", {}, 0.03), ("iisph", "pm", {"pm_factor": 1}, 0.05)],
+)
 def test_resting_column_balances_gravity(solver, boundary, boundary_config, tolerance):
     # PM's column keeps moving a little (about 1 cm/s with c_b = 1): its 3 s averages scatter by +-4 %
     physics = PhysicsConfig(surface_tension=0.0)

@@ -38,22 +38,32 @@ def test_a_package_digest_follows_its_python_sources_only(tmp_path, monkeypatch)
 
 def test_the_core_digest_covers_the_kernels_and_leaves_out_the_command_line():
     root = Path(identity.__file__).resolve().parent.parent
-    files = {f.relative_to(root).as_posix() for name in identity.CORE_SOURCES
-             for f in identity.python_files(root / name)}
+    files = {
+        f.relative_to(root).as_posix() for name in identity.CORE_SOURCES for f in identity.python_files(root / name)
+    }
     assert "core/simulation.py" in files and "run/session.py" in files and "metrics/bulk.py" in files
     assert not any(f.startswith(("cli/", "report/", "results/", "sweeps/")) for f in files)
 
 
 def test_a_stored_run_made_by_other_code_is_computed_again(tmp_path, registry, monkeypatch):
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "no_motion_single", "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), "no_motion_single": {"run_length": 0.02}}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": "no_motion_single",
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        "no_motion_single": {"run_length": 0.02},
+    }
     first = execute(resolve(raw, registry, tmp_path))
     assert not first.skipped
     assert execute(resolve(raw, registry, tmp_path)).skipped  # the same code: reused
     # the same config and version numbers, other boundary code: the file is not this code's result
     real = resolve_module.package_digest
-    monkeypatch.setattr(resolve_module, "package_digest",
-                        lambda module: "0" * 16 if module.startswith("sphbench_boundaries") else real(module))
+    monkeypatch.setattr(
+        resolve_module,
+        "package_digest",
+        lambda module: "0" * 16 if module.startswith("sphbench_boundaries") else real(module),
+    )
     changed = resolve(raw, registry, tmp_path)
     assert changed.config_hash == first.summary["config_hash"] and changed.path == first.path
     again = execute(changed)

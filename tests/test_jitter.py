@@ -21,8 +21,15 @@ REGISTRY = Registry()
 
 
 def resolved(tmp_path, exp: str, variant: str, **params):
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": exp, "variant": variant, "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), exp: params}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": exp,
+        "variant": variant,
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        exp: params,
+    }
     return resolve(raw, REGISTRY, tmp_path)
 
 
@@ -48,8 +55,15 @@ def test_a_jittered_run_records_its_offsets_and_keeps_its_own_relaxed_state(tmp_
     assert info["jitter_m"] == pytest.approx(0.3 * spacing) and info["jitter_seed"] == 0
     assert len(list((tmp_path / "_states").glob("*.nc"))) == 1
     # an unjittered tangential run must relax from its own (unjittered) start
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "tangential_single", "variant": "generic",
-           "device": "cpu", "relaxation": dict(FAST_RELAXATION), "tangential_single": {"measure_time": 0.05}}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": "tangential_single",
+        "variant": "generic",
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        "tangential_single": {"measure_time": 0.05},
+    }
     tang = execute(resolve(raw, REGISTRY, tmp_path))
     assert not json.loads(read_run(tang.path).attrs["phases"])[0]["reused"]
     assert len(list((tmp_path / "_states").glob("*.nc"))) == 2

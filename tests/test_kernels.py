@@ -9,8 +9,14 @@ H = 0.2
 
 
 @wp.kernel
-def _eval(x: wp.array(dtype=wp.vec3), h: float, w: wp.array(dtype=float), gc: wp.array(dtype=wp.vec3),
-          gs: wp.array(dtype=wp.vec3), c: wp.array(dtype=float)):
+def _eval(
+    x: wp.array(dtype=wp.vec3),
+    h: float,
+    w: wp.array(dtype=float),
+    gc: wp.array(dtype=wp.vec3),
+    gs: wp.array(dtype=wp.vec3),
+    c: wp.array(dtype=float),
+):
     i = wp.tid()
     r = wp.length(x[i])
     w[i] = cubic_w(r, h)
@@ -22,8 +28,12 @@ def _eval(x: wp.array(dtype=wp.vec3), h: float, w: wp.array(dtype=float), gc: wp
 def evaluate(points: np.ndarray):
     n = len(points)
     x = wp.array(points.astype(np.float32), dtype=wp.vec3, device="cpu")
-    outs = [wp.zeros(n, dtype=float, device="cpu"), wp.zeros(n, dtype=wp.vec3, device="cpu"),
-            wp.zeros(n, dtype=wp.vec3, device="cpu"), wp.zeros(n, dtype=float, device="cpu")]
+    outs = [
+        wp.zeros(n, dtype=float, device="cpu"),
+        wp.zeros(n, dtype=wp.vec3, device="cpu"),
+        wp.zeros(n, dtype=wp.vec3, device="cpu"),
+        wp.zeros(n, dtype=float, device="cpu"),
+    ]
     wp.launch(_eval, n, inputs=[x, H], outputs=outs, device="cpu")
     return [o.numpy().astype(np.float64) for o in outs]
 
@@ -57,8 +67,8 @@ def test_gradients_are_antisymmetric_and_vanish_at_zero():
     pts = rng.uniform(-H, H, size=(200, 3))
     _, gc, gs, _ = evaluate(np.concatenate([pts, -pts, np.zeros((1, 3))]))
     n = len(pts)
-    assert np.allclose(gc[:n], -gc[n:2 * n], atol=1e-6 * np.abs(gc).max())
-    assert np.allclose(gs[:n], -gs[n:2 * n], atol=1e-6 * np.abs(gs).max())
+    assert np.allclose(gc[:n], -gc[n : 2 * n], atol=1e-6 * np.abs(gc).max())
+    assert np.allclose(gs[:n], -gs[n : 2 * n], atol=1e-6 * np.abs(gs).max())
     assert np.all(gc[-1] == 0) and np.all(gs[-1] == 0)
     # gradW(x_i - x_j) points from i towards j, i.e. along -x_ij
     inside = np.linalg.norm(pts, axis=1) < H

@@ -31,14 +31,14 @@ def cpu_blocks():
 
 
 def _run(solver, boundary, lanes: int, steps: int = 15, error_sum: str = "strided"):
-    sim = make_sim(column_scene(4, 8), solver, boundary, graph="off", log_interval=steps, lanes=lanes,
-                   error_sum=error_sum)
+    sim = make_sim(
+        column_scene(4, 8), solver, boundary, graph="off", log_interval=steps, lanes=lanes, error_sum=error_sum
+    )
     sim.step(steps)
     return sim.state.x.numpy().copy(), dict(zip(sim.log_names, sim.read_log(steps)[:, 0, :].T, strict=True))
 
 
-@pytest.mark.parametrize("solver_cls,boundary_cls", [(DFSPHSolver, PressureMirroring),
-                                                     (IISPHSolver, MLSPressure)])
+@pytest.mark.parametrize("solver_cls,boundary_cls", [(DFSPHSolver, PressureMirroring), (IISPHSolver, MLSPressure)])
 def test_lanes_give_the_single_thread_result(cpu_blocks, solver_cls, boundary_cls):
     x1, log1 = _run(solver_cls(), boundary_cls(), 1)
     x32, log32 = _run(solver_cls(), boundary_cls(), 32)
@@ -48,8 +48,9 @@ def test_lanes_give_the_single_thread_result(cpu_blocks, solver_cls, boundary_cl
     assert np.any(log1["density_iterations"] > 1)  # the sweeps ran, not just the first
 
 
-@pytest.mark.parametrize("solver,lanes", [(lambda: DFSPHSolver(DFSPHConfig(formulation="kappa")), 1),
-                                          (IISPHSolver, 32)])
+@pytest.mark.parametrize(
+    "solver,lanes", [(lambda: DFSPHSolver(DFSPHConfig(formulation="kappa")), 1), (IISPHSolver, 32)]
+)
 def test_block_error_sum_gives_the_strided_result(cpu_blocks, solver, lanes):
     # where a separate reduction sums the errors: the kappa formulation, and the lane kernels (with one thread
     # per particle the Jacobi update sums its errors itself)
@@ -71,9 +72,15 @@ def test_lanes_are_validated_and_part_of_the_run_identity():
     assert base.identity("cpu")["numerics"]["lanes"] == 1  # every setting identifies a run: no hash shim
     assert base.config_hash("cpu") == same.config_hash("cpu") != other.config_hash("cpu")
     versions = {"sphbench": "x", "warp": "y"}
-    keys = {lanes: state_key({"scene": 1}, RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single",
-                                                      numerics={"lanes": lanes}), "cpu", versions)
-            for lanes in (1, 32)}
+    keys = {
+        lanes: state_key(
+            {"scene": 1},
+            RunConfig(solver="dfsph", boundary="pm", experiment="no_motion_single", numerics={"lanes": lanes}),
+            "cpu",
+            versions,
+        )
+        for lanes in (1, 32)
+    }
     assert keys[1] != keys[32]
 
 
@@ -87,9 +94,18 @@ def test_a_version_2_file_from_before_the_new_settings_is_migrated_and_compares_
     from sphbench.store import SCHEMA_VERSION
 
     def write(name: str, config: dict, solver: str, version: int) -> None:
-        attrs = {"schema_version": version, "experiment": "no_motion_single", "variant": "", "solver": solver,
-                 "boundary": "pm", "status": "ok", "config": json.dumps(config), "config_hash": name * 16,
-                 "versions": "{}", "created": "t"}
+        attrs = {
+            "schema_version": version,
+            "experiment": "no_motion_single",
+            "variant": "",
+            "solver": solver,
+            "boundary": "pm",
+            "status": "ok",
+            "config": json.dumps(config),
+            "config_hash": name * 16,
+            "versions": "{}",
+            "created": "t",
+        }
         xr.Dataset(attrs=attrs).to_netcdf(tmp_path / f"{name}.nc", engine="netcdf4")
 
     new = RunConfig(solver="iisph", boundary="pm", experiment="no_motion_single").normalized()

@@ -36,9 +36,16 @@ def tight_solver(name: str, tolerance: float = 1e-9):
     """A tolerance no solve meets (every solve runs to its cap of 8 sweeps, 6 of them checked), or a looser one
     some steps meet earlier."""
     if name == "dfsph":
-        return DFSPHSolver(DFSPHConfig(density_min_iterations=2, divergence_min_iterations=2,
-                                       density_tolerance=tolerance, divergence_tolerance=tolerance,
-                                       density_max_iterations=8, divergence_max_iterations=8))
+        return DFSPHSolver(
+            DFSPHConfig(
+                density_min_iterations=2,
+                divergence_min_iterations=2,
+                density_tolerance=tolerance,
+                divergence_tolerance=tolerance,
+                density_max_iterations=8,
+                divergence_max_iterations=8,
+            )
+        )
     return IISPHSolver(IISPHConfig(min_iterations=2, tolerance=tolerance, max_iterations=8))
 
 
@@ -52,8 +59,11 @@ def counted_steps(sim, steps: int) -> tuple[launches.LaunchCounter, np.ndarray]:
 
 
 def mean_iterations(sim, log: np.ndarray) -> dict[str, float]:
-    return {name.removesuffix("_iterations"): float(log[:, k].mean()) for k, name in enumerate(sim.log_names)
-            if name.endswith("_iterations")}
+    return {
+        name.removesuffix("_iterations"): float(log[:, k].mean())
+        for k, name in enumerate(sim.log_names)
+        if name.endswith("_iterations")
+    }
 
 
 def test_nothing_is_wrapped_unless_a_counter_is_installed():
@@ -131,8 +141,9 @@ def test_the_fused_error_sum_is_the_mean_of_the_last_sweeps_errors():
     # a block compressed by 2 % without walls or gravity: every sweep has a positive error
     fluid = cubic_lattice((0.5, 0.5, 0.5), (5, 5, 5), 0.1 / 1.02)
     scene = Scene(fluid, np.zeros_like(fluid), np.zeros((0, 3)), np.zeros(3), np.full(3, 2.0))
-    sim = make_sim(scene, tight_solver("iisph"), PressureMirroring(), PhysicsConfig(gravity=(0, 0, 0)), graph="off",
-                   log_interval=8)
+    sim = make_sim(
+        scene, tight_solver("iisph"), PressureMirroring(), PhysicsConfig(gravity=(0, 0, 0)), graph="off", log_interval=8
+    )
     sim.step(1)
     loop = sim.solver.solve.loop
     assert int(loop.iterations.numpy()[0]) > loop.min_iterations  # several checked sweeps
@@ -158,9 +169,27 @@ def test_timing_parts_are_exclusive_and_cover_the_step():
 
 def test_bench_step_split_runs_on_the_tiny_size_and_its_parts_sum_to_the_total(tmp_path):
     out = tmp_path / "split.json"
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "bench_step.py"), "--device", "cpu", "--sizes", "tiny",
-           "--solvers", "dfsph", "--boundaries", "mls", "--graph", "off", "--steps", "3", "--warmup", "1", "--split",
-           "--out", str(out)]
+    cmd = [
+        sys.executable,
+        str(ROOT / "benchmarks" / "bench_step.py"),
+        "--device",
+        "cpu",
+        "--sizes",
+        "tiny",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "mls",
+        "--graph",
+        "off",
+        "--steps",
+        "3",
+        "--warmup",
+        "1",
+        "--split",
+        "--out",
+        str(out),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     data = json.loads(out.read_text())
@@ -183,10 +212,10 @@ def test_reading_the_loop_flag_every_few_sweeps_changes_nothing_but_wasted_launc
     k, steps = 3, 3
     results = []
     for every in (1, k):
-        sim = make_sim(column_scene(4, 4), tight_solver(solver, 3e-7), BOUNDARIES[boundary](), graph="off",
-                       log_interval=8)
-        loops = ([sim.solver.divergence.loop, sim.solver.density.loop] if solver == "dfsph"
-                 else [sim.solver.solve.loop])
+        sim = make_sim(
+            column_scene(4, 4), tight_solver(solver, 3e-7), BOUNDARIES[boundary](), graph="off", log_interval=8
+        )
+        loops = [sim.solver.divergence.loop, sim.solver.density.loop] if solver == "dfsph" else [sim.solver.solve.loop]
         for loop in loops:
             loop.host_check_every = every
         counter, log = counted_steps(sim, steps)
@@ -213,8 +242,14 @@ def test_the_fused_block_sum_gives_the_one_thread_result():
     try:
         for blocks in (False, True):
             wp.config.enable_cpu_blocks = blocks
-            sim = make_sim(scene, tight_solver("iisph", 1e-5), PressureMirroring(), PhysicsConfig(gravity=(0, 0, 0)),
-                           graph="off", log_interval=4)
+            sim = make_sim(
+                scene,
+                tight_solver("iisph", 1e-5),
+                PressureMirroring(),
+                PhysicsConfig(gravity=(0, 0, 0)),
+                graph="off",
+                log_interval=4,
+            )
             sim.step(4)
             runs.append((sim.read_log(4)[:, 0, :], sim.state.pressure.numpy(), sim.log_names))
     finally:

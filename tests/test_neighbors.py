@@ -27,7 +27,7 @@ def build(fluid: np.ndarray, boundary: np.ndarray, boundary_lists=True, cap=96, 
 
 
 def lists(idx: np.ndarray, cnt: np.ndarray) -> list[set[int]]:
-    return [set(idx[:cnt[i], i].tolist()) for i in range(len(cnt))]
+    return [set(idx[: cnt[i], i].tolist()) for i in range(len(cnt))]
 
 
 def test_neighbour_lists_match_brute_force():

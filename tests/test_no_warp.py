@@ -28,13 +28,18 @@ main()
 
 
 def sphbench_without_warp(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", BLOCKED_MAIN, *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
+    return subprocess.run(
+        [sys.executable, "-c", BLOCKED_MAIN, *map(str, args)], capture_output=True, text=True, timeout=600
+    )
 
 
 def test_the_blocker_blocks():
-    res = subprocess.run([sys.executable, "-c", BLOCKED_MAIN.replace("from sphbench.cli import main", "import warp")],
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-c", BLOCKED_MAIN.replace("from sphbench.cli import main", "import warp")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode != 0 and "blocked by the test" in res.stderr
 
 

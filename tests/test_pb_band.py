@@ -28,8 +28,14 @@ from sphbench_experiments.no_motion import NoMotionSingle
 REGISTRY = Registry()
 
 
-def lone_sim(solver: str, boundary: str, physics: PhysicsConfig, config: dict | None = None,
-             height: float | None = None, velocity: tuple[float, float, float] | None = None):
+def lone_sim(
+    solver: str,
+    boundary: str,
+    physics: PhysicsConfig,
+    config: dict | None = None,
+    height: float | None = None,
+    velocity: tuple[float, float, float] | None = None,
+):
     """no_motion_single's lone particle (generic site, pressure mirroring's rest height unless ``height``)."""
     scene = NoMotionSingle().build_scene(PhysicsConfig(), "generic")
     if height is not None:
@@ -42,8 +48,9 @@ def lone_sim(solver: str, boundary: str, physics: PhysicsConfig, config: dict | 
     return sim, scene
 
 
-def time_to_speed(solver: str, boundary: str, config: dict | None = None, speed: float = 0.99,
-                  t_max: float = 0.5) -> float:
+def time_to_speed(
+    solver: str, boundary: str, config: dict | None = None, speed: float = 0.99, t_max: float = 0.5
+) -> float:
     """Time for the lone particle, pushed at 10 m/s^2 along +x under gravity, to reach ``speed`` [s] (inf: never)."""
     physics = PhysicsConfig(gravity=(10.0, 0.0, -9.8))
     sim, _ = lone_sim(solver, boundary, physics, config)
@@ -56,8 +63,9 @@ def time_to_speed(solver: str, boundary: str, config: dict | None = None, speed:
 
 def lowest_height(solver: str, boundary: str, config: dict | None = None, steps: int = 200) -> float:
     """Lowest height of a lone particle thrown at the plane at 10 m/s from 0.3 m, no gravity [m]."""
-    sim, _ = lone_sim(solver, boundary, PhysicsConfig(gravity=(0.0, 0.0, 0.0)), config, height=0.3,
-                      velocity=(0.0, 0.0, -10.0))
+    sim, _ = lone_sim(
+        solver, boundary, PhysicsConfig(gravity=(0.0, 0.0, 0.0)), config, height=0.3, velocity=(0.0, 0.0, -10.0)
+    )
     z = []
     for _ in range(steps):
         sim.step(1)

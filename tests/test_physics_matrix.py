@@ -36,8 +36,9 @@ def lone_particle(solver: str, boundary: str, steps: int, every: int = 10):
     scene = NoMotionSingle().build_scene(physics, "")
     scene.fluid_x[0, :2] += (0.31 * physics.boundary_spacing, 0.17 * physics.boundary_spacing)
     scene.fluid_x[0, 2] += 0.005
-    sim = make_sim(scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics,
-                   graph="off")
+    sim = make_sim(
+        scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics, graph="off"
+    )
     sim.step(1)
     aii = sim.solver.diag.aii.numpy().copy()
     track = [sim.state.x64.numpy()[0].copy()]
@@ -76,8 +77,9 @@ def test_pb_pressures_are_one_value_per_boundary_sample():
         scene = column_scene(3, 3, physics=physics)
         if order:
             scene.fluid_x = scene.fluid_x[::-1].copy()
-        sim = make_sim(scene, REGISTRY.load("solvers", "iisph")(), REGISTRY.load("boundaries", "pb")(), physics,
-                       graph="off")
+        sim = make_sim(
+            scene, REGISTRY.load("solvers", "iisph")(), REGISTRY.load("boundaries", "pb")(), physics, graph="off"
+        )
         sim.step(150)  # the column starts 0.15 m up: it reaches the floor's rest distance after about 0.1 s
         results.append(sim.boundary.pressure_array("density").numpy())
         assert results[-1].shape == (scene.n_boundary,)
@@ -92,8 +94,9 @@ def test_pb_pressures_are_one_value_per_boundary_sample():
 def resting_particle_speed(solver: str, boundary: str) -> float:
     physics = PhysicsConfig()
     scene = NoMotionSingle().build_scene(physics, "")
-    sim = make_sim(scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics,
-                   log_interval=1000)
+    sim = make_sim(
+        scene, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics, log_interval=1000
+    )
     sim.prepare()
     speeds = []
     for _ in range(3):

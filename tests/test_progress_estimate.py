@@ -20,8 +20,9 @@ PROTOCOL = Protocol(phases=(Phase(name="relax", until_relaxed=True), Phase(name=
 
 
 def config(**relaxation) -> RunConfig:
-    return RunConfig(solver="dfsph", boundary="mls", experiment="no_motion_bulk",
-                     relaxation=RelaxationConfig(**relaxation))
+    return RunConfig(
+        solver="dfsph", boundary="mls", experiment="no_motion_bulk", relaxation=RelaxationConfig(**relaxation)
+    )
 
 
 def held_monitor(cfg: RelaxationConfig, dt: float, held_s: float) -> RelaxationMonitor:
@@ -47,17 +48,30 @@ def test_a_relaxation_says_the_least_left_and_its_cap():
 
 
 def test_the_estimate_text_uses_the_measured_rate():
-    fixed = Progress("measure", 30.0, 4.0, 10.0, 3000, steps_per_second=100.0, dt=0.01, remaining_min=6.0,
-                     remaining_max=6.0)
+    fixed = Progress(
+        "measure", 30.0, 4.0, 10.0, 3000, steps_per_second=100.0, dt=0.01, remaining_min=6.0, remaining_max=6.0
+    )
     assert estimate(fixed) == "6 s left (6 s simulated at 100 steps/s)"
-    relax = Progress("relax", 25.3, 25.3, 300.0, 2530, relaxation=0.0129, relaxation_threshold=0.05,
-                     steps_per_second=10.0, dt=0.01, remaining_min=13.8, remaining_max=284.7, hold=1.2,
-                     hold_needed=5.0, relaxation_cap=300.0)
+    relax = Progress(
+        "relax",
+        25.3,
+        25.3,
+        300.0,
+        2530,
+        relaxation=0.0129,
+        relaxation_threshold=0.05,
+        steps_per_second=10.0,
+        dt=0.01,
+        remaining_min=13.8,
+        remaining_max=284.7,
+        hold=1.2,
+        hold_needed=5.0,
+        relaxation_cap=300.0,
+    )
     text = line("run no_motion_bulk dfsph+mls", relax)
     assert "|rel| 0.0129 (needs < 0.05), held 1.20 of 5 s, cap 300 s" in text
     assert "at least 2 min 18 s left (13.8 s simulated at 10 steps/s), at most 47 min 27 s" in text
-    assert "measuring the rate" in estimate(Progress("relax", 0.0, 0.0, 300.0, 1, remaining_min=1.0,
-                                                     remaining_max=2.0))
+    assert "measuring the rate" in estimate(Progress("relax", 0.0, 0.0, 300.0, 1, remaining_min=1.0, remaining_max=2.0))
 
 
 def test_the_rate_is_the_recent_one():
@@ -98,8 +112,20 @@ def test_a_sweep_estimates_from_the_runs_it_timed(capsys):
 def test_a_run_off_a_terminal_prints_plain_progress_lines(tmp_path, monkeypatch):
     monkeypatch.setenv("SPHBENCH_PROGRESS_INTERVAL", "0")
     fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
-    args = ["run", "--solver", "dfsph", "--boundary", "pm", "--exp", "no_motion_single", "--device", "cpu",
-            "--out", str(tmp_path), *fast]
+    args = [
+        "run",
+        "--solver",
+        "dfsph",
+        "--boundary",
+        "pm",
+        "--exp",
+        "no_motion_single",
+        "--device",
+        "cpu",
+        "--out",
+        str(tmp_path),
+        *fast,
+    ]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     progress = [ln for ln in res.stderr.splitlines() if ln.startswith("run no_motion_single generic dfsph+pm: ")]

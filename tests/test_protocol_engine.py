@@ -27,9 +27,16 @@ def without(scene: Scene, group: str) -> Scene:
     """The same scene built without a boundary group's samples."""
     keep = np.setdiff1d(np.arange(scene.n_boundary), scene.boundary_groups[group])
     groups = {k: np.searchsorted(keep, v[np.isin(v, keep)]) for k, v in scene.boundary_groups.items() if k != group}
-    return Scene(scene.fluid_x.copy(), scene.fluid_v.copy(), scene.boundary_x[keep], scene.domain_lo, scene.domain_hi,
-                 boundary_groups=groups, fluid_pairs=scene.fluid_pairs,
-                 boundary_normals=None if scene.boundary_normals is None else scene.boundary_normals[keep])
+    return Scene(
+        scene.fluid_x.copy(),
+        scene.fluid_v.copy(),
+        scene.boundary_x[keep],
+        scene.domain_lo,
+        scene.domain_hi,
+        boundary_groups=groups,
+        fluid_pairs=scene.fluid_pairs,
+        boundary_normals=None if scene.boundary_normals is None else scene.boundary_normals[keep],
+    )
 
 
 def walled_sheet() -> Scene:
@@ -39,8 +46,14 @@ def walled_sheet() -> Scene:
     sheet = hex_sheet(1, 0.1, (0.0, 0.0, 0.0))
     sheet[:, 2] = 0.095
     boundary = np.concatenate([plane, wall])
-    return Scene(sheet, np.zeros_like(sheet), boundary, np.array([-1.0, -1.0, -0.5]), np.array([1.0, 1.0, 2.0]),
-                 boundary_groups={"wall": np.arange(plane.shape[0], boundary.shape[0])})
+    return Scene(
+        sheet,
+        np.zeros_like(sheet),
+        boundary,
+        np.array([-1.0, -1.0, -0.5]),
+        np.array([1.0, 1.0, 2.0]),
+        boundary_groups={"wall": np.arange(plane.shape[0], boundary.shape[0])},
+    )
 
 
 def small_cylinder() -> Scene:
@@ -56,8 +69,9 @@ def test_removing_a_boundary_group_equals_a_scene_built_without_it(solver, bound
     runs = []
     for removed in (True, False):
         sc = scene if removed else without(scene, group)
-        sim = make_sim(sc, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics,
-                       graph="off")
+        sim = make_sim(
+            sc, REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), physics, graph="off"
+        )
         if removed:
             assert sim.remove_boundary_group(group) == len(scene.boundary_groups[group])
         sim.step(150)
@@ -109,7 +123,7 @@ def test_boundary_hooks_come_in_the_solvers_order(solver, formulation):
     assert all(c.endswith(mode) for c in begins)
     for kind in kinds:
         start = calls.index(next(c for c in begins if c.split(":")[1] == kind))
-        later = [c for c in calls[start + 1:] if not c.startswith("update:") or c == f"update:{kind}"]
+        later = [c for c in calls[start + 1 :] if not c.startswith("update:") or c == f"update:{kind}"]
         end = next((i for i, c in enumerate(later) if c.startswith("begin:")), len(later))
         updates = sum(1 for c in later[:end] if c == f"update:{kind}")
         iterations = int(row[f"{kind}_iterations"])
@@ -124,8 +138,17 @@ def impacts_scene(n: int) -> list[Scene]:
     scene = NormalSingle(NormalSingleConfig(grid=n)).build_scene(PhysicsConfig(gravity=(0, 0, 0)), "")
     fr, br = scene.fluid_ranges(), scene.boundary_ranges()
     lo, hi = scene.domains()
-    return [Scene(scene.fluid_x[slice(*fr[w])], scene.fluid_v[slice(*fr[w])], scene.boundary_x[slice(*br[w])],
-                  lo[w], hi[w], fluid_pairs=False) for w in range(scene.n_worlds)]
+    return [
+        Scene(
+            scene.fluid_x[slice(*fr[w])],
+            scene.fluid_v[slice(*fr[w])],
+            scene.boundary_x[slice(*br[w])],
+            lo[w],
+            hi[w],
+            fluid_pairs=False,
+        )
+        for w in range(scene.n_worlds)
+    ]
 
 
 @pytest.mark.parametrize("solver,boundary", [("iisph", "pb"), ("dfsph", "mls")])
@@ -137,8 +160,15 @@ def test_a_batch_of_worlds_equals_separate_runs(solver, boundary):
     batch = Scene.concat(singles, gap=3 * physics.support_radius)
 
     def simulate(scene: Scene):
-        sim = Simulation(scene, physics, NumericsConfig(graph="on", log_interval=80),
-                         REGISTRY.load("solvers", solver)(), REGISTRY.load("boundaries", boundary)(), "cpu", plan)
+        sim = Simulation(
+            scene,
+            physics,
+            NumericsConfig(graph="on", log_interval=80),
+            REGISTRY.load("solvers", solver)(),
+            REGISTRY.load("boundaries", boundary)(),
+            "cpu",
+            plan,
+        )
         sim.prepare()
         sim.reset_log()
         sim.step(80)
@@ -169,4 +199,3 @@ def test_bad_worlds_are_refused():
     bad.fluid_world = np.array([0, 0], np.int32)
     with pytest.raises(ValueError, match="no fluid particle"):
         bad.validate_worlds()
-

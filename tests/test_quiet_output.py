@@ -38,16 +38,48 @@ def test_run_quiet_prints_nothing_and_still_writes(tmp_path):
 
 
 def test_run_quiet_still_reports_an_unstable_run(tmp_path):
-    result = invoke("run", "--solver", "iisph", "--boundary", "pm", "--exp", "no_motion_sheet", "--variant", "ring1",
-                    "--device", "cpu", "--out", tmp_path, "--quiet", *FAST,
-                    "--set", "no_motion_sheet.start_height=0.01", "--set", "numerics.max_speed=2.0")
+    result = invoke(
+        "run",
+        "--solver",
+        "iisph",
+        "--boundary",
+        "pm",
+        "--exp",
+        "no_motion_sheet",
+        "--variant",
+        "ring1",
+        "--device",
+        "cpu",
+        "--out",
+        tmp_path,
+        "--quiet",
+        *FAST,
+        "--set",
+        "no_motion_sheet.start_height=0.01",
+        "--set",
+        "numerics.max_speed=2.0",
+    )
     assert result.exit_code == 3
     assert result.stdout == "" and result.output.startswith("unstable: ")
 
 
 def test_matrix_quiet_prints_nothing_and_the_table_keeps_paths(tmp_path):
-    args = ["matrix", "--exp", "no_motion_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries",
-            "pm,pb", "--device", "cpu", "--out", tmp_path, *FAST]
+    args = [
+        "matrix",
+        "--exp",
+        "no_motion_single",
+        "--variants",
+        "generic",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm,pb",
+        "--device",
+        "cpu",
+        "--out",
+        tmp_path,
+        *FAST,
+    ]
     quiet = invoke(*args, "--quiet")
     assert quiet.exit_code == 0, quiet.output
     assert quiet.output == ""
@@ -57,8 +89,25 @@ def test_matrix_quiet_prints_nothing_and_the_table_keeps_paths(tmp_path):
 
 
 def test_stress_quiet_prints_nothing_and_still_maps(tmp_path):
-    args = ["stress", "--exp", "no_motion_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries", "pm",
-            "--device", "cpu", "--axis", "dt=0.001", "--out", tmp_path, "--yes", *FAST]
+    args = [
+        "stress",
+        "--exp",
+        "no_motion_single",
+        "--variants",
+        "generic",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm",
+        "--device",
+        "cpu",
+        "--axis",
+        "dt=0.001",
+        "--out",
+        tmp_path,
+        "--yes",
+        *FAST,
+    ]
     quiet = invoke(*args, "--quiet")
     assert quiet.exit_code == 0, quiet.output
     assert quiet.output == ""

@@ -85,10 +85,15 @@ def column_run(p_wobble: float = 0.0, v_wobble: float = 0.0, p_scale: float = 1.
     pos = np.zeros((t.size, n, 3))
     pos[:, :, 0], pos[:, :, 1], pos[:, :, 2] = 0.35 + dx * ix, 0.35 + dx * iy, z
     step_t = np.round(np.arange(1.001, 3.0 + 1e-9, 0.001), 10)
-    return make_run(phases, frame_time=t, frames={"position": pos, "pressure": p, "speed": v,
-                                                 "boundary_distance": dist},
-                    step_time=step_t, steps={"p_mean": np.full(step_t.size, p_hydro.mean())},
-                    config={"physics": {}}, n_fluid=n)
+    return make_run(
+        phases,
+        frame_time=t,
+        frames={"position": pos, "pressure": p, "speed": v, "boundary_distance": dist},
+        step_time=step_t,
+        steps={"p_mean": np.full(step_t.size, p_hydro.mean())},
+        config={"physics": {}},
+        n_fluid=n,
+    )
 
 
 BULK = NoMotionBulk.Config(container=(0.4, 0.4, 20.0))  # 4 x 4 particles of 0.1 m fill its floor
@@ -129,10 +134,19 @@ def coasting_run(n: int, mass: float, rate: float = 0.0, bump: float = 0.0, v0: 
     pos[:, :, 0] = np.cumsum(speed * 0.01)[:, None] + 0.1 * np.arange(n)[None, :]
     pos[:, :, 2] = 0.05 + bump * np.sin(2 * np.pi * tc)[:, None]
     st = np.round(np.arange(0.401, t_end + 1e-9, 0.001), 10)
-    e_kin = np.where(st <= t_push + 1e-9, 0.5 * mass * (v0 * (st - 0.4) / 0.1) ** 2,
-                     0.5 * mass * v0**2 * np.exp(rate * np.clip(st - t_push, 0, None)))
-    return make_run(phases, frame_time=ft, frames={"position": pos, "velocity": vel}, step_time=st,
-                    steps={"e_kin": e_kin}, particle_mass=mass)
+    e_kin = np.where(
+        st <= t_push + 1e-9,
+        0.5 * mass * (v0 * (st - 0.4) / 0.1) ** 2,
+        0.5 * mass * v0**2 * np.exp(rate * np.clip(st - t_push, 0, None)),
+    )
+    return make_run(
+        phases,
+        frame_time=ft,
+        frames={"position": pos, "velocity": vel},
+        step_time=st,
+        steps={"e_kin": e_kin},
+        particle_mass=mass,
+    )
 
 
 @pytest.mark.parametrize("experiment,n", [(TangentialSingle, 1), (TangentialSheet, 7)])
@@ -218,9 +232,14 @@ def impacts_run(final_v: np.ndarray, status: list[str] | None = None, spacing: f
     v = final_v.reshape(n * n, 3)
     frames = np.stack([np.zeros_like(v), v])
     phases = phase_records(("approach", 0.0, 0.03), ("contact", 0.03, 0.5))
-    return make_run(phases, frame_time=np.array([0.0, 0.5]), frames={"velocity": frames},
-                    extra={"particle_world": (("particle",), np.arange(n * n))},
-                    world_status=status or ["ok"] * (n * n), scene_info={"grid_step_m": spacing / n})
+    return make_run(
+        phases,
+        frame_time=np.array([0.0, 0.5]),
+        frames={"velocity": frames},
+        extra={"particle_world": (("particle",), np.arange(n * n))},
+        world_status=status or ["ok"] * (n * n),
+        scene_info={"grid_step_m": spacing / n},
+    )
 
 
 def grid_field(n: int = 31, spacing: float = 0.08):
@@ -395,8 +414,15 @@ def test_corner_sheet_metrics_rate_a_stop_good_and_splash_and_scatter_bad():
 STATS = ("vx", "vy", "vz", "speed")
 
 
-def dam_break_run(vx_p95: np.ndarray, samples, ft: np.ndarray, first_contact: float, scene_info: dict | None = None,
-                  velocity_range: float = 15.0, bins: int = 600):
+def dam_break_run(
+    vx_p95: np.ndarray,
+    samples,
+    ft: np.ndarray,
+    first_contact: float,
+    scene_info: dict | None = None,
+    velocity_range: float = 15.0,
+    bins: int = 600,
+):
     """A dam break's frame statistics over the flow phase (release at 1.0 s): per frame, the 95th-percentile
     series ``vx_p95`` and, for histograms and moments, ``samples(c, k)`` -> the velocity component c's
     values in frame k; the far wall first reached ``first_contact`` s after the release."""
@@ -407,8 +433,9 @@ def dam_break_run(vx_p95: np.ndarray, samples, ft: np.ndarray, first_contact: fl
     extra = {}
     for c in STATS:
         per_frame = [samples(c, 0)] + [samples(c, k) for k in range(ft.size)]
-        hist = np.stack([np.histogram(np.clip(s, edges[c][0], edges[c][-1]), bins=edges[c])[0] / s.size
-                         for s in per_frame])
+        hist = np.stack(
+            [np.histogram(np.clip(s, edges[c][0], edges[c][-1]), bins=edges[c])[0] / s.size for s in per_frame]
+        )
         q = np.stack([np.quantile(s, (0.05, 0.5, 0.95)) for s in per_frame])
         if c == "vx":
             q[1:, 2] = vx_p95
@@ -419,17 +446,23 @@ def dam_break_run(vx_p95: np.ndarray, samples, ft: np.ndarray, first_contact: fl
         extra[f"{c}_bin"] = ((f"{c}_bin",), 0.5 * (edges[c][1:] + edges[c][:-1]))
     st = np.round(np.arange(0.001, t0 + ft[-1] + 1e-9, 0.001), 10)
     contact = (st - t0 >= first_contact).astype(float)
-    return make_run(phases, frame_time=frame_t, step_time=st,
-                    steps={"far_wall_contact": contact, "n_removed": np.zeros(st.size)}, n_particles=1000,
-                    extra=extra, scene_info=scene_info or {"time_factor": 1.0})
+    return make_run(
+        phases,
+        frame_time=frame_t,
+        step_time=st,
+        steps={"far_wall_contact": contact, "n_removed": np.zeros(st.size)},
+        n_particles=1000,
+        extra=extra,
+        scene_info=scene_info or {"time_factor": 1.0},
+    )
 
 
 def wave_p95(ft: np.ndarray, first_peak: float, later_peak: float, splash_at: float | None = None) -> np.ndarray:
     """A 95th-percentile v_x series: the front's peak at 1.0 s, the returning wave's at 6 s, and an
     optional spike of 12 m/s at ``splash_at`` s."""
-    p = first_peak * np.exp(-((ft - 1.0) / 0.3) ** 2) + later_peak * np.exp(-((ft - 6.0) / 0.5) ** 2)
+    p = first_peak * np.exp(-(((ft - 1.0) / 0.3) ** 2)) + later_peak * np.exp(-(((ft - 6.0) / 0.5) ** 2))
     if splash_at is not None:
-        p = np.maximum(p, 12.0 * np.exp(-((ft - splash_at) / 0.05) ** 2))
+        p = np.maximum(p, 12.0 * np.exp(-(((ft - splash_at) / 0.05) ** 2)))
     return p
 
 
@@ -438,8 +471,12 @@ FT = np.round(np.arange(0.02, 11.0 + 1e-9, 0.02), 10)
 
 def calm(c: str, k: int) -> np.ndarray:
     u = (np.arange(1000) + 0.5) / 1000
-    return {"vx": 3.0 + 0.5 * np.sin(2 * np.pi * u), "vy": 0.05 * np.sin(2 * np.pi * u),
-            "vz": 0.1 * np.sin(2 * np.pi * u), "speed": np.full(1000, 3.0)}[c]
+    return {
+        "vx": 3.0 + 0.5 * np.sin(2 * np.pi * u),
+        "vy": 0.05 * np.sin(2 * np.pi * u),
+        "vz": 0.1 * np.sin(2 * np.pi * u),
+        "speed": np.full(1000, 3.0),
+    }[c]
 
 
 def test_dam_break_spread_metrics_rate_calm_fast_flow_good_and_splash_scatter_slowness_bad():
@@ -501,7 +538,8 @@ def test_vx_decay_windows_of_a_shrunk_dam_break_scale_by_froude_on_either_clock(
     np.testing.assert_allclose(measured["impact_windows"].values, first + np.array([0.0, 2.25, 7.75]) * k, atol=1e-9)
     # a front that never reaches the far wall falls back to the nominal clock, and says so
     never = CornerBulk(CornerBulk.Config(scale=0.1, impact_clock="measured")).metrics(
-        dam_break_run(p95, calm, ft, 99.0, scene_info={"time_factor": k}))
+        dam_break_run(p95, calm, ft, 99.0, scene_info={"time_factor": k})
+    )
     assert never["vx_decay"].attrs["impact_clock"] == "nominal"
     assert np.isnan(scalar(never, "first_impact_time"))
 

@@ -139,8 +139,14 @@ def test_the_papers_tables_through_the_shipped_rule_give_back_table_8():
 def test_a_ninth_and_tenth_method_leave_the_papers_methods_scale_alone():
     # the case: with two plugin methods in the store PB's 6.00 became 8.00 under an N-wide scale
     records = paper_records()
-    extra = [RunRecord(r.experiment, r.variant, f"X{k}+IISPH", "ok", "", {m: v * (3 + k) for m, v in r.metrics.items()},
-                       r.path) for k in (1, 2) for r in records if r.method == "PM+IISPH"]
+    extra = [
+        RunRecord(
+            r.experiment, r.variant, f"X{k}+IISPH", "ok", "", {m: v * (3 + k) for m, v in r.metrics.items()}, r.path
+        )
+        for k in (1, 2)
+        for r in records
+        if r.method == "PM+IISPH"
+    ]
     six = ratings_from_runs(records, load_measures())
     eight = ratings_from_runs(records + extra, load_measures())
     assert len(eight.methods) == 8

@@ -65,7 +65,8 @@ def test_duplicate_names_name_both_targets_and_affect_only_that_name():
 def test_plugin_without_citation_is_rejected_at_load(tmp_path, monkeypatch):
     (tmp_path / "sphbench_nocite.py").write_text(
         "from sphbench_boundaries.pm import PressureMirroring\n"
-        "class NoCite(PressureMirroring):\n    name = 'nocite'\n    citation = ''\n")
+        "class NoCite(PressureMirroring):\n    name = 'nocite'\n    citation = ''\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     reg = Registry(fake_source({"boundaries": [ep("nocite", "sphbench_nocite:NoCite", "boundaries")]}))
     with pytest.raises(RegistryError, match="declares no citation"):

@@ -24,11 +24,22 @@ runner = CliRunner()
 
 #: the figures the no-motion experiments and the overview must have (beside the generic ones)
 EXPECTED = [
-    "overview/ratings", "overview/speed", "overview/use_cases",
-    "no_motion_single-generic/D_rel", "no_motion_single-generic/height", "no_motion_single-generic/E_avg",
-    "no_motion_sheet-ring1/D_rel", "no_motion_sheet-ring1/height", "no_motion_sheet-ring1/E_avg",
-    "no_motion_bulk/hist_p", "no_motion_bulk/hist_v", "no_motion_bulk/p95", "no_motion_bulk/v95",
-    "no_motion_bulk/W_p", "no_motion_bulk/log_v_avg", "no_motion_single-generic/log_density_error_mean",
+    "overview/ratings",
+    "overview/speed",
+    "overview/use_cases",
+    "no_motion_single-generic/D_rel",
+    "no_motion_single-generic/height",
+    "no_motion_single-generic/E_avg",
+    "no_motion_sheet-ring1/D_rel",
+    "no_motion_sheet-ring1/height",
+    "no_motion_sheet-ring1/E_avg",
+    "no_motion_bulk/hist_p",
+    "no_motion_bulk/hist_v",
+    "no_motion_bulk/p95",
+    "no_motion_bulk/v95",
+    "no_motion_bulk/W_p",
+    "no_motion_bulk/log_v_avg",
+    "no_motion_single-generic/log_density_error_mean",
 ]
 VOID = {"meta", "img", "br", "hr", "link", "input", "source", "col", "area", "base", "wbr"}
 
@@ -89,11 +100,15 @@ def stress_result(small_store):
     path = small_store / "_stress" / "dfsph-pm.nc"
     path.parent.mkdir(parents=True, exist_ok=True)
     dt = np.array([0.5e-3, 1e-3, 2e-3, 4e-3])
-    ds = xr.Dataset({"stable": ("time_step", np.array([1.0, 1.0, 1.0, 0.0]), {"long_name": "run stayed stable"}),
-                     "error": (("time_step", "scale"), np.arange(8.0).reshape(4, 2), {"units": "1"}),
-                     "largest_stable_step": ((), 2e-3, {"units": "s"})},
-                    coords={"time_step": ("time_step", dt, {"units": "s"}), "scale": [1.0, 2.0]},
-                    attrs={"sphbench_kind": "stress", "method": "PM+DFSPH"})
+    ds = xr.Dataset(
+        {
+            "stable": ("time_step", np.array([1.0, 1.0, 1.0, 0.0]), {"long_name": "run stayed stable"}),
+            "error": (("time_step", "scale"), np.arange(8.0).reshape(4, 2), {"units": "1"}),
+            "largest_stable_step": ((), 2e-3, {"units": "s"}),
+        },
+        coords={"time_step": ("time_step", dt, {"units": "s"}), "scale": [1.0, 2.0]},
+        attrs={"sphbench_kind": "stress", "method": "PM+DFSPH"},
+    )
     ds.to_netcdf(path)
     return path
 
@@ -101,16 +116,29 @@ def stress_result(small_store):
 @pytest.fixture(scope="session")
 def weights_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("weights") / "resting.toml"
-    path.write_text('name = "resting water"\ndescription = "a still tank"\n[weights]\n'
-                    '"no_motion.bulk" = 0.5\n"no_motion.sheet" = 0.5\n')
+    path.write_text(
+        'name = "resting water"\ndescription = "a still tank"\n[weights]\n'
+        '"no_motion.bulk" = 0.5\n"no_motion.sheet" = 0.5\n'
+    )
     return path
 
 
 @pytest.fixture(scope="session")
 def report(small_store, stress_result, weights_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("reports")
-    result = invoke("report", "--runs", small_store, "--out", out, "--name", "small", "--compare", "reference",
-                    "--weights", weights_file)
+    result = invoke(
+        "report",
+        "--runs",
+        small_store,
+        "--out",
+        out,
+        "--name",
+        "small",
+        "--compare",
+        "reference",
+        "--weights",
+        weights_file,
+    )
     assert result.exit_code == 0, result.output
     return out / "small", result.output
 
@@ -175,8 +203,9 @@ def test_report_page_holds_ratings_use_cases_comparison_and_run_times(report, sm
     assert not {"no_motion_single", "no_motion_sheet", "no_motion_bulk"} & set(listed)
 
 
-def test_rerun_on_unchanged_store_draws_nothing_and_a_changed_run_redraws_only_its_figures(report, small_store,
-                                                                                            weights_file, tmp_path):
+def test_rerun_on_unchanged_store_draws_nothing_and_a_changed_run_redraws_only_its_figures(
+    report, small_store, weights_file, tmp_path
+):
     folder, _ = report
     store = tmp_path / "runs"
     shutil.copytree(small_store, store)
@@ -200,10 +229,14 @@ def test_rerun_on_unchanged_store_draws_nothing_and_a_changed_run_redraws_only_i
         nc["E_avg_series"][0] = 1e-3
     third = invoke("report", *options)
     assert third.exit_code == 0, third.output
-    redrawn = {str(p.relative_to(out / "small")) for p, t in
-               ((p, p.stat().st_mtime_ns) for p in (out / "small" / "figures").rglob("*.png")) if t != before[p]}
-    assert redrawn == {str(p.relative_to(out / "small")) for p in before
-                       if "no_motion_sheet-ring1" in str(p) or p.name == "speed.png"}
+    redrawn = {
+        str(p.relative_to(out / "small"))
+        for p, t in ((p, p.stat().st_mtime_ns) for p in (out / "small" / "figures").rglob("*.png"))
+        if t != before[p]
+    }
+    assert redrawn == {
+        str(p.relative_to(out / "small")) for p in before if "no_motion_sheet-ring1" in str(p) or p.name == "speed.png"
+    }
     assert "figures/no_motion_sheet-ring1/E_avg.png" in redrawn
 
 
@@ -220,15 +253,30 @@ def test_generic_fallback_draws_an_unknown_experiment(small_store, tmp_path):
         with xr.open_dataset(source) as ds:
             ds = ds.load()
         frames = ds.sizes["frame_time"]
-        ds = ds.assign({
-            "wobble_series": xr.DataArray(np.linspace(0, 1, frames) * (k + 1), dims="eval_frame",
-                                          attrs={"role": "metric", "units": "m", "long_name": "wobble",
-                                                 "ideal": "a straight line through zero"}),
-            "hist_tilt": xr.DataArray(np.full((frames, 5), 0.2), dims=("eval_frame", "tilt_bin"),
-                                      attrs={"role": "metric", "units": "1", "long_name": "tilt histogram"}),
-            "spin_histogram": xr.DataArray(np.full((frames, 1, 4), 0.25), dims=("frame_time", "world", "spin_bin"),
-                                           attrs={"long_name": "spin fractions"}),
-        }).assign_coords(tilt_bin_center=("tilt_bin", np.linspace(0, 1, 5)), spin_bin=np.arange(4.0))
+        ds = ds.assign(
+            {
+                "wobble_series": xr.DataArray(
+                    np.linspace(0, 1, frames) * (k + 1),
+                    dims="eval_frame",
+                    attrs={
+                        "role": "metric",
+                        "units": "m",
+                        "long_name": "wobble",
+                        "ideal": "a straight line through zero",
+                    },
+                ),
+                "hist_tilt": xr.DataArray(
+                    np.full((frames, 5), 0.2),
+                    dims=("eval_frame", "tilt_bin"),
+                    attrs={"role": "metric", "units": "1", "long_name": "tilt histogram"},
+                ),
+                "spin_histogram": xr.DataArray(
+                    np.full((frames, 1, 4), 0.25),
+                    dims=("frame_time", "world", "spin_bin"),
+                    attrs={"long_name": "spin fractions"},
+                ),
+            }
+        ).assign_coords(tilt_bin_center=("tilt_bin", np.linspace(0, 1, 5)), spin_bin=np.arange(4.0))
         ds.attrs["experiment"] = "tangential_sheet"
         path = store / "tangential_sheet-ring1" / source.name
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -248,13 +296,16 @@ def test_generic_fallback_draws_an_unknown_experiment(small_store, tmp_path):
         view.close()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--weights", "nosuch"], "weights file 'nosuch' does not exist"),
-    (["--name", "a/b"], "--name 'a/b'"),
-    (["--compare", "nosuch.toml"], "ratings file 'nosuch.toml' does not exist"),
-    (["--select", "zz"], "--select 'zz'"),
-    (["--select", "abcdef"], "no stored run has a setup or config hash starting so"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--weights", "nosuch"], "weights file 'nosuch' does not exist"),
+        (["--name", "a/b"], "--name 'a/b'"),
+        (["--compare", "nosuch.toml"], "ratings file 'nosuch.toml' does not exist"),
+        (["--select", "zz"], "--select 'zz'"),
+        (["--select", "abcdef"], "no stored run has a setup or config hash starting so"),
+    ],
+)
 def test_bad_input_is_a_clear_error_and_writes_nothing(small_store, tmp_path, args, message):
     out = tmp_path / "reports"
     result = invoke("report", "--runs", small_store, "--out", out, *args)
@@ -271,9 +322,11 @@ def test_report_of_an_empty_store_is_an_error(tmp_path):
 
 
 def test_report_modules_do_not_import_warp():
-    code = ("import sys; import sphbench.report.build, sphbench.report.makers, sphbench_experiments.figures, "
-            "sphbench.report.overview, sphbench.report.sweeps, sphbench.report.html, sphbench.report.markdown, "
-            "sphbench.cli.report, sphbench.results.export; assert 'warp' not in sys.modules, 'warp imported'")
+    code = (
+        "import sys; import sphbench.report.build, sphbench.report.makers, sphbench_experiments.figures, "
+        "sphbench.report.overview, sphbench.report.sweeps, sphbench.report.html, sphbench.report.markdown, "
+        "sphbench.cli.report, sphbench.results.export; assert 'warp' not in sys.modules, 'warp imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -284,8 +337,11 @@ def _browser() -> str | None:
     return None
 
 
-@pytest.mark.skipif(_browser() is None, reason="no headless browser on PATH (chromium, chromium-browser, "
-                    "google-chrome); install one to run the rendering smoke test")
+@pytest.mark.skipif(
+    _browser() is None,
+    reason="no headless browser on PATH (chromium, chromium-browser, "
+    "google-chrome); install one to run the rendering smoke test",
+)
 def test_report_renders_in_a_headless_browser(report, tmp_path):
     folder, _ = report
     shot = tmp_path / "page.png"
@@ -293,8 +349,9 @@ def test_report_renders_in_a_headless_browser(report, tmp_path):
     common = [_browser(), "--headless", "--disable-gpu", "--no-sandbox", "--allow-file-access-from-files"]
     dom = subprocess.run([*common, "--dump-dom", url], capture_output=True, text=True, timeout=120, check=True)
     assert "Rating table" in dom.stdout and dom.stdout.count("<img") == parse(folder / "index.html").tags["img"]
-    subprocess.run([*common, f"--screenshot={shot}", "--window-size=1280,2400", url], capture_output=True,
-                   timeout=120, check=True)
+    subprocess.run(
+        [*common, f"--screenshot={shot}", "--window-size=1280,2400", url], capture_output=True, timeout=120, check=True
+    )
     from matplotlib.image import imread
 
     pixels = imread(shot)
@@ -329,8 +386,9 @@ def test_a_figure_that_fails_keeps_its_old_copy_and_the_command_fails(report, sm
     out, folder = _copy_report(report, tmp_path)
     before = {p: p.read_bytes() for p in (folder / "figures").rglob("*.png")}
     monkeypatch.setattr(build, "_draw", lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space left on device")))
-    result = invoke("report", "--runs", small_store, "--out", out, "--name", "small", "--compare", "reference",
-                    "--force")
+    result = invoke(
+        "report", "--runs", small_store, "--out", out, "--name", "small", "--compare", "reference", "--force"
+    )
     assert result.exit_code == 4, result.output
     assert "could not be drawn" in result.output and "No space left on device" in result.output
     assert {p: p.read_bytes() for p in (folder / "figures").rglob("*.png")} == before  # nothing deleted
@@ -359,7 +417,8 @@ def test_a_corrupt_manifest_is_ignored(report, small_store, tmp_path):
 
 
 def test_runs_that_did_not_reach_a_phase_or_stopped_are_not_rated_and_the_papers_values_stand_beside(
-        small_store, tmp_path):
+    small_store, tmp_path
+):
     # a copy of the store in which PB's settling column stopped at its relaxation cap ("did not reach")
     # and PB's sheet run raised (only its partial file is left); the report must score neither
     store = tmp_path / "runs"
@@ -398,6 +457,14 @@ def test_the_page_says_which_preset_made_its_runs():
         return SimpleNamespace(record=SimpleNamespace(experiment=experiment, variant="", preset=preset))
 
     assert _preset_text(SimpleNamespace(runs=[run("normal_sheet", "")])).startswith("Preset: paper")
-    text = _preset_text(SimpleNamespace(runs=[run("corner_bulk", "quick"), run("no_motion_bulk", "quick"),
-                                              run("corner_bulk", "quick"), run("normal_sheet", "")]))
+    text = _preset_text(
+        SimpleNamespace(
+            runs=[
+                run("corner_bulk", "quick"),
+                run("no_motion_bulk", "quick"),
+                run("corner_bulk", "quick"),
+                run("normal_sheet", ""),
+            ]
+        )
+    )
     assert text == "Preset: quick (corner_bulk, no_motion_bulk); every other run at the paper's sizes."

@@ -23,11 +23,21 @@ LONG_TITLE = "a very long measured quantity name that no single narrow panel can
 
 def _run(method: str, status: str = "ok") -> SimpleNamespace:
     t = np.linspace(0.0, 1.0, 20)
-    ds = xr.Dataset({"D_rel_series": (("eval_frame_time",), np.linspace(1e-3, 2e-3, 20),
-                                      {"long_name": LONG_TITLE, "units": "m", "role": "metric"}),
-                     "v_avg": (("time", "world"), np.linspace(1.0, 0.1, 20)[:, None],
-                               {"long_name": "mean speed, a long name to widen the title further", "units": "m/s"})},
-                    coords={"eval_frame_time": ("eval_frame_time", t, {"units": "s"}), "time": t})
+    ds = xr.Dataset(
+        {
+            "D_rel_series": (
+                ("eval_frame_time",),
+                np.linspace(1e-3, 2e-3, 20),
+                {"long_name": LONG_TITLE, "units": "m", "role": "metric"},
+            ),
+            "v_avg": (
+                ("time", "world"),
+                np.linspace(1.0, 0.1, 20)[:, None],
+                {"long_name": "mean speed, a long name to widen the title further", "units": "m/s"},
+            ),
+        },
+        coords={"eval_frame_time": ("eval_frame_time", t, {"units": "s"}), "time": t},
+    )
     return SimpleNamespace(ds=ds, method=method, status=status, digest="d" + method, hash12="0" * 12, path=None)
 
 
@@ -55,8 +65,7 @@ def _texts_inside(fig) -> list[str]:
 @pytest.mark.parametrize("methods", [["PM+DFSPH"], ["PM+DFSPH", "PB+DFSPH"]])
 def test_figure_titles_are_never_cut_at_the_edge_and_clear_the_panel_titles(methods):
     group = RunGroup("no_motion_single", "generic", [_run(m) for m in methods])
-    for spec in (series_figure(group, [(None, "D_rel_series")], "D_rel", LONG_TITLE),
-                 step_log_figure(group, "v_avg")):
+    for spec in (series_figure(group, [(None, "D_rel_series")], "D_rel", LONG_TITLE), step_log_figure(group, "v_avg")):
         fig = spec.draw()
         assert fig._suptitle is not None and "no_motion_single" in fig._suptitle.get_text()
         assert _texts_inside(fig) == [], spec.slug
@@ -94,8 +103,14 @@ def bench_file(registry, tmp_path):
     from sphbench.sweeps.bench import BenchSpec, plan
     from sphbench.sweeps.bench_result import bench_dataset
 
-    spec = BenchSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"], boundaries=["pm"],
-                     axes=["tolerance=0.001,0.0001"], base={"device": "cpu"})
+    spec = BenchSpec(
+        experiments=["no_motion_single"],
+        variants=["generic"],
+        solvers=["dfsph"],
+        boundaries=["pm"],
+        axes=["tolerance=0.001,0.0001"],
+        base={"device": "cpu"},
+    )
     sweep = plan(spec, registry, tmp_path / "runs")
     for k, (p, wall) in enumerate(zip(sweep.points, (1.0, 2.0), strict=True)):
         p.status, p.density_error = "ok", 1e-3 / (k + 1)
@@ -144,8 +159,15 @@ def test_a_bench_result_is_shown_by_its_points_with_the_commands_time_error_figu
     assert info.layout == "bench"
     blocks = sweeps.bench_blocks(info)
     table = next(b for b in blocks if isinstance(b, Table))
-    assert table.header == ["method", "scene", "tolerance", "status", "wall time [s]",
-                            "largest relative metric deviation [-]", "Pareto front"]
+    assert table.header == [
+        "method",
+        "scene",
+        "tolerance",
+        "status",
+        "wall time [s]",
+        "largest relative metric deviation [-]",
+        "Pareto front",
+    ]
     rows = [[c.text for c in row] for row in table.rows]
     assert sorted(r[2] for r in rows) == ["0.0001", "0.001"] and {r[3] for r in rows} == {"ok"}
     assert {r[4] for r in rows} == {"1", "2"} and all(r[6] == "yes" for r in rows)  # neither dominates
@@ -157,8 +179,11 @@ def test_a_bench_result_is_shown_by_its_points_with_the_commands_time_error_figu
 def test_a_file_of_another_layout_is_still_drawn_generically(tmp_path):
     path = tmp_path / "_stress" / "old.nc"
     path.parent.mkdir()
-    xr.Dataset({"stable": ("time_step", np.array([1.0, 0.0]))}, coords={"time_step": [1e-3, 2e-3]},
-               attrs={"sphbench_kind": "stress"}).to_netcdf(path)
+    xr.Dataset(
+        {"stable": ("time_step", np.array([1.0, 0.0]))},
+        coords={"time_step": [1e-3, 2e-3]},
+        attrs={"sphbench_kind": "stress"},
+    ).to_netcdf(path)
     info = sweeps.describe(path, "digest")
     assert info.layout == "" and info.plotted == ["stable"]
     assert sweeps.figure("stress", info, tmp_path) is not None
@@ -174,8 +199,9 @@ def test_the_report_page_shows_both_sections_in_their_layout(stress_file, bench_
     assert bench_file.parents[1] == store
     for solver in ("dfsph", "iisph"):
         fake_run(store, "no_motion_single", solver, "pm", SINGLE_METRICS, variant="generic")
-    result = CliRunner().invoke(app, ["report", "--runs", str(store), "--out", str(tmp_path / "reports"),
-                                      "--name", "sweeps", "--json"])
+    result = CliRunner().invoke(
+        app, ["report", "--runs", str(store), "--out", str(tmp_path / "reports"), "--name", "sweeps", "--json"]
+    )
     assert result.exit_code == 0, result.output
     folder = tmp_path / "reports" / "sweeps"
     md = (folder / "index.md").read_text()

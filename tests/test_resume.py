@@ -31,13 +31,27 @@ KILL_AFTER = 600
 
 def command(out: Path) -> list[str]:
     sets = [f"--set=relaxation.{k}={v}" for k, v in SLOW_RELAXATION.items()]
-    return [sys.executable, "-m", "sphbench", "run", "--exp", "no_motion_single", "--solver", "dfsph", "--boundary",
-            "mls", "--device", "cpu", "--out", str(out), *sets]
+    return [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "run",
+        "--exp",
+        "no_motion_single",
+        "--solver",
+        "dfsph",
+        "--boundary",
+        "mls",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+        *sets,
+    ]
 
 
 def env() -> dict[str, str]:
-    return {**os.environ, "PYTHONUNBUFFERED": "1", "SPHBENCH_PROGRESS_INTERVAL": "1",
-            "SPHBENCH_SYNC_INTERVAL": "0.2"}
+    return {**os.environ, "PYTHONUNBUFFERED": "1", "SPHBENCH_PROGRESS_INTERVAL": "1", "SPHBENCH_SYNC_INTERVAL": "0.2"}
 
 
 @pytest.fixture(scope="module")
@@ -118,10 +132,13 @@ def fake_runs(store: Path, ck: resume.Checkpoint, **change) -> list[SimpleNamesp
     return [SimpleNamespace(path=partial.with_suffix(""), config_hash=info["config_hash"], versions=info["versions"])]
 
 
-@pytest.mark.parametrize("change,why", [
-    ({"config_hash": "0" * 64}, "its config hash differs"),
-    ({"versions": {"sphbench": "0.0"}}, "it was written by other versions"),
-])
+@pytest.mark.parametrize(
+    "change,why",
+    [
+        ({"config_hash": "0" * 64}, "its config hash differs"),
+        ({"versions": {"sphbench": "0.0"}}, "it was written by other versions"),
+    ],
+)
 def test_a_checkpoint_of_another_config_or_version_is_not_resumed(store, change, why):
     path = next(store.rglob("*.partial.resume"))
     ck = resume.load_checkpoint(path)
@@ -156,8 +173,14 @@ def test_an_interrupted_run_resumes_after_a_wall_removal_and_a_trigger(tmp_path,
     from sphbench.run.session import execute
 
     monkeypatch.setenv("SPHBENCH_SYNC_INTERVAL", "0.2")
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "corner_sheet", "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), "corner_sheet": {"evaluate_time": 0.2, "target_speed": 2.0}}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": "corner_sheet",
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        "corner_sheet": {"evaluate_time": 0.2, "target_speed": 2.0},
+    }
     ref = execute(resolve(raw, registry, tmp_path / "a"))
     real = resume.save_checkpoint
     seen: list[int] = []
@@ -192,7 +215,7 @@ def test_a_restored_relaxation_monitor_goes_on_as_the_original(cut):
     rng = np.random.default_rng(3)
     v = np.exp(-np.arange(400) * dt) + 0.3 + 0.002 * rng.standard_normal(400)
     whole = RelaxationMonitor(cfg, dt)  # fed in the same parts: the running sums depend on them (as in a run,
-    whole.update(v[:cut])               # whose chunks are the same, interrupted or not)
+    whole.update(v[:cut])  # whose chunks are the same, interrupted or not)
     expected = whole.update(v[cut:])
     assert expected is not None and expected > 200  # the cuts fall before, inside and after the window and lag
     first = RelaxationMonitor(cfg, dt)

@@ -24,17 +24,31 @@ from sphbench_experiments.tangential import TangentialSingle
 
 #: the phases each experiment needs to end by their trigger (documented in the experiments' docstrings)
 MUST_TRIGGER = {
-    "no_motion_single": [], "no_motion_sheet": [], "no_motion_bulk": [],
-    "tangential_single": ["push"], "tangential_sheet": ["push"], "tangential_bulk": [],
-    "normal_single": ["approach"], "normal_sheet": ["approach"], "normal_bulk": ["approach"],
-    "corner_single": ["push", "coast"], "corner_sheet": ["push", "coast"], "corner_bulk": [],
-    "usecase_sloshing": [], "usecase_pouring": [],
+    "no_motion_single": [],
+    "no_motion_sheet": [],
+    "no_motion_bulk": [],
+    "tangential_single": ["push"],
+    "tangential_sheet": ["push"],
+    "tangential_bulk": [],
+    "normal_single": ["approach"],
+    "normal_sheet": ["approach"],
+    "normal_bulk": ["approach"],
+    "corner_single": ["push", "coast"],
+    "corner_sheet": ["push", "coast"],
+    "corner_bulk": [],
+    "usecase_sloshing": [],
+    "usecase_pouring": [],
 }
 
 
 def raw_config(experiment: str, boundary: str = "pm", **extra) -> dict:
-    raw = {"solver": "dfsph", "boundary": boundary, "experiment": experiment, "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION)}
+    raw = {
+        "solver": "dfsph",
+        "boundary": boundary,
+        "experiment": experiment,
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+    }
     raw.update(extra)
     return raw
 
@@ -62,17 +76,21 @@ def unreachable_push(monkeypatch):
 
     def protocol(self, physics, variant):
         p = real(self, physics, variant)
-        phases = tuple(ph.model_copy(update={"until": Trigger(probe="v_mean_x", op=">=", value=50.0),
-                                             "max_duration": 0.05}) if ph.name == "push" else ph
-                       for ph in p.phases)
+        phases = tuple(
+            ph.model_copy(update={"until": Trigger(probe="v_mean_x", op=">=", value=50.0), "max_duration": 0.05})
+            if ph.name == "push"
+            else ph
+            for ph in p.phases
+        )
         return p.model_copy(update={"phases": phases})
 
     monkeypatch.setattr(TangentialSingle, "protocol", protocol)
 
 
 def test_a_push_that_ends_at_its_cap_makes_the_run_incomplete(unreachable_push, registry, tmp_path):
-    result = execute(resolve(raw_config("tangential_single", tangential_single={"measure_time": 0.02}), registry,
-                             tmp_path))
+    result = execute(
+        resolve(raw_config("tangential_single", tangential_single={"measure_time": 0.02}), registry, tmp_path)
+    )
     assert result.status == "incomplete"
     ds = read_run(result.path)
     a = ds.attrs
@@ -100,8 +118,21 @@ def test_a_push_that_ends_at_its_cap_makes_the_run_incomplete(unreachable_push, 
 
 
 def test_run_prints_an_incomplete_status_with_its_reason(unreachable_push, tmp_path):
-    args = ["run", "--solver", "dfsph", "--boundary", "pm", "--exp", "tangential_single", "--device", "cpu",
-            "--out", str(tmp_path), "--set", "tangential_single.measure_time=0.02"]
+    args = [
+        "run",
+        "--solver",
+        "dfsph",
+        "--boundary",
+        "pm",
+        "--exp",
+        "tangential_single",
+        "--device",
+        "cpu",
+        "--out",
+        str(tmp_path),
+        "--set",
+        "tangential_single.measure_time=0.02",
+    ]
     for key, value in FAST_RELAXATION.items():
         args += ["--set", f"relaxation.{key}={value}"]
     res = CliRunner().invoke(app, args)
@@ -113,9 +144,25 @@ def test_run_prints_an_incomplete_status_with_its_reason(unreachable_push, tmp_p
 
 
 def test_matrix_counts_incomplete_runs_on_their_own(unreachable_push, tmp_path):
-    args = ["matrix", "--exp", "tangential_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries",
-            "pm", "--device", "cpu", "--out", str(tmp_path), "--workers", "1", "--set",
-            "tangential_single.measure_time=0.02"]
+    args = [
+        "matrix",
+        "--exp",
+        "tangential_single",
+        "--variants",
+        "generic",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        str(tmp_path),
+        "--workers",
+        "1",
+        "--set",
+        "tangential_single.measure_time=0.02",
+    ]
     for key, value in FAST_RELAXATION.items():
         args += ["--set", f"relaxation.{key}={value}"]
     res = CliRunner().invoke(app, [*args, "--json"])
@@ -133,8 +180,9 @@ def test_a_cap_that_is_part_of_the_protocol_leaves_the_run_ok_and_the_final_stat
     # for 1 s if it stays in interaction distance"): with PM the particle stays, the phase ends at its cap,
     # and the run is ok. Frames every 0.5 s: every impact ends before the first one is due, so the metrics
     # read the final frame that the run session always takes.
-    raw = raw_config("normal_single", normal_single={"grid": 2, "contact_time": 0.05},
-                     recording={"snapshot_interval": 0.5})
+    raw = raw_config(
+        "normal_single", normal_single={"grid": 2, "contact_time": 0.05}, recording={"snapshot_interval": 0.5}
+    )
     result = execute(resolve(raw, registry, tmp_path))
     ds = read_run(result.path)
     contact = next(p for p in json.loads(ds.attrs["phases"]) if p["name"] == "contact")
@@ -169,24 +217,43 @@ def test_an_old_partial_file_is_not_recomputed(registry, tmp_path):
     from sphbench.store import SCHEMA_VERSION
 
     path = tmp_path / "run.nc.partial"
-    xr.Dataset(attrs={"schema_version": SCHEMA_VERSION, "experiment": "no_motion_single", "variant": "generic",
-                      "solver": "dfsph", "boundary": "pm", "status": "incomplete", "config": "{}",
-                      "config_hash": "h", "versions": "{}", "device_name": "cpu"}).to_netcdf(path, engine="netcdf4")
+    xr.Dataset(
+        attrs={
+            "schema_version": SCHEMA_VERSION,
+            "experiment": "no_motion_single",
+            "variant": "generic",
+            "solver": "dfsph",
+            "boundary": "pm",
+            "status": "incomplete",
+            "config": "{}",
+            "config_hash": "h",
+            "versions": "{}",
+            "device_name": "cpu",
+        }
+    ).to_netcdf(path, engine="netcdf4")
     assert recompute(path, registry, write=False).skipped.startswith("status incomplete: a partial run file")
     shown = CliRunner().invoke(app, ["show", str(path), "--json"])
     assert shown.exit_code == 0 and json.loads(shown.stdout)["status"] == "partial"
 
 
-@pytest.mark.parametrize("experiment,table,values,field", [
-    ("corner_single", "corner_single", {"speed_tolerance": 1.0}, "corner_single.speed_tolerance = 1.0 m/s"),
-    ("tangential_single", "tangential_single", {"speed_tolerance": 1.5}, "tangential_single.speed_tolerance"),
-    ("corner_sheet", "corner_sheet", {"speed_tolerance": 1.0}, "corner_sheet.speed_tolerance"),
-    ("normal_single", "dfsph", {"density_min_iterations": 101}, "dfsph.density_min_iterations = 101"),
-    ("normal_single", "dfsph", {"divergence_min_iterations": 7, "divergence_max_iterations": 6},
-     "dfsph.divergence_min_iterations = 7"),
-])
-def test_a_setting_that_makes_a_trigger_impossible_is_a_config_error(experiment, table, values, field, registry,
-                                                                      tmp_path):
+@pytest.mark.parametrize(
+    "experiment,table,values,field",
+    [
+        ("corner_single", "corner_single", {"speed_tolerance": 1.0}, "corner_single.speed_tolerance = 1.0 m/s"),
+        ("tangential_single", "tangential_single", {"speed_tolerance": 1.5}, "tangential_single.speed_tolerance"),
+        ("corner_sheet", "corner_sheet", {"speed_tolerance": 1.0}, "corner_sheet.speed_tolerance"),
+        ("normal_single", "dfsph", {"density_min_iterations": 101}, "dfsph.density_min_iterations = 101"),
+        (
+            "normal_single",
+            "dfsph",
+            {"divergence_min_iterations": 7, "divergence_max_iterations": 6},
+            "dfsph.divergence_min_iterations = 7",
+        ),
+    ],
+)
+def test_a_setting_that_makes_a_trigger_impossible_is_a_config_error(
+    experiment, table, values, field, registry, tmp_path
+):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")) as err:
         resolve(raw_config(experiment, **{table: values}), registry, tmp_path)
     assert "allowed" in str(err.value) or "less than" in str(err.value)
@@ -194,22 +261,57 @@ def test_a_setting_that_makes_a_trigger_impossible_is_a_config_error(experiment,
 
 
 def test_iisph_min_sweeps_above_max_is_a_config_error_with_exit_2(tmp_path):
-    res = CliRunner().invoke(app, ["run", "--solver", "iisph", "--boundary", "pm", "--exp", "normal_single",
-                                   "--device", "cpu", "--out", str(tmp_path), "--set", "iisph.min_iterations=20",
-                                   "--set", "iisph.max_iterations=10"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "run",
+            "--solver",
+            "iisph",
+            "--boundary",
+            "pm",
+            "--exp",
+            "normal_single",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+            "--set",
+            "iisph.min_iterations=20",
+            "--set",
+            "iisph.max_iterations=10",
+        ],
+    )
     assert res.exit_code == 2
     assert "iisph.min_iterations = 20 is above max_iterations = 10" in res.output
     assert "allowed: min_iterations <= max_iterations" in res.output
 
 
-@pytest.mark.parametrize("setting", ["iisph.min_iterations=1000000", "dfsph.density_min_iterations=5000",
-                                     "dfsph.divergence_min_iterations=1001"])
+@pytest.mark.parametrize(
+    "setting",
+    ["iisph.min_iterations=1000000", "dfsph.density_min_iterations=5000", "dfsph.divergence_min_iterations=1001"],
+)
 def test_a_minimum_of_sweeps_too_large_to_capture_is_refused_before_any_work(tmp_path, setting):
     """The sweeps before the minimum are issued one by one into the captured step: a huge minimum would build
     a graph of that many launches (minutes, gigabytes) instead of failing."""
     solver = setting.split(".")[0]
-    res = CliRunner().invoke(app, ["run", "--solver", solver, "--boundary", "pm", "--exp", "normal_single",
-                                   "--device", "cpu", "--out", str(tmp_path), "--set", setting])
+    res = CliRunner().invoke(
+        app,
+        [
+            "run",
+            "--solver",
+            solver,
+            "--boundary",
+            "pm",
+            "--exp",
+            "normal_single",
+            "--device",
+            "cpu",
+            "--out",
+            str(tmp_path),
+            "--set",
+            setting,
+        ],
+    )
     assert res.exit_code == 2 and "less than or equal to 1000" in res.output
     assert not any(tmp_path.iterdir())
 
@@ -231,17 +333,30 @@ def test_the_reason_names_every_unreached_phase_and_how_many_worlds_missed_it():
     stuck = [rec("relax"), rec("push", capped=True), rec("coast", capped=True), rec("impact")]
     never = [rec("relax"), rec("push", ended=False)]  # the run ended in the push: coast never began
     w = WorldState(capped_probe={1: 2e-4, 2: 0.0})
-    status, phase, reason = unreached(protocol, [done, stuck, never], [WorldState(), w, WorldState()], [0, 3, 4], 5,
-                                      cfg, False, names, units, long_names)
+    status, phase, reason = unreached(
+        protocol,
+        [done, stuck, never],
+        [WorldState(), w, WorldState()],
+        [0, 3, 4],
+        5,
+        cfg,
+        False,
+        names,
+        units,
+        long_names,
+    )
     assert status == "incomplete" and phase == "push"
     push, coast = reason.split("; coast: ")
-    assert push == ("push: v_mean_x = 0.0002 m/s after the 2 s cap, needs v_mean_x >= 0.99 m/s (mean x velocity) "
-                    "(2 of 5 worlds; shown: world 3)")
+    assert push == (
+        "push: v_mean_x = 0.0002 m/s after the 2 s cap, needs v_mean_x >= 0.99 m/s (mean x velocity) "
+        "(2 of 5 worlds; shown: world 3)"
+    )
     assert coast.startswith("wall_contact = 0 after the 4 s cap, needs wall_contact >= 0.5 (wall contact)")
     assert coast.endswith("(2 of 5 worlds; shown: world 3)")
     assert unreached(protocol, [done], [WorldState()], [0], 1, cfg, False, names, units, long_names) == ("", "", "")
     relax_capped = [rec("relax", capped=True), *done[1:]]
-    status, phase, reason = unreached(protocol, [relax_capped], [WorldState()], [0], 1, cfg, False, names, units,
-                                       long_names)
+    status, phase, reason = unreached(
+        protocol, [relax_capped], [WorldState()], [0], 1, cfg, False, names, units, long_names
+    )
     assert (status, phase) == ("capped", "relax") and reason.startswith("relax: not relaxed within the 300 s cap")
     assert "needs rel < 0.05 held for 5 s" in reason  # the paper's signed form, the default

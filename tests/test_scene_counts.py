@@ -29,8 +29,9 @@ def test_normal_bulk_is_the_paper_s_359_at_rest_density_by_default_and_the_full_
     d = (np.sqrt(2.0) * PHYSICS.fluid_volume) ** (1.0 / 3.0)
     np.testing.assert_allclose(nearest_distances(paper.fluid_x), d, rtol=1e-9)
     # the 359 are a smaller ball, not a sparser one: radius (3 N V / 4 pi)^(1/3) = 0.44 m, recorded
-    assert paper.info["ball_radius_m"] == pytest.approx((3 * 359 * PHYSICS.fluid_volume / (4 * np.pi)) ** (1 / 3),
-                                                        rel=0.03)
+    assert paper.info["ball_radius_m"] == pytest.approx(
+        (3 * 359 * PHYSICS.fluid_volume / (4 * np.pi)) ** (1 / 3), rel=0.03
+    )
     assert full.info["ball_radius_m"] == pytest.approx(0.5, abs=0.01)
     # its lowest point is still the configured gap above the plane, and it flies at the plane
     assert paper.fluid_x[:, 2].min() == pytest.approx(1.3)

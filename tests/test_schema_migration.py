@@ -19,8 +19,14 @@ from sphbench.store import SCHEMA_VERSION, open_run, read_run, stored_run
 @pytest.fixture(scope="module")
 def too_fast(registry, tmp_path_factory):
     """tangential_single whose push (to 1 m/s) passes a max_speed of 0.5 m/s: an unstable run, code max_speed."""
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": "tangential_single", "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION), "numerics": {"max_speed": 0.5}}
+    raw = {
+        "solver": "dfsph",
+        "boundary": "pm",
+        "experiment": "tangential_single",
+        "device": "cpu",
+        "relaxation": dict(FAST_RELAXATION),
+        "numerics": {"max_speed": 0.5},
+    }
     res = execute(resolve(raw, registry, tmp_path_factory.mktemp("runs")))
     assert res.status == "unstable"
     return res.path

@@ -36,10 +36,13 @@ def test_reference_table_is_the_papers_table_8():
     assert np.isfinite(ref.values).all() and ref.values.shape == (12, 6)
 
 
-@pytest.mark.parametrize("weights, totals, winner", [
-    (SHALLOW, [4.40, 4.00, 5.60, 4.20, 2.43, 2.03], "PB+IISPH"),
-    (POURING, [2.20, 3.20, 3.80, 3.52, 5.02, 5.72], "MLS+DFSPH"),
-])
+@pytest.mark.parametrize(
+    "weights, totals, winner",
+    [
+        (SHALLOW, [4.40, 4.00, 5.60, 4.20, 2.43, 2.03], "PB+IISPH"),
+        (POURING, [2.20, 3.20, 3.80, 3.52, 5.02, 5.72], "MLS+DFSPH"),
+    ],
+)
 def test_published_use_cases(weights, totals, winner):
     result = score(load_weights(weights), reference_ratings())
     assert [round(result.totals[m], 2) for m in result.ratings.methods] == totals
@@ -69,15 +72,18 @@ def test_weights_are_normalised_with_a_warning(tmp_path):
     assert score(w, reference_ratings()).winner == "PB+IISPH"
 
 
-@pytest.mark.parametrize("text, message", [
-    ("", "is empty"),
-    ('name = "x"\n', "no [weights] table"),
-    ('[weights]\n"sideways.sheet" = 1\n', "unknown row 'sideways.sheet'"),
-    ('[weights]\n"corner.sheet" = -0.5\n"normal.bulk" = 1.5\n', "negative"),
-    ('[weights]\n"corner.sheet" = 0\n', "sum to 0"),
-    ('[weights]\n"corner.sheet" = "a lot"\n', "must be a number"),
-    ('colour = "blue"\n[weights]\n"corner.sheet" = 1\n', "unknown key"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "is empty"),
+        ('name = "x"\n', "no [weights] table"),
+        ('[weights]\n"sideways.sheet" = 1\n', "unknown row 'sideways.sheet'"),
+        ('[weights]\n"corner.sheet" = -0.5\n"normal.bulk" = 1.5\n', "negative"),
+        ('[weights]\n"corner.sheet" = 0\n', "sum to 0"),
+        ('[weights]\n"corner.sheet" = "a lot"\n', "must be a number"),
+        ('colour = "blue"\n[weights]\n"corner.sheet" = 1\n', "unknown key"),
+    ],
+)
 def test_bad_weights_are_clear_errors(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_weights(write(tmp_path, text))
@@ -110,10 +116,15 @@ def rec(exp, variant, method, status="ok", phase="", **metrics):
 
 
 def test_ratings_from_runs_average_measures_and_leave_missing_rows_missing():
-    measures = MeasuresConfig(tie_tolerance=0.0, measure=[
-        MeasureSpec(experiment="no_motion_single", metrics=["m1", "m2"], direction="min", rows=["no_motion.single"]),
-        MeasureSpec(experiment="no_motion_sheet", metrics=["m1"], direction="min", rows=["no_motion.sheet"]),
-    ])
+    measures = MeasuresConfig(
+        tie_tolerance=0.0,
+        measure=[
+            MeasureSpec(
+                experiment="no_motion_single", metrics=["m1", "m2"], direction="min", rows=["no_motion.single"]
+            ),
+            MeasureSpec(experiment="no_motion_sheet", metrics=["m1"], direction="min", rows=["no_motion.sheet"]),
+        ],
+    )
     records = [
         rec("no_motion_single", "", "PM+IISPH", m1=1.0, m2=4.0),
         rec("no_motion_single", "", "PB+IISPH", m1=2.0, m2=3.0),
@@ -133,10 +144,12 @@ def test_ratings_from_runs_average_measures_and_leave_missing_rows_missing():
     assert "nan" in text and '"no_motion.single"' in text
 
 
-MEASURE = MeasuresConfig(measure=[
-    MeasureSpec(experiment="normal_sheet", metrics=["vz_after"], direction="min", rows=["normal.sheet"]),
-    MeasureSpec(experiment="no_motion_sheet", metrics=["D_rel_mean"], direction="min", rows=["no_motion.sheet"]),
-])
+MEASURE = MeasuresConfig(
+    measure=[
+        MeasureSpec(experiment="normal_sheet", metrics=["vz_after"], direction="min", rows=["normal.sheet"]),
+        MeasureSpec(experiment="no_motion_sheet", metrics=["D_rel_mean"], direction="min", rows=["no_motion.sheet"]),
+    ]
+)
 
 
 def test_runs_that_did_not_reach_a_phase_or_ended_in_error_are_never_rated(tmp_path):
@@ -169,8 +182,10 @@ def test_runs_that_did_not_reach_a_phase_or_ended_in_error_are_never_rated(tmp_p
     result = score(w, again)
     assert np.isnan(result.totals["MLS+IISPH"]) and np.isnan(result.totals["PB+IISPH"])
     assert any("MLS+IISPH did not reach: push" in m for m in result.warnings)
-    assert result.to_json()["not_rated"]["no_motion.sheet"] == {"PB+IISPH": "error",
-                                                                 "MLS+IISPH": "did not reach: relax"}
+    assert result.to_json()["not_rated"]["no_motion.sheet"] == {
+        "PB+IISPH": "error",
+        "MLS+IISPH": "did not reach: relax",
+    }
 
 
 def _run_file(path: Path, boundary: str, status: str, **attrs) -> None:
@@ -179,10 +194,22 @@ def _run_file(path: Path, boundary: str, status: str, **attrs) -> None:
     from sphbench.store import SCHEMA_VERSION
 
     config = {"solver": "iisph", "boundary": boundary, "experiment": "normal_sheet", "variant": ""}
-    ds = xr.Dataset({"vz_after": ((), 0.2 if boundary == "pb" else 0.3, {"role": "metric", "units": "m/s"})},
-                    attrs={"schema_version": SCHEMA_VERSION, "experiment": "normal_sheet", "variant": "",
-                           "solver": "iisph", "boundary": boundary, "status": status, "config": json.dumps(config),
-                           "config_hash": f"{boundary}00000000000", "versions": "{}", "created": "t", **attrs})
+    ds = xr.Dataset(
+        {"vz_after": ((), 0.2 if boundary == "pb" else 0.3, {"role": "metric", "units": "m/s"})},
+        attrs={
+            "schema_version": SCHEMA_VERSION,
+            "experiment": "normal_sheet",
+            "variant": "",
+            "solver": "iisph",
+            "boundary": boundary,
+            "status": status,
+            "config": json.dumps(config),
+            "config_hash": f"{boundary}00000000000",
+            "versions": "{}",
+            "created": "t",
+            **attrs,
+        },
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     ds.to_netcdf(path, engine="netcdf4")
 
@@ -193,8 +220,13 @@ def test_collect_runs_reads_the_unreached_phase_and_a_stopped_run_as_an_error(tm
 
     store = tmp_path / "runs"
     _run_file(store / "a" / "pm.nc", "pm", "ok")
-    _run_file(store / "a" / "mls.nc", "mls", "incomplete", unreached_phase="push",
-              unreached_reason="the mean speed stayed below 0.99 m/s at the cap")
+    _run_file(
+        store / "a" / "mls.nc",
+        "mls",
+        "incomplete",
+        unreached_phase="push",
+        unreached_reason="the mean speed stayed below 0.99 m/s at the cap",
+    )
     _run_file(store / "a" / "pb.nc.partial", "pb", "incomplete")  # a run that raised: only its partial file
     _run_file(store / "a" / "pm.nc.partial", "pm", "incomplete")  # finished since: its .nc wins
     records = {r.method: r for r in select_runs(collect_runs(store))}
@@ -223,8 +255,9 @@ def test_compare_finds_agreeing_and_differing_rows():
     lone.values[ALL_ROWS.index("corner.sheet"), 2] = 6.0
     (c,) = compare(lone, ref, ["corner.sheet"])
     assert c.too_few and not c.agrees and not c.missing
-    out = runner.invoke(app, ["score", "--weights", str(SHALLOW), "--ratings", str(REFERENCE), "--compare",
-                              "reference", "--json"])
+    out = runner.invoke(
+        app, ["score", "--weights", str(SHALLOW), "--ratings", str(REFERENCE), "--compare", "reference", "--json"]
+    )
     doc = json.loads(out.output)
     assert all(r["agrees"] for r in doc["compare"]["rows"]) and doc["compare"]["reference_winner"] == "PB+IISPH"
 
@@ -234,8 +267,23 @@ def test_ratings_command_from_a_run_store(tmp_path):
 
     runs = tmp_path / "runs"
     fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
-    res = runner.invoke(app, ["matrix", "--exp", "no_motion_single", "--solvers", "iisph,dfsph", "--boundaries",
-                              "pm,mls", "--device", "cpu", "--out", str(runs), *fast])
+    res = runner.invoke(
+        app,
+        [
+            "matrix",
+            "--exp",
+            "no_motion_single",
+            "--solvers",
+            "iisph,dfsph",
+            "--boundaries",
+            "pm,mls",
+            "--device",
+            "cpu",
+            "--out",
+            str(runs),
+            *fast,
+        ],
+    )
     assert res.exit_code == 0, res.output
     out = runner.invoke(app, ["ratings", "--runs", str(runs), "--out", str(tmp_path / "reports")])
     assert out.exit_code == 0, out.output
@@ -265,10 +313,20 @@ def test_selection_counts_one_config_on_two_devices_once_and_keeps_the_newest():
     from sphbench.results.selection import Selection, matches, select_runs
 
     def rec(method, solver, boundary, created, config_hash, device="cpu", dt=0.001):
-        config = {"solver": solver, "boundary": boundary, "experiment": "no_motion_single", "variant": "",
-                  "device": device, "physics": {"time_step": dt}, solver: {}, boundary: {}, "no_motion_single": {}}
-        return RunRecord("no_motion_single", "", method, "ok", created, {}, Path("x"), config, config_hash,
-                         solver, boundary)
+        config = {
+            "solver": solver,
+            "boundary": boundary,
+            "experiment": "no_motion_single",
+            "variant": "",
+            "device": device,
+            "physics": {"time_step": dt},
+            solver: {},
+            boundary: {},
+            "no_motion_single": {},
+        }
+        return RunRecord(
+            "no_motion_single", "", method, "ok", created, {}, Path("x"), config, config_hash, solver, boundary
+        )
 
     cpu = rec("PM+DFSPH", "dfsph", "pm", "2026-01-01", "aaaa1111", "cpu")
     gpu = rec("PM+DFSPH", "dfsph", "pm", "2026-02-01", "bbbb2222", "cuda:0")

@@ -19,11 +19,26 @@ def record(solver: str, boundary: str, tag: str, **physics) -> RunRecord:
     raw = {"solver": solver, "boundary": boundary, "experiment": "no_motion_single", "variant": "generic"}
     if physics:
         raw["physics"] = physics
-    cfg = build_run_config(raw, REGISTRY.load("solvers", solver), REGISTRY.load("boundaries", boundary),
-                           REGISTRY.load("experiments", "no_motion_single"), REGISTRY.all_names())
-    return RunRecord("no_motion_single", "generic", method_name(boundary, solver), "ok", "2026-12-20", {},
-                     Path(f"{tag}-{solver}-{boundary}.nc"), cfg.normalized(), f"{tag}{solver}{boundary}", solver,
-                     boundary)
+    cfg = build_run_config(
+        raw,
+        REGISTRY.load("solvers", solver),
+        REGISTRY.load("boundaries", boundary),
+        REGISTRY.load("experiments", "no_motion_single"),
+        REGISTRY.all_names(),
+    )
+    return RunRecord(
+        "no_motion_single",
+        "generic",
+        method_name(boundary, solver),
+        "ok",
+        "2026-12-20",
+        {},
+        Path(f"{tag}-{solver}-{boundary}.nc"),
+        cfg.normalized(),
+        f"{tag}{solver}{boundary}",
+        solver,
+        boundary,
+    )
 
 
 def test_the_setup_at_the_shipped_defaults_is_rated_and_the_sweep_noted():
@@ -41,6 +56,7 @@ def test_without_a_run_at_the_defaults_the_choice_is_still_the_users():
         select_runs(sweep, Selection(), DefaultSetups(REGISTRY))
     # and an explicit selection wins over the default
     catalogue = [record("dfsph", "pm", "cat")]
-    chosen = select_runs(catalogue + sweep, Selection(config={"physics": {"time_step": 0.004}}),
-                         DefaultSetups(REGISTRY))
+    chosen = select_runs(
+        catalogue + sweep, Selection(config={"physics": {"time_step": 0.004}}), DefaultSetups(REGISTRY)
+    )
     assert [r.path.name for r in chosen] == ["dt4-dfsph-pm.nc"]

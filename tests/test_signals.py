@@ -16,10 +16,28 @@ import pytest
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signalled_run_releases_its_lock_and_says_what_it_left(tmp_path: Path, sig: int, code: int) -> None:
     out = tmp_path / "runs"
-    cmd = [sys.executable, "-m", "sphbench", "run", "--exp", "no_motion_single", "--solver", "iisph", "--boundary",
-           "pm", "--device", "cpu", "--out", str(out), "--quiet", "--set", "relaxation.max_time=300"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "run",
+        "--exp",
+        "no_motion_single",
+        "--solver",
+        "iisph",
+        "--boundary",
+        "pm",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+        "--quiet",
+        "--set",
+        "relaxation.max_time=300",
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     deadline = time.monotonic() + 240
     while not list(out.rglob("*.nc.partial")):  # the run has started stepping
         assert proc.poll() is None, proc.communicate()
@@ -40,11 +58,30 @@ def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) 
     import json
 
     out = tmp_path / "runs"
-    cmd = [sys.executable, "-m", "sphbench", "matrix", "--exp", "no_motion_single", "--solvers", "dfsph",
-           "--boundaries", "pm,mls", "--workers", "2", "--device", "cpu", "--out", str(out), "--quiet",
-           "--set", "relaxation.max_time=300"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "matrix",
+        "--exp",
+        "no_motion_single",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm,mls",
+        "--workers",
+        "2",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+        "--quiet",
+        "--set",
+        "relaxation.max_time=300",
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     deadline = time.monotonic() + 300
     while len(list(out.rglob("*.nc.partial"))) < 2:  # both workers are stepping a run
         assert proc.poll() is None, proc.communicate()

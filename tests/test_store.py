@@ -15,8 +15,7 @@ from sphbench.store import SCHEMA_VERSION, claim_run, lock_path, read_run, relea
 
 
 def tiny(exp="no_motion_single", **extra):
-    raw = {"solver": "dfsph", "boundary": "pm", "experiment": exp, "device": "cpu",
-           "relaxation": dict(FAST_RELAXATION)}
+    raw = {"solver": "dfsph", "boundary": "pm", "experiment": exp, "device": "cpu", "relaxation": dict(FAST_RELAXATION)}
     raw.update(extra)
     return raw
 
@@ -84,8 +83,17 @@ def test_run_file_with_damaged_data_is_stale_not_a_crash(tmp_path):
     from sphbench.store import is_up_to_date
 
     path = tmp_path / "run.nc"
-    attrs = dict(schema_version=SCHEMA_VERSION, experiment="e", variant="", solver="s", boundary="b", status="ok",
-                 config="{}", config_hash="h", versions="{}")
+    attrs = dict(
+        schema_version=SCHEMA_VERSION,
+        experiment="e",
+        variant="",
+        solver="s",
+        boundary="b",
+        status="ok",
+        config="{}",
+        config_hash="h",
+        versions="{}",
+    )
     log = np.random.default_rng(0).random((20000, 18))  # compressed chunks, so the damage is in the data
     write_run(xr.Dataset({"log": (("step", "col"), log)}, attrs=attrs), path)
     data = bytearray(path.read_bytes())
@@ -100,8 +108,7 @@ def test_run_file_with_damaged_data_is_stale_not_a_crash(tmp_path):
 def test_blown_up_run_is_stored_as_unstable(tmp_path, registry):
     # a sheet started deep inside the plane is launched; past the speed bound the run is unstable,
     # recorded with its reason, not raised
-    raw = tiny("no_motion_sheet", variant="ring1", no_motion_sheet={"start_height": 0.01},
-               numerics={"max_speed": 2.0})
+    raw = tiny("no_motion_sheet", variant="ring1", no_motion_sheet={"start_height": 0.01}, numerics={"max_speed": 2.0})
     result = execute(resolve(raw, registry, tmp_path))
     assert result.status == "unstable"
     ds = read_run(result.path)

@@ -26,24 +26,52 @@ MASS = 2.0
 
 
 # -- synthetic run files ----------------------------------------------------------------------------------
-def run_file(tmp_path: Path, name: str = "run", steps: int = 200, worlds: int = 1, status: str = "ok",
-             phases: list[dict] | None = None, phase: np.ndarray | None = None, **columns) -> Path:
+def run_file(
+    tmp_path: Path,
+    name: str = "run",
+    steps: int = 200,
+    worlds: int = 1,
+    status: str = "ok",
+    phases: list[dict] | None = None,
+    phase: np.ndarray | None = None,
+    **columns,
+) -> Path:
     """A minimal run file: the step-log columns the classifier reads (resting defaults) and the attributes."""
     shape = (steps, worlds)
-    base = {"e_mech": np.full(shape, 10.0), "n_behind": np.zeros(shape), "density_error_mean": np.full(shape, 1e-4),
-            "density_iterations": np.full(shape, 12.0), "density_error": np.full(shape, 5e-5),
-            "phase": np.zeros(shape, dtype=np.int32) if phase is None else phase}
+    base = {
+        "e_mech": np.full(shape, 10.0),
+        "n_behind": np.zeros(shape),
+        "density_error_mean": np.full(shape, 1e-4),
+        "density_iterations": np.full(shape, 12.0),
+        "density_error": np.full(shape, 5e-5),
+        "phase": np.zeros(shape, dtype=np.int32) if phase is None else phase,
+    }
     for k, v in columns.items():
         base[k] = np.broadcast_to(np.asarray(v, dtype=float).reshape(steps, -1), shape).copy()
-    ds = xr.Dataset({k: (("time", "world"), v) for k, v in base.items()},
-                    coords={"time": np.arange(steps) * 1e-3, "step": ("time", np.arange(1, steps + 1))})
+    ds = xr.Dataset(
+        {k: (("time", "world"), v) for k, v in base.items()},
+        coords={"time": np.arange(steps) * 1e-3, "step": ("time", np.arange(1, steps + 1))},
+    )
     protocol = {"phases": phases or [{"name": "relax", "actions": []}]}
-    ds.attrs = {"status": status, "unstable_reason": "", "unstable_code": "", "unstable_worlds": 0, "unstable_step": -1,
-                "n_worlds": worlds, "protocol": json.dumps(protocol), "particle_mass": MASS, "solver": "dfsph",
-                "config": json.dumps({"dfsph": {"density_max_iterations": 100}}),
-                # what makes it a run file the store opens (sphbench.store.REQUIRED_ATTRS)
-                "schema_version": SCHEMA_VERSION, "experiment": "no_motion_single", "variant": "generic",
-                "boundary": "pm", "config_hash": "h", "versions": "{}"}
+    ds.attrs = {
+        "status": status,
+        "unstable_reason": "",
+        "unstable_code": "",
+        "unstable_worlds": 0,
+        "unstable_step": -1,
+        "n_worlds": worlds,
+        "protocol": json.dumps(protocol),
+        "particle_mass": MASS,
+        "solver": "dfsph",
+        "config": json.dumps({"dfsph": {"density_max_iterations": 100}}),
+        # what makes it a run file the store opens (sphbench.store.REQUIRED_ATTRS)
+        "schema_version": SCHEMA_VERSION,
+        "experiment": "no_motion_single",
+        "variant": "generic",
+        "boundary": "pm",
+        "config_hash": "h",
+        "versions": "{}",
+    }
     path = tmp_path / f"{name}.nc"
     ds.to_netcdf(path)
     return path
@@ -69,13 +97,16 @@ def test_a_resting_run_is_stable(tmp_path):
     assert c.state == "stable" and c.fired == [] and c.measures["penetration_fraction"] == 0.0
 
 
-@pytest.mark.parametrize("reason, detector", [
-    ("particle speed 23 m/s exceeds numerics.max_speed = 10 m/s", "max_speed"),
-    ("non-finite values (NaN or inf) in particle data", "non_finite"),
-    ("3 particle(s) left the domain", "left_domain"),
-    ("neighbour list overflow (97 neighbours; extreme compression)", "neighbour_overflow"),
-    ("mean density error 1.3 exceeds numerics.unstable_density_error = 1", "density_blowup"),
-])
+@pytest.mark.parametrize(
+    "reason, detector",
+    [
+        ("particle speed 23 m/s exceeds numerics.max_speed = 10 m/s", "max_speed"),
+        ("non-finite values (NaN or inf) in particle data", "non_finite"),
+        ("3 particle(s) left the domain", "left_domain"),
+        ("neighbour list overflow (97 neighbours; extreme compression)", "neighbour_overflow"),
+        ("mean density error 1.3 exceeds numerics.unstable_density_error = 1", "density_blowup"),
+    ],
+)
 def test_unstable_runs_name_the_run_sessions_detector(tmp_path, reason, detector):
     path = run_file(tmp_path, status="unstable")
     with xr.open_dataset(path) as ds:
@@ -105,8 +136,9 @@ def test_wall_penetration_counts_steps_against_the_bound(tmp_path):
     behind = np.zeros(200)
     behind[:10] = 2  # 5 % of the steps
     assert classify(run_file(tmp_path, "a", n_behind=behind), Bounds(), LIMITS).detector == "penetration"
-    assert classify(run_file(tmp_path, "b", n_behind=behind), Bounds(penetration_fraction=0.06), LIMITS).state == \
-        "stable"
+    assert (
+        classify(run_file(tmp_path, "b", n_behind=behind), Bounds(penetration_fraction=0.06), LIMITS).state == "stable"
+    )
     few = np.zeros(200)
     few[0] = 1  # 0.5 %
     c = classify(run_file(tmp_path, "c", n_behind=few), Bounds(), LIMITS)
@@ -162,9 +194,12 @@ def test_the_logged_energy_of_spilled_particles_balances_a_sustained_spill_world
     path = run_file(tmp_path, "a", steps=steps, worlds=2)
     with xr.open_dataset(path) as ds:
         ds = ds.load()
-    ds = ds.assign(e_mech=(("time", "world"), e_mech), n_removed=(("time", "world"), n_removed),
-                   e_removed=(("time", "world"), e_removed),
-                   particle_world=("particle", np.repeat(np.arange(2, dtype=np.int32), count)))
+    ds = ds.assign(
+        e_mech=(("time", "world"), e_mech),
+        n_removed=(("time", "world"), n_removed),
+        e_removed=(("time", "world"), e_removed),
+        particle_world=("particle", np.repeat(np.arange(2, dtype=np.int32), count)),
+    )
     c = classify(ds, Bounds(energy_growth=0.05), LIMITS)
     assert c.detector == "energy_growth"
     assert c.measures["energy_growth"] == pytest.approx(0.3 * np.sqrt(5 / count), rel=1e-6)
@@ -179,27 +214,35 @@ def test_an_elastic_rebound_is_growth_only_against_the_running_minimum(tmp_path)
     assert "above its minimum value" in c.reason
     # energy above the start after a dip is growth against either reference
     e = rebound(200, 50, 0.3) + np.r_[np.zeros(100), np.linspace(0.0, 0.5 * MASS * 0.2**2, 100)]
-    assert classify(run_file(tmp_path, "b", e_mech=e), Bounds(), LIMITS).measures["energy_growth"] == \
-        pytest.approx(0.2, rel=1e-3)
+    assert classify(run_file(tmp_path, "b", e_mech=e), Bounds(), LIMITS).measures["energy_growth"] == pytest.approx(
+        0.2, rel=1e-3
+    )
 
 
 def test_energy_growth_ignores_phases_with_external_work_and_restarts_at_phase_changes(tmp_path):
     steps = 200
     phase = np.zeros((steps, 1), dtype=np.int32)
     phase[100:] = 1
-    pushed = [{"name": "relax", "actions": []},
-              {"name": "push", "actions": [{"kind": "set_acceleration", "vector": [5.0, 0.0, 0.0]}]}]
+    pushed = [
+        {"name": "relax", "actions": []},
+        {"name": "push", "actions": [{"kind": "set_acceleration", "vector": [5.0, 0.0, 0.0]}]},
+    ]
     e = np.r_[np.full(100, 10.0), rise(100, 20, 1.0)]  # energy rises only while the fluid is pushed
     assert classify(run_file(tmp_path, "a", e_mech=e, phase=phase, phases=pushed), Bounds(), LIMITS).state == "stable"
     assert external_work_phases({"phases": pushed}) == [False, True]
     # a new phase (new gravity, a wall removed) starts a new balance: a higher level there is no growth ...
-    free = [{"name": "relax", "actions": []}, {"name": "drop", "actions": [{"kind": "remove_boundary",
-                                                                            "group": "gate"}]}]
+    free = [
+        {"name": "relax", "actions": []},
+        {"name": "drop", "actions": [{"kind": "remove_boundary", "group": "gate"}]},
+    ]
     jump = np.r_[np.linspace(11.0, 10.0, 100), np.full(100, 30.0)]
     assert classify(run_file(tmp_path, "b", e_mech=jump, phase=phase, phases=free), Bounds(), LIMITS).state == "stable"
     # ... but a rise inside it is
-    c = classify(run_file(tmp_path, "c", e_mech=np.r_[np.full(100, 10.0), rise(100, 20, 0.4, 30.0)], phase=phase,
-                          phases=free), Bounds(), LIMITS)
+    c = classify(
+        run_file(tmp_path, "c", e_mech=np.r_[np.full(100, 10.0), rise(100, 20, 0.4, 30.0)], phase=phase, phases=free),
+        Bounds(),
+        LIMITS,
+    )
     assert c.detector == "energy_growth" and c.measures["energy_growth"] == pytest.approx(0.4, rel=1e-6)
     u, row = energy_growth(np.r_[np.full(100, 10.0), rise(100, 20, 0.4, 30.0)], phase[:, 0], [False, False], MASS)
     assert row == 199 and u == pytest.approx(0.4, rel=1e-6)
@@ -217,8 +260,12 @@ def test_iteration_cap_counts_only_unconverged_solves(tmp_path):
     # the cap comes from the solver's own convergence_limits() for the run's config
     from sphbench.registry import Registry
 
-    assert classify(run_file(tmp_path, "c", density_iterations=it, density_error=err), Bounds(),
-                    registry=Registry()).detector == "iteration_cap"
+    assert (
+        classify(
+            run_file(tmp_path, "c", density_iterations=it, density_error=err), Bounds(), registry=Registry()
+        ).detector
+        == "iteration_cap"
+    )
 
 
 def test_density_error_capped_relaxation_and_several_detectors(tmp_path):
@@ -229,8 +276,11 @@ def test_density_error_capped_relaxation_and_several_detectors(tmp_path):
     assert classify(capped, Bounds(relaxation_capped=False), LIMITS).state == "stable"
     behind = np.zeros(200)
     behind[:50] = 1
-    c = classify(run_file(tmp_path, "c", n_behind=behind, density_error_mean=np.full(200, 0.05), status="capped"),
-                 Bounds(), LIMITS)
+    c = classify(
+        run_file(tmp_path, "c", n_behind=behind, density_error_mean=np.full(200, 0.05), status="capped"),
+        Bounds(),
+        LIMITS,
+    )
     assert c.state == "degraded" and c.detector == "penetration"
     assert c.fired == ["penetration", "density_error", "relaxation_capped"]
 
@@ -285,9 +335,19 @@ def fake_sweep(monkeypatch, registry, tmp_path, axes, stable, **spec):
 
     monkeypatch.setattr(sphbench.sweeps.executor, "Executor", FakeExecutor)
     FakeExecutor.submitted = []
-    sweep = plan(StressSpec(experiments=["no_motion_single"], variants=["generic"], solvers=["dfsph"],
-                            boundaries=["pm"], axes=axes, base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)},
-                            **spec), registry, tmp_path / "runs")
+    sweep = plan(
+        StressSpec(
+            experiments=["no_motion_single"],
+            variants=["generic"],
+            solvers=["dfsph"],
+            boundaries=["pm"],
+            axes=axes,
+            base={"device": "cpu", "relaxation": dict(FAST_RELAXATION)},
+            **spec,
+        ),
+        registry,
+        tmp_path / "runs",
+    )
 
     def classify_run(point, path):
         ok = stable(*point.values)
@@ -299,7 +359,8 @@ def fake_sweep(monkeypatch, registry, tmp_path, axes, stable, **spec):
 
 
 def test_early_stop_skips_points_beyond_a_failure_and_bisection_finds_the_largest_stable_dt(
-        registry, tmp_path, monkeypatch):
+    registry, tmp_path, monkeypatch
+):
     axes = ["dt=0.0005,0.001,0.002,0.004,0.008"]
     sweep = fake_sweep(monkeypatch, registry, tmp_path, axes, lambda dt: dt <= 0.0015, bisect="dt", bisect_rtol=0.02)
     grid = sweep.grid_points()
@@ -321,43 +382,60 @@ def test_early_stop_skips_points_beyond_a_failure_and_bisection_finds_the_larges
 
 def test_early_stop_on_two_monotone_axes_skips_the_dominated_corner(registry, tmp_path, monkeypatch):
     # harder: larger dt, smaller radius; stable while dt / r stays small (a CFL-like rule)
-    sweep = fake_sweep(monkeypatch, registry, tmp_path, ["dt=0.001,0.002,0.004", "radius=0.03,0.04,0.05"],
-                       lambda dt, r: dt / r <= 0.06)
+    sweep = fake_sweep(
+        monkeypatch, registry, tmp_path, ["dt=0.001,0.002,0.004", "radius=0.03,0.04,0.05"], lambda dt, r: dt / r <= 0.06
+    )
     result = {p.values: p.result for p in sweep.grid_points()}
     for (dt, r), res in result.items():
-        failed_before = any(result[(d2, r2)] == "unstable" and d2 <= dt and r2 >= r and (d2, r2) != (dt, r)
-                            for d2, r2 in result)
+        failed_before = any(
+            result[(d2, r2)] == "unstable" and d2 <= dt and r2 >= r and (d2, r2) != (dt, r) for d2, r2 in result
+        )
         expected = "skipped" if failed_before else ("stable" if dt / r <= 0.06 else "unstable")
         assert res == expected, (dt, r)
     assert result[(0.004, 0.03)] == "skipped" and result[(0.004, 0.05)] == "unstable"
 
 
 # -- bad input: exit 2 before any run, nothing written ----------------------------------------------------------
-BASE = ["stress", "--exp", "no_motion_single", "--variants", "generic", "--solvers", "dfsph", "--boundaries", "pm",
-        "--device", "cpu", *FAST]
+BASE = [
+    "stress",
+    "--exp",
+    "no_motion_single",
+    "--variants",
+    "generic",
+    "--solvers",
+    "dfsph",
+    "--boundaries",
+    "pm",
+    "--device",
+    "cpu",
+    *FAST,
+]
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--axis", "dt=-0.001,0.001"], "axis dt: value -0.001 cannot run; a time step must be > 0"),
-    (["--axis", "radius=0,0.05"], "axis radius: value 0 cannot run; a particle radius must be > 0"),
-    (["--axis", "bogus=1,2"], "unknown axis 'bogus'"),
-    (["--axis", "physics.viscosty=0,0.1"], "did you mean physics.viscosity?"),
-    (["--axis", "physics.pressure_gradient=1,2"], "is not a number field"),
-    (["--axis", "jitter=0,0.6"], "no_motion_single.jitter: Input should be less than 0.5 (got 0.6)"),
-    (["--axis", "no_motion_bulk.measure_time=1,2"], "[no_motion_bulk] is an installed plugin not selected"),
-    (["--axis", "max_iterations=10,20.5"], "an iteration cap is a whole number"),
-    (["--axis", "dt=0.001:0.002:0"], "needs a count >= 1"),
-    (["--axis", "dt=0.001,0.001"], "value 0.001 is given twice"),
-    (["--axis", "dt=0.001,x"], "'x' is not a number"),
-    (["--axis", "dt=0.001,0.002", "--axis", "dt=0.003"], "axis dt is given twice"),
-    (["--axis", "dt=0.001", "--axis", "radius=0.05", "--axis", "physics.viscosity=0"], "3 axes given"),
-    (["--axis", "physics.viscosity=0,0.1", "--bisect", "physics.viscosity"], "the axis is not monotone"),
-    (["--axis", "dt=0.001,0.002", "--bisect", "radius"], "--bisect radius: not a swept axis"),
-    (["--axis", "dt=0.001,0.002", "--harder", "dt=sideways"], "allowed: up, down, none"),
-    (["--axis", "dt=0.001,0.002", "--energy-growth", "-1"], "--energy-growth -1.0"),
-    (["--axis", "dt=0.001,0.02"], "the stress sweep was not started"),  # longer than the snapshot interval
-    ([], "no --axis given"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--axis", "dt=-0.001,0.001"], "axis dt: value -0.001 cannot run; a time step must be > 0"),
+        (["--axis", "radius=0,0.05"], "axis radius: value 0 cannot run; a particle radius must be > 0"),
+        (["--axis", "bogus=1,2"], "unknown axis 'bogus'"),
+        (["--axis", "physics.viscosty=0,0.1"], "did you mean physics.viscosity?"),
+        (["--axis", "physics.pressure_gradient=1,2"], "is not a number field"),
+        (["--axis", "jitter=0,0.6"], "no_motion_single.jitter: Input should be less than 0.5 (got 0.6)"),
+        (["--axis", "no_motion_bulk.measure_time=1,2"], "[no_motion_bulk] is an installed plugin not selected"),
+        (["--axis", "max_iterations=10,20.5"], "an iteration cap is a whole number"),
+        (["--axis", "dt=0.001:0.002:0"], "needs a count >= 1"),
+        (["--axis", "dt=0.001,0.001"], "value 0.001 is given twice"),
+        (["--axis", "dt=0.001,x"], "'x' is not a number"),
+        (["--axis", "dt=0.001,0.002", "--axis", "dt=0.003"], "axis dt is given twice"),
+        (["--axis", "dt=0.001", "--axis", "radius=0.05", "--axis", "physics.viscosity=0"], "3 axes given"),
+        (["--axis", "physics.viscosity=0,0.1", "--bisect", "physics.viscosity"], "the axis is not monotone"),
+        (["--axis", "dt=0.001,0.002", "--bisect", "radius"], "--bisect radius: not a swept axis"),
+        (["--axis", "dt=0.001,0.002", "--harder", "dt=sideways"], "allowed: up, down, none"),
+        (["--axis", "dt=0.001,0.002", "--energy-growth", "-1"], "--energy-growth -1.0"),
+        (["--axis", "dt=0.001,0.02"], "the stress sweep was not started"),  # longer than the snapshot interval
+        ([], "no --axis given"),
+    ],
+)
 def test_bad_input_is_an_error_before_any_run(tmp_path, args, message):
     out = tmp_path / "runs"
     assert_refused_before_work([*BASE, "--out", str(out), *args], out, message)
@@ -379,8 +457,21 @@ def test_a_sweep_above_the_limit_needs_confirmation(tmp_path, monkeypatch):
 # -- a real two-point sweep --------------------------------------------------------------------------------------
 def test_a_two_point_dt_sweep_on_the_cpu(tmp_path):
     out = tmp_path / "runs"
-    args = [*BASE, "--out", str(out), "--axis", "dt=0.001,0.002", "--bisect", "dt", "--workers", "1", "--limit", "1",
-            "--yes", "--json"]
+    args = [
+        *BASE,
+        "--out",
+        str(out),
+        "--axis",
+        "dt=0.001,0.002",
+        "--bisect",
+        "dt",
+        "--workers",
+        "1",
+        "--limit",
+        "1",
+        "--yes",
+        "--json",
+    ]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
@@ -393,8 +484,9 @@ def test_a_two_point_dt_sweep_on_the_cpu(tmp_path):
     assert nc.parent == out / "_stress" and Path(doc["png"]).stat().st_size > 1000
     with xr.open_dataset(nc) as ds:
         assert ds.attrs["sphbench_kind"] == "stress" and ds["state"].shape == (1, 2)
-        assert list(ds["axis_0"].values) == [0.001, 0.002] and set(ds["run_file"].values[0]) == \
-            {p["run_file"] for p in points}
+        assert list(ds["axis_0"].values) == [0.001, 0.002] and set(ds["run_file"].values[0]) == {
+            p["run_file"] for p in points
+        }
     again = json.loads(runner.invoke(app, args).stdout)
     assert all(p["reused"] for p in again["points"]) and again["map"] == doc["map"]
     shown = runner.invoke(app, ["show", str(nc)])

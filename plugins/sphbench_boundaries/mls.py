@@ -45,15 +45,20 @@ from sphbench.core.sph_terms import Neighborhood
 class MLSConfig(PluginConfig):
     min_fit_neighbors: int = Field(4, ge=2, description="below this many fluid neighbours use the constant fit")
     singular_threshold: float = Field(
-        1.0e-2, gt=0, description="relative eigenvalue cut of the pseudo-inverse, times S dx^2 (1e-3 let thin "
-        "wall-normal spreads through on a resting column and p_b overshot 7x)")
+        1.0e-2,
+        gt=0,
+        description="relative eigenvalue cut of the pseudo-inverse, times S dx^2 (1e-3 let thin "
+        "wall-normal spreads through on a resting column and p_b overshot 7x)",
+    )
     weight_volume: Literal["current", "rest"] = Field(
         "current", description="V_f in the weights: m/rho_f (current) or m/rho0 (rest)"
     )
     clamp_negative: bool = Field(True, description="p_b = max(p_b, 0)")
     diagonal_factor: Literal["consistent", 1, 2] = Field(
-        "consistent", description="c_b in the solver diagonal: consistent = 1 + dp_b/dp_i per pair (MLS = PM for one "
-        "neighbour), 1 ignores dp_b/dp_i (openMaelstrom), 2 is the PM diagonal")
+        "consistent",
+        description="c_b in the solver diagonal: consistent = 1 + dp_b/dp_i per pair (MLS = PM for one "
+        "neighbour), 1 ignores dp_b/dp_i (openMaelstrom), 2 is the PM diagonal",
+    )
 
 
 @wp.func
@@ -121,8 +126,9 @@ def mls_fit_kernel(
 
 
 @wp.kernel
-def mls_evaluate_kernel(p: wp.array(dtype=float), nb: Neighborhood, coeff: wp.array2d(dtype=float), clamp: int,
-                        p_b: wp.array(dtype=float)):
+def mls_evaluate_kernel(
+    p: wp.array(dtype=float), nb: Neighborhood, coeff: wp.array2d(dtype=float), clamp: int, p_b: wp.array(dtype=float)
+):
     """p_b = sum_f c_bf p_f (clamped at 0): the fitted plane at the sample, for the current pressures."""
     b = wp.tid()
     out = float(0.0)
@@ -138,9 +144,17 @@ def mls_diagonal_kernel(gradient: str):
     grad = PRESSURE_GRADIENTS[gradient]
 
     @wp.kernel(module="unique")
-    def diagonal_gradient(x_f: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
-                          rest_volume: int, inv_s: wp.array(dtype=float), xbar: wp.array(dtype=wp.vec3),
-                          g: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
+    def diagonal_gradient(
+        x_f: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        rest_volume: int,
+        inv_s: wp.array(dtype=float),
+        xbar: wp.array(dtype=wp.vec3),
+        g: wp.array(dtype=wp.vec3),
+        out: wp.array(dtype=wp.vec3),
+    ):
         """sum_b (1 + c_bi) Psi_b gradW_ib: the boundary part of the diagonal's G_c, with c_bi the weight of
         particle i in sample b's fit (dp_b/dp_i)."""
         i = wp.tid()
@@ -203,22 +217,42 @@ class MLSPressure(Boundary):
             return
         cfg: MLSConfig = self.config
         rest = int(cfg.weight_volume == "rest")
-        wp.launch(mls_fit_kernel, ctx.n_boundary,
-                  inputs=[ctx.state.x, ctx.state.rho, ctx.nb, ctx.params, cfg.min_fit_neighbors,
-                          cfg.singular_threshold, ctx.physics.fluid_spacing, rest],
-                  outputs=[self.coeff, self.inv_s, self.xbar, self.g], device=ctx.device)
+        wp.launch(
+            mls_fit_kernel,
+            ctx.n_boundary,
+            inputs=[
+                ctx.state.x,
+                ctx.state.rho,
+                ctx.nb,
+                ctx.params,
+                cfg.min_fit_neighbors,
+                cfg.singular_threshold,
+                ctx.physics.fluid_spacing,
+                rest,
+            ],
+            outputs=[self.coeff, self.inv_s, self.xbar, self.g],
+            device=ctx.device,
+        )
         if self.per_pair_diagonal:
-            wp.launch(self._diagonal, ctx.n_fluid,
-                      inputs=[ctx.state.x, ctx.state.rho, ctx.nb, ctx.params, rest, self.inv_s, self.xbar, self.g],
-                      outputs=[self.diagonal_gradient], device=ctx.device)
+            wp.launch(
+                self._diagonal,
+                ctx.n_fluid,
+                inputs=[ctx.state.x, ctx.state.rho, ctx.nb, ctx.params, rest, self.inv_s, self.xbar, self.g],
+                outputs=[self.diagonal_gradient],
+                device=ctx.device,
+            )
 
     def _extrapolate(self, pctx: PressureSolveContext) -> None:
         ctx = self.ctx
         if ctx.n_boundary == 0:
             return
-        wp.launch(mls_evaluate_kernel, ctx.n_boundary,
-                  inputs=[pctx.pressure, ctx.nb, self.coeff, int(self.config.clamp_negative)],
-                  outputs=[self.pressure], device=ctx.device)
+        wp.launch(
+            mls_evaluate_kernel,
+            ctx.n_boundary,
+            inputs=[pctx.pressure, ctx.nb, self.coeff, int(self.config.clamp_negative)],
+            outputs=[self.pressure],
+            device=ctx.device,
+        )
 
     def begin_solve(self, pctx: PressureSolveContext) -> None:
         self._extrapolate(pctx)

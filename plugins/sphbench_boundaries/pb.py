@@ -90,20 +90,26 @@ class PBConfig(PluginConfig):
         "belong to that code's kernel and neighbourhood size",
     )
     max_excess: float | None = Field(
-        1.0e-3, ge=0, description="stabilisation (sphbench's, not Band et al.'s): a compressed sample's density "
+        1.0e-3,
+        ge=0,
+        description="stabilisation (sphbench's, not Band et al.'s): a compressed sample's density "
         "part counts at most max_excess rho0, so its row pushes fluid out by at most that much per step and a "
         "configuration laid out for another method (a lone particle at pressure mirroring's rest height, well "
         "inside the band rest distance) settles instead of being launched. Default: ten times the solvers' "
         "default density tolerance (1e-4), below which a resting column's wall samples stay, so its "
-        "hydrostatic state is the uncapped one; 0: compressed samples only stop further approach; None: no cap")
+        "hydrostatic state is the uncapped one; 0: compressed samples only stop further approach; None: no cap",
+    )
     sparse_rows: Literal["one_sided", "as_wetted", "off"] = Field(
-        "one_sided", description="rows of samples that see fewer than half the fluid neighbours of a fully wetted "
+        "one_sided",
+        description="rows of samples that see fewer than half the fluid neighbours of a fully wetted "
         "sample (a lone particle, a thin sheet), where the calibrated constant does not describe the sample: "
         "one_sided (default): once compressed they only stop further approach; as_wetted: like every other row; "
-        "off: no row (sparse fluid then sees pressure mirroring with c_b = 1)")
+        "off: no row (sparse fluid then sees pressure mirroring with c_b = 1)",
+    )
     omega: float | Literal["solver", "volume_scaled"] = Field(
-        "solver", description="boundary-row relaxation: the solver's omega (default), omega * V_b / V_f^0 (as "
-        "openMaelstrom and a student implementation of Band et al. scale it), or a number"
+        "solver",
+        description="boundary-row relaxation: the solver's omega (default), omega * V_b / V_f^0 (as "
+        "openMaelstrom and a student implementation of Band et al. scale it), or a number",
     )
     initial_pressure_factor: float = Field(0.5, ge=0, le=1, description="p_b^0 = factor * p_b(t - dt)")
     diagonal: Literal["collective", "exact"] = Field(
@@ -193,22 +199,44 @@ def rest_lattice_wall_constant(physics) -> float:
 
 
 @functools.lru_cache(maxsize=16)
-def _calibration(radius: float, support: float, spacing: float, gamma: float, density: float,
-                 volume: float, mass: float, fluid_spacing: float) -> tuple[float, float]:
+def _calibration(
+    radius: float,
+    support: float,
+    spacing: float,
+    gamma: float,
+    density: float,
+    volume: float,
+    mass: float,
+    fluid_spacing: float,
+) -> tuple[float, float]:
     from types import SimpleNamespace
 
-    ph = SimpleNamespace(particle_radius=radius, support_radius=support, boundary_spacing=spacing,
-                         boundary_volume_gamma=gamma, rest_density=density, fluid_volume=volume, fluid_mass=mass,
-                         fluid_spacing=fluid_spacing)
+    ph = SimpleNamespace(
+        particle_radius=radius,
+        support_radius=support,
+        boundary_spacing=spacing,
+        boundary_volume_gamma=gamma,
+        rest_density=density,
+        fluid_volume=volume,
+        fluid_mass=mass,
+        fluid_spacing=fluid_spacing,
+    )
     return rest_lattice_wall_constant(ph), wetted_wall_neighbours(ph)
 
 
 def rest_lattice_calibration(physics) -> tuple[float, float]:
     """(C of :func:`rest_lattice_wall_constant`, fluid neighbours of a fully wetted sample), computed once per
     set of physical parameters (a few tenths of a second on the host)."""
-    return _calibration(physics.particle_radius, physics.support_radius, physics.boundary_spacing,
-                        physics.boundary_volume_gamma, physics.rest_density, physics.fluid_volume,
-                        physics.fluid_mass, physics.fluid_spacing)
+    return _calibration(
+        physics.particle_radius,
+        physics.support_radius,
+        physics.boundary_spacing,
+        physics.boundary_volume_gamma,
+        physics.rest_density,
+        physics.fluid_volume,
+        physics.fluid_mass,
+        physics.fluid_spacing,
+    )
 
 
 @functools.cache
@@ -216,8 +244,9 @@ def make_pb_kernels(gradient: str):
     grad = PRESSURE_GRADIENTS[gradient]
 
     @wp.kernel(module="unique")
-    def boundary_gradient(x_f: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams,
-                          g_out: wp.array(dtype=wp.vec3)):
+    def boundary_gradient(
+        x_f: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams, g_out: wp.array(dtype=wp.vec3)
+    ):
         """G_f = sum_b Psi_b gradW_fb: how fluid particle f responds to a uniform boundary pressure."""
         i = wp.tid()
         g = wp.vec3(0.0, 0.0, 0.0)
@@ -227,12 +256,26 @@ def make_pb_kernels(gradient: str):
         g_out[i] = g
 
     @wp.kernel(module="unique")
-    def begin_rows(x_f: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), g_f: wp.array(dtype=wp.vec3),
-                   collective: int, nb: Neighborhood, prm: SphParams,
-                   mode: int, divergence: int, wall_constant: float, static_part: wp.array(dtype=float),
-                   excess_cap: float, sparse_mode: int, min_wet: int,
-                   warm: float, increments: int, rho_b: wp.array(dtype=float), a_bb: wp.array(dtype=float),
-                   p_b: wp.array(dtype=float)):
+    def begin_rows(
+        x_f: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        g_f: wp.array(dtype=wp.vec3),
+        collective: int,
+        nb: Neighborhood,
+        prm: SphParams,
+        mode: int,
+        divergence: int,
+        wall_constant: float,
+        static_part: wp.array(dtype=float),
+        excess_cap: float,
+        sparse_mode: int,
+        min_wet: int,
+        warm: float,
+        increments: int,
+        rho_b: wp.array(dtype=float),
+        a_bb: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+    ):
         b = wp.tid()
         n = nb.bf_cnt[b]
         xb = nb.x_b[b]
@@ -280,10 +323,22 @@ def make_pb_kernels(gradient: str):
             p_b[b] = warm * p_b[b]
 
     @wp.kernel(module="unique")
-    def update_rows(x_f: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3),
-                    nb: Neighborhood, prm: SphParams, rho_b: wp.array(dtype=float), a_bb: wp.array(dtype=float),
-                    omega: float, omega_scale: wp.array(dtype=float), increments: int, eps: float,
-                    conv: Convergence, pending: int, p_b: wp.array(dtype=float)):
+    def update_rows(
+        x_f: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        acc: wp.array(dtype=wp.vec3),
+        nb: Neighborhood,
+        prm: SphParams,
+        rho_b: wp.array(dtype=float),
+        a_bb: wp.array(dtype=float),
+        omega: float,
+        omega_scale: wp.array(dtype=float),
+        increments: int,
+        eps: float,
+        conv: Convergence,
+        pending: int,
+        p_b: wp.array(dtype=float),
+    ):
         b = wp.tid()
         # the sample's world has converged (or the check still pending in this sweep stops it): keep its
         # pressure, so the rows end at the iterate of the fluid's last checked sweep
@@ -311,8 +366,14 @@ def make_pb_kernels(gradient: str):
 
 
 @wp.kernel
-def boundary_self_density(grid_b: wp.uint64, x_b: wp.array(dtype=wp.vec3), b_active: wp.array(dtype=wp.int32),
-                          psi_b: wp.array(dtype=float), h: float, out: wp.array(dtype=float)):
+def boundary_self_density(
+    grid_b: wp.uint64,
+    x_b: wp.array(dtype=wp.vec3),
+    b_active: wp.array(dtype=wp.int32),
+    psi_b: wp.array(dtype=float),
+    h: float,
+    out: wp.array(dtype=float),
+):
     """sum_b' Psi_b' W_bb' over active samples, the sample itself included [kg/m^3] (the boundary part of the
     literal SPH density of a sample)."""
     b = wp.tid()
@@ -384,13 +445,27 @@ class PressureBoundaries(Boundary):
         if ctx.n_boundary == 0:
             return
         if cfg.omega == "volume_scaled":
-            wp.launch(volume_ratio_kernel, ctx.n_boundary, inputs=[ctx.model.volume_b, ctx.physics.fluid_volume],
-                      outputs=[self.omega_scale], device=ctx.device)
+            wp.launch(
+                volume_ratio_kernel,
+                ctx.n_boundary,
+                inputs=[ctx.model.volume_b, ctx.physics.fluid_volume],
+                outputs=[self.omega_scale],
+                device=ctx.device,
+            )
         if cfg.boundary_density == "sph":
-            wp.launch(boundary_self_density, ctx.n_boundary,
-                      inputs=[ctx.neighbors.grid_b.id, ctx.model.x_b, ctx.model.b_active, ctx.nb.psi_b,
-                              ctx.physics.support_radius],
-                      outputs=[self.static_part], device=ctx.device)
+            wp.launch(
+                boundary_self_density,
+                ctx.n_boundary,
+                inputs=[
+                    ctx.neighbors.grid_b.id,
+                    ctx.model.x_b,
+                    ctx.model.b_active,
+                    ctx.nb.psi_b,
+                    ctx.physics.support_radius,
+                ],
+                outputs=[self.static_part],
+                device=ctx.device,
+            )
 
     def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
         return {f"pressure_{kind}": ("boundary", arr) for kind, arr in self.pressures.items()}
@@ -409,23 +484,59 @@ class PressureBoundaries(Boundary):
         cfg: PBConfig = self.config
         collective = cfg.diagonal == "collective"
         if collective:
-            wp.launch(self.boundary_gradient, ctx.n_fluid, inputs=[ctx.state.x, ctx.nb, ctx.params],
-                      outputs=[self.g_f], device=ctx.device)
-        wp.launch(self.begin_rows, ctx.n_boundary,
-                  inputs=[ctx.state.x, ctx.state.rho, self.g_f, int(collective), ctx.nb, ctx.params,
-                          DENSITY_MODES[cfg.boundary_density],
-                          int(pctx.kind == "divergence"), self.wall_constant,
-                          self.static_part, self.excess_cap, SPARSE_MODES[cfg.sparse_rows], self.min_wet,
-                          cfg.initial_pressure_factor, int(pctx.increments)],
-                  outputs=[self.rho_b, self.a_bb, self.pressure_array(pctx.kind)], device=ctx.device)
+            wp.launch(
+                self.boundary_gradient,
+                ctx.n_fluid,
+                inputs=[ctx.state.x, ctx.nb, ctx.params],
+                outputs=[self.g_f],
+                device=ctx.device,
+            )
+        wp.launch(
+            self.begin_rows,
+            ctx.n_boundary,
+            inputs=[
+                ctx.state.x,
+                ctx.state.rho,
+                self.g_f,
+                int(collective),
+                ctx.nb,
+                ctx.params,
+                DENSITY_MODES[cfg.boundary_density],
+                int(pctx.kind == "divergence"),
+                self.wall_constant,
+                self.static_part,
+                self.excess_cap,
+                SPARSE_MODES[cfg.sparse_rows],
+                self.min_wet,
+                cfg.initial_pressure_factor,
+                int(pctx.increments),
+            ],
+            outputs=[self.rho_b, self.a_bb, self.pressure_array(pctx.kind)],
+            device=ctx.device,
+        )
 
     def update_pressure(self, pctx: PressureSolveContext) -> None:
         ctx = self.ctx
         if ctx.n_boundary == 0:
             return
-        wp.launch(self.update_rows, ctx.n_boundary,
-                  inputs=[ctx.state.x, pctx.velocity, pctx.acceleration, ctx.nb, ctx.params, self.rho_b, self.a_bb,
-                          self._base_omega(pctx), self.omega_scale, int(pctx.increments), self.eps,
-                          pctx.convergence if pctx.convergence is not None else active_only(pctx.world_active),
-                          int(pctx.check_pending)],
-                  outputs=[self.pressure_array(pctx.kind)], device=ctx.device)
+        wp.launch(
+            self.update_rows,
+            ctx.n_boundary,
+            inputs=[
+                ctx.state.x,
+                pctx.velocity,
+                pctx.acceleration,
+                ctx.nb,
+                ctx.params,
+                self.rho_b,
+                self.a_bb,
+                self._base_omega(pctx),
+                self.omega_scale,
+                int(pctx.increments),
+                self.eps,
+                pctx.convergence if pctx.convergence is not None else active_only(pctx.world_active),
+                int(pctx.check_pending),
+            ],
+            outputs=[self.pressure_array(pctx.kind)],
+            device=ctx.device,
+        )

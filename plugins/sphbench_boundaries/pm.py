@@ -21,7 +21,8 @@ from sphbench.api import Boundary, PluginConfig
 class PMConfig(PluginConfig):
     pm_factor: Literal[1, 2] = Field(2, description="c_b: 2 = symmetric mirror (default), 1 = Akinci form")
     diagonal_factor: Literal[1, 2] | None = Field(
-        None, description="c_b in the solver's diagonal; default: pm_factor (openMaelstrom: 1 with pm_factor 2)")
+        None, description="c_b in the solver's diagonal; default: pm_factor (openMaelstrom: 1 with pm_factor 2)"
+    )
 
 
 class PressureMirroring(Boundary):

@@ -46,35 +46,49 @@ __version__ = "0.2.0"
 
 class DFSPHConfig(PluginConfig):
     formulation: Literal["total", "kappa"] = Field(
-        "total", description="total: relaxed Jacobi on total pressures kept between steps (default); kappa: "
-        "Bender & Koschier 2017's one-sided per-iteration increments (the behaviour before sphbench 0.2)")
+        "total",
+        description="total: relaxed Jacobi on total pressures kept between steps (default); kappa: "
+        "Bender & Koschier 2017's one-sided per-iteration increments (the behaviour before sphbench 0.2)",
+    )
     density_tolerance: float = Field(1.0e-4, gt=0, description="mean density error eta [-] (0.01 %)")
     divergence_tolerance: float = Field(1.0e-3, gt=0, description="mean divergence error eta_v [-] (0.1 %)")
     # at most MAX_UNCHECKED_SWEEPS: the sweeps before the minimum are issued one by one into the captured step
     density_min_iterations: int = Field(
-        10, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        10,
+        ge=1,
+        le=MAX_UNCHECKED_SWEEPS,
         description="density sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows "
-        "the iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)")
+        "the iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)",
+    )
     density_max_iterations: int = Field(100, ge=1)
     divergence_min_iterations: int = Field(
-        5, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        5,
+        ge=1,
+        le=MAX_UNCHECKED_SWEEPS,
         description="divergence sweeps at least (SPlisHSPlasH: 1; with 1 the pressure of a resting column "
-        "with PM walls came out 6 % steeper than hydrostatic, with 5 3 %, with 10 within 1 %)")
+        "with PM walls came out 6 % steeper than hydrostatic, with 5 3 %, with 10 within 1 %)",
+    )
     divergence_max_iterations: int = Field(100, ge=1)
     divergence_solve: bool = Field(True, description="switch off only for an ablation (reported)")
     omega: float = Field(0.5, gt=0, le=1, description="relaxation factor of the total formulation")
     warm_start: bool = Field(True, description="start each solve from the last step's pressures")
     warm_start_density_factor: float = Field(
-        0.5, ge=0, le=1, description="fraction of last step's density pressure to start from (SPlisHSPlasH: 0.5)")
+        0.5, ge=0, le=1, description="fraction of last step's density pressure to start from (SPlisHSPlasH: 0.5)"
+    )
     warm_start_divergence_factor: float = Field(
-        0.5, ge=0, le=1, description="fraction of last step's divergence pressure to start from (SPlisHSPlasH: 0.5)")
+        0.5, ge=0, le=1, description="fraction of last step's divergence pressure to start from (SPlisHSPlasH: 0.5)"
+    )
     warm_start_where: Literal["active", "all"] = Field(
-        "active", description="active: reuse last step's pressure only where the solve's source is active "
-        "(compressed, or converging), as SPlisHSPlasH does; all: everywhere")
+        "active",
+        description="active: reuse last step's pressure only where the solve's source is active "
+        "(compressed, or converging), as SPlisHSPlasH does; all: everywhere",
+    )
     warm_start_density_cap: float = Field(
-        2.5e-4, gt=0, description="cap on the density warm start, as p dt^2 / rho0 [m^2] (SPlisHSPlasH: 2.5e-4)")
+        2.5e-4, gt=0, description="cap on the density warm start, as p dt^2 / rho0 [m^2] (SPlisHSPlasH: 2.5e-4)"
+    )
     warm_start_divergence_cap: float = Field(
-        0.5, gt=0, description="cap on the divergence warm start, as p dt / rho0 [m^2/s] (SPlisHSPlasH: 0.5)")
+        0.5, gt=0, description="cap on the divergence warm start, as p dt / rho0 [m^2/s] (SPlisHSPlasH: 0.5)"
+    )
     min_neighbors_divergence: int = Field(
         20, ge=0, description="particles with fewer neighbours get no divergence source (deficiency)"
     )
@@ -94,8 +108,10 @@ class DFSPHConfig(PluginConfig):
         for solve in ("density", "divergence"):
             low, high = getattr(self, f"{solve}_min_iterations"), getattr(self, f"{solve}_max_iterations")
             if low > high:  # no sweep count could satisfy both
-                raise ValueError(f"{solve}_min_iterations = {low} is above {solve}_max_iterations = {high}; "
-                                 f"allowed: {solve}_min_iterations <= {solve}_max_iterations")
+                raise ValueError(
+                    f"{solve}_min_iterations = {low} is above {solve}_max_iterations = {high}; "
+                    f"allowed: {solve}_min_iterations <= {solve}_max_iterations"
+                )
         return self
 
 
@@ -105,9 +121,17 @@ def kappa_kernels(gradient: str) -> SimpleNamespace:
     t = pressure_terms(gradient)
 
     @wp.kernel(module="unique")
-    def predict_density(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                        aii: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, eps: float,
-                        err: wp.array(dtype=float), p: wp.array(dtype=float)):
+    def predict_density(
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        aii: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        eps: float,
+        err: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ):
         """rho*_i = rho_i + dt Drho/Dt (clamped >= rho0), its error, and the increment
         p_i = kappa_i rho_i = (rho*_i - rho0) / (-a_ii) [Pa] (alpha_i = -dt^2 / (rho_i a_ii))."""
         i = wp.tid()
@@ -119,9 +143,18 @@ def kappa_kernels(gradient: str) -> SimpleNamespace:
         p[i] = inc
 
     @wp.kernel(module="unique")
-    def predict_divergence(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
-                           n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, nb: Neighborhood,
-                           prm: SphParams, eps: float, err: wp.array(dtype=float), p: wp.array(dtype=float)):
+    def predict_divergence(
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        aii: wp.array(dtype=float),
+        n_neighbors: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        nb: Neighborhood,
+        prm: SphParams,
+        eps: float,
+        err: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ):
         """D_i = max(Drho/Dt, 0) (0 for deficient particles), its error D dt / rho0, and the increment
         p_i = kappa^v_i rho_i = dt D_i / (-a_ii) [Pa]."""
         i = wp.tid()
@@ -135,9 +168,17 @@ def kappa_kernels(gradient: str) -> SimpleNamespace:
         p[i] = inc
 
     @wp.kernel(module="unique")
-    def apply_pressure(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                       p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, active: wp.array(dtype=wp.int32),
-                       v: wp.array(dtype=wp.vec3), p_total: wp.array(dtype=float)):
+    def apply_pressure(
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        active: wp.array(dtype=wp.int32),
+        v: wp.array(dtype=wp.vec3),
+        p_total: wp.array(dtype=float),
+    ):
         """v_i += dt a^p_i(p) and accumulate the applied pressure (worlds still iterating only)."""
         i = wp.tid()
         if active[nb.f_world[i]] == 0:
@@ -145,13 +186,15 @@ def kappa_kernels(gradient: str) -> SimpleNamespace:
         v[i] = v[i] + prm.dt * t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
         p_total[i] = p_total[i] + p[i]
 
-    return SimpleNamespace(predict_density=predict_density, predict_divergence=predict_divergence,
-                           apply_pressure=apply_pressure)
+    return SimpleNamespace(
+        predict_density=predict_density, predict_divergence=predict_divergence, apply_pressure=apply_pressure
+    )
 
 
 @wp.kernel
-def warm_start_kernel(err: wp.array(dtype=float), stored: wp.array(dtype=float), factor: float, scale: float,
-                      p: wp.array(dtype=float)):
+def warm_start_kernel(
+    err: wp.array(dtype=float), stored: wp.array(dtype=float), factor: float, scale: float, p: wp.array(dtype=float)
+):
     """Kappa warm start: reuse the stored pressure only where the solve's source is active."""
     i = wp.tid()
     w = float(0.0)
@@ -181,27 +224,50 @@ def scale_copy_kernel(src: wp.array(dtype=float), scale: float, dst: wp.array(dt
 class _KappaSolves:
     """The kappa formulation's two solves (Bender & Koschier 2017, Alg. 2 and 3) on shared scratch."""
 
-    def __init__(self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, cfg: DFSPHConfig,
-                 eps: float) -> None:
+    def __init__(
+        self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, cfg: DFSPHConfig, eps: float
+    ) -> None:
         self.ctx, self.boundary, self.diag, self.cfg, self.eps = ctx, boundary, diag, cfg, eps
         dev, n = ctx.device, ctx.n_fluid
         self.k = kappa_kernels(ctx.physics.pressure_gradient)
         self.p_incr = wp.zeros(n, dtype=float, device=dev)
         self.p_div_total = wp.zeros(n, dtype=float, device=dev)
-        self.stored = {"density": wp.zeros(n, dtype=float, device=dev),  # p dt^2: dt-independent
-                       "divergence": wp.zeros(n, dtype=float, device=dev)}  # p dt
+        self.stored = {
+            "density": wp.zeros(n, dtype=float, device=dev),  # p dt^2: dt-independent
+            "divergence": wp.zeros(n, dtype=float, device=dev),
+        }  # p dt
         self.no_acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.loops = {
-            "density": ConvergenceLoop(ctx.model, ctx.frozen, cfg.density_tolerance, cfg.density_min_iterations,
-                                       cfg.density_max_iterations, error_sum=ctx.numerics.error_sum, name="density"),
-            "divergence": ConvergenceLoop(ctx.model, ctx.frozen, cfg.divergence_tolerance,
-                                          cfg.divergence_min_iterations, cfg.divergence_max_iterations,
-                                          error_sum=ctx.numerics.error_sum, name="divergence"),
+            "density": ConvergenceLoop(
+                ctx.model,
+                ctx.frozen,
+                cfg.density_tolerance,
+                cfg.density_min_iterations,
+                cfg.density_max_iterations,
+                error_sum=ctx.numerics.error_sum,
+                name="density",
+            ),
+            "divergence": ConvergenceLoop(
+                ctx.model,
+                ctx.frozen,
+                cfg.divergence_tolerance,
+                cfg.divergence_min_iterations,
+                cfg.divergence_max_iterations,
+                error_sum=ctx.numerics.error_sum,
+                name="divergence",
+            ),
         }
         self.contexts = {
-            kind: PressureSolveContext(kind=kind, increments=True, pressure=self.p_incr, velocity=velocity,
-                                       acceleration=self.no_acceleration, world_active=self.loops[kind].active,
-                                       omega=1.0, convergence=self.loops[kind].convergence)
+            kind: PressureSolveContext(
+                kind=kind,
+                increments=True,
+                pressure=self.p_incr,
+                velocity=velocity,
+                acceleration=self.no_acceleration,
+                world_active=self.loops[kind].active,
+                omega=1.0,
+                convergence=self.loops[kind].convergence,
+            )
             for kind, velocity in (("divergence", ctx.state.v), ("density", ctx.state.v_star))
         }
 
@@ -219,26 +285,53 @@ class _KappaSolves:
 
         def predict() -> None:
             if kind == "density":
-                wp.launch(self.k.predict_density, n, inputs=[st.x, velocity, st.rho, self.diag.aii, nb, prm, self.eps],
-                          outputs=[loop.error, self.p_incr], device=dev)
+                wp.launch(
+                    self.k.predict_density,
+                    n,
+                    inputs=[st.x, velocity, st.rho, self.diag.aii, nb, prm, self.eps],
+                    outputs=[loop.error, self.p_incr],
+                    device=dev,
+                )
             else:
-                wp.launch(self.k.predict_divergence, n,
-                          inputs=[st.x, velocity, self.diag.aii, self.diag.n_neighbors, cfg.min_neighbors_divergence,
-                                  nb, prm, self.eps],
-                          outputs=[loop.error, self.p_incr], device=dev)
+                wp.launch(
+                    self.k.predict_divergence,
+                    n,
+                    inputs=[
+                        st.x,
+                        velocity,
+                        self.diag.aii,
+                        self.diag.n_neighbors,
+                        cfg.min_neighbors_divergence,
+                        nb,
+                        prm,
+                        self.eps,
+                    ],
+                    outputs=[loop.error, self.p_incr],
+                    device=dev,
+                )
 
         def correct() -> None:
             with part("boundary"):
                 self.boundary.update_pressure(pctx)
-            wp.launch(self.k.apply_pressure, n, inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm, loop.active],
-                      outputs=[velocity, total], device=dev)
+            wp.launch(
+                self.k.apply_pressure,
+                n,
+                inputs=[st.x, st.rho, self.p_incr, p_b, nb, prm, loop.active],
+                outputs=[velocity, total],
+                device=dev,
+            )
 
         factor = cfg.warm_start_density_factor if kind == "density" else cfg.warm_start_divergence_factor
         scale = dt * dt if kind == "density" else dt
         if cfg.warm_start and factor > 0:
             predict()
-            wp.launch(warm_start_kernel, n, inputs=[loop.error, self.stored[kind], factor, 1.0 / scale],
-                      outputs=[self.p_incr], device=dev)
+            wp.launch(
+                warm_start_kernel,
+                n,
+                inputs=[loop.error, self.stored[kind], factor, 1.0 / scale],
+                outputs=[self.p_incr],
+                device=dev,
+            )
             correct()
         loop.run(predict, correct)
         wp.launch(scale_copy_kernel, n, inputs=[total, scale], outputs=[self.stored[kind]], device=dev)
@@ -256,11 +349,17 @@ class DFSPHSolver(Solver):
     #: for the type checker only (a bare annotation: no class attribute is created)
     config: DFSPHConfig
     stats_names: ClassVar[tuple[str, ...]] = (
-        "density_iterations", "density_error", "divergence_iterations", "divergence_error")
+        "density_iterations",
+        "density_error",
+        "divergence_iterations",
+        "divergence_error",
+    )
     stats_units: ClassVar[tuple[str, ...]] = ("1", "1", "1", "1")
     solves: ClassVar[tuple[str, ...]] = ("divergence", "density")
-    sweep_fields: ClassVar[dict[str, str]] = {"tolerance": "density_tolerance",
-                                              "max_iterations": "density_max_iterations"}
+    sweep_fields: ClassVar[dict[str, str]] = {
+        "tolerance": "density_tolerance",
+        "max_iterations": "density_max_iterations",
+    }
     # the reference's divergence solve at ten times its density tolerance: the ratio of the defaults
     reference_tolerances: ClassVar[dict[str, float]] = {"divergence_tolerance": 10.0}
     reference_caps: ClassVar[tuple[str, ...]] = ("density_max_iterations", "divergence_max_iterations")
@@ -277,17 +376,32 @@ class DFSPHSolver(Solver):
             warm = cfg.warm_start
             warm_only_active = cfg.warm_start_where == "active"
             self.divergence = JacobiSolve(
-                ctx, boundary, self.diag, "divergence", tolerance=cfg.divergence_tolerance,
-                min_iterations=cfg.divergence_min_iterations, max_iterations=cfg.divergence_max_iterations,
+                ctx,
+                boundary,
+                self.diag,
+                "divergence",
+                tolerance=cfg.divergence_tolerance,
+                min_iterations=cfg.divergence_min_iterations,
+                max_iterations=cfg.divergence_max_iterations,
                 warm_factor=cfg.warm_start_divergence_factor if warm else 0.0,
                 warm_cap=cfg.warm_start_divergence_cap * ph.rest_density / ph.time_step,
-                min_neighbors=cfg.min_neighbors_divergence, omega=cfg.omega, warm_only_active=warm_only_active)
+                min_neighbors=cfg.min_neighbors_divergence,
+                omega=cfg.omega,
+                warm_only_active=warm_only_active,
+            )
             self.density = JacobiSolve(
-                ctx, boundary, self.diag, "density", tolerance=cfg.density_tolerance,
-                min_iterations=cfg.density_min_iterations, max_iterations=cfg.density_max_iterations,
+                ctx,
+                boundary,
+                self.diag,
+                "density",
+                tolerance=cfg.density_tolerance,
+                min_iterations=cfg.density_min_iterations,
+                max_iterations=cfg.density_max_iterations,
                 warm_factor=cfg.warm_start_density_factor if warm else 0.0,
-                warm_cap=cfg.warm_start_density_cap * ph.rest_density / ph.time_step**2, omega=cfg.omega,
-                warm_only_active=warm_only_active)
+                warm_cap=cfg.warm_start_density_cap * ph.rest_density / ph.time_step**2,
+                omega=cfg.omega,
+                warm_only_active=warm_only_active,
+            )
             self.loops = {"density": self.density.loop, "divergence": self.divergence.loop}
         else:
             self.kappa = _KappaSolves(ctx, boundary, self.diag, cfg, self.diag_eps(ph))
@@ -295,8 +409,10 @@ class DFSPHSolver(Solver):
 
     def persistent_arrays(self) -> dict[str, tuple[str, wp.array]]:
         if self.config.formulation == "total":
-            return {"density_pressure": ("fluid", self.density.pressure),
-                    "divergence_pressure": ("fluid", self.divergence.pressure)}
+            return {
+                "density_pressure": ("fluid", self.density.pressure),
+                "divergence_pressure": ("fluid", self.divergence.pressure),
+            }
         return {f"stored_{k}": ("fluid", v) for k, v in self.kappa.stored.items()}
 
     @staticmethod
@@ -325,8 +441,13 @@ class DFSPHSolver(Solver):
             self.density.solve(st.v_star, st.v_star)
             record_solve(self.loops["density"], self.stats, 0)
             if cfg.divergence_solve:
-                wp.launch(sum_kernel, n, inputs=[self.density.pressure, self.divergence.pressure],
-                          outputs=[st.pressure], device=dev)
+                wp.launch(
+                    sum_kernel,
+                    n,
+                    inputs=[self.density.pressure, self.divergence.pressure],
+                    outputs=[st.pressure],
+                    device=dev,
+                )
             else:
                 wp.copy(st.pressure, self.density.pressure)
             return

@@ -38,24 +38,35 @@ class IISPHConfig(PluginConfig):
     tolerance: float = Field(1.0e-4, gt=0, description="mean predicted density error eta [-] (0.01 %)")
     # at most MAX_UNCHECKED_SWEEPS: the sweeps before the minimum are issued one by one into the captured step
     min_iterations: int = Field(
-        10, ge=1, le=MAX_UNCHECKED_SWEEPS,
+        10,
+        ge=1,
+        le=MAX_UNCHECKED_SWEEPS,
         description="sweeps at least (SPlisHSPlasH: 2; at 2 a resting column's pressure follows the "
-        "iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)")
+        "iteration count from step to step, at 10 it is steady; moving fluid needs more sweeps anyway)",
+    )
     max_iterations: int = Field(100, ge=1)
     initial_pressure_factor: float = Field(
-        0.5, ge=0, le=1, description="p^0 = factor * p(t - dt) (Ihmsen 2014, SPlisHSPlasH: 0.5)")
+        0.5, ge=0, le=1, description="p^0 = factor * p(t - dt) (Ihmsen 2014, SPlisHSPlasH: 0.5)"
+    )
     error: Literal["compression", "signed_pressurized", "splishsplash"] = Field(
-        "compression", description="stopping error: mean clamped compression; the signed deviation of the "
-        "pressurized particles; or SPlisHSPlasH's IISPH measure, that signed form times (1 - omega)")
+        "compression",
+        description="stopping error: mean clamped compression; the signed deviation of the "
+        "pressurized particles; or SPlisHSPlasH's IISPH measure, that signed form times (1 - omega)",
+    )
     warm_start_cap: float = Field(
-        1.0, gt=0, description="cap on the previous pressure used for the warm start, as p dt^2 / rho0 [m^2] "
-        "(1 m^2: 1e9 Pa at dt = 1 ms, i.e. no cap in practice)")
+        1.0,
+        gt=0,
+        description="cap on the previous pressure used for the warm start, as p dt^2 / rho0 [m^2] "
+        "(1 m^2: 1e9 Pa at dt = 1 ms, i.e. no cap in practice)",
+    )
 
     @model_validator(mode="after")
     def _sweeps_possible(self) -> IISPHConfig:
         if self.min_iterations > self.max_iterations:  # no sweep count could satisfy both
-            raise ValueError(f"min_iterations = {self.min_iterations} is above max_iterations = "
-                             f"{self.max_iterations}; allowed: min_iterations <= max_iterations")
+            raise ValueError(
+                f"min_iterations = {self.min_iterations} is above max_iterations = "
+                f"{self.max_iterations}; allowed: min_iterations <= max_iterations"
+            )
         return self
 
 
@@ -84,14 +95,22 @@ class IISPHSolver(Solver):
         self.diag = DensityAndDiagonal(ctx, boundary)
         ph = ctx.physics
         # The iterate is the state's pressure itself: what the step reports is what it applied.
-        self.solve = JacobiSolve(ctx, boundary, self.diag, "density", tolerance=cfg.tolerance,
-                                 min_iterations=cfg.min_iterations, max_iterations=cfg.max_iterations,
-                                 omega=cfg.omega, warm_factor=cfg.initial_pressure_factor,
-                                 warm_cap=cfg.warm_start_cap * ph.rest_density / ph.time_step**2,
-                                 warm_only_active=False,
-                                 signed_error=cfg.error != "compression",
-                                 error_scale=1.0 - cfg.omega if cfg.error == "splishsplash" else 1.0,
-                                 pressure=ctx.state.pressure)
+        self.solve = JacobiSolve(
+            ctx,
+            boundary,
+            self.diag,
+            "density",
+            tolerance=cfg.tolerance,
+            min_iterations=cfg.min_iterations,
+            max_iterations=cfg.max_iterations,
+            omega=cfg.omega,
+            warm_factor=cfg.initial_pressure_factor,
+            warm_cap=cfg.warm_start_cap * ph.rest_density / ph.time_step**2,
+            warm_only_active=False,
+            signed_error=cfg.error != "compression",
+            error_scale=1.0 - cfg.omega if cfg.error == "splishsplash" else 1.0,
+            pressure=ctx.state.pressure,
+        )
 
     def convergence_limits(self) -> dict[str, tuple[float, int]]:
         return {"density": (self.config.tolerance, self.config.max_iterations)}

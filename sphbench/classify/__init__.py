@@ -18,12 +18,26 @@ from sphbench.classify.inputs import Sequence
 from sphbench.classify.result import Classified, figure_png, read_provenance, weights_toml
 from sphbench.errors import ConfigError
 
-__all__ = ["CONFIGS", "MOTIONS", "ROWS", "Classified", "Thresholds", "classify_sequences", "figure_png",
-           "load_inputs", "read_provenance", "weights_toml"]
+__all__ = [
+    "CONFIGS",
+    "MOTIONS",
+    "ROWS",
+    "Classified",
+    "Thresholds",
+    "classify_sequences",
+    "figure_png",
+    "load_inputs",
+    "read_provenance",
+    "weights_toml",
+]
 
 
-def classify_sequences(seqs: list[Sequence], th: Thresholds, name: str | None = None,
-                       window: tuple[float | None, float | None] = (None, None)) -> Classified:
+def classify_sequences(
+    seqs: list[Sequence],
+    th: Thresholds,
+    name: str | None = None,
+    window: tuple[float | None, float | None] = (None, None),
+) -> Classified:
     """Row counts of every frame of every sequence (each with its own support radius where ``reach`` is
     open), of the frames with start <= time <= end where ``window`` says; a clear ConfigError where no frame
     is left or no particle comes within reach of a boundary."""
@@ -39,11 +53,14 @@ def classify_sequences(seqs: list[Sequence], th: Thresholds, name: str | None = 
         reach = rth.resolved_reach
         resolved = resolved or rth
         if resolved.reach != rth.reach:
-            notes.append(f"reach differs between inputs: {resolved.reach:g} m and {rth.reach:g} m (their support "
-                         "radii)")
+            notes.append(
+                f"reach differs between inputs: {resolved.reach:g} m and {rth.reach:g} m (their support radii)"
+            )
         if rth.sheet_spread * seq.spacing >= 2.0 * reach:
-            notes.append(f"sheet_spread = {rth.sheet_spread:g} spacings spans the whole neighbourhood (2 x reach = "
-                         f"{2 * reach:g} m): no particle can be bulk")
+            notes.append(
+                f"sheet_spread = {rth.sheet_spread:g} spacings spans the whole neighbourhood (2 x reach = "
+                f"{2 * reach:g} m): no particle can be bulk"
+            )
         ts = np.array([f.time for f in seq.frames])
         for f in seq.frames:
             counts.append(_row_counts(classify_frame(f.x, f.v, f.world, f.wall, seq.spacing, rth)))
@@ -53,13 +70,23 @@ def classify_sequences(seqs: list[Sequence], th: Thresholds, name: str | None = 
         notes += [f"{seq.label}: {n}" for n in seq.notes]
     if resolved is None:  # load_inputs never gives no sequence
         raise ConfigError("no input to classify")
-    c = Classified(name or (seqs[0].label if len(seqs) == 1 else "+".join(s.label for s in seqs)),
-                   [s.source or s.label for s in seqs], resolved, np.concatenate(times), t,
-                   np.array(counts, dtype=np.int64), np.concatenate(weights), np.array(totals), notes)
+    c = Classified(
+        name or (seqs[0].label if len(seqs) == 1 else "+".join(s.label for s in seqs)),
+        [s.source or s.label for s in seqs],
+        resolved,
+        np.concatenate(times),
+        t,
+        np.array(counts, dtype=np.int64),
+        np.concatenate(weights),
+        np.array(totals),
+        notes,
+    )
     if c.counts.sum() == 0:
-        raise ConfigError(f"no fluid particle comes within reach ({resolved.reach:g} m) of a boundary in any of the "
-                          f"{len(c.times)} frame(s) of {', '.join(c.sources)}; nothing to classify (check the "
-                          "boundary's units and position, or raise --reach)")
+        raise ConfigError(
+            f"no fluid particle comes within reach ({resolved.reach:g} m) of a boundary in any of the "
+            f"{len(c.times)} frame(s) of {', '.join(c.sources)}; nothing to classify (check the "
+            "boundary's units and position, or raise --reach)"
+        )
     return c
 
 
@@ -75,10 +102,17 @@ def _windowed(seq: Sequence, start: float | None, end: float | None) -> Sequence
     return Sequence(seq.label, seq.spacing, seq.support_radius, seq.time_unit, frames, seq.notes, seq.source)
 
 
-def load_inputs(paths: list[Path], *, boundary_particles: Path | None = None, boundary_mesh: Path | None = None,
-                particle_radius: float | None = None, support_radius: float | None = None,
-                time_step: float | None = None, velocity_field: str | None = None,
-                boundary_spacing: float | None = None) -> list[Sequence]:
+def load_inputs(
+    paths: list[Path],
+    *,
+    boundary_particles: Path | None = None,
+    boundary_mesh: Path | None = None,
+    particle_radius: float | None = None,
+    support_radius: float | None = None,
+    time_step: float | None = None,
+    velocity_field: str | None = None,
+    boundary_spacing: float | None = None,
+) -> list[Sequence]:
     """Sphbench run files (``.nc``; each its own sequence) or the frame files of one sequence of another code."""
     from sphbench.classify import inputs
 
@@ -89,8 +123,16 @@ def load_inputs(paths: list[Path], *, boundary_particles: Path | None = None, bo
     if runs:
         if len(runs) != len(paths):
             raise ConfigError("inputs mix run files (.nc) and particle frames; classify them separately")
-        extra = [n for n, v in (("--boundary-particles", boundary_particles), ("--boundary-mesh", boundary_mesh),
-                                ("--particle-radius", particle_radius), ("--time-step", time_step)) if v is not None]
+        extra = [
+            n
+            for n, v in (
+                ("--boundary-particles", boundary_particles),
+                ("--boundary-mesh", boundary_mesh),
+                ("--particle-radius", particle_radius),
+                ("--time-step", time_step),
+            )
+            if v is not None
+        ]
         if extra:
             raise ConfigError(f"{', '.join(extra)} apply to particle frames of other codes; a run file has its own")
         return [inputs.read_run_file(p) for p in runs]
@@ -98,11 +140,15 @@ def load_inputs(paths: list[Path], *, boundary_particles: Path | None = None, bo
     if bad:
         raise ConfigError(f"input {bad[0]} is neither a run file (.nc) nor a particle frame (.vtu, .vtk, .vtp, .ply)")
     if particle_radius is None:
-        raise ConfigError("particle frames need --particle-radius (the fluid particle radius r [m]; the spacing is "
-                          "2 r and the reach the support radius, 4 r unless --support-radius says)")
+        raise ConfigError(
+            "particle frames need --particle-radius (the fluid particle radius r [m]; the spacing is "
+            "2 r and the reach the support radius, 4 r unless --support-radius says)"
+        )
     if (boundary_particles is None) == (boundary_mesh is None):
-        raise ConfigError("particle frames need their boundary: exactly one of --boundary-particles (samples, "
-                          "optionally with point data 'normal') or --boundary-mesh (a triangle mesh)")
+        raise ConfigError(
+            "particle frames need their boundary: exactly one of --boundary-particles (samples, "
+            "optionally with point data 'normal') or --boundary-mesh (a triangle mesh)"
+        )
     if boundary_spacing is not None and not boundary_spacing > 0:
         raise ConfigError(f"--boundary-spacing = {boundary_spacing!r} m; allowed: > 0")
     if boundary_mesh is not None:

@@ -117,8 +117,9 @@ def _ragged(lists: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.repeat(np.arange(len(lists)), lengths), members
 
 
-def classify_frame(x: np.ndarray, v: np.ndarray, world: np.ndarray, wall: Wall, spacing: float,
-                   th: Thresholds) -> np.ndarray:
+def classify_frame(
+    x: np.ndarray, v: np.ndarray, world: np.ndarray, wall: Wall, spacing: float, th: Thresholds
+) -> np.ndarray:
     """Row code per fluid particle: ``motion * 3 + config`` (indices into MOTIONS and CONFIGS), or UNCLASSIFIED.
 
     Args:
@@ -155,8 +156,9 @@ def classify_frame(x: np.ndarray, v: np.ndarray, world: np.ndarray, wall: Wall, 
     walls2 = np.bincount(owner[off], minlength=p.shape[0]) > 0
     speed = np.linalg.norm(vel, axis=1)
     along = np.abs(np.einsum("ij,ij->i", vel, n0)) / np.maximum(speed, 1e-300)
-    motion = np.where(speed <= th.rest_speed, 0,
-                      np.where(walls2, 3, np.where(along >= math.cos(math.radians(th.normal_angle)), 2, 1)))
+    motion = np.where(
+        speed <= th.rest_speed, 0, np.where(walls2, 3, np.where(along >= math.cos(math.radians(th.normal_angle)), 2, 1))
+    )
     # fluid neighbourhood: neighbour count and the extent of the offsets along the nearest wall normal
     ftree = cKDTree(fx)
     owner, member = _ragged(ftree.query_ball_point(p, reach, return_sorted=False))

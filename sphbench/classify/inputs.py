@@ -70,8 +70,10 @@ def estimate_normals(points: np.ndarray, k: int = 12) -> np.ndarray:
 
     k = int(min(k, points.shape[0]))
     if k < 3:
-        raise ConfigError(f"the boundary has {points.shape[0]} sample(s); normals need at least 3 (or give them "
-                          "as point data 'normal')")
+        raise ConfigError(
+            f"the boundary has {points.shape[0]} sample(s); normals need at least 3 (or give them "
+            "as point data 'normal')"
+        )
     _, nb = cKDTree(points).query(points, k=k)
     d = points[nb] - points[nb].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", d, d)
@@ -101,8 +103,10 @@ def read_run_file(path: Path) -> Sequence:
     dims = {n: ds[n].dims[0] for n in ("position", "velocity") if n in ds}
     if len(dims) < 2 or dims["position"] != dims["velocity"]:
         stored = ", ".join(f"{n} ({d})" for n, d in dims.items()) or "neither"
-        raise ConfigError(f"run file {path} ({ds.attrs.get('experiment')}) has no frames with both positions and "
-                          f"velocities (it stores {stored}); the classifier needs both in the same frames")
+        raise ConfigError(
+            f"run file {path} ({ds.attrs.get('experiment')}) has no frames with both positions and "
+            f"velocities (it stores {stored}); the classifier needs both in the same frames"
+        )
     dim = dims["position"]
     times = ds["frame_time"].values if dim == "frame_time" else ds["snapshot_time"].values
     if len(times) == 0:
@@ -110,8 +114,10 @@ def read_run_file(path: Path) -> Sequence:
     scene, physics = _scene_of(ds, path)
     n_worlds = int(ds.attrs.get("n_worlds", 1))
     if scene.n_worlds != n_worlds:
-        raise ConfigError(f"run file {path}: the rebuilt scene has {scene.n_worlds} worlds, the run file "
-                          f"{n_worlds}; it was written by another version of its experiment")
+        raise ConfigError(
+            f"run file {path}: the rebuilt scene has {scene.n_worlds} worlds, the run file "
+            f"{n_worlds}; it was written by another version of its experiment"
+        )
     normals = scene.boundary_normals
     notes = []
     if normals is None:
@@ -124,15 +130,21 @@ def read_run_file(path: Path) -> Sequence:
         sample_group[np.asarray(idx, dtype=np.int64)] = g
     world = ds["particle_world"].values.astype(np.int64)
     phase = ds["frame_phase"].values if dim == "frame_time" and "frame_phase" in ds else None
-    seq = Sequence(f"{ds.attrs['experiment']}" + (f"-{ds.attrs['variant']}" if ds.attrs.get("variant") else ""),
-                   physics.fluid_spacing, float(ds.attrs.get("support_radius", physics.support_radius)), "s",
-                   notes=notes, source=f"{Path(path).name} ({ds.attrs.get('experiment')}"
-                   + (f"/{ds.attrs['variant']}" if ds.attrs.get("variant") else "")
-                   + f", {ds.attrs.get('solver')}+{ds.attrs.get('boundary')}, status {ds.attrs.get('status')})")
+    seq = Sequence(
+        f"{ds.attrs['experiment']}" + (f"-{ds.attrs['variant']}" if ds.attrs.get("variant") else ""),
+        physics.fluid_spacing,
+        float(ds.attrs.get("support_radius", physics.support_radius)),
+        "s",
+        notes=notes,
+        source=f"{Path(path).name} ({ds.attrs.get('experiment')}"
+        + (f"/{ds.attrs['variant']}" if ds.attrs.get("variant") else "")
+        + f", {ds.attrs.get('solver')}+{ds.attrs.get('boundary')}, status {ds.attrs.get('status')})",
+    )
     pos, vel = ds["position"].values, ds["velocity"].values
     # per phase, which samples are still there (a row per phase; all there where nothing is removed)
-    present = np.array([[g not in gone for g in sample_group] for gone in removed] or [[True] * scene.n_boundary],
-                       dtype=bool).reshape(-1, scene.n_boundary)
+    present = np.array(
+        [[g not in gone for g in sample_group] for gone in removed] or [[True] * scene.n_boundary], dtype=bool
+    ).reshape(-1, scene.n_boundary)
     samples = np.arange(scene.n_boundary)
     for k, t in enumerate(times):
         # the phase each sample's world is in at this frame (the last phase where the file does not say)
@@ -226,35 +238,49 @@ def read_boundary_mesh(path: Path, spacing: float) -> Wall:
             tris.append(data[:, [0, 2, 3]])
     if not tris or sum(t.shape[0] for t in tris) == 0:
         kinds = ", ".join(sorted({b.type for b in mesh.cells})) or "no cells"
-        raise ConfigError(f"boundary mesh {path} has no triangles (it holds {kinds}); give a triangle mesh, or "
-                          "the boundary samples with --boundary-particles")
+        raise ConfigError(
+            f"boundary mesh {path} has no triangles (it holds {kinds}); give a triangle mesh, or "
+            "the boundary samples with --boundary-particles"
+        )
     return sample_triangles(_points(mesh), np.concatenate(tris), spacing)
 
 
-def read_particle_frames(paths: list[Path], wall: Wall, particle_radius: float, support_radius: float | None,
-                         time_step: float | None, velocity_field: str | None) -> Sequence:
+def read_particle_frames(
+    paths: list[Path],
+    wall: Wall,
+    particle_radius: float,
+    support_radius: float | None,
+    time_step: float | None,
+    velocity_field: str | None,
+) -> Sequence:
     """Frames of another code, one file per frame (natural order of the names: frame_2 before frame_10)."""
     if not (particle_radius > 0):
         raise ConfigError(f"--particle-radius = {particle_radius!r} m; allowed: > 0")
     if support_radius is not None and not support_radius > 2.0 * particle_radius:
-        raise ConfigError(f"--support-radius = {support_radius!r} m must exceed 2 x particle radius = "
-                          f"{2 * particle_radius:g} m")
+        raise ConfigError(
+            f"--support-radius = {support_radius!r} m must exceed 2 x particle radius = {2 * particle_radius:g} m"
+        )
     if time_step is not None and not time_step > 0:
         raise ConfigError(f"--time-step = {time_step!r} s; allowed: > 0")
     ordered = sorted(paths, key=_natural_key)
     names = (velocity_field,) if velocity_field else VELOCITY_NAMES
-    seq = Sequence(ordered[0].parent.name or ordered[0].stem, 2.0 * particle_radius,
-                   support_radius if support_radius is not None else 4.0 * particle_radius,
-                   "s" if time_step is not None else "frame",
-                   source=f"{len(ordered)} frames {ordered[0].name} .. {ordered[-1].name}")
+    seq = Sequence(
+        ordered[0].parent.name or ordered[0].stem,
+        2.0 * particle_radius,
+        support_radius if support_radius is not None else 4.0 * particle_radius,
+        "s" if time_step is not None else "frame",
+        source=f"{len(ordered)} frames {ordered[0].name} .. {ordered[-1].name}",
+    )
     for k, p in enumerate(ordered):
         mesh = _read_mesh(p, "particle frame")
         x = _points(mesh)
         v = _vector_field(mesh.point_data, names, x.shape[0])
         if v is None:
             have = ", ".join(sorted(mesh.point_data)) or "none"
-            raise ConfigError(f"particle frame {p} has no velocity point data (looked for "
-                              f"{', '.join(names)}; its fields: {have}); name it with --velocity-field")
+            raise ConfigError(
+                f"particle frame {p} has no velocity point data (looked for "
+                f"{', '.join(names)}; its fields: {have}); name it with --velocity-field"
+            )
         t = k * time_step if time_step is not None else float(k)
         seq.frames.append(Frame(t, x, v, np.zeros(x.shape[0], np.int64), wall))
     return seq

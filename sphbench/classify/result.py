@@ -85,28 +85,36 @@ def _toml_value(v: object) -> str:
 def weights_toml(c: Classified) -> str:
     weights = rounded_weights(c.shares)
     top = sorted(weights.items(), key=lambda kv: -kv[1])[:3]
-    desc = (f"Measured by sphbench classify ({len(c.sources)} input(s), {len(c.times)} frames): "
-            + ", ".join(f"{r} {w:.0%}" for r, w in top)
-            + f"; {c.near_fraction:.0%} of the particle-time is within reach of a boundary")
+    desc = (
+        f"Measured by sphbench classify ({len(c.sources)} input(s), {len(c.times)} frames): "
+        + ", ".join(f"{r} {w:.0%}" for r, w in top)
+        + f"; {c.near_fraction:.0%} of the particle-time is within reach of a boundary"
+    )
     pt = c.particle_time
-    lines = [f"name = {_toml_value(c.name)}", f"description = {_toml_value(desc)}", "",
-             "# How these weights were measured (`sphbench score` reads only name, description and [weights]).",
-             "# Lines starting with '#: ' are TOML once that prefix is removed (sphbench.classify.read_provenance).",
-             f"{PROVENANCE}[classify]",
-             f"{PROVENANCE}sources = {_toml_value(c.sources)}",
-             f"{PROVENANCE}frames = {len(c.times)}",
-             f"{PROVENANCE}time_unit = {_toml_value(c.time_unit)}",
-             f"{PROVENANCE}near_boundary_fraction = {_toml_value(float(c.near_fraction))}",
-             f"{PROVENANCE}[classify.thresholds]"]
-    lines += [f"{PROVENANCE}{k} = {_toml_value(float(v) if isinstance(v, float) else v)}"
-              for k, v in c.thresholds.as_dict().items()]
+    lines = [
+        f"name = {_toml_value(c.name)}",
+        f"description = {_toml_value(desc)}",
+        "",
+        "# How these weights were measured (`sphbench score` reads only name, description and [weights]).",
+        "# Lines starting with '#: ' are TOML once that prefix is removed (sphbench.classify.read_provenance).",
+        f"{PROVENANCE}[classify]",
+        f"{PROVENANCE}sources = {_toml_value(c.sources)}",
+        f"{PROVENANCE}frames = {len(c.times)}",
+        f"{PROVENANCE}time_unit = {_toml_value(c.time_unit)}",
+        f"{PROVENANCE}near_boundary_fraction = {_toml_value(float(c.near_fraction))}",
+        f"{PROVENANCE}[classify.thresholds]",
+    ]
+    lines += [
+        f"{PROVENANCE}{k} = {_toml_value(float(v) if isinstance(v, float) else v)}"
+        for k, v in c.thresholds.as_dict().items()
+    ]
     lines.append(f"{PROVENANCE}[classify.shares]")
-    lines += [f"{PROVENANCE}\"{row}\" = {_toml_value(float(s))}" for row, s in zip(ROWS, c.shares, strict=True)]
+    lines += [f'{PROVENANCE}"{row}" = {_toml_value(float(s))}' for row, s in zip(ROWS, c.shares, strict=True)]
     lines.append(f"{PROVENANCE}[classify.particle_time]")
-    lines += [f"{PROVENANCE}\"{row}\" = {_toml_value(float(s))}" for row, s in zip(ROWS, pt, strict=True)]
+    lines += [f'{PROVENANCE}"{row}" = {_toml_value(float(s))}' for row, s in zip(ROWS, pt, strict=True)]
     for note in c.notes:
         lines.append(f"# note: {note}")
-    lines += ["", "[weights]"] + [f"\"{row}\" = {w}" for row, w in weights.items()]
+    lines += ["", "[weights]"] + [f'"{row}" = {w}' for row, w in weights.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -115,7 +123,7 @@ def read_provenance(path: Path) -> dict:
     import tomllib
 
     text = Path(path).read_text()
-    body = "\n".join(line[len(PROVENANCE):] for line in text.splitlines() if line.startswith(PROVENANCE))
+    body = "\n".join(line[len(PROVENANCE) :] for line in text.splitlines() if line.startswith(PROVENANCE))
     if not body:
         raise ConfigError(f"weights file {path} was not written by sphbench classify (no '#: ' lines)")
     return tomllib.loads(body)["classify"]

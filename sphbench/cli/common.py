@@ -46,11 +46,18 @@ def handle_sigterm_like_sigint() -> None:
 
     signal.signal(signal.SIGTERM, _raise_terminated)
 
+
 # Plain (click-style) help: typer's rich help mode reads "[dask]" in help texts as markup and drops it, and
 # labels every flag "<bool>"; the plain mode prints texts as written and is faster to start.
-app = typer.Typer(no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
-                  context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 120},
-                  help="sphbench: benchmark SPH pressure solvers and boundary handling methods.")
+app = typer.Typer(
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 120},
+    help="sphbench: benchmark SPH pressure solvers and boundary handling methods.",
+)
+
+
 def _width(stream) -> int | None:
     """Rich's width for a stream: the terminal's on a terminal (None: rich measures it); elsewhere (a pipe,
     a file, CI's log) wide enough that no table column or name is cut to 80 columns."""
@@ -81,10 +88,12 @@ def _print_version(value: bool) -> None:
 
 
 @app.callback()
-def _global_options(debug: bool = typer.Option(
-        False, "--debug", help="on an error, also print the Python traceback (for developers)"),
-        version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
-                                     help="print sphbench's version and exit")) -> None:
+def _global_options(
+    debug: bool = typer.Option(False, "--debug", help="on an error, also print the Python traceback (for developers)"),
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="print sphbench's version and exit"
+    ),
+) -> None:
     """sphbench: benchmark SPH pressure solvers and boundary handling methods."""
     state["debug"] = debug
 
@@ -152,15 +161,20 @@ def environment_error(exc: BaseException) -> tuple[str, int] | None:
             return f"{what}{where}: {os_error.strerror or os_error}", code
     text = str(exc)
     if isinstance(exc, RuntimeError) and ("HDF error" in text or "NetCDF" in text):
-        return (f"a NetCDF/HDF5 file could not be written or read ({text}); the usual causes are a full disk or a "
-                "read-only folder", EXIT_INTERNAL)
+        return (
+            f"a NetCDF/HDF5 file could not be written or read ({text}); the usual causes are a full disk or a "
+            "read-only folder",
+            EXIT_INTERNAL,
+        )
     if isinstance(exc, RecursionError):
         return "the input is nested too deeply to read (a TOML file or value with thousands of levels)", EXIT_BAD_INPUT
     if isinstance(exc, OverflowError):
         return f"a number in the input is too large ({text}); numbers must fit a 64-bit float", EXIT_BAD_INPUT
     if isinstance(exc, UnicodeEncodeError):
-        return (f"the terminal cannot show a character ({exc.reason}); set a UTF-8 locale, e.g. LANG=C.UTF-8",
-                EXIT_INTERNAL)
+        return (
+            f"the terminal cannot show a character ({exc.reason}); set a UTF-8 locale, e.g. LANG=C.UTF-8",
+            EXIT_INTERNAL,
+        )
     return None
 
 
@@ -186,16 +200,21 @@ def command(*args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callabl
                 # what is true of every command: finished run files are complete (written atomically); a run
                 # that was being computed stays as its .nc.partial, marked partial, which no command reads
                 # as a result and the next run of the same setup continues from (sphbench.run.resume)
-                _fail(f"{'terminated' if isinstance(exc, Terminated) else 'interrupted'}; finished run files are "
-                      "complete, and a run that was being computed is left only as its .nc.partial file (marked "
-                      "partial, never read as a result; the next run of it continues from its last checkpoint)",
-                      EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED)
+                _fail(
+                    f"{'terminated' if isinstance(exc, Terminated) else 'interrupted'}; finished run files are "
+                    "complete, and a run that was being computed is left only as its .nc.partial file (marked "
+                    "partial, never read as a result; the next run of it continues from its last checkpoint)",
+                    EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED,
+                )
             except Exception as exc:  # noqa: BLE001 - the one place that turns any failure into a message
                 known = environment_error(exc)
                 if known is not None:
                     _fail(known[0], known[1])
-                _fail(f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback; "
-                      "please report it)", EXIT_INTERNAL)
+                _fail(
+                    f"internal error: {type(exc).__name__}: {exc} (rerun with --debug for the traceback; "
+                    "please report it)",
+                    EXIT_INTERNAL,
+                )
 
         return app.command(*args, **kwargs)(guarded)
 
@@ -208,14 +227,26 @@ def _registry():
     return Registry() if registry_source is None else Registry(source=registry_source)
 
 
-def _raw_config(config: Path | None, solver: str | None, boundary: str | None, exp: str | None,
-                variant: str | None, device: str | None, sets: list[str]) -> dict[str, Any]:
+def _raw_config(
+    config: Path | None,
+    solver: str | None,
+    boundary: str | None,
+    exp: str | None,
+    variant: str | None,
+    device: str | None,
+    sets: list[str],
+) -> dict[str, Any]:
     from sphbench.config import apply_override, parse_override, read_toml
     from sphbench.shipped import find_config
 
     raw: dict[str, Any] = read_toml(find_config(config)) if config else {}
-    for key, value in (("solver", solver), ("boundary", boundary), ("experiment", exp), ("variant", variant),
-                       ("device", device)):
+    for key, value in (
+        ("solver", solver),
+        ("boundary", boundary),
+        ("experiment", exp),
+        ("variant", variant),
+        ("device", device),
+    ):
         if value is not None:
             raw[key] = value
     for item in sets:
@@ -241,13 +272,23 @@ def _print_summary(summary: dict[str, Any], path: Path, skipped: bool) -> None:
     why = summary.get("unstable_reason") or summary.get("unreached_reason")  # unstable, or incomplete / capped
     reason = f": {why}" if why else ""
     # soft_wrap: one line each, also when piped (rich would break them at 80 columns, inside the path)
-    console.print(Text.assemble(_status_text(status), f"{reason}  {summary['steps']} steps, "
-                                f"{summary['simulated_time_s']:.3f} s simulated, "
-                                f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}"), soft_wrap=True)
+    console.print(
+        Text.assemble(
+            _status_text(status),
+            f"{reason}  {summary['steps']} steps, "
+            f"{summary['simulated_time_s']:.3f} s simulated, "
+            f"{summary['steps_per_second']:.0f} steps/s on {summary['device']}",
+        ),
+        soft_wrap=True,
+    )
     if summary.get("stability") and summary["stability"] != "stable" and status != "unstable":
         # the class sphbench stress gives this file at the default bounds (sphbench.run.stability)
-        console.print(Text.assemble("stability: ", Text(summary["stability"], style="yellow"),
-                                    f": {summary.get('stability_reason') or ''}"), soft_wrap=True)
+        console.print(
+            Text.assemble(
+                "stability: ", Text(summary["stability"], style="yellow"), f": {summary.get('stability_reason') or ''}"
+            ),
+            soft_wrap=True,
+        )
     console.print(f"{'reused' if skipped else 'wrote'} {path}", soft_wrap=True)
 
 
@@ -270,24 +311,40 @@ def _fmt(v: float) -> str:
 
 # -- the executor's options, shared by every sweep command ----------------------------------------------
 def workers_option():
-    return typer.Option(None, "--workers", min=1, help="worker processes (default: one per CPU core for CPU runs, "
-                        "one per GPU for CUDA runs; more than the GPUs put several on a card; 1: in this process). "
-                        "With --dask: the LocalCluster's workers")
+    return typer.Option(
+        None,
+        "--workers",
+        min=1,
+        help="worker processes (default: one per CPU core for CPU runs, "
+        "one per GPU for CUDA runs; more than the GPUs put several on a card; 1: in this process). "
+        "With --dask: the LocalCluster's workers",
+    )
 
 
 def scheduler_option():
-    return typer.Option(None, "--scheduler", help="run on a Dask cluster: address of its running scheduler, e.g. "
-                        "tcp://host:8786 (the run store must be a folder every worker can write)")
+    return typer.Option(
+        None,
+        "--scheduler",
+        help="run on a Dask cluster: address of its running scheduler, e.g. "
+        "tcp://host:8786 (the run store must be a folder every worker can write)",
+    )
 
 
 def dask_option():
-    return typer.Option(False, "--dask", help="run on a Dask LocalCluster of --workers processes started here "
-                        "(needs pip install 'sphbench[dask]')")
+    return typer.Option(
+        False,
+        "--dask",
+        help="run on a Dask LocalCluster of --workers processes started here (needs pip install 'sphbench[dask]')",
+    )
 
 
 def claimed_option():
-    return typer.Option("wait", "--claimed", help="a run another sphbench process is computing: wait for its file "
-                        "and reuse it (wait), or report it as claimed and go on (skip)")
+    return typer.Option(
+        "wait",
+        "--claimed",
+        help="a run another sphbench process is computing: wait for its file "
+        "and reuse it (wait), or report it as claimed and go on (skip)",
+    )
 
 
 def executor_options(workers: int | None, scheduler: str | None, dask: bool, claimed: str) -> dict[str, Any]:
@@ -329,8 +386,11 @@ def confirm_sweep(what: str, total: int, limit: int, yes: bool, interactive: boo
     if total <= limit or yes:
         return
     if not interactive:
-        _fail(f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
-              "or reduce the axes or combinations; nothing was run", EXIT_BAD_INPUT)
+        _fail(
+            f"the sweep needs {what}, more than --limit {limit}; pass --yes to run it (or raise --limit), "
+            "or reduce the axes or combinations; nothing was run",
+            EXIT_BAD_INPUT,
+        )
     if not typer.confirm(f"The sweep needs {what} (more than --limit {limit}). Run it?", default=False, err=True):
         _fail("not confirmed; nothing was run", EXIT_BAD_INPUT)
 

@@ -22,10 +22,14 @@ class Format(str, Enum):
 @command()
 def export(
     run_file: Path = typer.Argument(..., help="a run file (.nc)"),
-    fmt: Format = typer.Option(..., "--format", help="vtu: one .vtu per frame and a .pvd collection; xdmf: one "
-                               ".xdmf temporal collection over HDF5 files"),
-    out: Path = typer.Option(None, "--out", help="output folder (default: exports/<experiment>[-<variant>]/"
-                             "<run file name>-<format>)"),
+    fmt: Format = typer.Option(
+        ...,
+        "--format",
+        help="vtu: one .vtu per frame and a .pvd collection; xdmf: one .xdmf temporal collection over HDF5 files",
+    ),
+    out: Path = typer.Option(
+        None, "--out", help="output folder (default: exports/<experiment>[-<variant>]/<run file name>-<format>)"
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="no progress and no summary (errors still print)"),
     as_json: bool = typer.Option(False, "--json", help="one JSON document on stdout instead of the summary"),
 ) -> None:
@@ -37,9 +41,15 @@ def export(
     from sphbench.results.export import export_run
 
     view = Console(stderr=True, markup=False, emoji=False)
-    with Progress(TextColumn("export", style="bold"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TimeElapsedColumn(), console=view, disable=quiet or as_json or not sys.stderr.isatty(),
-                  transient=True) as bar:
+    with Progress(
+        TextColumn("export", style="bold"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+        TimeElapsedColumn(),
+        console=view,
+        disable=quiet or as_json or not sys.stderr.isatty(),
+        transient=True,
+    ) as bar:
         task = bar.add_task("", total=None)
 
         def on_file(k: int, total: int) -> None:
@@ -52,13 +62,28 @@ def export(
         if note != NO_BOUNDARY:
             _warn(note)
     if as_json:
-        print(json.dumps({"folder": str(result.folder), "collections": [str(c) for c in result.collections],
-                          "files": result.files, "boundary": result.boundary,
-                          "series": [{"name": s.name, "count": len(s.times),
-                                      "t_first": float(s.times[0]) if len(s.times) else None,
-                                      "t_last": float(s.times[-1]) if len(s.times) else None,
-                                      "fields": ["position", *s.fields, "particle_world"]} for s in result.series],
-                          "notes": list(result.notes)}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "folder": str(result.folder),
+                    "collections": [str(c) for c in result.collections],
+                    "files": result.files,
+                    "boundary": result.boundary,
+                    "series": [
+                        {
+                            "name": s.name,
+                            "count": len(s.times),
+                            "t_first": float(s.times[0]) if len(s.times) else None,
+                            "t_last": float(s.times[-1]) if len(s.times) else None,
+                            "fields": ["position", *s.fields, "particle_world"],
+                        }
+                        for s in result.series
+                    ],
+                    "notes": list(result.notes),
+                },
+                indent=2,
+            )
+        )
         return
     if quiet:
         return
@@ -66,8 +91,15 @@ def export(
         fields = ", ".join(["position", *s.fields, "particle_world"])
         span = f"t = {s.times[0]:.4g} .. {s.times[-1]:.4g} s" if len(s.times) else "empty"
         console.print(f"{s.name}: {len(s.times)} ({span}); fields: {fields}", soft_wrap=True)
-    console.print("boundary samples: " + ("a second block" if result.boundary else
-                                          "not in the run file (run files do not store them yet); fluid only"),
-                  soft_wrap=True)
-    console.print(f"wrote {result.files} files to {result.folder}; open in ParaView: "
-                  + ", ".join(str(c) for c in result.collections), soft_wrap=True)
+    console.print(
+        "boundary samples: "
+        + (
+            "a second block" if result.boundary else "not in the run file (run files do not store them yet); fluid only"
+        ),
+        soft_wrap=True,
+    )
+    console.print(
+        f"wrote {result.files} files to {result.folder}; open in ParaView: "
+        + ", ".join(str(c) for c in result.collections),
+        soft_wrap=True,
+    )

@@ -114,16 +114,25 @@ def _listing(reg) -> dict[str, Any]:
     for name, path in shipped_weights().items():
         try:
             w = load_weights(path)
-            doc["use_cases"].append({"name": name, "description": w.description, "weights": dict(w.weights),
-                                     "path": str(path)})
+            doc["use_cases"].append(
+                {"name": name, "description": w.description, "weights": dict(w.weights), "path": str(path)}
+            )
         except SphbenchError as exc:
             doc["use_cases"].append({"name": name, "path": str(path), "error": str(exc)})
     doc["configs"] = []
     for name, path in shipped_configs().items():
         try:
             raw = read_toml(path)
-            doc["configs"].append({"name": name, "experiment": raw.get("experiment"), "variant": raw.get("variant"),
-                                   "boundary": raw.get("boundary"), "solver": raw.get("solver"), "path": str(path)})
+            doc["configs"].append(
+                {
+                    "name": name,
+                    "experiment": raw.get("experiment"),
+                    "variant": raw.get("variant"),
+                    "boundary": raw.get("boundary"),
+                    "solver": raw.get("solver"),
+                    "path": str(path),
+                }
+            )
         except SphbenchError as exc:
             doc["configs"].append({"name": name, "path": str(path), "error": str(exc)})
     doc["presets"] = _presets(reg)
@@ -154,10 +163,16 @@ def list_plugins(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) 
         for row in doc[group]:
             cells: list[str | Text] = [row["name"]]
             if group == "experiments":
-                cells.append(", ".join(row["variants"]) or "-" if row.get("variants") is not None
-                             else Text("cannot load: see sphbench doctor", style="red"))
-            target = row["entry_point"] if "registered_twice" not in row else Text(
-                "registered twice: " + ", ".join(row["registered_twice"]), style="red")
+                cells.append(
+                    ", ".join(row["variants"]) or "-"
+                    if row.get("variants") is not None
+                    else Text("cannot load: see sphbench doctor", style="red")
+                )
+            target = (
+                row["entry_point"]
+                if "registered_twice" not in row
+                else Text("registered twice: " + ", ".join(row["registered_twice"]), style="red")
+            )
             table.add_row(*cells, row["package"], row["version"], target)
         console.print(table)
     cases = Table(title="shipped use cases (sphbench score --weights NAME)", header_style="bold")
@@ -176,8 +191,12 @@ def list_plugins(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) 
         if "error" in c:
             configs.add_row(c["name"], Text(c["error"], style="red"), "", "")
         else:
-            configs.add_row(c["name"], str(c["experiment"] or "-"), str(c["variant"] or "-"),
-                            f"{str(c['boundary'] or '-').upper()}+{str(c['solver'] or '-').upper()}")
+            configs.add_row(
+                c["name"],
+                str(c["experiment"] or "-"),
+                str(c["variant"] or "-"),
+                f"{str(c['boundary'] or '-').upper()}+{str(c['solver'] or '-').upper()}",
+            )
     console.print(configs)
     _presets_table(doc["presets"])
 
@@ -192,8 +211,15 @@ def _presets(reg) -> list[dict[str, Any]]:
     for name, path in shipped_presets().items():
         try:
             p = load_preset(path, reg.all_names())
-            out.append({"name": name, "default": name == DEFAULT_PRESET, "description": p.description,
-                        "overrides": p.overrides, "path": str(path)})
+            out.append(
+                {
+                    "name": name,
+                    "default": name == DEFAULT_PRESET,
+                    "description": p.description,
+                    "overrides": p.overrides,
+                    "path": str(path),
+                }
+            )
         except SphbenchError as exc:
             out.append({"name": name, "default": name == DEFAULT_PRESET, "path": str(path), "error": str(exc)})
     return out
@@ -208,8 +234,14 @@ def _presets_table(presets: list[dict[str, Any]]) -> None:
         if "error" in p:
             table.add_row(name, Text(p["error"], style="red"), "")
             continue
-        changed = ", ".join(f"{section}.{key} = {value}" for section, values in p["overrides"].items()
-                            for key, value in values.items()) or "nothing (full size)"
+        changed = (
+            ", ".join(
+                f"{section}.{key} = {value}"
+                for section, values in p["overrides"].items()
+                for key, value in values.items()
+            )
+            or "nothing (full size)"
+        )
         table.add_row(name, p["description"], changed)
     console.print(table)
 
@@ -224,9 +256,19 @@ def doctor(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) -> Non
     checks = check_plugins(_registry()) + check_data()
     bad = [c for c in checks if c.state != "ok"]
     if as_json:
-        print(json.dumps({"checks": [{"kind": c.kind, "name": c.name, "source": c.source, "state": c.state,
-                                      "detail": c.detail} for c in checks], "failed": len(bad), "ok": not bad},
-                         indent=2))
+        print(
+            json.dumps(
+                {
+                    "checks": [
+                        {"kind": c.kind, "name": c.name, "source": c.source, "state": c.state, "detail": c.detail}
+                        for c in checks
+                    ],
+                    "failed": len(bad),
+                    "ok": not bad,
+                },
+                indent=2,
+            )
+        )
         if bad:
             raise typer.Exit(code=1)
         return
@@ -239,7 +281,8 @@ def doctor(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) -> Non
     for c in bad:  # the reasons in full, one paragraph each (a table column would cut them)
         err_console.print(Text.assemble((f"{c.kind} {c.name} ({c.state}): ", "red"), c.detail), soft_wrap=True)
     if bad:
-        err_console.print(f"{len(bad)} of {len(checks)} checks failed: "
-                          + ", ".join(f"{c.kind} {c.name} ({c.state})" for c in bad))
+        err_console.print(
+            f"{len(bad)} of {len(checks)} checks failed: " + ", ".join(f"{c.kind} {c.name} ({c.state})" for c in bad)
+        )
         raise typer.Exit(code=1)
     console.print(f"all {len(checks)} checks passed")

@@ -25,16 +25,22 @@ from rich.table import Column
 def _text(template: str, max_width: int, style: str = "") -> TextColumn:
     """A text column that gives way to the bar on a narrow terminal: cut with an ellipsis at ``max_width``
     characters instead of squeezing the bar out of the line."""
-    return TextColumn(template, style=style, markup=False,
-                      table_column=Column(no_wrap=True, overflow="ellipsis", max_width=max_width))
+    return TextColumn(
+        template, style=style, markup=False, table_column=Column(no_wrap=True, overflow="ellipsis", max_width=max_width)
+    )
 
 
 def run_progress(console: Console, disable: bool) -> Progress:
-    return Progress(_text("{task.fields[phase]}", 16, "bold"), BarColumn(bar_width=20),
-                    TextColumn("t = {task.fields[t]:.2f} s", markup=False,
-                               table_column=Column(no_wrap=True, min_width=12)),
-                    _text("{task.fields[detail]}", 110), TimeElapsedColumn(),
-                    console=console, disable=disable, transient=True)
+    return Progress(
+        _text("{task.fields[phase]}", 16, "bold"),
+        BarColumn(bar_width=20),
+        TextColumn("t = {task.fields[t]:.2f} s", markup=False, table_column=Column(no_wrap=True, min_width=12)),
+        _text("{task.fields[detail]}", 110),
+        TimeElapsedColumn(),
+        console=console,
+        disable=disable,
+        transient=True,
+    )
 
 
 def duration(seconds: float) -> str:
@@ -71,8 +77,11 @@ def estimate(p) -> str:
     if lo is None:
         return ""
     if not sps or not dt:
-        return f"{lo:.3g} s simulated left at least (measuring the rate)" if lo < (hi or 0.0) else \
-            f"{lo:.3g} s simulated left (measuring the rate)"
+        return (
+            f"{lo:.3g} s simulated left at least (measuring the rate)"
+            if lo < (hi or 0.0)
+            else f"{lo:.3g} s simulated left (measuring the rate)"
+        )
     rate = sps * dt  # simulated seconds per wall-clock second
     at = f"at {sps:.3g} steps/s"
     if hi is not None and hi <= lo + 1e-9:
@@ -134,20 +143,32 @@ class PlainLines:
 
 def update(bar: Progress, task, p) -> None:
     total, completed, detail = describe(p)
-    bar.update(task, total=total, completed=completed if total is not None else 0, phase=p.phase, t=p.sim_time,
-               detail="; ".join(x for x in (detail, estimate(p)) if x))
+    bar.update(
+        task,
+        total=total,
+        completed=completed if total is not None else 0,
+        phase=p.phase,
+        t=p.sim_time,
+        detail="; ".join(x for x in (detail, estimate(p)) if x),
+    )
 
 
 class SweepView:
     """The progress view of a sweep on a terminal: one bar for the sweep (runs answered of all planned)
     and one line per run in progress (its worker, phase and simulated time). Disabled, it prints nothing."""
 
-    def __init__(self, console: Console, title: str, total: int, disable: bool, plain: bool = False,
-                 clock=time.monotonic) -> None:
-        self.bar = Progress(_text("{task.description}", 36), BarColumn(bar_width=20),
-                            TextColumn("{task.fields[count]}", markup=False),
-                            _text("{task.fields[detail]}", 50), TimeElapsedColumn(),
-                            console=console, disable=disable)
+    def __init__(
+        self, console: Console, title: str, total: int, disable: bool, plain: bool = False, clock=time.monotonic
+    ) -> None:
+        self.bar = Progress(
+            _text("{task.description}", 36),
+            BarColumn(bar_width=20),
+            TextColumn("{task.fields[count]}", markup=False),
+            _text("{task.fields[detail]}", 50),
+            TimeElapsedColumn(),
+            console=console,
+            disable=disable,
+        )
         self.title = title
         self.total = total
         self.answered = 0
@@ -169,12 +190,21 @@ class SweepView:
         if not self.durations:
             return f"{waiting} to start, {running} running (no run finished yet to time)"
         mean = sum(self.durations) / len(self.durations)
-        now_left = max([p.remaining_min / (p.steps_per_second * p.dt) for p in self.latest.values()
-                        if getattr(p, "remaining_min", None) is not None and getattr(p, "steps_per_second", None)
-                        and getattr(p, "dt", 0.0)] or [0.0])
+        now_left = max(
+            [
+                p.remaining_min / (p.steps_per_second * p.dt)
+                for p in self.latest.values()
+                if getattr(p, "remaining_min", None) is not None
+                and getattr(p, "steps_per_second", None)
+                and getattr(p, "dt", 0.0)
+            ]
+            or [0.0]
+        )
         left = now_left + math.ceil(waiting / max(1, self.parallel)) * mean
-        return (f"about {duration(left)} left ({waiting} to start at {duration(mean)} per run, "
-                f"{max(1, self.parallel)} at a time, {running} running)")
+        return (
+            f"about {duration(left)} left ({waiting} to start at {duration(mean)} per run, "
+            f"{max(1, self.parallel)} at a time, {running} running)"
+        )
 
     def _plain(self, force: bool = False) -> None:
         if not self.lines.due(force):
@@ -209,8 +239,12 @@ class SweepView:
             return
         self.latest[key] = p
         total, completed, detail = describe(p)
-        self.bar.update(self.rows[key], total=total, completed=completed if total is not None else 0,
-                        detail=f"{p.phase} t = {p.sim_time:.2f} s {detail} {estimate(p)}".strip())
+        self.bar.update(
+            self.rows[key],
+            total=total,
+            completed=completed if total is not None else 0,
+            detail=f"{p.phase} t = {p.sim_time:.2f} s {detail} {estimate(p)}".strip(),
+        )
         self._plain()
 
     def done(self, key, label: str, status: str) -> None:
@@ -222,6 +256,10 @@ class SweepView:
         if begun is not None and self.clock() - begun[1] >= 1.0:  # computed, not a reused file
             self.durations.append(self.clock() - begun[1])
         self.answered += 1
-        self.bar.update(self.overall, completed=self.answered, count=f"{self.answered}/{self.total}",
-                        detail=f"last: {label} {status}; {self.estimate()}")
+        self.bar.update(
+            self.overall,
+            completed=self.answered,
+            count=f"{self.answered}/{self.total}",
+            detail=f"last: {label} {status}; {self.estimate()}",
+        )
         self._plain()

@@ -31,13 +31,20 @@ def run(
     variant: str = typer.Option(None, "--variant", help="experiment variant, e.g. ring1"),
     device: str = typer.Option(None, "--device", help="auto (default: first CUDA device, else cpu), cpu, cuda:N"),
     out: Path = typer.Option(Path("runs"), "--out", help="run store directory"),
-    config: Path = typer.Option(None, "--config", help="TOML run config, or a shipped one by name "
-                                "(e.g. no_motion_bulk; see sphbench list); flags override it"),
+    config: Path = typer.Option(
+        None,
+        "--config",
+        help="TOML run config, or a shipped one by name (e.g. no_motion_bulk; see sphbench list); flags override it",
+    ),
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute even if an identical run is stored"),
     as_json: bool = typer.Option(False, "--json", help="print a machine-readable summary on stdout"),
-    quiet: bool = typer.Option(False, "--quiet", help="no progress view and no summary table (warnings, errors "
-                               "and an unstable run's reason still go to stderr; --json still prints)"),
+    quiet: bool = typer.Option(
+        False,
+        "--quiet",
+        help="no progress view and no summary table (warnings, errors "
+        "and an unstable run's reason still go to stderr; --json still prints)",
+    ),
 ) -> None:
     """Run one experiment with one solver and one boundary method and store the run file.
 
@@ -93,8 +100,10 @@ def run(
 
 
 @command()
-def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
-         as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
+def show(
+    run_file: Path = typer.Argument(..., help="a run file (.nc)"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable output"),
+) -> None:
     """Print a stored run's metadata and metrics."""
     from sphbench.run.result import summarize
     from sphbench.store import PARTIAL_STATUS, is_partial, read_run
@@ -109,9 +118,28 @@ def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
         print(json.dumps(dict(summary, metadata=metadata), indent=2, default=str))
         return
     meta = Table(title="run", show_header=False)
-    for key in ("experiment", "variant", "solver", "boundary", "status", "unstable_reason", "device_name",
-                "steps", "simulated_time_s", "wall_time_s", "steps_per_second", "graph", "n_fluid", "n_boundary",
-                "config_hash", "versions", "solver_iterations", "phases", "scene_info", "created"):
+    for key in (
+        "experiment",
+        "variant",
+        "solver",
+        "boundary",
+        "status",
+        "unstable_reason",
+        "device_name",
+        "steps",
+        "simulated_time_s",
+        "wall_time_s",
+        "steps_per_second",
+        "graph",
+        "n_fluid",
+        "n_boundary",
+        "config_hash",
+        "versions",
+        "solver_iterations",
+        "phases",
+        "scene_info",
+        "created",
+    ):
         if key in ds.attrs and ds.attrs[key] not in ("",):
             meta.add_row(key, str(ds.attrs[key]))
     console.print(meta)
@@ -119,9 +147,12 @@ def show(run_file: Path = typer.Argument(..., help="a run file (.nc)"),
     if "resumable_from_step" in summary:
         step = summary["resumable_from_step"]
         dt = float(ds.attrs.get("time_step", 0.0))
-        console.print(f"partial: the next run of this config resumes from its checkpoint at t = {step * dt:.4g} s "
-                      f"(step {step})" if step is not None else
-                      "partial: no checkpoint next to it; the next run of this config starts over", soft_wrap=True)
+        console.print(
+            f"partial: the next run of this config resumes from its checkpoint at t = {step * dt:.4g} s (step {step})"
+            if step is not None
+            else "partial: no checkpoint next to it; the next run of this config starts over",
+            soft_wrap=True,
+        )
 
 
 def _checkpoint_step(partial: Path) -> int | None:
@@ -136,12 +167,12 @@ def _checkpoint_step(partial: Path) -> int | None:
         return None
 
 
-
-
 @command()
-def metrics(run_files: list[Path] = typer.Argument(..., help="run files (.nc) whose metrics to recompute"),
-            check: bool = typer.Option(False, "--check", help="only report stale metrics; rewrite nothing"),
-            as_json: bool = typer.Option(False, "--json", help="machine-readable output")) -> None:
+def metrics(
+    run_files: list[Path] = typer.Argument(..., help="run files (.nc) whose metrics to recompute"),
+    check: bool = typer.Option(False, "--check", help="only report stale metrics; rewrite nothing"),
+    as_json: bool = typer.Option(False, "--json", help="machine-readable output"),
+) -> None:
     """Recompute the metrics of stored runs from their recorded data (no simulation) and rewrite the files;
     says which stored values were stale. Every file is read and recomputed before any is rewritten, so a
     bad one among several (exit code 2) leaves all of them as they were. Exit code 1 with --check if any
@@ -153,9 +184,23 @@ def metrics(run_files: list[Path] = typer.Argument(..., help="run files (.nc) wh
     if not check:
         results = [recompute(r.path, reg, write=True) if r.stale else r for r in results]
     if as_json:
-        print(json.dumps([{"path": str(r.path), "stale": r.stale, "changed": r.changed, "added": r.added,
-                           "removed": r.removed, "skipped": r.skipped or None} for r in results], indent=2,
-                         default=float))
+        print(
+            json.dumps(
+                [
+                    {
+                        "path": str(r.path),
+                        "stale": r.stale,
+                        "changed": r.changed,
+                        "added": r.added,
+                        "removed": r.removed,
+                        "skipped": r.skipped or None,
+                    }
+                    for r in results
+                ],
+                indent=2,
+                default=float,
+            )
+        )
     else:
         table = Table(title="metrics", header_style="bold")
         for col in ("run file", "state", "what"):

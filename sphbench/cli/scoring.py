@@ -12,8 +12,10 @@ from rich.text import Text
 from sphbench.cli.common import _fmt, _registry, _warn, command, console
 from sphbench.errors import SphbenchError
 
-SELECT_HELP = ("rate only runs whose setup or run config hash starts so (repeatable; the hashes are listed when "
-               "a store holds several configs)")
+SELECT_HELP = (
+    "rate only runs whose setup or run config hash starts so (repeatable; the hashes are listed when "
+    "a store holds several configs)"
+)
 MATCH_HELP = "rate only runs whose config agrees with every value this run config sets (a file or a shipped name)"
 
 
@@ -33,8 +35,13 @@ def _selection(select: list[str], match: Path | None):
     return Selection(prefixes=[p.strip().lower() for p in select], config=wanted)
 
 
-def _ratings_source(runs: Path, ratings_file: Path | None, measures: Path | None, select: list[str] | None = None,
-                    match: Path | None = None):
+def _ratings_source(
+    runs: Path,
+    ratings_file: Path | None,
+    measures: Path | None,
+    select: list[str] | None = None,
+    match: Path | None = None,
+):
     from sphbench.results.ratings import MEASURES_FILE, collect_runs, load_measures, load_ratings, ratings_from_runs
     from sphbench.results.selection import select_runs
     from sphbench.shipped import find_ratings
@@ -71,13 +78,17 @@ def nothing_to_score(weights, table, runs: Path | None) -> None:
         return
     named = ", ".join(rows)
     if runs is None:
-        raise SphbenchError(f"nothing to score: the ratings {table.name or 'file'} have no score in any of use case "
-                            f"{weights.name!r}'s rows ({named})")
+        raise SphbenchError(
+            f"nothing to score: the ratings {table.name or 'file'} have no score in any of use case "
+            f"{weights.name!r}'s rows ({named})"
+        )
     experiments = ",".join(r.replace(".", "_") for r in rows)
     held = sorted({row for row in _rows_with_runs(table)})
-    raise SphbenchError(f"nothing to score: none of use case {weights.name!r}'s rows ({named}) has a run in {runs}"
-                        f" (the store has runs for {', '.join(held) if held else 'no rated row'}); run their "
-                        f"experiments first, e.g. sphbench matrix --exp {experiments}, or pass --ratings FILE")
+    raise SphbenchError(
+        f"nothing to score: none of use case {weights.name!r}'s rows ({named}) has a run in {runs}"
+        f" (the store has runs for {', '.join(held) if held else 'no rated row'}); run their "
+        f"experiments first, e.g. sphbench matrix --exp {experiments}, or pass --ratings FILE"
+    )
 
 
 def _rows_with_runs(table) -> list[str]:
@@ -95,11 +106,13 @@ def _reference(compare_with: str):
 
 @command()
 def score(
-    weights: str = typer.Option(..., "--weights", help="use-case weights: a shipped name (shallow, pouring; see "
-                                "sphbench list) or a TOML file"),
+    weights: str = typer.Option(
+        ..., "--weights", help="use-case weights: a shipped name (shallow, pouring; see sphbench list) or a TOML file"
+    ),
     runs: Path = typer.Option(Path("runs"), "--runs", help="rate the runs stored here (default)"),
-    ratings_file: Path = typer.Option(None, "--ratings", help="use a ratings file instead, or 'reference' (the "
-                                      "paper's Table 8)"),
+    ratings_file: Path = typer.Option(
+        None, "--ratings", help="use a ratings file instead, or 'reference' (the paper's Table 8)"
+    ),
     measures: Path = typer.Option(None, "--measures", help="measure-to-row mapping (default: the shipped one)"),
     select: list[str] = typer.Option([], "--select", help=SELECT_HELP),
     match: Path = typer.Option(None, "--config", help=MATCH_HELP),
@@ -129,15 +142,27 @@ def score(
                 "reference": reference_result.ratings.name,
                 "reference_totals": reference_result.to_json()["totals"],
                 "reference_winner": reference_result.winner,
-                "rows": [{"row": c.row, "agrees": c.agrees, "missing": c.missing, "too_few": c.too_few,
-                          "kendall_tau": c.tau, "swapped_pairs": [list(p) for p in c.swapped]} for c in comparison],
+                "rows": [
+                    {
+                        "row": c.row,
+                        "agrees": c.agrees,
+                        "missing": c.missing,
+                        "too_few": c.too_few,
+                        "kendall_tau": c.tau,
+                        "swapped_pairs": [list(p) for p in c.swapped],
+                    }
+                    for c in comparison
+                ],
             }
         print(json.dumps(doc, indent=2))
         return
     for warning in result.warnings:
         _warn(warning)
-    table_view = Table(title=f"{w.name}: {w.description}" if w.description else w.name, header_style="bold",
-                       caption=f"ratings: {table.name}")
+    table_view = Table(
+        title=f"{w.name}: {w.description}" if w.description else w.name,
+        header_style="bold",
+        caption=f"ratings: {table.name}",
+    )
     table_view.add_column("row")
     table_view.add_column("weight", justify="right")
     for m in table.methods:
@@ -149,23 +174,38 @@ def score(
             cells.append(Text(text, style="bold green" if m in result.best_per_row[row] else ""))
         table_view.add_row(row, f"{w.weights[row]:.2f}", *cells)
     best_total = set(result.winner.split(" = ")) if result.winner else set()
-    table_view.add_row(Text("total", style="bold"), "1.00", *[
-        Text(_fmt(result.totals[m]), style="bold reverse green" if m in best_total else "") for m in table.methods])
+    table_view.add_row(
+        Text("total", style="bold"),
+        "1.00",
+        *[Text(_fmt(result.totals[m]), style="bold reverse green" if m in best_total else "") for m in table.methods],
+    )
     console.print(table_view)
-    console.print(Text.assemble("winner: ", (result.winner or "none (totals missing)", "bold green"),
-                                f" with {_fmt(result.totals[result.winner])}" if result.winner in result.totals
-                                else ""))
+    console.print(
+        Text.assemble(
+            "winner: ",
+            (result.winner or "none (totals missing)", "bold green"),
+            f" with {_fmt(result.totals[result.winner])}" if result.winner in result.totals else "",
+        )
+    )
     if comparison is not None and reference_result is not None:
         cmp = Table(title=f"compared with {reference_result.ratings.name}", header_style="bold")
         for col in ("row", "ours (best first)", "reference (best first)", "tau", "ordering"):
             cmp.add_column(col)
         for c in comparison:
+
             def order(vals):
                 return " > ".join(m for m, v in sorted(vals.items(), key=lambda t: -t[1] if t[1] == t[1] else 1e9))
+
             pairs = ", ".join(f"{a}/{b}" for a, b in c.swapped)
-            verdict = (Text("not run", style="yellow") if c.missing else
-                       Text("not compared: fewer than two methods rated", style="yellow") if c.too_few else
-                       Text("agrees", style="green") if c.agrees else Text.assemble(("differs", "red"), f": {pairs}"))
+            verdict = (
+                Text("not run", style="yellow")
+                if c.missing
+                else Text("not compared: fewer than two methods rated", style="yellow")
+                if c.too_few
+                else Text("agrees", style="green")
+                if c.agrees
+                else Text.assemble(("differs", "red"), f": {pairs}")
+            )
             cmp.add_row(c.row, order(c.ours), order(c.reference), "-" if c.tau is None else f"{c.tau:.2f}", verdict)
         console.print(cmp)
         console.print(f"reference winner: {reference_result.winner}")
@@ -208,8 +248,9 @@ def ratings(
     from sphbench.results.ratings import ALL_ROWS
 
     for row in ALL_ROWS:
-        view.add_row(row, *[table.reason(row, m) or _fmt(v) for m, v in zip(table.methods, table.row(row),
-                                                                             strict=True)])
+        view.add_row(
+            row, *[table.reason(row, m) or _fmt(v) for m, v in zip(table.methods, table.row(row), strict=True)]
+        )
     console.print(view)
     console.print(f"wrote {out / 'ratings.nc'} and {out / 'ratings.toml'}")
 
@@ -226,6 +267,12 @@ def ratings_json(table, out: Path) -> dict:
 
     rows = {row: {m: clean(v) for m, v in zip(table.methods, table.row(row), strict=True)} for row in ALL_ROWS}
     why = {row: {m: table.reason(row, m) for m in table.methods if table.reason(row, m)} for row in ALL_ROWS}
-    return {"ratings_toml": str(out / "ratings.toml"), "ratings_nc": str(out / "ratings.nc"), "name": table.name,
-            "methods": list(table.methods), "rows": rows, "not_rated": {r: w for r, w in why.items() if w},
-            "runs": table.runs}
+    return {
+        "ratings_toml": str(out / "ratings.toml"),
+        "ratings_nc": str(out / "ratings.nc"),
+        "name": table.name,
+        "methods": list(table.methods),
+        "rows": rows,
+        "not_rated": {r: w for r, w in why.items() if w},
+        "runs": table.runs,
+    }

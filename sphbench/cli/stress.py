@@ -36,47 +36,92 @@ from sphbench.cli.common import (
 from sphbench.cli.progress import SweepView
 from sphbench.defaults import SWEEP_CONFIRM_LIMIT
 
-STYLE = {"stable": "green", "degraded": "yellow", "unstable": "bold red", "skipped": "dim", "error": "magenta",
-         "claimed": "magenta", "not_run": "dim"}
+STYLE = {
+    "stable": "green",
+    "degraded": "yellow",
+    "unstable": "bold red",
+    "skipped": "dim",
+    "error": "magenta",
+    "claimed": "magenta",
+    "not_run": "dim",
+}
 
 
 @command()
 def stress(
     exp: str = typer.Option(None, "--exp", help="comma-separated experiments to stress (required)"),
-    solvers: str = typer.Option(None, "--solvers", "--solver",
-                                help="comma-separated solvers (default: all registered)"),
-    boundaries: str = typer.Option(None, "--boundaries", "--boundary",
-                                   help="comma-separated boundaries (default: all)"),
-    variants: str = typer.Option(None, "--variants", "--variant",
-                                 help="comma-separated variants (default: all of each)"),
-    axis: list[str] = typer.Option([], "--axis", help="NAME=VALUES, once or twice. NAME: dt, jitter, radius, "
-                                   "tolerance, max_iterations or a config path such as physics.viscosity; VALUES: "
-                                   "v1,v2,... or start:stop:count[:log]"),
-    harder: list[str] = typer.Option([], "--harder", help="AXIS=up|down|none: the direction in which runs get "
-                                     "harder (monotone axes allow early stop and bisection); named axes have one"),
-    bisect: str = typer.Option(None, "--bisect", help="a monotone swept axis (e.g. dt) whose stability boundary "
-                               "is bisected per combination: the largest stable time step"),
-    bisect_rtol: float = typer.Option(0.05, "--bisect-rtol", help="bisection ends when the bracket is within this "
-                                      "fraction of its stable end"),
+    solvers: str = typer.Option(
+        None, "--solvers", "--solver", help="comma-separated solvers (default: all registered)"
+    ),
+    boundaries: str = typer.Option(
+        None, "--boundaries", "--boundary", help="comma-separated boundaries (default: all)"
+    ),
+    variants: str = typer.Option(
+        None, "--variants", "--variant", help="comma-separated variants (default: all of each)"
+    ),
+    axis: list[str] = typer.Option(
+        [],
+        "--axis",
+        help="NAME=VALUES, once or twice. NAME: dt, jitter, radius, "
+        "tolerance, max_iterations or a config path such as physics.viscosity; VALUES: "
+        "v1,v2,... or start:stop:count[:log]",
+    ),
+    harder: list[str] = typer.Option(
+        [],
+        "--harder",
+        help="AXIS=up|down|none: the direction in which runs get "
+        "harder (monotone axes allow early stop and bisection); named axes have one",
+    ),
+    bisect: str = typer.Option(
+        None,
+        "--bisect",
+        help="a monotone swept axis (e.g. dt) whose stability boundary "
+        "is bisected per combination: the largest stable time step",
+    ),
+    bisect_rtol: float = typer.Option(
+        0.05, "--bisect-rtol", help="bisection ends when the bracket is within this fraction of its stable end"
+    ),
     bisect_steps: int = typer.Option(8, "--bisect-steps", help="most bisection runs per combination (and line)"),
-    early_stop: bool = typer.Option(True, "--early-stop/--no-early-stop", help="skip points beyond a failed one "
-                                    "on monotone axes (recorded as skipped)"),
-    stop_on: str = typer.Option("unstable", "--stop-on", help="what counts as failed for early stop: unstable, "
-                                "or degraded (degraded or unstable)"),
-    energy_growth: float = typer.Option(None, "--energy-growth", help="degraded above this energy created with "
-                                        "no work done, as the speed every particle would gain [m/s] (default 0.1)"),
-    energy_reference: str = typer.Option("start", "--energy-reference", help="energy growth above the phase's "
-                                         "first step (start) or above the running minimum (minimum: also flags "
-                                         "elastic rebounds from walls)"),
-    penetration_fraction: float = typer.Option(None, "--penetration-fraction", help="degraded above this fraction "
-                                               "of steps with a particle behind a wall (default 0.01)"),
-    cap_fraction: float = typer.Option(None, "--cap-fraction", help="degraded above this fraction of steps whose "
-                                       "solve stops at its iteration cap unconverged (default 0.05)"),
-    density_error: float = typer.Option(None, "--density-error", help="degraded above this time-mean measured "
-                                        "density error (default 0.01)"),
+    early_stop: bool = typer.Option(
+        True,
+        "--early-stop/--no-early-stop",
+        help="skip points beyond a failed one on monotone axes (recorded as skipped)",
+    ),
+    stop_on: str = typer.Option(
+        "unstable",
+        "--stop-on",
+        help="what counts as failed for early stop: unstable, or degraded (degraded or unstable)",
+    ),
+    energy_growth: float = typer.Option(
+        None,
+        "--energy-growth",
+        help="degraded above this energy created with "
+        "no work done, as the speed every particle would gain [m/s] (default 0.1)",
+    ),
+    energy_reference: str = typer.Option(
+        "start",
+        "--energy-reference",
+        help="energy growth above the phase's "
+        "first step (start) or above the running minimum (minimum: also flags "
+        "elastic rebounds from walls)",
+    ),
+    penetration_fraction: float = typer.Option(
+        None,
+        "--penetration-fraction",
+        help="degraded above this fraction of steps with a particle behind a wall (default 0.01)",
+    ),
+    cap_fraction: float = typer.Option(
+        None,
+        "--cap-fraction",
+        help="degraded above this fraction of steps whose solve stops at its iteration cap unconverged (default 0.05)",
+    ),
+    density_error: float = typer.Option(
+        None, "--density-error", help="degraded above this time-mean measured density error (default 0.01)"
+    ),
     capped_ok: bool = typer.Option(False, "--capped-ok", help="a relaxation that hits its cap is not degraded"),
-    limit: int = typer.Option(SWEEP_CONFIRM_LIMIT, "--limit",
-                              help="ask for confirmation above this many runs to compute"),
+    limit: int = typer.Option(
+        SWEEP_CONFIRM_LIMIT, "--limit", help="ask for confirmation above this many runs to compute"
+    ),
     yes: bool = typer.Option(False, "--yes", "-y", help="do not ask for confirmation"),
     device: str = typer.Option(None, "--device", help="auto, cpu, cuda:N"),
     out: Path = typer.Option(Path("runs"), "--out", help="run store directory (maps go to <out>/_stress/)"),
@@ -84,8 +129,12 @@ def stress(
     sets: list[str] = typer.Option([], "--set", help="override one parameter: section.key=value (repeatable)"),
     redo: bool = typer.Option(False, "--redo", help="recompute runs that are up to date"),
     plot: bool = typer.Option(True, "--plot/--no-plot", help="write the heat map PNG beside the map"),
-    quiet_flag: bool = typer.Option(False, "--quiet", help="no progress view, no progress lines and no summary "
-                                    "table (warnings and errors still go to stderr; --json still prints)"),
+    quiet_flag: bool = typer.Option(
+        False,
+        "--quiet",
+        help="no progress view, no progress lines and no summary "
+        "table (warnings and errors still go to stderr; --json still prints)",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the map as JSON on stdout"),
     workers: int = workers_option(),
     scheduler: str = scheduler_option(),
@@ -108,14 +157,24 @@ def stress(
     from sphbench.sweeps.stress_map import map_dataset, map_name, save
 
     options = executor_options(workers, scheduler, dask, claimed)
-    given = {k: v for k, v in (("energy_growth", energy_growth), ("penetration_fraction", penetration_fraction),
-                               ("cap_fraction", cap_fraction), ("density_error", density_error)) if v is not None}
+    given = {
+        k: v
+        for k, v in (
+            ("energy_growth", energy_growth),
+            ("penetration_fraction", penetration_fraction),
+            ("cap_fraction", cap_fraction),
+            ("density_error", density_error),
+        )
+        if v is not None
+    }
     try:
         bounds = Bounds(**given, energy_reference=energy_reference, relaxation_capped=not capped_ok)
     except ValidationError as exc:
         first = exc.errors()[0]
-        _fail(f"--{str(first['loc'][0]).replace('_', '-')} {first.get('input')!r}: "
-              f"{first['msg'].removeprefix('Value error, ')}")
+        _fail(
+            f"--{str(first['loc'][0]).replace('_', '-')} {first.get('input')!r}: "
+            f"{first['msg'].removeprefix('Value error, ')}"
+        )
     experiments = sweep_experiments(exp, limit, "stress")
     harder_map = {}
     for item in harder:
@@ -124,12 +183,22 @@ def stress(
         name, direction = item.split("=", 1)
         harder_map[name.strip()] = direction.strip()
     base = _raw_config(config, None, None, None, None, device, sets)
-    spec = StressSpec(experiments=experiments, axes=list(axis), solvers=_split(solvers, "--solvers"),
-                      boundaries=_split(boundaries, "--boundaries"), variants=_split(variants, "--variants"),
-                      base=base, bounds=bounds, harder=harder_map, early_stop=early_stop,
-                      # as typed on the command line: plan() rejects any other value, naming the allowed ones
-                      stop_on=cast(Literal["unstable", "degraded"], stop_on),
-                      bisect=bisect, bisect_rtol=bisect_rtol, bisect_steps=bisect_steps)
+    spec = StressSpec(
+        experiments=experiments,
+        axes=list(axis),
+        solvers=_split(solvers, "--solvers"),
+        boundaries=_split(boundaries, "--boundaries"),
+        variants=_split(variants, "--variants"),
+        base=base,
+        bounds=bounds,
+        harder=harder_map,
+        early_stop=early_stop,
+        # as typed on the command line: plan() rejects any other value, naming the allowed ones
+        stop_on=cast(Literal["unstable", "degraded"], stop_on),
+        bisect=bisect,
+        bisect_rtol=bisect_rtol,
+        bisect_steps=bisect_steps,
+    )
     reg = _registry()
     sweep = plan(spec, reg, out)
     check_result_targets(out / "_stress", map_name(sweep), plot)
@@ -137,8 +206,9 @@ def stress(
     todo, probes = sweep.to_compute()
     if redo:
         todo = sum(p.run is not None for p in sweep.grid_points())
-    what = (f"{todo} run(s) to compute for {len(sweep.grid_points())} grid points"
-            + (f" and up to {probes} bisection run(s)" if probes else ""))
+    what = f"{todo} run(s) to compute for {len(sweep.grid_points())} grid points" + (
+        f" and up to {probes} bisection run(s)" if probes else ""
+    )
     confirm_sweep(what, todo + probes, limit, yes, _interactive())
     quiet = quiet_flag or as_json or not sys.stderr.isatty()
     view = Console(stderr=True, markup=False, emoji=False)
@@ -146,13 +216,21 @@ def stress(
     def label(point) -> str:
         return f"{sweep.combos[point.combo].label} {sweep._values_text(point)}"
 
-    with SweepView(view, "stress", len(sweep.grid_points()), disable=quiet,
-                   plain=not quiet_flag and not as_json and not sys.stderr.isatty()) as bar:
-        sweep.run(redo=redo, executor=options,
-                  on_start=lambda p, worker: bar.start(p.id, label(p), worker),
-                  on_progress=lambda p, pr: bar.update(p.id, pr),
-                  on_done=lambda p: bar.done(p.id, label(p), p.result),
-                  on_plan=bar.grow)
+    with SweepView(
+        view,
+        "stress",
+        len(sweep.grid_points()),
+        disable=quiet,
+        plain=not quiet_flag and not as_json and not sys.stderr.isatty(),
+    ) as bar:
+        sweep.run(
+            redo=redo,
+            executor=options,
+            on_start=lambda p, worker: bar.start(p.id, label(p), worker),
+            on_progress=lambda p, pr: bar.update(p.id, pr),
+            on_done=lambda p: bar.done(p.id, label(p), p.result),
+            on_plan=bar.grow,
+        )
     nc, png = save(sweep, plot=plot)
     ds = map_dataset(sweep)
     if as_json:
@@ -192,35 +270,62 @@ def _json_doc(sweep, nc: Path, png: Path | None) -> dict:
     for p in sweep.points:
         c = sweep.combos[p.combo]
         cls = p.classification
-        points.append({
-            "experiment": c.experiment, "variant": c.variant, "solver": c.solver, "boundary": c.boundary,
-            "axes": {a.name: v for a, v in zip(sweep.axes, p.values, strict=True)},
-            "bisection_probe": p.line is not None, "result": p.result,
-            "detector": cls.detector if cls else None, "fired": cls.fired if cls else [],
-            "reason": p.message or None,
-            "measures": {k: _finite(v) for k, v in cls.measures.items()} if cls else {},
-            "run_file": str(p.outcome.path) if p.outcome is not None else None,
-            "reused": bool(p.outcome.reused) if p.outcome is not None else False})
-    lines = [{"experiment": sweep.combos[ci].experiment, "variant": sweep.combos[ci].variant,
-              "solver": sweep.combos[ci].solver, "boundary": sweep.combos[ci].boundary,
-              "other": {a.name: a.values[i] for a, i in zip([a for a in sweep.axes if a.name != sweep.spec.bisect],
-                                                            other, strict=True)},
-              "status": line.status, "stable": _finite(line.easy), "failing": _finite(line.hard),
-              "probes": len(line.probes), "note": line.note or None}
-             for (ci, other), line in sweep.lines.items()]
+        points.append(
+            {
+                "experiment": c.experiment,
+                "variant": c.variant,
+                "solver": c.solver,
+                "boundary": c.boundary,
+                "axes": {a.name: v for a, v in zip(sweep.axes, p.values, strict=True)},
+                "bisection_probe": p.line is not None,
+                "result": p.result,
+                "detector": cls.detector if cls else None,
+                "fired": cls.fired if cls else [],
+                "reason": p.message or None,
+                "measures": {k: _finite(v) for k, v in cls.measures.items()} if cls else {},
+                "run_file": str(p.outcome.path) if p.outcome is not None else None,
+                "reused": bool(p.outcome.reused) if p.outcome is not None else False,
+            }
+        )
+    lines = [
+        {
+            "experiment": sweep.combos[ci].experiment,
+            "variant": sweep.combos[ci].variant,
+            "solver": sweep.combos[ci].solver,
+            "boundary": sweep.combos[ci].boundary,
+            "other": {
+                a.name: a.values[i]
+                for a, i in zip([a for a in sweep.axes if a.name != sweep.spec.bisect], other, strict=True)
+            },
+            "status": line.status,
+            "stable": _finite(line.easy),
+            "failing": _finite(line.hard),
+            "probes": len(line.probes),
+            "note": line.note or None,
+        }
+        for (ci, other), line in sweep.lines.items()
+    ]
     counts: dict[str, int] = {}
     for p in sweep.points:
         counts[p.result] = counts.get(p.result, 0) + 1
-    return {"map": str(nc), "png": str(png) if png else None, "axes": [a.name for a in sweep.axes],
-            "bisect": sweep.spec.bisect, "counts": counts, "points": points, "bisection": lines}
+    return {
+        "map": str(nc),
+        "png": str(png) if png else None,
+        "axes": [a.name for a in sweep.axes],
+        "bisect": sweep.spec.bisect,
+        "counts": counts,
+        "points": points,
+        "bisection": lines,
+    }
 
 
 def _cell(state: str, detector: str) -> Text:
     from sphbench.sweeps.stress_map import DETECTOR_SHORT
 
     short = DETECTOR_SHORT.get(detector, detector)
-    text = {"stable": "stable", "skipped": "skipped", "error": "error", "claimed": "claimed",
-            "not_run": "-"}.get(state, f"{state}: {short}" if short else state)
+    text = {"stable": "stable", "skipped": "skipped", "error": "error", "claimed": "claimed", "not_run": "-"}.get(
+        state, f"{state}: {short}" if short else state
+    )
     return Text(text, style=STYLE.get(state, ""))
 
 
@@ -231,8 +336,10 @@ def _tables(ds) -> None:
     names = {v: k for k, v in STATE_CODES.items()}
     state, det = ds["state"].values, ds["detector"].values
     axes = [ds[f"axis_{k}"] for k in range(state.ndim - 1)]
-    labels = [f"{e}{'/' + v if v else ''} {m}" for m, e, v in zip(ds["method"].values, ds["experiment"].values,
-                                                                 ds["variant"].values, strict=True)]
+    labels = [
+        f"{e}{'/' + v if v else ''} {m}"
+        for m, e, v in zip(ds["method"].values, ds["experiment"].values, ds["variant"].values, strict=True)
+    ]
 
     def head(a) -> str:
         units = a.attrs.get("units", "1")
@@ -259,15 +366,24 @@ def _tables(ds) -> None:
             for v in axes[0].values:
                 table.add_column(f"{v:g}")
             for j, v1 in enumerate(axes[1].values):
-                table.add_row(Text(f"{v1:g}"), *[_cell(names[int(state[r, i, j])], str(det[r, i, j]))
-                                                 for i in range(len(axes[0].values))])
+                table.add_row(
+                    Text(f"{v1:g}"),
+                    *[_cell(names[int(state[r, i, j])], str(det[r, i, j])) for i in range(len(axes[0].values))],
+                )
             console.print(table)
             if bisect:
-                console.print(f"  {ds['bisect_stable'].attrs['long_name']}: " + "; ".join(
-                    _bisect_text(ds, (r, k)) for k in range(ds["bisect_stable"].shape[1])))
-    console.print(Text("classes: stable; degraded: pen (behind a wall), E+ (energy with no work), cap (iteration cap), "
-                       "rho (density error), relax (relaxation capped); unstable: nan, rho!, vmax, out (left the "
-                       "domain), nbrs (neighbour overflow); skipped: beyond a failure", style="dim"))
+                console.print(
+                    f"  {ds['bisect_stable'].attrs['long_name']}: "
+                    + "; ".join(_bisect_text(ds, (r, k)) for k in range(ds["bisect_stable"].shape[1]))
+                )
+    console.print(
+        Text(
+            "classes: stable; degraded: pen (behind a wall), E+ (energy with no work), cap (iteration cap), "
+            "rho (density error), relax (relaxation capped); unstable: nan, rho!, vmax, out (left the "
+            "domain), nbrs (neighbour overflow); skipped: beyond a failure",
+            style="dim",
+        )
+    )
 
 
 def _bisect_text(ds, at) -> str:

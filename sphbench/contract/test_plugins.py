@@ -92,7 +92,12 @@ def test_configs_round_trip(solver, boundary):
     for cls in (s_cls, b_cls):
         cfg = cls.Config()
         assert cls.Config(**cfg.model_dump(mode="json")) == cfg
-    run = build_run_config({"solver": solver, "boundary": boundary, "experiment": "no_motion_single"},
-                           s_cls, b_cls, e_cls, REGISTRY.all_names())
+    run = build_run_config(
+        {"solver": solver, "boundary": boundary, "experiment": "no_motion_single"},
+        s_cls,
+        b_cls,
+        e_cls,
+        REGISTRY.all_names(),
+    )
     again = build_run_config(run.normalized(), s_cls, b_cls, e_cls, REGISTRY.all_names())
     assert again == run and again.config_hash("cpu") == run.config_hash("cpu")

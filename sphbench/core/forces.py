@@ -87,8 +87,9 @@ def advection_kernel(with_xsph: bool, with_surface_tension: bool):
 class NonPressureForces:
     """Computes v* from v with the terms the scene needs (allocated once)."""
 
-    def __init__(self, n_fluid: int, xsph: bool, surface_tension: bool, world_phases: WorldPhases,
-                 device: wp.Device) -> None:
+    def __init__(
+        self, n_fluid: int, xsph: bool, surface_tension: bool, world_phases: WorldPhases, device: wp.Device
+    ) -> None:
         self.device = device
         self.xsph = xsph
         self.surface_tension = surface_tension
@@ -100,7 +101,13 @@ class NonPressureForces:
     def apply(self, x, v, rho, nb: Neighborhood, prm: SphParams, v_star) -> None:
         with part("forces"):
             if self.surface_tension:
-                wp.launch(surface_normals_kernel, self.n, inputs=[x, rho, nb, prm], outputs=[self.normals],
-                          device=self.device)
-            wp.launch(self._advect, self.n, inputs=[x, v, rho, self.normals, self.world_phases, nb, prm],
-                      outputs=[v_star], device=self.device)
+                wp.launch(
+                    surface_normals_kernel, self.n, inputs=[x, rho, nb, prm], outputs=[self.normals], device=self.device
+                )
+            wp.launch(
+                self._advect,
+                self.n,
+                inputs=[x, v, rho, self.normals, self.world_phases, nb, prm],
+                outputs=[v_star],
+                device=self.device,
+            )

@@ -15,8 +15,15 @@ from sphbench.protocol import FrameStat
 
 
 @wp.kernel
-def gather_kernel(inp: pr.ProbeInputs, code: int, absolute: int, start: int, keys: wp.array(dtype=float),
-                  vals: wp.array(dtype=wp.int32), acc: wp.array(dtype=wp.float64)):
+def gather_kernel(
+    inp: pr.ProbeInputs,
+    code: int,
+    absolute: int,
+    start: int,
+    keys: wp.array(dtype=float),
+    vals: wp.array(dtype=wp.int32),
+    acc: wp.array(dtype=wp.float64),
+):
     """Keys of the world's particles; a removed particle gets +inf, so that the sort puts it after the
     ``acc[2]`` particles still in the simulation, which are all the later kernels read."""
     k = wp.tid()
@@ -48,8 +55,15 @@ def moments_kernel(keys: wp.array(dtype=float), stride: int, acc: wp.array(dtype
 
 
 @wp.kernel
-def histogram_kernel(keys: wp.array(dtype=float), acc: wp.array(dtype=wp.float64), lo: float, hi: float, nbins: int,
-                     offset: int, out: wp.array(dtype=wp.float64)):
+def histogram_kernel(
+    keys: wp.array(dtype=float),
+    acc: wp.array(dtype=wp.float64),
+    lo: float,
+    hi: float,
+    nbins: int,
+    offset: int,
+    out: wp.array(dtype=wp.float64),
+):
     i = wp.tid()
     if i >= int(acc[2]):
         return
@@ -59,8 +73,13 @@ def histogram_kernel(keys: wp.array(dtype=float), acc: wp.array(dtype=wp.float64
 
 
 @wp.kernel
-def order_kernel(keys: wp.array(dtype=float), quantiles: wp.array(dtype=float), acc: wp.array(dtype=wp.float64),
-                 offset: int, out: wp.array(dtype=wp.float64)):
+def order_kernel(
+    keys: wp.array(dtype=float),
+    quantiles: wp.array(dtype=float),
+    acc: wp.array(dtype=wp.float64),
+    offset: int,
+    out: wp.array(dtype=wp.float64),
+):
     """Quantiles of the sorted keys, then mean, std, min and max (from the moments in ``acc``), over the
     ``acc[2]`` particles still in the simulation (NaN if there is none)."""
     q = wp.tid()
@@ -99,8 +118,7 @@ def stat_layout(spec: FrameStat) -> list[str]:
 class FrameStats:
     """Device buffers and launches for a protocol's frame statistics over each world's particles."""
 
-    def __init__(self, specs: tuple[FrameStat, ...], inputs: pr.ProbeInputs, fluid_ranges: np.ndarray,
-                 device) -> None:
+    def __init__(self, specs: tuple[FrameStat, ...], inputs: pr.ProbeInputs, fluid_ranges: np.ndarray, device) -> None:
         self.specs = specs
         self.inputs = inputs
         self.ranges = fluid_ranges
@@ -128,24 +146,39 @@ class FrameStats:
             code = pr.QUANTITIES[spec.quantity][0]
             off = int(self.offsets[k])
             self.acc.zero_()
-            wp.launch(gather_kernel, n, inputs=[self.inputs, code, int(spec.absolute), i0],
-                      outputs=[self.keys, self.vals, self.acc], device=dev)
+            wp.launch(
+                gather_kernel,
+                n,
+                inputs=[self.inputs, code, int(spec.absolute), i0],
+                outputs=[self.keys, self.vals, self.acc],
+                device=dev,
+            )
             wp.utils.radix_sort_pairs(self.keys, self.vals, n)
             threads = max(1, min(n, 1024))
             wp.launch(moments_kernel, threads, inputs=[self.keys, threads], outputs=[self.acc], device=dev)
             lo, hi, nbins = float(spec.bins[0]), float(spec.bins[1]), int(spec.bins[2])
             nq = len(spec.quantiles)
-            wp.launch(histogram_kernel, n, inputs=[self.keys, self.acc, lo, hi, nbins, off + nq + 4],
-                      outputs=[self.out], device=dev)
-            wp.launch(order_kernel, nq + 1, inputs=[self.keys, self.quantiles[k], self.acc, off],
-                      outputs=[self.out], device=dev)
+            wp.launch(
+                histogram_kernel,
+                n,
+                inputs=[self.keys, self.acc, lo, hi, nbins, off + nq + 4],
+                outputs=[self.out],
+                device=dev,
+            )
+            wp.launch(
+                order_kernel,
+                nq + 1,
+                inputs=[self.keys, self.quantiles[k], self.acc, off],
+                outputs=[self.out],
+                device=dev,
+            )
             wp.copy(self.counted, self.acc, dest_offset=k, src_offset=2, count=1)
         host = self.out.numpy()
         counted = self.counted.numpy()
         out = {}
         for k, spec in enumerate(self.specs):
-            block = host[self.offsets[k]:self.offsets[k + 1]].copy()
+            block = host[self.offsets[k] : self.offsets[k + 1]].copy()
             nq = len(spec.quantiles)
-            block[nq + 4:] /= max(counted[k], 1.0)  # histogram as fractions of the particles counted
+            block[nq + 4 :] /= max(counted[k], 1.0)  # histogram as fractions of the particles counted
             out[spec.name] = block
         return out

@@ -73,8 +73,9 @@ def sum_blocks_kernel(values: wp.array(dtype=float), n: int, blocks: int, out: w
 
 
 @wp.kernel
-def sum_by_world_kernel(values: wp.array(dtype=float), world: wp.array(dtype=wp.int32),
-                        out: wp.array(dtype=wp.float64)):
+def sum_by_world_kernel(
+    values: wp.array(dtype=float), world: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.float64)
+):
     i = wp.tid()
     wp.atomic_add(out, world[i], wp.float64(values[i]))
 
@@ -174,9 +175,15 @@ def predict_check_kernel(
 
 
 @wp.kernel
-def start_kernel(frozen: wp.array(dtype=wp.int32), done: int, iterations: wp.array(dtype=wp.int32),
-                 active: wp.array(dtype=wp.int32), final_error: wp.array(dtype=wp.float64),
-                 err_sum: wp.array(dtype=wp.float64), flag: wp.array(dtype=wp.int32)):
+def start_kernel(
+    frozen: wp.array(dtype=wp.int32),
+    done: int,
+    iterations: wp.array(dtype=wp.int32),
+    active: wp.array(dtype=wp.int32),
+    final_error: wp.array(dtype=wp.float64),
+    err_sum: wp.array(dtype=wp.float64),
+    flag: wp.array(dtype=wp.int32),
+):
     """Every world that has not finished its protocol takes part in the solve and is counted in ``flag``
     (0 when a solve starts: the last one ended there); ``done`` sweeps are counted before the first check
     (those that run unconditionally)."""
@@ -202,8 +209,16 @@ class ConvergenceLoop:
         final_error: per world, mean error at the end of the last solve [-].
     """
 
-    def __init__(self, model, frozen: wp.array, tolerance: float, min_iterations: int, max_iterations: int,
-                 error_sum: str = "strided", name: str = "") -> None:
+    def __init__(
+        self,
+        model,
+        frozen: wp.array,
+        tolerance: float,
+        min_iterations: int,
+        max_iterations: int,
+        error_sum: str = "strided",
+        name: str = "",
+    ) -> None:
         if error_sum not in ("strided", "blocks"):
             raise ValueError(f"unknown error sum {error_sum!r}; allowed: strided, blocks")
         self.error_sum = error_sum
@@ -239,15 +254,27 @@ class ConvergenceLoop:
         """Sum ``error`` into ``err_sum`` (zero before: the start and every check leave it so)."""
         if self.n_worlds == 1 and self.error_sum == "blocks":
             blocks = max(1, min(REDUCE_THREADS, -(-self.n // (BLOCK_THREADS * BLOCK_MIN_VALUES))))
-            wp.launch_tiled(sum_blocks_kernel, dim=[blocks], inputs=[self.error, self.n, blocks],
-                            outputs=[self.err_sum], block_dim=BLOCK_THREADS, device=self.device)
+            wp.launch_tiled(
+                sum_blocks_kernel,
+                dim=[blocks],
+                inputs=[self.error, self.n, blocks],
+                outputs=[self.err_sum],
+                block_dim=BLOCK_THREADS,
+                device=self.device,
+            )
         elif self.n_worlds == 1:
             threads = max(1, min(self.n, REDUCE_THREADS))
-            wp.launch(sum_strided_kernel, threads, inputs=[self.error, self.n, threads], outputs=[self.err_sum],
-                      device=self.device)
+            wp.launch(
+                sum_strided_kernel,
+                threads,
+                inputs=[self.error, self.n, threads],
+                outputs=[self.err_sum],
+                device=self.device,
+            )
         else:
-            wp.launch(sum_by_world_kernel, self.n, inputs=[self.error, self.world], outputs=[self.err_sum],
-                      device=self.device)
+            wp.launch(
+                sum_by_world_kernel, self.n, inputs=[self.error, self.world], outputs=[self.err_sum], device=self.device
+            )
 
     def _check(self, kernel, reduce: bool = True) -> None:
         """The convergence check after a sweep; ``reduce`` False where the sweep added its errors into
@@ -257,17 +284,32 @@ class ConvergenceLoop:
         if kernel is count_and_check_kernel:
             wp.launch(kernel, self.n_worlds, inputs=[self.convergence], device=self.device)
             return
-        wp.launch(kernel, self.n_worlds,
-                  inputs=[self.err_sum, self.counts, wp.float64(self.tolerance), self.min_iterations,
-                          self.max_iterations, self.iterations, self.active],
-                  outputs=[self.flag, self.final_error], device=self.device)
+        wp.launch(
+            kernel,
+            self.n_worlds,
+            inputs=[
+                self.err_sum,
+                self.counts,
+                wp.float64(self.tolerance),
+                self.min_iterations,
+                self.max_iterations,
+                self.iterations,
+                self.active,
+            ],
+            outputs=[self.flag, self.final_error],
+            device=self.device,
+        )
 
     def start(self, done: int = 0) -> None:
         # the flag needs no memset: every solve ends with it back at 0 (the loop runs until then), and the
         # array starts zeroed
-        wp.launch(start_kernel, self.n_worlds, inputs=[self.frozen, done],
-                  outputs=[self.iterations, self.active, self.final_error, self.err_sum, self.flag],
-                  device=self.device)
+        wp.launch(
+            start_kernel,
+            self.n_worlds,
+            inputs=[self.frozen, done],
+            outputs=[self.iterations, self.active, self.final_error, self.err_sum, self.flag],
+            device=self.device,
+        )
 
     def run(self, predict: Callable[[], None], correct: Callable[[], None]) -> None:
         """Predict-correct form (DFSPH's kappa formulation, Bender & Koschier 2017, Alg. 2 and 3):
@@ -318,8 +360,7 @@ class ConvergenceLoop:
             counter.loops[self.name].sweep = {k: after[k] - before[k] for k in after}
         self._while(self._sweep_body, later=later, fused=fused)
 
-    def run_sweeps_folded(self, first: Callable[[], None], later: Callable[[], None],
-                          body: Callable[[], None]) -> None:
+    def run_sweeps_folded(self, first: Callable[[], None], later: Callable[[], None], body: Callable[[], None]) -> None:
         """The do-while Jacobi loop with the convergence check folded into the next sweep: ``body`` is one
         sweep whose first kernel also runs the check of the sweep before it (:func:`check_world` on
         :attr:`convergence`) and whose update skips the worlds that check stopped; the sweeps add their errors
@@ -385,5 +426,10 @@ def record_solve_kernel(
 
 
 def record_solve(loop: ConvergenceLoop, stats: wp.array, offset: int) -> None:
-    wp.launch(record_solve_kernel, loop.n_worlds, inputs=[loop.iterations, loop.final_error, offset],
-              outputs=[stats], device=loop.device)
+    wp.launch(
+        record_solve_kernel,
+        loop.n_worlds,
+        inputs=[loop.iterations, loop.final_error, offset],
+        outputs=[stats],
+        device=loop.device,
+    )

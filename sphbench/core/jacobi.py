@@ -45,8 +45,14 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     t = pressure_terms(gradient)
 
     @wp.func
-    def diagonal(i: int, x: wp.array(dtype=wp.vec3), rho_i: float, diag_grad: wp.array(dtype=wp.vec3),
-                 nb: Neighborhood, prm: SphParams) -> float:
+    def diagonal(
+        i: int,
+        x: wp.array(dtype=wp.vec3),
+        rho_i: float,
+        diag_grad: wp.array(dtype=wp.vec3),
+        nb: Neighborhood,
+        prm: SphParams,
+    ) -> float:
         """a_ii = -(dt^2 / rho_i^2) (G_c.G + m sum_f m |gradW_if|^2) [m^4 s^2 / kg... per Pa: -]"""
         den = float(0.0)
         if wp.static(per_pair_diagonal):
@@ -56,9 +62,17 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         return -prm.dt * prm.dt / (rho_i * rho_i) * den
 
     @wp.kernel(module="unique")
-    def density_and_diagonal(x: wp.array(dtype=wp.vec3), diag_grad: wp.array(dtype=wp.vec3), nb: Neighborhood,
-                             prm: SphParams, with_diagonal: int, count_mode: int, rho: wp.array(dtype=float),
-                             aii: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32)):
+    def density_and_diagonal(
+        x: wp.array(dtype=wp.vec3),
+        diag_grad: wp.array(dtype=wp.vec3),
+        nb: Neighborhood,
+        prm: SphParams,
+        with_diagonal: int,
+        count_mode: int,
+        rho: wp.array(dtype=float),
+        aii: wp.array(dtype=float),
+        n_neighbors: wp.array(dtype=wp.int32),
+    ):
         """rho_i (Akinci et al. 2012, eq. 6), the neighbour count and, unless the boundary method still has
         to supply its per-pair diagonal, a_ii (one pass). The count (self excluded) is that of
         :data:`NEIGHBOUR_COUNTS`[``count_mode``]."""
@@ -79,15 +93,30 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
             aii[i] = diagonal(i, x, r, diag_grad, nb, prm)
 
     @wp.kernel(module="unique")
-    def diagonal_only(x: wp.array(dtype=wp.vec3), diag_grad: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                      nb: Neighborhood, prm: SphParams, aii: wp.array(dtype=float)):
+    def diagonal_only(
+        x: wp.array(dtype=wp.vec3),
+        diag_grad: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        aii: wp.array(dtype=float),
+    ):
         i = wp.tid()
         aii[i] = diagonal(i, x, rho[i], diag_grad, nb, prm)
 
     @wp.kernel(module="unique")
-    def density_source(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                       nb: Neighborhood, prm: SphParams, warm: float, cap: float, only_active: int,
-                       source: wp.array(dtype=float), p: wp.array(dtype=float)):
+    def density_source(
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        warm: float,
+        cap: float,
+        only_active: int,
+        source: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ):
         """s_i = rho0 - (rho_i + dt Drho_i/Dt) and the warm start p_i = warm min(p_i, cap) (0 where the
         fluid is not compressed, with ``only_active``)."""
         i = wp.tid()
@@ -99,9 +128,19 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         p[i] = w
 
     @wp.kernel(module="unique")
-    def divergence_source(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), n_neighbors: wp.array(dtype=wp.int32),
-                          min_neighbors: int, nb: Neighborhood, prm: SphParams, warm: float, cap: float,
-                          only_active: int, source: wp.array(dtype=float), p: wp.array(dtype=float)):
+    def divergence_source(
+        x: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        n_neighbors: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        nb: Neighborhood,
+        prm: SphParams,
+        warm: float,
+        cap: float,
+        only_active: int,
+        source: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ):
         """s_i = -dt max(Drho_i/Dt, 0), zero for particles with fewer than ``min_neighbors`` neighbours
         (their deficient neighbourhood under-reads the divergence), and the warm start."""
         i = wp.tid()
@@ -115,16 +154,30 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         p[i] = w
 
     @wp.kernel(module="unique")
-    def pressure_acceleration(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                              p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams,
-                              acc: wp.array(dtype=wp.vec3)):
+    def pressure_acceleration(
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        acc: wp.array(dtype=wp.vec3),
+    ):
         i = wp.tid()
         acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
     @wp.kernel(module="unique")
-    def pressure_acceleration_check(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p: wp.array(dtype=float),
-                                    p_b: wp.array(dtype=float), nb: Neighborhood, prm: SphParams, n: int,
-                                    conv: Convergence, acc: wp.array(dtype=wp.vec3)):
+    def pressure_acceleration_check(
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        n: int,
+        conv: Convergence,
+        acc: wp.array(dtype=wp.vec3),
+    ):
         """The pressure accelerations of the current iterate and, in the first ``conv.n_worlds`` threads, the
         convergence check of the sweep that produced it (launched over max(particles, worlds) threads). The
         check writes only the loop's state, which no acceleration reads, so the two share one launch."""
@@ -135,10 +188,21 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
             acc[i] = t.pressure_acceleration(i, x, rho, p, p_b, nb, prm)
 
     @wp.func
-    def relaxed_update(i: int, sum_ap: float, aii: wp.array(dtype=float), source: wp.array(dtype=float),
-                       n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int, prm: SphParams, omega: float,
-                       eps: float, signed_error: int, error_scale: float, err: wp.array(dtype=float),
-                       p: wp.array(dtype=float)) -> float:
+    def relaxed_update(
+        i: int,
+        sum_ap: float,
+        aii: wp.array(dtype=float),
+        source: wp.array(dtype=float),
+        n_neighbors: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        prm: SphParams,
+        omega: float,
+        eps: float,
+        signed_error: int,
+        error_scale: float,
+        err: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ) -> float:
         """The relaxed Jacobi step of particle i from (Ap)_i / dt^2 (Ihmsen et al. 2014, eq. 18) and its
         error: max((Ap)_i - s_i, 0)/rho0, or with ``signed_error`` ((Ap)_i - s_i)/rho0 where the updated
         pressure is positive and 0 elsewhere; times ``error_scale``; 0 for particles below
@@ -164,12 +228,27 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         return out
 
     @wp.kernel(module="unique")
-    def jacobi_update(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
-                      source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32), min_neighbors: int,
-                      nb: Neighborhood, prm: SphParams, omega: float, eps: float, signed_error: int,
-                      error_scale: float, active: wp.array(dtype=wp.int32), n: int, one_world: int,
-                      sum_errors: int, err: wp.array(dtype=float), err_sum: wp.array(dtype=wp.float64),
-                      p: wp.array(dtype=float)):
+    def jacobi_update(
+        x: wp.array(dtype=wp.vec3),
+        acc: wp.array(dtype=wp.vec3),
+        aii: wp.array(dtype=float),
+        source: wp.array(dtype=float),
+        n_neighbors: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        nb: Neighborhood,
+        prm: SphParams,
+        omega: float,
+        eps: float,
+        signed_error: int,
+        error_scale: float,
+        active: wp.array(dtype=wp.int32),
+        n: int,
+        one_world: int,
+        sum_errors: int,
+        err: wp.array(dtype=float),
+        err_sum: wp.array(dtype=wp.float64),
+        p: wp.array(dtype=float),
+    ):
         """(Ap)_i of the current iterate, its error and the relaxed update, with the error added into its
         world's ``err_sum`` (so the convergence check needs no reduction launch of its own). Launched tiled,
         one thread per particle in blocks: one world sums each block's errors by a block reduction and adds
@@ -184,8 +263,9 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
             w = nb.f_world[i]
             if active[w] != 0:
                 s = t.operator_sum_part(i, 0, 1, x, acc, nb, prm)
-                e = relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
-                                   error_scale, err, p)
+                e = relaxed_update(
+                    i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, error_scale, err, p
+                )
                 if one_world == 0 and sum_errors != 0:
                     wp.atomic_add(err_sum, w, wp.float64(e))
         if one_world != 0 and sum_errors != 0:
@@ -194,17 +274,23 @@ def jacobi_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
                 wp.atomic_add(err_sum, 0, total)
 
     @wp.kernel
-    def apply_acceleration(v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float,
-                           v_out: wp.array(dtype=wp.vec3)):
+    def apply_acceleration(
+        v_in: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), dt: float, v_out: wp.array(dtype=wp.vec3)
+    ):
         i = wp.tid()
         v_out[i] = v_in[i] + dt * acc[i]
 
-    return SimpleNamespace(density_and_diagonal=density_and_diagonal, diagonal_only=diagonal_only,
-                           density_source=density_source, divergence_source=divergence_source,
-                           pressure_acceleration=pressure_acceleration, jacobi_update=jacobi_update,
-                           pressure_acceleration_check=pressure_acceleration_check,
-                           relaxed_update=relaxed_update,
-                           apply_acceleration=apply_acceleration)
+    return SimpleNamespace(
+        density_and_diagonal=density_and_diagonal,
+        diagonal_only=diagonal_only,
+        density_source=density_source,
+        divergence_source=divergence_source,
+        pressure_acceleration=pressure_acceleration,
+        jacobi_update=jacobi_update,
+        pressure_acceleration_check=pressure_acceleration_check,
+        relaxed_update=relaxed_update,
+        apply_acceleration=apply_acceleration,
+    )
 
 
 @functools.cache
@@ -215,9 +301,15 @@ def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
     relaxed_update = jacobi_kernels(gradient, per_pair_diagonal).relaxed_update
 
     @wp.kernel(module="unique")
-    def pressure_acceleration_lanes(x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                                    p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
-                                    prm: SphParams, acc: wp.array(dtype=wp.vec3)):
+    def pressure_acceleration_lanes(
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+        acc: wp.array(dtype=wp.vec3),
+    ):
         """The same with one block of threads per particle: each lane sums a share of the lists, a block
         reduction adds the shares (launched tiled; on a CPU the block is one thread)."""
         i, lane = wp.tid()
@@ -227,11 +319,23 @@ def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
             acc[i] = total
 
     @wp.kernel(module="unique")
-    def jacobi_update_lanes(x: wp.array(dtype=wp.vec3), acc: wp.array(dtype=wp.vec3), aii: wp.array(dtype=float),
-                            source: wp.array(dtype=float), n_neighbors: wp.array(dtype=wp.int32),
-                            min_neighbors: int, nb: Neighborhood, prm: SphParams, omega: float, eps: float,
-                            signed_error: int, error_scale: float, active: wp.array(dtype=wp.int32),
-                            err: wp.array(dtype=float), p: wp.array(dtype=float)):
+    def jacobi_update_lanes(
+        x: wp.array(dtype=wp.vec3),
+        acc: wp.array(dtype=wp.vec3),
+        aii: wp.array(dtype=float),
+        source: wp.array(dtype=float),
+        n_neighbors: wp.array(dtype=wp.int32),
+        min_neighbors: int,
+        nb: Neighborhood,
+        prm: SphParams,
+        omega: float,
+        eps: float,
+        signed_error: int,
+        error_scale: float,
+        active: wp.array(dtype=wp.int32),
+        err: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+    ):
         """The same with one block of threads per particle (see pressure_acceleration_lanes). The early
         return is uniform over the block (one particle, one world), so no lane skips the reduction alone."""
         i, lane = wp.tid()
@@ -240,11 +344,13 @@ def lane_kernels(gradient: str, per_pair_diagonal: bool) -> SimpleNamespace:
         part = t.operator_sum_part(i, lane, wp.block_dim(), x, acc, nb, prm)
         s = wp.tile_extract(wp.tile_sum(wp.tile(part)), 0)
         if lane == 0:
-            relaxed_update(i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error,
-                           error_scale, err, p)
+            relaxed_update(
+                i, s, aii, source, n_neighbors, min_neighbors, prm, omega, eps, signed_error, error_scale, err, p
+            )
 
-    return SimpleNamespace(pressure_acceleration_lanes=pressure_acceleration_lanes,
-                           jacobi_update_lanes=jacobi_update_lanes)
+    return SimpleNamespace(
+        pressure_acceleration_lanes=pressure_acceleration_lanes, jacobi_update_lanes=jacobi_update_lanes
+    )
 
 
 #: what a neighbour count counts (self excluded), by ``count_mode``: fluid neighbours only; fluid neighbours
@@ -273,14 +379,23 @@ class DensityAndDiagonal:
         n, st = ctx.n_fluid, ctx.state
         per_pair = b.per_pair_diagonal
         with part("density"):
-            wp.launch(self.k.density_and_diagonal, n,
-                      inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
-                      outputs=[st.rho, self.aii, self.n_neighbors], device=ctx.device)
+            wp.launch(
+                self.k.density_and_diagonal,
+                n,
+                inputs=[st.x, b.diagonal_gradient, ctx.nb, ctx.params, int(not per_pair), self.count_mode],
+                outputs=[st.rho, self.aii, self.n_neighbors],
+                device=ctx.device,
+            )
             with part("boundary"):
                 b.after_density()
             if per_pair:
-                wp.launch(self.k.diagonal_only, n, inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
-                          outputs=[self.aii], device=ctx.device)
+                wp.launch(
+                    self.k.diagonal_only,
+                    n,
+                    inputs=[st.x, b.diagonal_gradient, st.rho, ctx.nb, ctx.params],
+                    outputs=[self.aii],
+                    device=ctx.device,
+                )
 
 
 class JacobiSolve:
@@ -293,10 +408,25 @@ class JacobiSolve:
         loop: the device-resident convergence loop (iterations, final error).
     """
 
-    def __init__(self, ctx: SimulationContext, boundary: Boundary, diag: DensityAndDiagonal, kind: str, *,
-                 tolerance: float, min_iterations: int, max_iterations: int, omega: float, warm_factor: float,
-                 warm_cap: float, warm_only_active: bool, min_neighbors: int = 0, signed_error: bool = False,
-                 error_scale: float = 1.0, pressure: wp.array | None = None) -> None:
+    def __init__(
+        self,
+        ctx: SimulationContext,
+        boundary: Boundary,
+        diag: DensityAndDiagonal,
+        kind: str,
+        *,
+        tolerance: float,
+        min_iterations: int,
+        max_iterations: int,
+        omega: float,
+        warm_factor: float,
+        warm_cap: float,
+        warm_only_active: bool,
+        min_neighbors: int = 0,
+        signed_error: bool = False,
+        error_scale: float = 1.0,
+        pressure: wp.array | None = None,
+    ) -> None:
         if kind not in ("density", "divergence"):
             raise ValueError(f"unknown pressure solve {kind!r}; allowed: density, divergence")
         self.ctx = ctx
@@ -316,8 +446,15 @@ class JacobiSolve:
         self.pressure = pressure if pressure is not None else wp.zeros(n, dtype=float, device=dev)
         self.source = wp.zeros(n, dtype=float, device=dev)
         self.acceleration = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.loop = ConvergenceLoop(ctx.model, ctx.frozen, tolerance, min_iterations, max_iterations,
-                                    error_sum=ctx.numerics.error_sum, name=kind)
+        self.loop = ConvergenceLoop(
+            ctx.model,
+            ctx.frozen,
+            tolerance,
+            min_iterations,
+            max_iterations,
+            error_sum=ctx.numerics.error_sum,
+            name=kind,
+        )
         # one thread per particle: the update kernel sums the sweep's error itself (numerics.error_sum then
         # applies to the lane kernels only, which keep a separate reduction), and where the boundary method's
         # update may run before the check of the sweep before (Boundary.folds_check), the check rides in the
@@ -329,15 +466,20 @@ class JacobiSolve:
         self.p_b = boundary.pressure_array(kind)
         self._pctx: PressureSolveContext | None = None
         # defined here, before any graph capture loads the step's modules
-        self.tiled = (lane_kernels(ph.pressure_gradient, boundary.per_pair_diagonal) if ctx.numerics.lanes > 1
-                      else None)
+        self.tiled = lane_kernels(ph.pressure_gradient, boundary.per_pair_diagonal) if ctx.numerics.lanes > 1 else None
 
     def context(self, velocity: wp.array) -> PressureSolveContext:
         if self._pctx is None or self._pctx.velocity is not velocity:
-            self._pctx = PressureSolveContext(kind=self.kind, increments=False, pressure=self.pressure,
-                                              velocity=velocity, acceleration=self.acceleration,
-                                              world_active=self.loop.active, omega=self.omega,
-                                              convergence=self.loop.convergence)
+            self._pctx = PressureSolveContext(
+                kind=self.kind,
+                increments=False,
+                pressure=self.pressure,
+                velocity=velocity,
+                acceleration=self.acceleration,
+                world_active=self.loop.active,
+                omega=self.omega,
+                convergence=self.loop.convergence,
+            )
         return self._pctx
 
     def _launch(self, kernel: str, inputs: list, outputs: list) -> None:
@@ -346,8 +488,14 @@ class JacobiSolve:
         ctx = self.ctx
         lanes = ctx.numerics.lanes
         if lanes > 1:
-            wp.launch_tiled(getattr(self.tiled, kernel + "_lanes"), dim=[ctx.n_fluid], inputs=inputs, outputs=outputs,
-                            block_dim=lanes, device=ctx.device)
+            wp.launch_tiled(
+                getattr(self.tiled, kernel + "_lanes"),
+                dim=[ctx.n_fluid],
+                inputs=inputs,
+                outputs=outputs,
+                block_dim=lanes,
+                device=ctx.device,
+            )
         else:
             wp.launch(getattr(self.k, kernel), ctx.n_fluid, inputs=inputs, outputs=outputs, device=ctx.device)
 
@@ -355,29 +503,51 @@ class JacobiSolve:
         """The relaxed update of every active particle with its error summed per world (see
         ``jacobi_update``), or with ``numerics.lanes`` > 1 the lane kernel and a separate reduction."""
         ctx, st, loop = self.ctx, self.ctx.state, self.loop
-        inputs = [st.x, self.acceleration, self.diag.aii, self.source, self.diag.n_neighbors, self.min_neighbors,
-                  ctx.nb, ctx.params, self.omega, self.eps, self.signed_error, self.error_scale, loop.active]
+        inputs = [
+            st.x,
+            self.acceleration,
+            self.diag.aii,
+            self.source,
+            self.diag.n_neighbors,
+            self.min_neighbors,
+            ctx.nb,
+            ctx.params,
+            self.omega,
+            self.eps,
+            self.signed_error,
+            self.error_scale,
+            loop.active,
+        ]
         if not self.fused:
             self._launch("jacobi_update", inputs, [loop.error, self.pressure])
             return
         # Warp's CPU device runs a block as one thread unless asked for real blocks (wp.config.enable_cpu_blocks)
         cpu_blocks = getattr(wp.config, "enable_cpu_blocks", False)
         width = 1 if ctx.device.is_cpu and not cpu_blocks else BLOCK_THREADS
-        wp.launch_tiled(self.k.jacobi_update, dim=[-(-ctx.n_fluid // width)],
-                        inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1), int(loop.sum_errors)],
-                        outputs=[loop.error, loop.err_sum, self.pressure], block_dim=width, device=ctx.device)
+        wp.launch_tiled(
+            self.k.jacobi_update,
+            dim=[-(-ctx.n_fluid // width)],
+            inputs=[*inputs, ctx.n_fluid, int(ctx.n_worlds == 1), int(loop.sum_errors)],
+            outputs=[loop.error, loop.err_sum, self.pressure],
+            block_dim=width,
+            device=ctx.device,
+        )
 
     def _accelerations(self) -> None:
         ctx, st = self.ctx, self.ctx.state
-        self._launch("pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params],
-                     [self.acceleration])
+        self._launch(
+            "pressure_acceleration", [st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params], [self.acceleration]
+        )
 
     def _accelerations_and_check(self) -> None:
         ctx, st = self.ctx, self.ctx.state
-        wp.launch(self.k.pressure_acceleration_check, max(ctx.n_fluid, ctx.n_worlds),
-                  inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params, ctx.n_fluid,
-                          self.loop.convergence],
-                  outputs=[self.acceleration], device=ctx.device)
+        wp.launch(
+            self.k.pressure_acceleration_check,
+            max(ctx.n_fluid, ctx.n_worlds),
+            inputs=[st.x, st.rho, self.pressure, self.p_b, ctx.nb, ctx.params, ctx.n_fluid, self.loop.convergence],
+            outputs=[self.acceleration],
+            device=ctx.device,
+        )
 
     def solve(self, velocity: wp.array, out: wp.array) -> None:
         """Solve for the pressure that ``velocity`` [m/s] needs and write ``velocity + dt a^p`` to ``out``
@@ -385,14 +555,31 @@ class JacobiSolve:
         ctx, st = self.ctx, self.ctx.state
         dev, n, nb, prm = ctx.device, ctx.n_fluid, ctx.nb, ctx.params
         if self.kind == "density":
-            wp.launch(self.k.density_source, n,
-                      inputs=[st.x, velocity, st.rho, nb, prm, self.warm_factor, self.warm_cap, self.warm_only_active],
-                      outputs=[self.source, self.pressure], device=dev)
+            wp.launch(
+                self.k.density_source,
+                n,
+                inputs=[st.x, velocity, st.rho, nb, prm, self.warm_factor, self.warm_cap, self.warm_only_active],
+                outputs=[self.source, self.pressure],
+                device=dev,
+            )
         else:
-            wp.launch(self.k.divergence_source, n,
-                      inputs=[st.x, velocity, self.diag.n_neighbors, self.min_neighbors, nb, prm, self.warm_factor,
-                              self.warm_cap, self.warm_only_active],
-                      outputs=[self.source, self.pressure], device=dev)
+            wp.launch(
+                self.k.divergence_source,
+                n,
+                inputs=[
+                    st.x,
+                    velocity,
+                    self.diag.n_neighbors,
+                    self.min_neighbors,
+                    nb,
+                    prm,
+                    self.warm_factor,
+                    self.warm_cap,
+                    self.warm_only_active,
+                ],
+                outputs=[self.source, self.pressure],
+                device=dev,
+            )
         pctx = self.context(velocity)
         with part("boundary"):
             self.boundary.begin_solve(pctx)
@@ -409,6 +596,7 @@ class JacobiSolve:
             sweep()
 
         if self.folded:
+
             def checked_sweep() -> None:
                 with part("boundary"):
                     pctx.check_pending = True  # this sweep's first kernel checks the sweep before
@@ -426,5 +614,4 @@ class JacobiSolve:
             with part("boundary"):
                 self.boundary.update_pressure(pctx)
             self._accelerations()
-        wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out],
-                  device=dev)
+        wp.launch(self.k.apply_acceleration, n, inputs=[velocity, self.acceleration, prm.dt], outputs=[out], device=dev)

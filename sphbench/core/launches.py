@@ -158,8 +158,9 @@ class LoopCount:
         return int(self.per_sweep().get("kernels", 0))
 
 
-def per_step(issued_per_step: dict[str, float], loops: dict[str, LoopCount], iterations: dict[str, float],
-             steps_issued: float) -> dict[str, float]:
+def per_step(
+    issued_per_step: dict[str, float], loops: dict[str, LoopCount], iterations: dict[str, float], steps_issued: float
+) -> dict[str, float]:
     """Operations per step of a run whose steps issued ``issued_per_step`` (per kind, averaged over the
     issued steps), scaled from the loop bodies issued to the loop bodies a step ran: a solve with mean
     ``iterations[solve]`` sweeps runs ``iterations - prelude`` loop bodies per step. Eagerly the two agree."""
@@ -181,13 +182,26 @@ def summary(counter: LaunchCounter, steps_counted: int, iterations: dict[str, fl
     kernels each part of the step issued (sphbench.core.regions; as issued, not scaled)."""
     steps = max(int(steps_counted), 1)
     issued = {k: v / steps for k, v in counter.snapshot().items()}
-    return {"per_step": per_step(issued, counter.loops, iterations, steps),
-            "kernels_per_sweep": {k: loop.body_kernels() for k, loop in counter.loops.items()},
-            "prelude_sweeps": {k: loop.prelude for k, loop in counter.loops.items()},
-            "issued_kernels_by_part": {name: c["kernels"] / steps for name, c in counter.by_scope.items()},
-            "counted": "one captured step (loop bodies scaled to the sweeps run)" if captured
-            else f"{steps_counted} eager step(s)"}
+    return {
+        "per_step": per_step(issued, counter.loops, iterations, steps),
+        "kernels_per_sweep": {k: loop.body_kernels() for k, loop in counter.loops.items()},
+        "prelude_sweeps": {k: loop.prelude for k, loop in counter.loops.items()},
+        "issued_kernels_by_part": {name: c["kernels"] / steps for name, c in counter.by_scope.items()},
+        "counted": "one captured step (loop bodies scaled to the sweeps run)"
+        if captured
+        else f"{steps_counted} eager step(s)",
+    }
 
 
-__all__ = ["ENV", "KINDS", "LaunchCounter", "LoopCount", "active", "counting", "enabled_by_env", "per_step",
-           "scope", "summary"]
+__all__ = [
+    "ENV",
+    "KINDS",
+    "LaunchCounter",
+    "LoopCount",
+    "active",
+    "counting",
+    "enabled_by_env",
+    "per_step",
+    "scope",
+    "summary",
+]

@@ -152,8 +152,9 @@ def make_model(scene: Scene, device: wp.Device) -> Model:
         boundary_world_host=b_world,
         fluid_ranges=scene.fluid_ranges(),
         boundary_ranges=scene.boundary_ranges(),
-        world_counts=wp.array(np.bincount(f_world, minlength=scene.n_worlds).astype(np.float64),
-                              dtype=wp.float64, device=device),
+        world_counts=wp.array(
+            np.bincount(f_world, minlength=scene.n_worlds).astype(np.float64), dtype=wp.float64, device=device
+        ),
         fluid_pairs=scene.fluid_pairs,
     )
 

@@ -91,8 +91,12 @@ def _invert_boundary_lists(
 
 
 @wp.kernel
-def _sort_boundary_lists(bf_idx: wp.array2d(dtype=wp.int32), bf_cnt: wp.array(dtype=wp.int32),
-                         b_world: wp.array(dtype=wp.int32), overflow: wp.array(dtype=wp.int32)):
+def _sort_boundary_lists(
+    bf_idx: wp.array2d(dtype=wp.int32),
+    bf_cnt: wp.array(dtype=wp.int32),
+    b_world: wp.array(dtype=wp.int32),
+    overflow: wp.array(dtype=wp.int32),
+):
     """Clamp to capacity and sort each list, so that sums over it are deterministic (the inversion's
     atomics fill slots in any order)."""
     b = wp.tid()
@@ -195,14 +199,35 @@ class NeighborLists:
         wp.launch(
             _build_fluid_lists,
             dim=self.n_fluid,
-            inputs=[self.grid_f.id, self.grid_b.id, x_grid, x_f, x_b, m.f_world, m.b_world, m.b_active, self.h,
-                    int(self.fluid_pairs), int(self.n_boundary > 0)],
+            inputs=[
+                self.grid_f.id,
+                self.grid_b.id,
+                x_grid,
+                x_f,
+                x_b,
+                m.f_world,
+                m.b_world,
+                m.b_active,
+                self.h,
+                int(self.fluid_pairs),
+                int(self.n_boundary > 0),
+            ],
             outputs=[self.ff_idx, self.ff_cnt, self.fb_idx, self.fb_cnt, self.overflow],
             device=self.device,
         )
         if self.boundary_lists:
             self.bf_cnt.zero_()
-            wp.launch(_invert_boundary_lists, dim=self.n_fluid, inputs=[self.fb_idx, self.fb_cnt],
-                      outputs=[self.bf_idx, self.bf_cnt], device=self.device)
-            wp.launch(_sort_boundary_lists, dim=self.n_boundary, inputs=[self.bf_idx, self.bf_cnt, m.b_world],
-                      outputs=[self.overflow], device=self.device)
+            wp.launch(
+                _invert_boundary_lists,
+                dim=self.n_fluid,
+                inputs=[self.fb_idx, self.fb_cnt],
+                outputs=[self.bf_idx, self.bf_cnt],
+                device=self.device,
+            )
+            wp.launch(
+                _sort_boundary_lists,
+                dim=self.n_boundary,
+                inputs=[self.bf_idx, self.bf_cnt, m.b_world],
+                outputs=[self.overflow],
+                device=self.device,
+            )

@@ -77,10 +77,17 @@ def compare(op: int, a: wp.float64, b: wp.float64) -> bool:
 
 
 @wp.kernel
-def advance_kernel(table: PhaseTable, probes: wp.array2d(dtype=wp.float64), step: wp.array(dtype=wp.int32),
-                   failed: wp.array(dtype=wp.int32), phase: wp.array(dtype=wp.int32),
-                   phase_start: wp.array(dtype=wp.int32), ended_at: wp.array2d(dtype=wp.int32),
-                   capped: wp.array2d(dtype=wp.int32), frozen: wp.array(dtype=wp.int32)):
+def advance_kernel(
+    table: PhaseTable,
+    probes: wp.array2d(dtype=wp.float64),
+    step: wp.array(dtype=wp.int32),
+    failed: wp.array(dtype=wp.int32),
+    phase: wp.array(dtype=wp.int32),
+    phase_start: wp.array(dtype=wp.int32),
+    ended_at: wp.array2d(dtype=wp.int32),
+    capped: wp.array2d(dtype=wp.int32),
+    frozen: wp.array(dtype=wp.int32),
+):
     """After step ``step[0]`` (steps completed): end the current phase of each world where its condition
     holds (latching the step), and freeze finished or failed worlds."""
     w = wp.tid()
@@ -114,9 +121,15 @@ def count_step_kernel(step: wp.array(dtype=wp.int32)):
 
 
 @wp.kernel
-def host_end_kernel(worlds: wp.array(dtype=wp.int32), n_phases: int, step: wp.array(dtype=wp.int32),
-                    phase: wp.array(dtype=wp.int32), phase_start: wp.array(dtype=wp.int32),
-                    ended_at: wp.array2d(dtype=wp.int32), frozen: wp.array(dtype=wp.int32)):
+def host_end_kernel(
+    worlds: wp.array(dtype=wp.int32),
+    n_phases: int,
+    step: wp.array(dtype=wp.int32),
+    phase: wp.array(dtype=wp.int32),
+    phase_start: wp.array(dtype=wp.int32),
+    ended_at: wp.array2d(dtype=wp.int32),
+    frozen: wp.array(dtype=wp.int32),
+):
     """The host ends the current phase of the listed worlds (after the steps completed so far)."""
     k = wp.tid()
     w = worlds[k]
@@ -133,8 +146,19 @@ def host_end_kernel(worlds: wp.array(dtype=wp.int32), n_phases: int, step: wp.ar
 class PhaseEngine:
     """Device state of the protocol for all worlds, and the kernels that advance it."""
 
-    def __init__(self, n_worlds: int, end_kind: list[int], duration: list[int], cap: list[int], probe: list[int],
-                 op: list[int], value: list[float], accel: np.ndarray, gravity: np.ndarray, device) -> None:
+    def __init__(
+        self,
+        n_worlds: int,
+        end_kind: list[int],
+        duration: list[int],
+        cap: list[int],
+        probe: list[int],
+        op: list[int],
+        value: list[float],
+        accel: np.ndarray,
+        gravity: np.ndarray,
+        device,
+    ) -> None:
         self.n_worlds = n_worlds
         self.n_phases = len(end_kind)
         self.device = device
@@ -169,17 +193,25 @@ class PhaseEngine:
         kernel that precedes this, sphbench.core.probes.finalize_kernel)."""
         if not counted:
             wp.launch(count_step_kernel, 1, inputs=[self.step], device=self.device)
-        wp.launch(advance_kernel, self.n_worlds,
-                  inputs=[self.table, probes, self.step, self.failed],
-                  outputs=[self.phase, self.phase_start, self.ended_at, self.capped, self.frozen], device=self.device)
+        wp.launch(
+            advance_kernel,
+            self.n_worlds,
+            inputs=[self.table, probes, self.step, self.failed],
+            outputs=[self.phase, self.phase_start, self.ended_at, self.capped, self.frozen],
+            device=self.device,
+        )
 
     def end_phase(self, worlds: list[int]) -> None:
         """End the current (host-ended) phase of ``worlds`` now (between chunks)."""
         if worlds:
             idx = wp.array(np.asarray(worlds, dtype=np.int32), dtype=wp.int32, device=self.device)
-            wp.launch(host_end_kernel, len(worlds),
-                      inputs=[idx, self.n_phases, self.step],
-                      outputs=[self.phase, self.phase_start, self.ended_at, self.frozen], device=self.device)
+            wp.launch(
+                host_end_kernel,
+                len(worlds),
+                inputs=[idx, self.n_phases, self.step],
+                outputs=[self.phase, self.phase_start, self.ended_at, self.frozen],
+                device=self.device,
+            )
 
     def mark_failed(self, worlds: list[int]) -> None:
         if worlds:
@@ -192,5 +224,11 @@ class PhaseEngine:
 
     def snapshot(self) -> PhaseSnapshot:
         """Host copies of the per-world protocol state (one synchronisation)."""
-        return PhaseSnapshot(int(self.step.numpy()[0]), self.phase.numpy(), self.phase_start.numpy(),
-                             self.ended_at.numpy(), self.capped.numpy(), self.failed.numpy())
+        return PhaseSnapshot(
+            int(self.step.numpy()[0]),
+            self.phase.numpy(),
+            self.phase_start.numpy(),
+            self.ended_at.numpy(),
+            self.capped.numpy(),
+            self.failed.numpy(),
+        )

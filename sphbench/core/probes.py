@@ -33,8 +33,12 @@ QUANTITIES: dict[str, tuple[int, str, str]] = {
     "count": (16, "1", "1 for every particle"),
     "behind_boundary": (17, "1", "1 for a particle behind the wall plane of its nearest boundary neighbour"),
     "removed": (18, "1", "1 for a particle that left its world's domain box and was taken out of the simulation"),
-    "removed_energy": (19, "J", "for a particle taken out of the simulation, its mechanical energy m (|v|^2/2 - "
-                       "g.x) when it was taken out; 0 for the others"),
+    "removed_energy": (
+        19,
+        "J",
+        "for a particle taken out of the simulation, its mechanical energy m (|v|^2/2 - "
+        "g.x) when it was taken out; 0 for the others",
+    ),
 }
 #: the quantities that read removed particles (their count and the energy they carried away); every
 #: other one skips them
@@ -196,8 +200,9 @@ def init_kernel(codes: ProbeCodes, out: wp.array2d(dtype=wp.float64)):
 
 
 @wp.kernel
-def probes_one_world_kernel(inp: ProbeInputs, codes: ProbeCodes, n: int, stride: int,
-                            out: wp.array2d(dtype=wp.float64)):
+def probes_one_world_kernel(
+    inp: ProbeInputs, codes: ProbeCodes, n: int, stride: int, out: wp.array2d(dtype=wp.float64)
+):
     t = wp.tid()
     acc = ProbeVector()
     for k in range(codes.n):
@@ -224,9 +229,14 @@ def probes_by_world_kernel(inp: ProbeInputs, codes: ProbeCodes, out: wp.array2d(
 
 
 @wp.kernel
-def finalize_kernel(codes: ProbeCodes, counts: wp.array(dtype=wp.float64), raw: wp.array2d(dtype=wp.float64),
-                    step: wp.array(dtype=wp.int32), rows: wp.array(dtype=wp.int32),
-                    values: wp.array2d(dtype=wp.float64)):
+def finalize_kernel(
+    codes: ProbeCodes,
+    counts: wp.array(dtype=wp.float64),
+    raw: wp.array2d(dtype=wp.float64),
+    step: wp.array(dtype=wp.int32),
+    rows: wp.array(dtype=wp.int32),
+    values: wp.array2d(dtype=wp.float64),
+):
     """Means divide by the world's particle count (those still in the simulation); a NaN anywhere in a sum
     stays visible. Each reduction's slot is set back to its start value for the next step (so the step
     needs no initialising launch: :func:`init_kernel` runs once, before the first), and one thread advances

@@ -95,21 +95,39 @@ class Escape:
 
 @wp.func
 def in_footprint(x: wp.vec3d, lo: wp.vec2, hi: wp.vec2) -> bool:
-    return (x[0] > wp.float64(lo[0]) and x[0] < wp.float64(hi[0]) and x[1] > wp.float64(lo[1])
-            and x[1] < wp.float64(hi[1]))
+    return (
+        x[0] > wp.float64(lo[0]) and x[0] < wp.float64(hi[0]) and x[1] > wp.float64(lo[1]) and x[1] < wp.float64(hi[1])
+    )
 
 
 @wp.func
 def outside_box(x: wp.vec3d, lo: wp.vec3, hi: wp.vec3) -> bool:
-    return (x[0] < wp.float64(lo[0]) or x[1] < wp.float64(lo[1]) or x[2] < wp.float64(lo[2])
-            or x[0] > wp.float64(hi[0]) or x[1] > wp.float64(hi[1]) or x[2] > wp.float64(hi[2]))
+    return (
+        x[0] < wp.float64(lo[0])
+        or x[1] < wp.float64(lo[1])
+        or x[2] < wp.float64(lo[2])
+        or x[0] > wp.float64(hi[0])
+        or x[1] > wp.float64(hi[1])
+        or x[2] > wp.float64(hi[2])
+    )
 
 
 @wp.kernel
-def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), x_grid: wp.array(dtype=wp.vec3),
-                     v: wp.array(dtype=wp.vec3), v_new: wp.array(dtype=wp.vec3), f_world: wp.array(dtype=wp.int32),
-                     origin: wp.array(dtype=wp.vec3), frozen: wp.array(dtype=wp.int32), step: wp.array(dtype=wp.int32),
-                     many_worlds: int, dt: wp.float64, escape: Escape, failed: wp.array(dtype=wp.int32)):
+def integrate_kernel(
+    x: wp.array(dtype=wp.vec3),
+    x64: wp.array(dtype=wp.vec3d),
+    x_grid: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    v_new: wp.array(dtype=wp.vec3),
+    f_world: wp.array(dtype=wp.int32),
+    origin: wp.array(dtype=wp.vec3),
+    frozen: wp.array(dtype=wp.int32),
+    step: wp.array(dtype=wp.int32),
+    many_worlds: int,
+    dt: wp.float64,
+    escape: Escape,
+    failed: wp.array(dtype=wp.int32),
+):
     """Symplectic Euler: v <- v_new, x <- x + dt v_new. Positions accumulate in float64 and the kernels
     read a float32 copy: a slow drift (1e-6 m/s moves a particle 1e-9 m per step, under the float32
     spacing of coordinates of a few centimetres) is integrated instead of rounded away. A frozen world
@@ -136,8 +154,12 @@ def integrate_kernel(x: wp.array(dtype=wp.vec3), x64: wp.array(dtype=wp.vec3d), 
     if escape.enabled != 0 and escape.container != 0:
         mark = escape.removed[i]
         inside_now = in_footprint(xn, escape.footprint_lo, escape.footprint_hi)
-        if mark == 0 and not inside_now and xn[2] >= wp.float64(escape.rim) and in_footprint(
-                x64[i], escape.footprint_lo, escape.footprint_hi):
+        if (
+            mark == 0
+            and not inside_now
+            and xn[2] >= wp.float64(escape.rim)
+            and in_footprint(x64[i], escape.footprint_lo, escape.footprint_hi)
+        ):
             mark = -1
         elif mark == -1 and inside_now:
             mark = 0
@@ -171,9 +193,15 @@ def accumulate_kernel(src: wp.array(dtype=float), acc: wp.array(dtype=float)):
 
 
 @wp.kernel
-def write_log_kernel(values: wp.array2d(dtype=wp.float64), n_probes: int, solver_stats: wp.array2d(dtype=wp.float64),
-                     n_solver: int, phase: wp.array(dtype=wp.int32), counter: wp.array(dtype=wp.int32),
-                     log: wp.array3d(dtype=wp.float64)):
+def write_log_kernel(
+    values: wp.array2d(dtype=wp.float64),
+    n_probes: int,
+    solver_stats: wp.array2d(dtype=wp.float64),
+    n_solver: int,
+    phase: wp.array(dtype=wp.int32),
+    counter: wp.array(dtype=wp.int32),
+    log: wp.array3d(dtype=wp.float64),
+):
     w = wp.tid()
     slot = (counter[0] - 1) % log.shape[0]  # the counter counts this step's row already
     for k in range(n_probes):
@@ -194,12 +222,14 @@ def resolve_device(name: str) -> str:
     except Exception:
         cuda = [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
         raise ValueError(
-            f"unknown device {name!r}; available: auto, cpu{', ' if cuda else ''}{', '.join(cuda)}") from None
+            f"unknown device {name!r}; available: auto, cpu{', ' if cuda else ''}{', '.join(cuda)}"
+        ) from None
     return name
 
 
-def make_params(physics: PhysicsConfig, pair_factor: float, diagonal_factor: float, n_fluid: int,
-                n_boundary: int) -> SphParams:
+def make_params(
+    physics: PhysicsConfig, pair_factor: float, diagonal_factor: float, n_fluid: int, n_boundary: int
+) -> SphParams:
     prm = SphParams()
     prm.h = physics.support_radius
     prm.rho0 = physics.rest_density
@@ -219,8 +249,16 @@ def make_params(physics: PhysicsConfig, pair_factor: float, diagonal_factor: flo
 class Simulation:
     """One scene (one or many worlds) on one device with one solver and one boundary method."""
 
-    def __init__(self, scene: Scene, physics: PhysicsConfig, numerics: NumericsConfig, solver: Solver,
-                 boundary: Boundary, device: str = "cpu", plan: StepPlan | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        physics: PhysicsConfig,
+        numerics: NumericsConfig,
+        solver: Solver,
+        boundary: Boundary,
+        device: str = "cpu",
+        plan: StepPlan | None = None,
+    ) -> None:
         self.device = wp.get_device(device)
         self.physics = physics
         self.numerics = numerics
@@ -237,13 +275,19 @@ class Simulation:
         placed_lo = (lo + scene.origins()).min(axis=0)
         placed_hi = (hi + scene.origins()).max(axis=0)
         self.neighbors = NeighborLists(
-            self.model, h=h, extent=np.maximum(placed_hi - placed_lo, h),
-            fluid_capacity=numerics.max_fluid_neighbors, boundary_capacity=numerics.max_boundary_neighbors,
-            fluid_pairs=scene.fluid_pairs, boundary_lists=boundary.needs_boundary_lists)
+            self.model,
+            h=h,
+            extent=np.maximum(placed_hi - placed_lo, h),
+            fluid_capacity=numerics.max_fluid_neighbors,
+            boundary_capacity=numerics.max_boundary_neighbors,
+            fluid_pairs=scene.fluid_pairs,
+            boundary_lists=boundary.needs_boundary_lists,
+        )
         self.psi_b = self.model.psi_b
         self._update_boundary_volumes()
-        self.params = make_params(physics, boundary.pair_factor, boundary.diagonal_factor, scene.n_fluid,
-                                  self.model.n_boundary)
+        self.params = make_params(
+            physics, boundary.pair_factor, boundary.diagonal_factor, scene.n_fluid, self.model.n_boundary
+        )
         nb = Neighborhood()
         nb.ff_idx, nb.ff_cnt = self.neighbors.ff_idx, self.neighbors.ff_cnt
         nb.fb_idx, nb.fb_cnt = self.neighbors.fb_idx, self.neighbors.fb_cnt
@@ -259,9 +303,18 @@ class Simulation:
             world_phases=self.phases.world_phases,
             device=self.device,
         )
-        self.context = SimulationContext(device=self.device, physics=physics, params=self.params, model=self.model,
-                                         state=self.state, nb=nb, neighbors=self.neighbors, forces=self.forces,
-                                         frozen=self.phases.frozen, numerics=numerics)
+        self.context = SimulationContext(
+            device=self.device,
+            physics=physics,
+            params=self.params,
+            model=self.model,
+            state=self.state,
+            nb=nb,
+            neighbors=self.neighbors,
+            forces=self.forces,
+            frozen=self.phases.frozen,
+            numerics=numerics,
+        )
         boundary.bind(self.context, solver.solves)
         solver.bind(self.context, boundary)
         self.removed = wp.zeros(self.n_fluid, dtype=wp.int32, device=self.device)
@@ -285,16 +338,20 @@ class Simulation:
         self._counter = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._log = wp.zeros((self.log_capacity, self.n_worlds, n_cols), dtype=wp.float64, device=self.device)
         # Solver documents self.stats (written where stats_names is not empty) but does not declare it
-        self._solver_stats = (solver.stats if len(solver.stats_names)
-                              else wp.zeros((self.n_worlds, 1), dtype=wp.float64, device=self.device))
+        self._solver_stats = (
+            solver.stats
+            if len(solver.stats_names)
+            else wp.zeros((self.n_worlds, 1), dtype=wp.float64, device=self.device)
+        )
         self._means = {name: wp.zeros(self.n_fluid, dtype=float, device=self.device) for name in self.plan.mean_fields}
         self._mean_steps = 0
         self.graph = None
         self.graph_error: str | None = None
         self.steps_done = 0
         #: counts what the steps issue (sphbench.core.launches) where the environment asks for it; None: off
-        self.launch_counter: launches.LaunchCounter | None = (launches.LaunchCounter() if launches.enabled_by_env()
-                                                              else None)
+        self.launch_counter: launches.LaunchCounter | None = (
+            launches.LaunchCounter() if launches.enabled_by_env() else None
+        )
         self._steps_counted = 0
 
     # -- set-up ---------------------------------------------------------------------------------------
@@ -304,8 +361,18 @@ class Simulation:
         g = np.asarray(self.physics.gravity, dtype=np.float64)
         accel = np.zeros((n + 1, 3)) if plan.accel is None else np.asarray(plan.accel, dtype=np.float64)
         gravity = np.tile(g, (n + 1, 1)) if plan.gravity is None else np.asarray(plan.gravity, dtype=np.float64)
-        self.phases = PhaseEngine(self.n_worlds, plan.end_kind, plan.duration, plan.cap, plan.trigger_probe,
-                                  plan.trigger_op, plan.trigger_value, accel, gravity, self.device)
+        self.phases = PhaseEngine(
+            self.n_worlds,
+            plan.end_kind,
+            plan.duration,
+            plan.cap,
+            plan.trigger_probe,
+            plan.trigger_op,
+            plan.trigger_value,
+            accel,
+            gravity,
+            self.device,
+        )
 
     def _build_probes(self) -> None:
         specs = [ProbeSpec(*p) for p in CORE_PROBES] + list(self.plan.probes)
@@ -316,14 +383,16 @@ class Simulation:
         quantity, reduction, param = [], [], []
         for p in specs:
             if p.quantity not in pr.QUANTITIES:
-                raise ValueError(f"probe {p.name!r}: unknown quantity {p.quantity!r}; "
-                                 f"allowed: {sorted(pr.QUANTITIES)}")
+                raise ValueError(f"probe {p.name!r}: unknown quantity {p.quantity!r}; allowed: {sorted(pr.QUANTITIES)}")
             if p.reduction not in pr.REDUCTIONS:
-                raise ValueError(f"probe {p.name!r}: unknown reduction {p.reduction!r}; "
-                                 f"allowed: {sorted(pr.REDUCTIONS)}")
+                raise ValueError(
+                    f"probe {p.name!r}: unknown reduction {p.reduction!r}; allowed: {sorted(pr.REDUCTIONS)}"
+                )
             if p.quantity == "group_contact" and p.group not in group_ids:
-                raise ValueError(f"probe {p.name!r}: unknown boundary group {p.group!r}; "
-                                 f"the scene has: {', '.join(group_ids) or 'none'}")
+                raise ValueError(
+                    f"probe {p.name!r}: unknown boundary group {p.group!r}; "
+                    f"the scene has: {', '.join(group_ids) or 'none'}"
+                )
             quantity.append(pr.QUANTITIES[p.quantity][0])
             reduction.append(pr.REDUCTIONS[p.reduction])
             param.append(group_ids.get(p.group, 0))
@@ -357,13 +426,21 @@ class Simulation:
         self._probe_inputs = inp
         self._probe_raw = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
         # once: every step's finalising kernel sets the slots back to these start values
-        wp.launch(pr.init_kernel, (self.n_worlds, pr.MAX_PROBES), inputs=[codes], outputs=[self._probe_raw],
-                  device=self.device)
+        wp.launch(
+            pr.init_kernel,
+            (self.n_worlds, pr.MAX_PROBES),
+            inputs=[codes],
+            outputs=[self._probe_raw],
+            device=self.device,
+        )
         self.probe_values = wp.zeros((self.n_worlds, pr.MAX_PROBES), dtype=wp.float64, device=self.device)
         self.log_names = [p.name for p in specs] + list(self.solver.stats_names) + ["phase"]
         self.log_units = [p.units for p in specs] + list(self.solver.stats_units) + ["1"]
-        self.log_long_names = [p.long_name for p in specs] + [n.replace("_", " ") for n in self.solver.stats_names] \
+        self.log_long_names = (
+            [p.long_name for p in specs]
+            + [n.replace("_", " ") for n in self.solver.stats_names]
             + ["protocol phase of the world after the step"]
+        )
 
     def probe_index(self, name: str) -> int:
         return [p.name for p in self.probe_specs].index(name)
@@ -372,16 +449,23 @@ class Simulation:
     def _update_boundary_volumes(self) -> None:
         if self.model.n_boundary == 0:
             return
-        compute_boundary_volumes(self.model, self.neighbors.grid_b, self.physics.support_radius,
-                                 self.physics.boundary_volume_gamma, self.physics.rest_density)
+        compute_boundary_volumes(
+            self.model,
+            self.neighbors.grid_b,
+            self.physics.support_radius,
+            self.physics.boundary_volume_gamma,
+            self.physics.rest_density,
+        )
 
     def remove_boundary_group(self, group: str, worlds: list[int] | None = None) -> int:
         """Remove a wall: deactivate the group's samples (of the given worlds, default all), recompute the
         boundary volumes once and tell the boundary method. Array identities do not change, so a captured
         step stays valid. Returns the number of samples removed."""
         if group not in self.model.boundary_groups:
-            raise ValueError(f"unknown boundary group {group!r}; the scene has: "
-                             f"{', '.join(sorted(self.model.boundary_groups)) or 'none'}")
+            raise ValueError(
+                f"unknown boundary group {group!r}; the scene has: "
+                f"{', '.join(sorted(self.model.boundary_groups)) or 'none'}"
+            )
         idx = np.asarray(self.model.boundary_groups[group], dtype=np.int64)
         if worlds is not None:
             idx = idx[np.isin(self.model.boundary_world_host[idx], worlds)]
@@ -401,11 +485,26 @@ class Simulation:
         with part("pressure_solve"):  # the solver's own work; its densities, forces and hooks are parts of their own
             self.solver.step()
         with part("integrate"):
-            wp.launch(integrate_kernel, self.n_fluid,
-                      inputs=[st.x, st.x64, st.x_grid, st.v, st.v_star, m.f_world, m.world_origin, self.phases.frozen,
-                              self.phases.step, int(self.n_worlds > 1), wp.float64(self.physics.time_step),
-                              self._escape],
-                      outputs=[self.phases.failed], device=dev)
+            wp.launch(
+                integrate_kernel,
+                self.n_fluid,
+                inputs=[
+                    st.x,
+                    st.x64,
+                    st.x_grid,
+                    st.v,
+                    st.v_star,
+                    m.f_world,
+                    m.world_origin,
+                    self.phases.frozen,
+                    self.phases.step,
+                    int(self.n_worlds > 1),
+                    wp.float64(self.physics.time_step),
+                    self._escape,
+                ],
+                outputs=[self.phases.failed],
+                device=dev,
+            )
         with part("probes"):
             self._probe_launches()
 
@@ -416,22 +515,45 @@ class Simulation:
             wp.launch(accumulate_kernel, self.n_fluid, inputs=[self._mean_source(name)], outputs=[acc], device=dev)
         if self.n_worlds == 1:
             threads = max(1, min(self.n_fluid, REDUCE_THREADS))
-            wp.launch(pr.probes_one_world_kernel, threads,
-                      inputs=[self._probe_inputs, self._codes, self.n_fluid, threads], outputs=[self._probe_raw],
-                      device=dev)
+            wp.launch(
+                pr.probes_one_world_kernel,
+                threads,
+                inputs=[self._probe_inputs, self._codes, self.n_fluid, threads],
+                outputs=[self._probe_raw],
+                device=dev,
+            )
         else:
-            wp.launch(pr.probes_by_world_kernel, self.n_fluid, inputs=[self._probe_inputs, self._codes],
-                      outputs=[self._probe_raw], device=dev)
+            wp.launch(
+                pr.probes_by_world_kernel,
+                self.n_fluid,
+                inputs=[self._probe_inputs, self._codes],
+                outputs=[self._probe_raw],
+                device=dev,
+            )
         # the reductions' slots are re-initialised and the step and log counters advanced by the finalising
         # kernel (the first step's initial values come from __init__)
-        wp.launch(pr.finalize_kernel, (self.n_worlds, pr.MAX_PROBES),
-                  inputs=[self._codes, m.world_counts, self._probe_raw, self.phases.step, self._counter],
-                  outputs=[self.probe_values], device=dev)
+        wp.launch(
+            pr.finalize_kernel,
+            (self.n_worlds, pr.MAX_PROBES),
+            inputs=[self._codes, m.world_counts, self._probe_raw, self.phases.step, self._counter],
+            outputs=[self.probe_values],
+            device=dev,
+        )
         self.phases.launch_advance(self.probe_values, counted=True)
-        wp.launch(write_log_kernel, self.n_worlds,
-                  inputs=[self.probe_values, self._codes.n, self._solver_stats, len(self.solver.stats_names),
-                          self.phases.phase, self._counter],
-                  outputs=[self._log], device=dev)
+        wp.launch(
+            write_log_kernel,
+            self.n_worlds,
+            inputs=[
+                self.probe_values,
+                self._codes.n,
+                self._solver_stats,
+                len(self.solver.stats_names),
+                self.phases.phase,
+                self._counter,
+            ],
+            outputs=[self._log],
+            device=dev,
+        )
 
     def _counted_step(self) -> None:
         if self.launch_counter is None:
@@ -526,8 +648,12 @@ class Simulation:
         """Every array that carries over from one step to the next: name -> (indexing, array), indexing
         "fluid" or "boundary"."""
         st = self.state
-        out = {"x64": ("fluid", st.x64), "v": ("fluid", st.v), "pressure": ("fluid", st.pressure),
-               "removed": ("fluid", self.removed)}
+        out = {
+            "x64": ("fluid", st.x64),
+            "v": ("fluid", st.v),
+            "pressure": ("fluid", st.pressure),
+            "removed": ("fluid", self.removed),
+        }
         out.update({f"solver.{k}": v for k, v in self.solver.persistent_arrays().items()})
         out.update({f"boundary.{k}": v for k, v in self.boundary.persistent_arrays().items()})
         return out
@@ -540,13 +666,27 @@ class Simulation:
         accumulators, the neighbour-overflow latch and the persistent arrays of solver and boundary method.
         Arrays of static data (scene, boundary positions) and scratch rebuilt every step are left out."""
         st, m, ph = self.state, self.model, self.phases
-        out: dict[str, wp.array] = {f"state.{k}": getattr(st, k)
-                                    for k in ("x", "x64", "x_grid", "v", "v_star", "rho", "pressure")}
-        out.update({"removed": self.removed, "exit_x": self._escape.exit_x, "exit_v": self._escape.exit_v,
-                    "world_counts": m.world_counts, "b_active": m.b_active, "volume_b": m.volume_b,
-                    "psi_b": m.psi_b, "neighbor_overflow": self.neighbors.overflow})
-        out.update({f"phases.{k}": getattr(ph, k)
-                    for k in ("step", "phase", "phase_start", "ended_at", "capped", "failed", "frozen")})
+        out: dict[str, wp.array] = {
+            f"state.{k}": getattr(st, k) for k in ("x", "x64", "x_grid", "v", "v_star", "rho", "pressure")
+        }
+        out.update(
+            {
+                "removed": self.removed,
+                "exit_x": self._escape.exit_x,
+                "exit_v": self._escape.exit_v,
+                "world_counts": m.world_counts,
+                "b_active": m.b_active,
+                "volume_b": m.volume_b,
+                "psi_b": m.psi_b,
+                "neighbor_overflow": self.neighbors.overflow,
+            }
+        )
+        out.update(
+            {
+                f"phases.{k}": getattr(ph, k)
+                for k in ("step", "phase", "phase_start", "ended_at", "capped", "failed", "frozen")
+            }
+        )
         out.update({f"mean.{k}": v for k, v in self._means.items()})
         for name, (_, arr) in self.persistent_arrays().items():
             out.setdefault(name, arr)

@@ -95,8 +95,9 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
         return wp.dot(gf + prm.diagonal_factor * gb, gf + gb) + sq
 
     @wp.func
-    def diagonal_denominator_given(i: int, x: wp.array(dtype=wp.vec3), gb_c: wp.vec3, nb: Neighborhood,
-                                   prm: SphParams) -> float:
+    def diagonal_denominator_given(
+        i: int, x: wp.array(dtype=wp.vec3), gb_c: wp.vec3, nb: Neighborhood, prm: SphParams
+    ) -> float:
         """The same denominator with the boundary part of G_c given: gb_c = sum_b c_ib Psi_b gradW_ib,
         for boundary methods whose c_b differs per pair (MLS: 1 + dp_b/dp_i) [kg^2/m^8]."""
         xi = x[i]
@@ -138,23 +139,32 @@ def pressure_terms(gradient: str) -> SimpleNamespace:
             a -= prm.fluid_mass * (pi_r + p[j] / (rho[j] * rho[j])) * grad(xi - x[j], prm.h)
         for k in range(first, nb.fb_cnt[i], stride):
             b = nb.fb_idx[k, i]
-            a -= (
-                nb.psi_b[b]
-                * (prm.pair_factor * pi_r + p_b[b] / (rho[i] * rho[i]))
-                * grad(xi - nb.x_b[b], prm.h)
-            )
+            a -= nb.psi_b[b] * (prm.pair_factor * pi_r + p_b[b] / (rho[i] * rho[i])) * grad(xi - nb.x_b[b], prm.h)
         return a
 
     @wp.func
-    def pressure_acceleration(i: int, x: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float),
-                              p: wp.array(dtype=float), p_b: wp.array(dtype=float), nb: Neighborhood,
-                              prm: SphParams) -> wp.vec3:
+    def pressure_acceleration(
+        i: int,
+        x: wp.array(dtype=wp.vec3),
+        rho: wp.array(dtype=float),
+        p: wp.array(dtype=float),
+        p_b: wp.array(dtype=float),
+        nb: Neighborhood,
+        prm: SphParams,
+    ) -> wp.vec3:
         """The whole pressure-acceleration sum of particle i [m/s^2] (see pressure_acceleration_part)."""
         return pressure_acceleration_part(i, 0, 1, x, rho, p, p_b, nb, prm)
 
     @wp.func
-    def operator_sum_part(i: int, first: int, stride: int, x: wp.array(dtype=wp.vec3),
-                          acc: wp.array(dtype=wp.vec3), nb: Neighborhood, prm: SphParams) -> float:
+    def operator_sum_part(
+        i: int,
+        first: int,
+        stride: int,
+        x: wp.array(dtype=wp.vec3),
+        acc: wp.array(dtype=wp.vec3),
+        nb: Neighborhood,
+        prm: SphParams,
+    ) -> float:
         """(Ap)_i / dt^2 = sum_f m (a_i - a_f).gradW_if + sum_b Psi_b a_i.gradW_ib [kg/(m^3 s^2)]
         (Ihmsen et al. 2014, eq. 16 with static boundaries), over the list slots first, first + stride, ..."""
         xi = x[i]

@@ -34,6 +34,7 @@ def wasserstein_to_uniform(samples: np.ndarray, upper: float, order: int = 1) ->
     c = float(upper)
     u0 = np.arange(n) / n
     u1 = (np.arange(n) + 1) / n
+
     # int_{u0}^{u1} |x - c u|^p du = (F(x - c u0) - F(x - c u1)) / c with F(s) = sign(s)|s|^(p+1)/(p+1)
     def antiderivative(s: np.ndarray) -> np.ndarray:
         return np.sign(s) * np.abs(s) ** (order + 1) / (order + 1)

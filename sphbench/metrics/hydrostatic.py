@@ -29,13 +29,17 @@ def kernel_derivative(r: np.ndarray, h: float, kernel: str) -> np.ndarray:
     if kernel == "cubic":
         q = r / h
         sigma = 8.0 / (PI * h**3)
-        return np.where(q <= 0.5, 6.0 * sigma / h * (3.0 * q * q - 2.0 * q),
-                        np.where(q < 1.0, -6.0 * sigma / h * (1.0 - q) ** 2, 0.0))
+        return np.where(
+            q <= 0.5,
+            6.0 * sigma / h * (3.0 * q * q - 2.0 * q),
+            np.where(q < 1.0, -6.0 * sigma / h * (1.0 - q) ** 2, 0.0),
+        )
     raise ValueError(f"unknown gradient kernel {kernel!r}; allowed: spiky, cubic")
 
 
-def gradient_normalization(x: np.ndarray, rho: np.ndarray, mass: float, h: float, kernel: str,
-                           axis: int = 2) -> np.ndarray:
+def gradient_normalization(
+    x: np.ndarray, rho: np.ndarray, mass: float, h: float, kernel: str, axis: int = 2
+) -> np.ndarray:
     """kappa_aa per particle over its fluid neighbours, V_j = m / rho_j [-]; x (N, 3) [m], rho (N,) [kg/m^3]."""
     x = np.asarray(x, dtype=np.float64)
     pairs = cKDTree(x).query_pairs(h, output_type="ndarray")

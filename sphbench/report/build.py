@@ -75,8 +75,9 @@ class ReportResult:
 def report_name(options: ReportOptions) -> str:
     name = options.name if options.name is not None else (Path(options.runs).absolute().name or "runs")
     if not name or name in (".", "..") or any(c in name for c in "/\\") or name.startswith("."):
-        raise ConfigError(f"--name {name!r}: give a plain folder name (no '/', not starting with '.'), "
-                          "e.g. --name baseline")
+        raise ConfigError(
+            f"--name {name!r}: give a plain folder name (no '/', not starting with '.'), e.g. --name baseline"
+        )
     return name
 
 
@@ -113,9 +114,11 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
     manifest = Manifest(folder)
     foreign = manifest.foreign_pages(PAGES)
     if foreign:
-        raise ConfigError(f"report folder {folder} holds {' and '.join(foreign)} that sphbench did not write (or "
-                          "that changed since it did); nothing was written. Give another --out or --name, or move "
-                          "those files away")
+        raise ConfigError(
+            f"report folder {folder} holds {' and '.join(foreign)} that sphbench did not write (or "
+            "that changed since it did); nothing was written. Give another --out or --name, or move "
+            "those files away"
+        )
     view = load_store(Path(options.runs), options.selection, manifest.file_digest)
     try:
         ours = ratings_from_runs([r.record for r in view.runs], measures, name=f"runs in {options.runs}")
@@ -127,8 +130,9 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
             rel = f"figures/{spec.slug}.png"
             if on_figure is not None:
                 on_figure(k, len(specs), spec.title)
-            key = digest_text(FIGURES_VERSION, __version__, _mpl_version(), options.dpi, spec.maker, spec.slug,
-                              spec.inputs)
+            key = digest_text(
+                FIGURES_VERSION, __version__, _mpl_version(), options.dpi, spec.maker, spec.slug, spec.inputs
+            )
             if not options.force and manifest.is_fresh(rel, key):
                 reused += 1
             else:
@@ -138,8 +142,12 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
                     cause = f"{type(exc).__name__}: {exc}"
                     failed.append(f"{rel} ({cause})")
                     if manifest.keep_previous(rel):  # the old copy stays until a new one replaces it
-                        section.add(Paragraph(f"The figure '{spec.title}' could not be redrawn ({cause}); the "
-                                              "copy shown is from an earlier report."))
+                        section.add(
+                            Paragraph(
+                                f"The figure '{spec.title}' could not be redrawn ({cause}); the "
+                                "copy shown is from an earlier report."
+                            )
+                        )
                         blocks[spec.slug] = FigureBlock(rel, spec.title, spec.caption)
                         section.add(blocks[spec.slug])
                     else:
@@ -167,8 +175,19 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
         manifest.save(used)
     finally:
         view.close()
-    return ReportResult(folder, html, md, len(specs), drawn, reused, removed, len(view.runs),
-                        time.perf_counter() - started, warnings, failed)
+    return ReportResult(
+        folder,
+        html,
+        md,
+        len(specs),
+        drawn,
+        reused,
+        removed,
+        len(view.runs),
+        time.perf_counter() - started,
+        warnings,
+        failed,
+    )
 
 
 def _preset_text(view) -> str:
@@ -209,8 +228,16 @@ def _sweep_paths(view) -> list[Path]:
     return [p for kind in KINDS for p in find(view.root, kind)[0]]
 
 
-def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | None, options: ReportOptions,
-          manifest: Manifest, paper: dict | None = None) -> tuple[Page, list[tuple[FigureSpec, Section]], list[str]]:
+def _page(
+    view,
+    ours: RatingsTable,
+    measures,
+    cases,
+    reference: RatingsTable | None,
+    options: ReportOptions,
+    manifest: Manifest,
+    paper: dict | None = None,
+) -> tuple[Page, list[tuple[FigureSpec, Section]], list[str]]:
     from sphbench.report import overview, sweeps, tables
     from sphbench.results.score import score
 
@@ -220,15 +247,23 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
     import matplotlib
 
     selection = options.selection_text or "none (the store holds one setup per experiment)"
-    intro = [Paragraph(f"Run store {Path(options.runs).absolute()}: {len(view.records)} run file(s), "
-                       f"{len(view.runs)} shown (one setup per experiment and variant and one run per method, the "
-                       f"runs `sphbench score` rates). Selection: {selection}. {_preset_text(view)} Generated "
-                       f"{when} by sphbench {__version__} (matplotlib {matplotlib.__version__}).")]
+    intro = [
+        Paragraph(
+            f"Run store {Path(options.runs).absolute()}: {len(view.records)} run file(s), "
+            f"{len(view.runs)} shown (one setup per experiment and variant and one run per method, the "
+            f"runs `sphbench score` rates). Selection: {selection}. {_preset_text(view)} Generated "
+            f"{when} by sphbench {__version__} (matplotlib {matplotlib.__version__})."
+        )
+    ]
 
     rating = Section("Rating table")
-    rating.add(Paragraph(f"{ours.description}. Rows are the paper's motion x configuration; each is the mean of "
-                         "the scores of the measures that feed it (sphbench/data/measures.toml or --measures)."),
-               tables.rating_table(ours))
+    rating.add(
+        Paragraph(
+            f"{ours.description}. Rows are the paper's motion x configuration; each is the mean of "
+            "the scores of the measures that feed it (sphbench/data/measures.toml or --measures)."
+        ),
+        tables.rating_table(ours),
+    )
     specs.append((overview.ratings_figure(ours, reference), rating))
 
     use = Section("Use cases")
@@ -248,37 +283,52 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
     if (fig := overview.use_case_figure(results)) is not None:
         specs.append((fig, use))
     else:
-        use.add(Paragraph("No use-case total can be formed yet: every use case weights a row whose experiments "
-                          "have not been run for all methods (see the rating table)."))
+        use.add(
+            Paragraph(
+                "No use-case total can be formed yet: every use case weights a row whose experiments "
+                "have not been run for all methods (see the rating table)."
+            )
+        )
 
     comparison = Section("Compared with the published ratings")
     if reference is None:
         comparison.add(Paragraph("Not requested: pass --compare reference (the paper's Table 8) or a ratings file."))
     else:
-        comparison.add(Paragraph(f"{reference.name}: {reference.description}. {reference.citation}".strip()),
-                       tables.rating_table(reference, "The reference table as published; ★ best of the row."),
-                       tables.comparison_table(ours, reference))
+        comparison.add(
+            Paragraph(f"{reference.name}: {reference.description}. {reference.citation}".strip()),
+            tables.rating_table(reference, "The reference table as published; ★ best of the row."),
+            tables.comparison_table(ours, reference),
+        )
 
     experiments = Section("Experiments")
     shown = {g.experiment for g in view.groups}
     missing = [e for e in options.registered if e not in shown]
     if missing:
-        experiments.add(Paragraph("Installed experiments with no run in this selection (not run): "
-                                  + ", ".join(missing) + "."))
+        experiments.add(
+            Paragraph("Installed experiments with no run in this selection (not run): " + ", ".join(missing) + ".")
+        )
     for group in view.groups:
         sec = experiments.sub(f"{group.title}")
         setups = sorted({r.record.setup for r in group.runs})
-        sec.add(Paragraph(f"{len(group.runs)} method(s): {', '.join(r.method for r in group.runs)}; setup "
-                          f"{', '.join(setups)}; run config hashes {', '.join(r.hash12 for r in group.runs)}."))
+        sec.add(
+            Paragraph(
+                f"{len(group.runs)} method(s): {', '.join(r.method for r in group.runs)}; setup "
+                f"{', '.join(setups)}; run config hashes {', '.join(r.hash12 for r in group.runs)}."
+            )
+        )
         troubled = [_trouble(r) for r in group.runs if r.status != "ok"]
         if troubled:
             notes = []
             if any(r.status == "unstable" for r in group.runs):
-                notes.append("An unstable run has no metrics; it scores as the worst in every measure (or is left "
-                             "out, by measures.toml's 'unstable').")
+                notes.append(
+                    "An unstable run has no metrics; it scores as the worst in every measure (or is left "
+                    "out, by measures.toml's 'unstable')."
+                )
             if any(not r.record.rated for r in group.runs):
-                notes.append("A run that did not reach a phase (status incomplete, or capped: its relaxation hit "
-                             "its cap) or ended in an error is never scored: the rows it feeds say so.")
+                notes.append(
+                    "A run that did not reach a phase (status incomplete, or capped: its relaxation hit "
+                    "its cap) or ended in an error is never scored: the rows it feeds say so."
+                )
             sec.add(Paragraph("Not ok: " + "; ".join(troubled) + ". " + " ".join(notes)))
         metric_rows = tables.metric_table(group, ours, measures)
         sec.add(metric_rows if metric_rows.rows else Paragraph("No scalar metrics in these runs."))
@@ -299,14 +349,20 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
         found, notes = sweeps.find(view.root, kind)
         warnings.extend(notes)
         if not found:
-            sec.add(Paragraph(f"Not run: no {kind} results in {Path(view.root) / folder} (NetCDF files with "
-                              f"sphbench_kind = \"{kind}\", written by {command})."))
+            sec.add(
+                Paragraph(
+                    f"Not run: no {kind} results in {Path(view.root) / folder} (NetCDF files with "
+                    f'sphbench_kind = "{kind}", written by {command}).'
+                )
+            )
         for path in found:
             info = sweeps.describe(path, manifest.file_digest(path))
             sub = sec.sub(str(path.relative_to(view.root)))
             if info.layout:
-                sub.add(sweeps.made_by(info), *(sweeps.stress_blocks(info) if info.layout == "stress"
-                                                else sweeps.bench_blocks(info)))
+                sub.add(
+                    sweeps.made_by(info),
+                    *(sweeps.stress_blocks(info) if info.layout == "stress" else sweeps.bench_blocks(info)),
+                )
                 specs.append((sweeps.layout_figure(kind, info, view.root), sub))
                 continue
             if info.attrs:
@@ -314,8 +370,13 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
             if info.scalars:
                 sub.add(sweeps.scalar_table(info))
             if info.skipped:
-                sub.add(Paragraph("Not drawn (more than two dimensions, not numeric, or past the panel limit): "
-                                  + ", ".join(info.skipped) + "."))
+                sub.add(
+                    Paragraph(
+                        "Not drawn (more than two dimensions, not numeric, or past the panel limit): "
+                        + ", ".join(info.skipped)
+                        + "."
+                    )
+                )
             if (sweep_spec := sweeps.figure(kind, info, view.root)) is not None:
                 specs.append((sweep_spec, sub))
         sweep_sections.append(sec)
@@ -323,12 +384,17 @@ def _page(view, ours: RatingsTable, measures, cases, reference: RatingsTable | N
     runs = Section("Runs shown")
     runs.add(tables.runs_table(view))
     if view.left_out:
-        runs.add(Paragraph(f"{len(view.left_out)} other run file(s) in the store were not selected (another setup or "
-                           "config, or an older copy of the same config):"),
-                 Items([str(r.path) for r in view.left_out]))
+        runs.add(
+            Paragraph(
+                f"{len(view.left_out)} other run file(s) in the store were not selected (another setup or "
+                "config, or an older copy of the same config):"
+            ),
+            Items([str(r.path) for r in view.left_out]),
+        )
     if view.skipped:
-        runs.add(Paragraph("Files left out because they are not readable run files of this schema:"),
-                 Items(view.skipped))
+        runs.add(
+            Paragraph("Files left out because they are not readable run files of this schema:"), Items(view.skipped)
+        )
     sections = [rating, use, comparison, experiments, timing, *sweep_sections, runs]
     return Page(f"sphbench report: {report_name(options)}", intro, sections), specs, warnings
 

@@ -70,12 +70,12 @@ class Manifest:
             raw = {}
         # a manifest that exists but cannot be read as one (corrupt, hand-edited, another layout) still marks
         # the folder as a report's: its pages may be rewritten, none of its figures deleted
-        self.unreadable = self.path.is_file() and not (isinstance(raw, dict) and raw.get("version") == MANIFEST_VERSION
-                                                      and isinstance(raw.get("pages"), dict))
+        self.unreadable = self.path.is_file() and not (
+            isinstance(raw, dict) and raw.get("version") == MANIFEST_VERSION and isinstance(raw.get("pages"), dict)
+        )
         if isinstance(raw, dict) and raw.get("version") == MANIFEST_VERSION:
             self.previous_figures = {k: v for k, v in _entries(raw.get("figures")).items() if self._owned_path(k)}
-            self.files = {k: v for k, v in _entries(raw.get("files")).items()
-                          if isinstance(v.get("sha256"), str)}
+            self.files = {k: v for k, v in _entries(raw.get("files")).items() if isinstance(v.get("sha256"), str)}
             pages = raw.get("pages")
             if isinstance(pages, dict):
                 self.previous_pages = {k: v for k, v in pages.items() if isinstance(v, str)}
@@ -87,8 +87,13 @@ class Manifest:
         """``rel`` names a PNG inside this folder's ``figures/`` (no other place can be ours): relative, no
         '..', no link leading out."""
         parts = Path(rel).parts
-        if (len(parts) < 2 or parts[0] != "figures" or not rel.endswith(".png") or Path(rel).is_absolute()
-                or any(p in ("..", ".") or p.startswith(".") for p in parts)):
+        if (
+            len(parts) < 2
+            or parts[0] != "figures"
+            or not rel.endswith(".png")
+            or Path(rel).is_absolute()
+            or any(p in ("..", ".") or p.startswith(".") for p in parts)
+        ):
             return False
         figures = (self.folder / "figures").resolve()
         return figures in (self.folder / rel).resolve().parents
@@ -131,15 +136,17 @@ class Manifest:
         """Figures an earlier report wrote that this one no longer has and that nobody changed since: safe to
         delete, we made them. A figure of a manifest that recorded no digest, or whose file was replaced, is
         left alone."""
-        return [rel for rel, entry in self.previous_figures.items()
-                if rel not in self.figures and self._unchanged(rel, entry.get("sha256"))]
+        return [
+            rel
+            for rel, entry in self.previous_figures.items()
+            if rel not in self.figures and self._unchanged(rel, entry.get("sha256"))
+        ]
 
     def foreign_pages(self, names: tuple[str, ...]) -> list[str]:
         """Index files in the folder that this report did not write (or that were edited since)."""
         if self.legacy or self.unreadable:
             return []
-        return [n for n in names if (self.folder / n).exists()
-                and not self._unchanged(n, self.previous_pages.get(n))]
+        return [n for n in names if (self.folder / n).exists() and not self._unchanged(n, self.previous_pages.get(n))]
 
     def record_page(self, name: str) -> None:
         self.pages[name] = file_sha256(self.folder / name)

@@ -25,8 +25,11 @@ def load_figure_plugins() -> tuple[str, ...]:
         try:
             ep.load()
         except Exception as exc:  # a broken plugin must not stop a report: its data still gets generic figures
-            warnings.warn(f"figure plugin {ep.name!r} ({ep.value}) could not be loaded: {type(exc).__name__}: "
-                          f"{exc}; its experiments get the generic figures only", stacklevel=2)
+            warnings.warn(
+                f"figure plugin {ep.name!r} ({ep.value}) could not be loaded: {type(exc).__name__}: "
+                f"{exc}; its experiments get the generic figures only",
+                stacklevel=2,
+            )
             continue
         loaded.append(ep.name)
     return tuple(loaded)

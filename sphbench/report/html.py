@@ -47,8 +47,10 @@ def _block(b) -> str:
     if isinstance(b, Table):
         return _table(b)
     if isinstance(b, FigureBlock):
-        return (f'<figure><a href="{escape(b.src)}"><img src="{escape(b.src)}" alt="{escape(b.title)}" '
-                f'loading="lazy"></a><figcaption><b>{escape(b.title)}</b>{escape(b.caption)}</figcaption></figure>')
+        return (
+            f'<figure><a href="{escape(b.src)}"><img src="{escape(b.src)}" alt="{escape(b.title)}" '
+            f'loading="lazy"></a><figcaption><b>{escape(b.title)}</b>{escape(b.caption)}</figcaption></figure>'
+        )
     raise TypeError(f"unknown block {type(b).__name__}")
 
 
@@ -75,7 +77,9 @@ def render_html(page: Page) -> str:
     assign_anchors(page)
     intro = "\n".join(_block(b) for b in page.intro)
     body = "\n".join(_section(s, 2) for s in page.sections)
-    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
-            f"<title>{escape(page.title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
-            f"<h1>{escape(page.title)}</h1>\n{intro}\n{_toc(page.sections)}\n{body}\n</body>\n</html>\n")
+    return (
+        f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+        f"<title>{escape(page.title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+        f"<h1>{escape(page.title)}</h1>\n{intro}\n{_toc(page.sections)}\n{body}\n</body>\n</html>\n"
+    )

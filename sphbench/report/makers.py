@@ -129,13 +129,23 @@ def generic_figures(group: RunGroup, claimed: set[str]) -> list[FigureSpec]:
     return specs
 
 
-def series_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug: str, title: str,
-                  scale: str | None = None, ideal: str | None = None, maker: str = "generic.series/1") -> FigureSpec:
+def series_figure(
+    group: RunGroup,
+    rows: Sequence[tuple[str | None, str]],
+    slug: str,
+    title: str,
+    scale: str | None = None,
+    ideal: str | None = None,
+    maker: str = "generic.series/1",
+) -> FigureSpec:
     """Time series of one or more 1D variables (one row each), one panel per method, shared axes."""
     variables = group.variables
     names = tuple(n for _, n in rows)
-    what = "; ".join(f"{label}: {label_of(variables[n], n)}" if label else label_of(variables[n], n)
-                     for label, n in rows if n in variables)
+    what = "; ".join(
+        f"{label}: {label_of(variables[n], n)}" if label else label_of(variables[n], n)
+        for label, n in rows
+        if n in variables
+    )
     ideal_text = ideal or " / ".join(dict.fromkeys(ideal_of(group.experiment, n, variables.get(n)) for n in names))
 
     def draw() -> Figure:
@@ -156,8 +166,13 @@ def series_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug:
                 if own is None:
                     no_data(ax, f"no {name}")
                 else:
-                    ax.plot(*downsample(own[0], own[1]), color=method_color(run.method), ls=method_dash(run.method),
-                            lw=1.6, zorder=2)
+                    ax.plot(
+                        *downsample(own[0], own[1]),
+                        color=method_color(run.method),
+                        ls=method_dash(run.method),
+                        lw=1.6,
+                        zorder=2,
+                    )
                 if r == 0:
                     ax.set_title(_run_title(run), fontsize=9)
                 if first_in_row(j, len(group.runs)) and label:
@@ -167,14 +182,25 @@ def series_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug:
             axes[0, 0].set_yscale("log")
         ylabel = None
         if names[0] in variables:
-            ylabel = label_of(variables[names[0]], names[0]) if len(rows) == 1 else \
-                f"[{variables[names[0]].attrs.get('units', '')}]"
+            ylabel = (
+                label_of(variables[names[0]], names[0])
+                if len(rows) == 1
+                else f"[{variables[names[0]].attrs.get('units', '')}]"
+            )
         side_labels(fig, present[0][2] if present else "time", ylabel)
         return fig
 
     note = "Logarithmic value axis." if scale == "log" else ""
-    return FigureSpec(f"{safe(group.key)}/{safe(slug)}", title, caption(f"{what} over time, {SIDE_BY_SIDE}",
-                      ideal_text, note), draw, _inputs(group, maker, *names), _shows(group), maker, names)
+    return FigureSpec(
+        f"{safe(group.key)}/{safe(slug)}",
+        title,
+        caption(f"{what} over time, {SIDE_BY_SIDE}", ideal_text, note),
+        draw,
+        _inputs(group, maker, *names),
+        _shows(group),
+        maker,
+        names,
+    )
 
 
 def _histogram(run: ReportRun, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, str, int] | None:
@@ -195,21 +221,32 @@ def _histogram(run: ReportRun, name: str) -> tuple[np.ndarray, np.ndarray, np.nd
     return edges_from_centres(t), edges_from_centres(v), values, tlabel, vlabel, worlds
 
 
-def histogram_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], slug: str, title: str,
-                     ideal: str | None = None, reference: Callable[[ReportRun], list[tuple[float, str]]] | None = None,
-                     maker: str = "generic.histogram/1", note: str = "") -> FigureSpec:
+def histogram_figure(
+    group: RunGroup,
+    rows: Sequence[tuple[str | None, str]],
+    slug: str,
+    title: str,
+    ideal: str | None = None,
+    reference: Callable[[ReportRun], list[tuple[float, str]]] | None = None,
+    maker: str = "generic.histogram/1",
+    note: str = "",
+) -> FigureSpec:
     """2D time x value histograms (one row per variable, one column per method), shared axes and one
     logarithmic colour scale; empty bins are white. ``reference`` gives horizontal lines per run."""
     variables = group.variables
     names = tuple(n for _, n in rows)
-    what = "; ".join(f"{label}: {label_of(variables[n], n)}" if label else label_of(variables[n], n)
-                     for label, n in rows if n in variables)
+    what = "; ".join(
+        f"{label}: {label_of(variables[n], n)}" if label else label_of(variables[n], n)
+        for label, n in rows
+        if n in variables
+    )
     ideal_text = ideal or " / ".join(dict.fromkeys(ideal_of(group.experiment, n, variables.get(n)) for n in names))
 
     def draw() -> Figure:
         n = len(group.runs)
-        fig, axes = panel_figure(n, rows_per_panel=len(rows), extra_width=COLORBAR_WIDTH,
-                                 title=f"{group.title}: {title}")
+        fig, axes = panel_figure(
+            n, rows_per_panel=len(rows), extra_width=COLORBAR_WIDTH, title=f"{group.title}: {title}"
+        )
         data = {(name, j): _histogram(run, name) for name in names for j, run in enumerate(group.runs)}
         positive = [d[2][d[2] > 0] for d in data.values() if d is not None]
         positive = [p for p in positive if p.size]
@@ -228,9 +265,16 @@ def histogram_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], sl
                     no_data(ax, f"no {name}")
                 else:
                     te, ve, h, _, _, _ = d
-                    mappable = ax.pcolormesh(te, ve, np.ma.masked_less_equal(h.T, 0.0), norm=norm, cmap="viridis",
-                                             shading="flat", rasterized=True)
-                    for value, text in (reference(run) if reference else []):
+                    mappable = ax.pcolormesh(
+                        te,
+                        ve,
+                        np.ma.masked_less_equal(h.T, 0.0),
+                        norm=norm,
+                        cmap="viridis",
+                        shading="flat",
+                        rasterized=True,
+                    )
+                    for value, text in reference(run) if reference else []:
                         if np.isfinite(value):
                             ax.axhline(value, color="red", lw=0.9, ls="--")
                             ax.text(te[0], value, f" {text}", color="red", fontsize=7, va="bottom")
@@ -247,10 +291,15 @@ def histogram_figure(group: RunGroup, rows: Sequence[tuple[str | None, str]], sl
 
     worlds = any(variables[n].ndim == 3 for n in names if n in variables)
     extra = " (mean over the run's worlds)" if worlds else ""
-    text = caption(f"{what}{extra}: time x value histograms, {SIDE_BY_SIDE.split(';')[0]}, one colour scale "
-                   "(logarithmic; empty bins white)", ideal_text, note)
-    return FigureSpec(f"{safe(group.key)}/{safe(slug)}", title, text, draw, _inputs(group, maker, *names),
-                      _shows(group), maker, names)
+    text = caption(
+        f"{what}{extra}: time x value histograms, {SIDE_BY_SIDE.split(';')[0]}, one colour scale "
+        "(logarithmic; empty bins white)",
+        ideal_text,
+        note,
+    )
+    return FigureSpec(
+        f"{safe(group.key)}/{safe(slug)}", title, text, draw, _inputs(group, maker, *names), _shows(group), maker, names
+    )
 
 
 def _phase_ends(run: ReportRun) -> list[tuple[float, str]]:
@@ -293,8 +342,15 @@ def step_log_figure(group: RunGroup, name: str, maker: str = "generic.steplog/1"
                 ax.plot(*own, color=method_color(run.method), ls=method_dash(run.method), lw=1.2, zorder=2)
             for t_end, phase in _phase_ends(run):
                 ax.axvline(t_end, color="0.3", lw=0.8, ls=":")
-                ax.text(t_end, 1.0, f" end of {phase}", transform=ax.get_xaxis_transform(), fontsize=7,
-                        va="top", color="0.3")
+                ax.text(
+                    t_end,
+                    1.0,
+                    f" end of {phase}",
+                    transform=ax.get_xaxis_transform(),
+                    fontsize=7,
+                    va="top",
+                    color="0.3",
+                )
             ax.set_title(_run_title(run), fontsize=9)
             ax.grid(True, alpha=0.3)
         if chosen == "log":
@@ -304,6 +360,13 @@ def step_log_figure(group: RunGroup, name: str, maker: str = "generic.steplog/1"
 
     worlds = "; runs of several worlds show the mean over worlds" if var.ndim == 2 and var.shape[1] > 1 else ""
     what = f"{label_of(var, name)} at every step of the whole run (dotted: end of a phase){worlds}, {SIDE_BY_SIDE}"
-    return FigureSpec(f"{safe(group.key)}/log_{safe(name)}", f"{label_of(var, name)} per step",
-                      caption(what, ideal_of(group.experiment, name, var)), draw, _inputs(group, maker, name),
-                      _shows(group), maker, (name,))
+    return FigureSpec(
+        f"{safe(group.key)}/log_{safe(name)}",
+        f"{label_of(var, name)} per step",
+        caption(what, ideal_of(group.experiment, name, var)),
+        draw,
+        _inputs(group, maker, name),
+        _shows(group),
+        maker,
+        (name,),
+    )

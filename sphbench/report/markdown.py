@@ -21,8 +21,10 @@ def _cell(c: Cell) -> str:
 
 
 def _table(t: Table) -> str:
-    lines = ["| " + " | ".join(_esc(h) for h in t.header) + " |",
-             "|" + "|".join("---" if i == 0 else "---:" for i in range(len(t.header))) + "|"]
+    lines = [
+        "| " + " | ".join(_esc(h) for h in t.header) + " |",
+        "|" + "|".join("---" if i == 0 else "---:" for i in range(len(t.header))) + "|",
+    ]
     lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in t.rows]
     if t.caption:
         lines += ["", f"*{_esc(t.caption)}*"]
@@ -51,6 +53,11 @@ def _section(s: Section, level: int) -> str:
 def render_markdown(page: Page) -> str:
     assign_anchors(page)
     toc = "\n".join(f"- [{s.title}](#{s.anchor})" for s in page.sections)
-    parts = [f"# {page.title}", *(_block(b) for b in page.intro), "## Contents", toc,
-             *(_section(s, 2) for s in page.sections)]
+    parts = [
+        f"# {page.title}",
+        *(_block(b) for b in page.intro),
+        "## Contents",
+        toc,
+        *(_section(s, 2) for s in page.sections),
+    ]
     return "\n\n".join(parts) + "\n"

@@ -25,7 +25,7 @@ def _table_payload(t: RatingsTable) -> list:
 def _short(reason: str) -> str:
     """A cell's reason, short enough for a heat-map cell."""
     if reason.startswith("did not reach: "):
-        return "not reached:\n" + reason[len("did not reach: "):]
+        return "not reached:\n" + reason[len("did not reach: ") :]
     return "not rated" if reason.startswith("not rated") else reason
 
 
@@ -49,34 +49,50 @@ def ratings_figure(ours: RatingsTable, reference: RatingsTable | None) -> Figure
                 for j, m in enumerate(t.methods):
                     v = t.values[i, j]
                     text = _short(t.reason(row, m)) if not np.isfinite(v) else f"{v:.2f}" + (" *" if m in best else "")
-                    ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                            color="0.45" if not np.isfinite(v) else "black",
-                            fontweight="bold" if m in best else "normal")
+                    ax.text(
+                        j,
+                        i,
+                        text,
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="0.45" if not np.isfinite(v) else "black",
+                        fontweight="bold" if m in best else "normal",
+                    )
             ax.set_title("from the runs shown" if t is ours else t.name, fontsize=9)
         if image is not None:
-            fig.colorbar(image, ax=axes, label="score (the paper's fixed scale: -6 worst unreasonable ... 6 best)",
-                         shrink=0.8)
+            fig.colorbar(
+                image, ax=axes, label="score (the paper's fixed scale: -6 worst unreasonable ... 6 best)", shrink=0.8
+            )
         return fig
 
-    cap = ("Rating-table scores per row and method on the paper's fixed scale (1..6, -6..-1 unreasonable; green: "
-           "better); * marks the best of each row; grey cells have no score: not run, not reached (a phase hit its "
-           "cap), error, or not rated (fewer than two methods). Ideal: a method that is best in the rows a use "
-           "case weights.")
+    cap = (
+        "Rating-table scores per row and method on the paper's fixed scale (1..6, -6..-1 unreasonable; green: "
+        "better); * marks the best of each row; grey cells have no score: not run, not reached (a phase hit its "
+        "cap), error, or not rated (fewer than two methods). Ideal: a method that is best in the rows a use "
+        "case weights."
+    )
     if reference is not None:
         cap += f" Right: {reference.name}; same colour scale."
-    key = digest_text(RATINGS, *[_table_payload(t) for t in tables], *[t.reasons for t in tables],
-                      reference.name if reference else None)
+    key = digest_text(
+        RATINGS,
+        *[_table_payload(t) for t in tables],
+        *[t.reasons for t in tables],
+        reference.name if reference else None,
+    )
     return FigureSpec("overview/ratings", "rating table", cap, draw, [key], [t.name for t in tables], RATINGS)
 
 
 def use_case_figure(results: list[tuple[ScoreResult, ScoreResult | None]]) -> FigureSpec | None:
     """One panel per use case: each method's total (solid) beside the reference's (hatched); None if no
     total exists at all."""
-    if not any(np.isfinite(v) for r, ref in results for v in [*r.totals.values(),
-                                                               *(ref.totals.values() if ref else [])]):
+    if not any(
+        np.isfinite(v) for r, ref in results for v in [*r.totals.values(), *(ref.totals.values() if ref else [])]
+    ):
         return None
-    methods = list(dict.fromkeys(m for r, ref in results for m in [*r.ratings.methods,
-                                                                    *(ref.ratings.methods if ref else [])]))
+    methods = list(
+        dict.fromkeys(m for r, ref in results for m in [*r.ratings.methods, *(ref.ratings.methods if ref else [])])
+    )
 
     def draw() -> Figure:
         fig = Figure(figsize=(0.6 + len(results) * (1.0 + 0.55 * len(methods)), 3.8), layout="constrained")
@@ -91,8 +107,17 @@ def use_case_figure(results: list[tuple[ScoreResult, ScoreResult | None]]) -> Fi
                     ax.text(xi - 0.2, 0, "not run", rotation=90, ha="center", va="bottom", fontsize=6.5, color="0.4")
             if ref is not None:
                 theirs = np.array([ref.totals.get(m, np.nan) for m in methods])
-                ax.bar(x + 0.2, np.nan_to_num(theirs), 0.4, color=colors, alpha=0.45, hatch="//", edgecolor="0.3",
-                       lw=0.3, label=ref.ratings.name)
+                ax.bar(
+                    x + 0.2,
+                    np.nan_to_num(theirs),
+                    0.4,
+                    color=colors,
+                    alpha=0.45,
+                    hatch="//",
+                    edgecolor="0.3",
+                    lw=0.3,
+                    label=ref.ratings.name,
+                )
             ax.set_xticks(x, methods, rotation=40, ha="right", fontsize=7)
             ax.axhline(0, color="0.3", lw=0.8)
             ax.set_title(res.weights.name, fontsize=9)
@@ -102,11 +127,20 @@ def use_case_figure(results: list[tuple[ScoreResult, ScoreResult | None]]) -> Fi
         return fig
 
     payload = [[r.weights.name, r.totals, ref.totals if ref else None] for r, ref in results]
-    cap = ("Each use case's weighted total per method: solid from the runs shown, hatched from the reference "
-           "table where compared; 'not run': a weighted row has no run for the method, so there is no total. "
-           "Ideal: one method clearly above the others.")
-    return FigureSpec("overview/use_cases", "use-case totals", cap, draw,
-                      [digest_text(USE_CASES, payload)], [r.weights.name for r, _ in results], USE_CASES)
+    cap = (
+        "Each use case's weighted total per method: solid from the runs shown, hatched from the reference "
+        "table where compared; 'not run': a weighted row has no run for the method, so there is no total. "
+        "Ideal: one method clearly above the others."
+    )
+    return FigureSpec(
+        "overview/use_cases",
+        "use-case totals",
+        cap,
+        draw,
+        [digest_text(USE_CASES, payload)],
+        [r.weights.name for r, _ in results],
+        USE_CASES,
+    )
 
 
 def speed_figure(view: StoreView) -> FigureSpec:
@@ -128,7 +162,16 @@ def speed_figure(view: StoreView) -> FigureSpec:
         ax.grid(True, axis="x", alpha=0.3)
         return fig
 
-    cap = ("Simulation speed of every run shown, with the device it ran on (runs on different devices are not "
-           "comparable). Ideal: fast; speed is reported, never rated.")
-    return FigureSpec("overview/speed", "steps per second", cap, draw, [digest_text(SPEED, [r.digest for r in runs])],
-                      [f"{r.method} {r.hash12}" for r in runs], SPEED)
+    cap = (
+        "Simulation speed of every run shown, with the device it ran on (runs on different devices are not "
+        "comparable). Ideal: fast; speed is reported, never rated."
+    )
+    return FigureSpec(
+        "overview/speed",
+        "steps per second",
+        cap,
+        draw,
+        [digest_text(SPEED, [r.digest for r in runs])],
+        [f"{r.method} {r.hash12}" for r in runs],
+        SPEED,
+    )

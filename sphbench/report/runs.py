@@ -110,8 +110,12 @@ class StoreView:
 def _experiment_order(experiment: str, variant: str) -> tuple:
     """The rating table's order (motion group, then single, sheet, bulk), other experiments after."""
     motion, _, config = experiment.rpartition("_")
-    return (MOTIONS.index(motion) if motion in MOTIONS else len(MOTIONS),
-            CONFIGS.index(config) if config in CONFIGS else len(CONFIGS), experiment, variant)
+    return (
+        MOTIONS.index(motion) if motion in MOTIONS else len(MOTIONS),
+        CONFIGS.index(config) if config in CONFIGS else len(CONFIGS),
+        experiment,
+        variant,
+    )
 
 
 def load_store(root: Path, selection: Selection, digest: Callable[[Path], str]) -> StoreView:
@@ -129,6 +133,8 @@ def load_store(root: Path, selection: Selection, digest: Callable[[Path], str]) 
     groups: dict[tuple[str, str], list[ReportRun]] = {}
     for rec in chosen:
         groups.setdefault((rec.experiment, rec.variant), []).append(ReportRun(rec, digest(rec.path)))
-    ordered = [RunGroup(exp, variant, sorted(runs, key=lambda r: _method_sort_key(r.method)))
-               for (exp, variant), runs in sorted(groups.items(), key=lambda kv: _experiment_order(*kv[0]))]
+    ordered = [
+        RunGroup(exp, variant, sorted(runs, key=lambda r: _method_sort_key(r.method)))
+        for (exp, variant), runs in sorted(groups.items(), key=lambda kv: _experiment_order(*kv[0]))
+    ]
     return StoreView(Path(root), ordered, records, left_out, skipped)

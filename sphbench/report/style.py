@@ -77,8 +77,9 @@ def wrap_to(text: str, width: float, size: float = TITLE_SIZE) -> list[str]:
     return lines or [""]
 
 
-def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.0,
-                 title: str | None = None) -> tuple[Figure, np.ndarray]:
+def panel_figure(
+    n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.0, title: str | None = None
+) -> tuple[Figure, np.ndarray]:
     """A figure of ``n_panels`` method panels, each a stack of ``rows_per_panel`` axes (e.g. near above
     bulk), at most :data:`MAX_COLUMNS` methods a row, every axis shared. Returns the figure and an array
     of axes of shape (rows_per_panel, n_panels); unused cells are hidden. ``title`` is the figure's
@@ -99,8 +100,14 @@ def panel_figure(n_panels: int, rows_per_panel: int = 1, extra_width: float = 0.
     fig = Figure(figsize=(width, height))
     # Fixed margins in inches instead of a layout engine: the panels share their axes, so only the outer
     # ones carry tick labels, and constrained layout would cost more than drawing the figure itself.
-    fig.subplots_adjust(left=MARGINS[0] / width, right=1 - (MARGINS[1] + extra_width) / width,
-                        bottom=MARGINS[2] / height, top=1 - top / height, wspace=0.12, hspace=0.3)
+    fig.subplots_adjust(
+        left=MARGINS[0] / width,
+        right=1 - (MARGINS[1] + extra_width) / width,
+        bottom=MARGINS[2] / height,
+        top=1 - top / height,
+        wspace=0.12,
+        hspace=0.3,
+    )
     if lines:
         fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE, y=1 - 0.06 / height, va="top")
     grid = fig.subplots(grid_rows, cols, sharex=True, sharey=True, squeeze=False)
@@ -227,8 +234,10 @@ def downsample(t: np.ndarray, y: np.ndarray, limit: int = 4000) -> tuple[np.ndar
     stride = math.ceil(n / (limit // 2))
     k = (n // stride) * stride
     tb, yb = t[:k].reshape(-1, stride), y[:k].reshape(-1, stride)
-    lo, hi = np.nanargmin(np.where(np.isfinite(yb), yb, np.inf), axis=1), np.nanargmax(
-        np.where(np.isfinite(yb), yb, -np.inf), axis=1)
+    lo, hi = (
+        np.nanargmin(np.where(np.isfinite(yb), yb, np.inf), axis=1),
+        np.nanargmax(np.where(np.isfinite(yb), yb, -np.inf), axis=1),
+    )
     rows = np.arange(tb.shape[0])
     first, second = np.minimum(lo, hi), np.maximum(lo, hi)
     ts = np.column_stack([tb[rows, first], tb[rows, second]]).ravel()

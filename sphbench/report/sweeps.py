@@ -25,8 +25,10 @@ from sphbench.report.page import Paragraph, Table, cell, number
 from sphbench.report.style import edges_from_centres, grid_shape, label_of
 
 #: kind -> (folder under the store, what the section is called, the command that writes it)
-KINDS = {"stress": ("_stress", "Stability", "sphbench stress"),
-         "bench": ("_bench", "Time versus error", "sphbench bench")}
+KINDS = {
+    "stress": ("_stress", "Stability", "sphbench stress"),
+    "bench": ("_bench", "Time versus error", "sphbench bench"),
+}
 MAKER = "sweeps.generic/1"
 STRESS_MAKER = "sweeps.stress/1"
 BENCH_MAKER = "sweeps.bench/1"
@@ -36,8 +38,10 @@ MAX_BENCH_ROWS = 200
 #: the stress classes in the order the section's table lists them (those that occur)
 CLASS_ORDER = ("stable", "degraded", "unstable", "skipped", "error", "claimed", "not_run")
 #: what a file of each kind must hold to be shown in that command's own layout
-LAYOUT = {"stress": ("state", "method", "experiment", "variant", "detector"),
-          "bench": ("method", "experiment", "variant", "status", "wall_time_s", "error", "pareto")}
+LAYOUT = {
+    "stress": ("state", "method", "experiment", "variant", "detector"),
+    "bench": ("method", "experiment", "variant", "status", "wall_time_s", "error", "pareto"),
+}
 
 
 @dataclass
@@ -112,7 +116,7 @@ def figure(kind: str, info: SweepFile, root: Path) -> FigureSpec | None:
         rows, cols = grid_shape(len(info.plotted), 3)
         fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
         axes = fig.subplots(rows, cols, squeeze=False).ravel()
-        for ax in axes[len(info.plotted):]:
+        for ax in axes[len(info.plotted) :]:
             ax.set_visible(False)
         with xr.open_dataset(path, engine="netcdf4") as ds:
             for ax, name in zip(axes, info.plotted, strict=False):
@@ -137,9 +141,11 @@ def figure(kind: str, info: SweepFile, root: Path) -> FigureSpec | None:
         return fig
 
     rel = path.relative_to(root)
-    cap = (f"Every 1D and 2D variable of {rel} against its coordinates (this report draws {kind} results "
-           "generically: their own layout is not known to it). Ideal: what the variable's long name says; see the "
-           f"documentation of {KINDS[kind][2]}.")
+    cap = (
+        f"Every 1D and 2D variable of {rel} against its coordinates (this report draws {kind} results "
+        "generically: their own layout is not known to it). Ideal: what the variable's long name says; see the "
+        f"documentation of {KINDS[kind][2]}."
+    )
     inner = path.relative_to(Path(root) / KINDS[kind][0]).with_suffix("")
     slug = f"{kind}/{safe(str(inner))}"
     return FigureSpec(slug, str(rel), cap, draw, [info.digest, MAKER], [str(rel)], MAKER, tuple(info.plotted))
@@ -171,8 +177,9 @@ def _scene(experiment: str, variant: str) -> str:
 
 def made_by(info: SweepFile) -> Paragraph:
     """Where the file came from, in one sentence (instead of a table of its raw attributes)."""
-    source = info.attrs.get("source") or (f"sphbench {info.attrs['sphbench_version']}"
-                                          if "sphbench_version" in info.attrs else "sphbench")
+    source = info.attrs.get("source") or (
+        f"sphbench {info.attrs['sphbench_version']}" if "sphbench_version" in info.attrs else "sphbench"
+    )
     when = f" on {info.attrs['created']}" if info.attrs.get("created") else ""
     where = f", executor: {info.attrs['executor']}" if info.attrs.get("executor") else ""
     return Paragraph(f"Written by {source}{when}{where}.")
@@ -186,8 +193,10 @@ def stress_blocks(info: SweepFile) -> list:
 
     with xr.open_dataset(info.path, engine="netcdf4") as ds:
         axes = _axes(ds)
-        swept = [f"{axis_label(ds[a], a)} = {_values_text(ds[a].values)} (harder: "
-                 f"{ds[a].attrs.get('harder', 'none')})" for a in axes]
+        swept = [
+            f"{axis_label(ds[a], a)} = {_values_text(ds[a].values)} (harder: {ds[a].attrs.get('harder', 'none')})"
+            for a in axes
+        ]
         state = np.asarray(ds["state"].values)
         classes = [name for name in CLASS_ORDER if (state == STATE_CODES[name]).any()]
         header = ["combination", "scene", *classes]
@@ -196,23 +205,33 @@ def stress_blocks(info: SweepFile) -> list:
             header.append(f"first not stable: {axis_label(ds[axes[0]], axes[0])}")
         bisect = "bisect_stable" in ds and ds["bisect_stable"].ndim == 1
         if bisect:
-            header += [ds["bisect_stable"].attrs.get("long_name", "largest stable value found")
-                       + _units(ds["bisect_stable"]), "bisection"]
+            header += [
+                ds["bisect_stable"].attrs.get("long_name", "largest stable value found") + _units(ds["bisect_stable"]),
+                "bisection",
+            ]
         rows = []
         for c in range(state.shape[0]):
             cells = state[c].ravel()
-            row = [cell(str(ds["method"].values[c])),
-                   cell(_scene(ds["experiment"].values[c], ds["variant"].values[c]))]
-            row += [cell(str(int((cells == STATE_CODES[k]).sum())), bad=k in ("unstable", "error") and
-                         bool((cells == STATE_CODES[k]).any())) for k in classes]
+            row = [cell(str(ds["method"].values[c])), cell(_scene(ds["experiment"].values[c], ds["variant"].values[c]))]
+            row += [
+                cell(
+                    str(int((cells == STATE_CODES[k]).sum())),
+                    bad=k in ("unstable", "error") and bool((cells == STATE_CODES[k]).any()),
+                )
+                for k in classes
+            ]
             if one_axis:
                 row.append(_first_failure(ds, c, axes[0]))
             if bisect:
-                row += [number(float(ds["bisect_stable"].values[c]), "{:.4g}", missing="-"),
-                        cell(str(ds["bisect_status"].values[c]))]
+                row += [
+                    number(float(ds["bisect_stable"].values[c]), "{:.4g}", missing="-"),
+                    cell(str(ds["bisect_status"].values[c])),
+                ]
             rows.append(row)
-    text = ("Points per stability class (stable: no detector fired; degraded: a bound was crossed; unstable: "
-            "the run failed; skipped: beyond a failure along a monotone axis, not run).")
+    text = (
+        "Points per stability class (stable: no detector fired; degraded: a bound was crossed; unstable: "
+        "the run failed; skipped: beyond a failure along a monotone axis, not run)."
+    )
     blocks: list = [Paragraph("Swept: " + "; ".join(swept) + "." if swept else "Swept: nothing (one point).")]
     bounds = _json_dict(info.attrs.get("bounds"))
     if bounds:
@@ -258,26 +277,41 @@ def bench_blocks(info: SweepFile) -> list:
     with xr.open_dataset(info.path, engine="netcdf4") as ds:
         axes = _axes(ds)
         measure = str(ds.attrs.get("error_measure", "metrics"))
-        error_name = ("density error [-]" if measure == "density"
-                      else "largest relative metric deviation [-]")
-        header = ["method", "scene", *[axis_label(ds[a], a) for a in axes], "status", "wall time [s]",
-                  error_name, "Pareto front"]
+        error_name = "density error [-]" if measure == "density" else "largest relative metric deviation [-]"
+        header = [
+            "method",
+            "scene",
+            *[axis_label(ds[a], a) for a in axes],
+            "status",
+            "wall time [s]",
+            error_name,
+            "Pareto front",
+        ]
         n = ds.sizes.get("point", 0)
         rows = []
         for i in range(min(n, MAX_BENCH_ROWS)):
             status = str(ds["status"].values[i])
-            rows.append([cell(str(ds["method"].values[i])),
-                         cell(_scene(ds["experiment"].values[i], ds["variant"].values[i])),
-                         *[number(float(ds[a].values[i]), "{:g}") for a in axes],
-                         cell(status, bad=status not in ("ok", "capped")),
-                         number(float(ds["wall_time_s"].values[i]), "{:.3g}", missing="-"),
-                         number(float(ds["error"].values[i]), "{:.3g}", missing="-"),
-                         cell("yes" if int(ds["pareto"].values[i]) else "")])
-    settings = ", ".join(f"{k} = {info.attrs[k]:g}" for k in ("reference_tolerance", "reference_max_iterations")
-                         if isinstance(info.attrs.get(k), int | float | np.integer | np.floating))
-    text = (f"Each point against its reference run ({info.attrs.get('reference', 'a tighter solve')}"
-            f"{'; ' + settings if settings else ''}). Pareto front: no other point of its scene is both faster "
-            "and more accurate.")
+            rows.append(
+                [
+                    cell(str(ds["method"].values[i])),
+                    cell(_scene(ds["experiment"].values[i], ds["variant"].values[i])),
+                    *[number(float(ds[a].values[i]), "{:g}") for a in axes],
+                    cell(status, bad=status not in ("ok", "capped")),
+                    number(float(ds["wall_time_s"].values[i]), "{:.3g}", missing="-"),
+                    number(float(ds["error"].values[i]), "{:.3g}", missing="-"),
+                    cell("yes" if int(ds["pareto"].values[i]) else ""),
+                ]
+            )
+    settings = ", ".join(
+        f"{k} = {info.attrs[k]:g}"
+        for k in ("reference_tolerance", "reference_max_iterations")
+        if isinstance(info.attrs.get(k), int | float | np.integer | np.floating)
+    )
+    text = (
+        f"Each point against its reference run ({info.attrs.get('reference', 'a tighter solve')}"
+        f"{'; ' + settings if settings else ''}). Pareto front: no other point of its scene is both faster "
+        "and more accurate."
+    )
     blocks: list = [Table(header, rows, text)]
     if n > MAX_BENCH_ROWS:
         blocks.append(Paragraph(f"{n - MAX_BENCH_ROWS} more points are in {info.path.name} and the figure."))
@@ -301,13 +335,17 @@ def layout_figure(kind: str, info: SweepFile, root: Path) -> FigureSpec:
 
     rel = path.relative_to(root)
     if kind == "stress":
-        cap = (f"Stability map of {rel}: each point's class (colour) and the detector that decided it (text); "
-               "for two axes one panel per combination. Ideal: every point stable (green) up to the hardest "
-               "value swept.")
+        cap = (
+            f"Stability map of {rel}: each point's class (colour) and the detector that decided it (text); "
+            "for two axes one panel per combination. Ideal: every point stable (green) up to the hardest "
+            "value swept."
+        )
         maker = STRESS_MAKER
     else:
-        cap = (f"Wall time against error of {rel}, one marker per method, one panel per scene, the Pareto front "
-               "dashed. Ideal: bottom left (fast and accurate).")
+        cap = (
+            f"Wall time against error of {rel}, one marker per method, one panel per scene, the Pareto front "
+            "dashed. Ideal: bottom left (fast and accurate)."
+        )
         maker = BENCH_MAKER
     inner = path.relative_to(Path(root) / KINDS[kind][0]).with_suffix("")
     return FigureSpec(f"{kind}/{safe(str(inner))}", str(rel), cap, draw, [info.digest, maker], [str(rel)], maker)

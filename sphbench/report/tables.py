@@ -30,14 +30,17 @@ def rating_table(table: RatingsTable, caption: str = "") -> Table:
         values = dict(zip(table.methods, table.row(row), strict=True))
         best = set(_best(values))
         rated = any(np.isfinite(v) for v in values.values())
-        rows.append([cell(row, missing=not rated)] + [_score_cell(table, row, m, v, m in best)
-                                                      for m, v in values.items()])
-    text = caption or ("Scores on the paper's fixed scale: 1 (worst) to 6 (best) for physically reasonable "
-                       "results, -6 to -1 for unreasonable ones, whatever the number of methods. ★ marks the best "
-                       "score of each row (ties share it). 'not run': no run of the row's experiments for that "
-                       "method, never counted as zero; 'did not reach: <phase>': the run stopped at a phase's cap "
-                       "(incomplete, or its relaxation capped), and is never scored; 'error': the run stopped "
-                       "before it finished; 'not rated': fewer than two methods to compare.")
+        rows.append(
+            [cell(row, missing=not rated)] + [_score_cell(table, row, m, v, m in best) for m, v in values.items()]
+        )
+    text = caption or (
+        "Scores on the paper's fixed scale: 1 (worst) to 6 (best) for physically reasonable "
+        "results, -6 to -1 for unreasonable ones, whatever the number of methods. ★ marks the best "
+        "score of each row (ties share it). 'not run': no run of the row's experiments for that "
+        "method, never counted as zero; 'did not reach: <phase>': the run stopped at a phase's cap "
+        "(incomplete, or its relaxation capped), and is never scored; 'error': the run stopped "
+        "before it finished; 'not rated': fewer than two methods to compare."
+    )
     return Table(["row", *table.methods], rows, text)
 
 
@@ -47,19 +50,34 @@ def use_case_table(result: ScoreResult, reference: ScoreResult | None = None) ->
     for row in result.rows:
         values = dict(zip(methods, result.ratings.row(row), strict=True))
         best = set(result.best_per_row[row])
-        rows.append([cell(row), cell(f"{result.weights.weights[row]:.2f}")]
-                    + [_score_cell(result.ratings, row, m, values[m], m in best) for m in methods])
+        rows.append(
+            [cell(row), cell(f"{result.weights.weights[row]:.2f}")]
+            + [_score_cell(result.ratings, row, m, values[m], m in best) for m in methods]
+        )
     winners = set(result.winner.split(" = ")) if result.winner else set()
-    rows.append([cell("total"), cell("1.00")] + [number(result.totals[m], "{:.2f}", missing="missing",
-                                                        best=m in winners) for m in methods])
+    rows.append(
+        [cell("total"), cell("1.00")]
+        + [number(result.totals[m], "{:.2f}", missing="missing", best=m in winners) for m in methods]
+    )
     if reference is not None:
         ref_total = reference.totals
         ref_winners = set(reference.winner.split(" = ")) if reference.winner else set()
-        rows.append([cell(f"total, {reference.ratings.name}"), cell("")]
-                    + [number(ref_total.get(m, float("nan")), "{:.2f}", missing="not rated there",
-                              note="its winner" if m in ref_winners else "") for m in methods])
-    caption = ("Weighted sum of the row scores; a total is missing where a weighted row was not run for the "
-               "method. ★: best of the row / the winner.")
+        rows.append(
+            [cell(f"total, {reference.ratings.name}"), cell("")]
+            + [
+                number(
+                    ref_total.get(m, float("nan")),
+                    "{:.2f}",
+                    missing="not rated there",
+                    note="its winner" if m in ref_winners else "",
+                )
+                for m in methods
+            ]
+        )
+    caption = (
+        "Weighted sum of the row scores; a total is missing where a weighted row was not run for the "
+        "method. ★: best of the row / the winner."
+    )
     return Table(["row", "weight", *methods], rows, caption)
 
 
@@ -82,13 +100,22 @@ def comparison_table(ours: RatingsTable, reference: RatingsTable) -> Table:
             verdict = cell("agrees")
         else:
             verdict = cell("differs: " + ", ".join(f"{a}/{b}" for a, b in c.swapped), bad=True)
-        rows.append([cell(c.row), cell(order(c.ours)), cell(order(c.reference)),
-                     cell("-" if c.tau is None else f"{c.tau:.2f}", missing=c.tau is None), verdict])
+        rows.append(
+            [
+                cell(c.row),
+                cell(order(c.ours)),
+                cell(order(c.reference)),
+                cell("-" if c.tau is None else f"{c.tau:.2f}", missing=c.tau is None),
+                verdict,
+            ]
+        )
     common = [m for m in ours.methods if m in reference.methods]
-    caption = (f"Per row, the methods both tables rate ({', '.join(common) or 'none'}), best first; Kendall's tau "
-               "of the two orders; the pairs whose order differs (a tie on one side counts as differing). Both "
-               "tables are on the paper's fixed scale (1..6, -6..-1 unreasonable); a row that fewer than two "
-               "common methods are rated in is not compared.")
+    caption = (
+        f"Per row, the methods both tables rate ({', '.join(common) or 'none'}), best first; Kendall's tau "
+        "of the two orders; the pairs whose order differs (a tie on one side counts as differing). Both "
+        "tables are on the paper's fixed scale (1..6, -6..-1 unreasonable); a row that fewer than two "
+        "common methods are rated in is not compared."
+    )
     return Table(["row", "ours (best first)", f"{reference.name} (best first)", "tau", "ordering"], rows, caption)
 
 
@@ -103,27 +130,41 @@ def metric_table(group: RunGroup, table: RatingsTable, measures: MeasuresConfig)
         for name in run.record.metrics:
             if name not in names and name in ds:
                 names[name] = (ds[name].attrs.get("units", ""), ds[name].attrs.get("long_name", ""))
-    rated = {m: spec.direction for spec in measures.measure if spec.experiment == group.experiment
-             for m in spec.metrics}
+    rated = {
+        m: spec.direction for spec in measures.measure if spec.experiment == group.experiment for m in spec.metrics
+    }
     prefix = f"{group.key}."
     rows = []
     for name, (units, long_name) in names.items():
         scores = table.measure_scores.get(prefix + name, {})
         best = set(_best({m: float(v) for m, v in scores.items()})) if scores else set()
-        cells: list[Cell] = [cell(name, note=long_name), cell(units if units != "1" else ""),
-                             cell({"min": "lower", "max": "higher", "zero": "nearer 0"}.get(rated.get(name, ""), ""))]
+        cells: list[Cell] = [
+            cell(name, note=long_name),
+            cell(units if units != "1" else ""),
+            cell({"min": "lower", "max": "higher", "zero": "nearer 0"}.get(rated.get(name, ""), "")),
+        ]
         for m in methods:
             run = by_method[m]
             value = run.record.metrics.get(name)
             note = f"score {scores[m]:.2f}" if m in scores else ""
             if not run.record.rated and name in rated:
                 note = f"not rated: {run.record.not_rated_reason}"
-            cells.append(number(value if value is not None else float("nan"), "{:.4g}", missing="-", best=m in best,
-                                note=note, bad=run.status == "unstable" or not run.record.rated))
+            cells.append(
+                number(
+                    value if value is not None else float("nan"),
+                    "{:.4g}",
+                    missing="-",
+                    best=m in best,
+                    note=note,
+                    bad=run.status == "unstable" or not run.record.rated,
+                )
+            )
         rows.append(cells)
-    caption = ("Scalar metrics of each run. 'better': the direction of a rated measure (sphbench's measures.toml); "
-               "its scores under the values, ★ the best-scored. Unrated metrics are shown for reference; a run "
-               "that did not reach a phase (or ended in an error) is shown but never scored.")
+    caption = (
+        "Scalar metrics of each run. 'better': the direction of a rated measure (sphbench's measures.toml); "
+        "its scores under the values, ★ the best-scored. Unrated metrics are shown for reference; a run "
+        "that did not reach a phase (or ended in an error) is shown but never scored."
+    )
     return Table(["metric", "units", "better", *methods], rows, caption)
 
 
@@ -146,15 +187,18 @@ def paper_metric_table(group: RunGroup, paper: dict[str, dict[str, dict[str, flo
             if theirs is None:
                 cells.append(cell("-", missing=True))
             elif ours is None or not math.isfinite(ours):
-                cells.append(cell(f"- / {theirs:.3g}", missing=True, note=by_method[m].record.not_rated_reason
-                                  or "not measured"))
+                cells.append(
+                    cell(f"- / {theirs:.3g}", missing=True, note=by_method[m].record.not_rated_reason or "not measured")
+                )
             else:
                 ratio = f"x{ours / theirs:.3g}" if theirs != 0 else "paper 0"
                 cells.append(cell(f"{ours:.3g} / {theirs:.3g}", note=ratio, bad=not by_method[m].record.rated))
         rows.append(cells)
-    caption = ("This run store's value / the paper's (Akhunov et al. 2023, Tables 1-7), per method, and the ratio "
-               "measured / paper under it. The paper's runs are its own (openMaelstrom on a GPU, its own "
-               "resolution choices): a ratio says how far apart the two are, not which is right.")
+    caption = (
+        "This run store's value / the paper's (Akhunov et al. 2023, Tables 1-7), per method, and the ratio "
+        "measured / paper under it. The paper's runs are its own (openMaelstrom on a GPU, its own "
+        "resolution choices): a ratio says how far apart the two are, not which is right."
+    )
     return Table(["metric", *methods], rows, caption)
 
 
@@ -181,26 +225,62 @@ def run_time_table(view: StoreView) -> Table:
         def value(key: str, fmt: str, a=a) -> Cell:
             return number(float(a.get(key, float("nan"))), fmt, missing="-")
 
-        rows.append([cell(f"{run.record.experiment} {run.record.variant}".strip()), cell(run.method),
-                     cell(run.status, bad=run.status not in ("ok",)), cell(str(a.get("device_name", "?"))),
-                     cell(f"{int(a.get('steps', 0))}"), value("simulated_time_s", "{:.3g}"),
-                     value("wall_time_s", "{:.3g}"), value("steps_per_second", "{:.0f}"), cell(_phases(run)),
-                     cell(run.hash12)])
-    caption = ("Wall time of the simulation (without compiling and the scene build, which prepare_time_s in the "
-               "run file holds), steps per second, and each phase's simulated length (relaxation: when the "
-               "criterion held; 'capped': it hit its cap; 'reused': a stored relaxed state was used).")
-    return Table(["experiment", "method", "status", "device", "steps", "simulated [s]", "wall [s]", "steps/s",
-                  "phases", "run config"], rows, caption)
+        rows.append(
+            [
+                cell(f"{run.record.experiment} {run.record.variant}".strip()),
+                cell(run.method),
+                cell(run.status, bad=run.status not in ("ok",)),
+                cell(str(a.get("device_name", "?"))),
+                cell(f"{int(a.get('steps', 0))}"),
+                value("simulated_time_s", "{:.3g}"),
+                value("wall_time_s", "{:.3g}"),
+                value("steps_per_second", "{:.0f}"),
+                cell(_phases(run)),
+                cell(run.hash12),
+            ]
+        )
+    caption = (
+        "Wall time of the simulation (without compiling and the scene build, which prepare_time_s in the "
+        "run file holds), steps per second, and each phase's simulated length (relaxation: when the "
+        "criterion held; 'capped': it hit its cap; 'reused': a stored relaxed state was used)."
+    )
+    return Table(
+        [
+            "experiment",
+            "method",
+            "status",
+            "device",
+            "steps",
+            "simulated [s]",
+            "wall [s]",
+            "steps/s",
+            "phases",
+            "run config",
+        ],
+        rows,
+        caption,
+    )
 
 
 def runs_table(view: StoreView) -> Table:
     rows = []
     for group in view.groups:
         for run in group.runs:
-            rows.append([cell(group.key), cell(run.method), cell(run.record.setup), cell(run.record.config_hash[:12]),
-                         cell(run.digest[:12]), cell(_relative(run.path, view.root)), cell(run.record.created)])
-    caption = ("Setup hash: the config apart from the method (what ratings compare within); run config hash: the "
-               "run file's name; content: the file's SHA-256 (what the cached figures are keyed by).")
+            rows.append(
+                [
+                    cell(group.key),
+                    cell(run.method),
+                    cell(run.record.setup),
+                    cell(run.record.config_hash[:12]),
+                    cell(run.digest[:12]),
+                    cell(_relative(run.path, view.root)),
+                    cell(run.record.created),
+                ]
+            )
+    caption = (
+        "Setup hash: the config apart from the method (what ratings compare within); run config hash: the "
+        "run file's name; content: the file's SHA-256 (what the cached figures are keyed by)."
+    )
     return Table(["experiment", "method", "setup", "run config", "content", "file", "created"], rows, caption)
 
 

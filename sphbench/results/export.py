@@ -32,8 +32,10 @@ from sphbench.errors import ConfigError, RunFileError
 FORMATS = ("vtu", "xdmf")
 #: the run-file variable that would hold the boundary samples (not written by the recorder yet)
 BOUNDARY_POSITION = "boundary_position"
-NO_BOUNDARY = ("the run file holds no boundary samples (no 'boundary_position' variable; run files do not store "
-               "them yet), so only the fluid particles are exported")
+NO_BOUNDARY = (
+    "the run file holds no boundary samples (no 'boundary_position' variable; run files do not store "
+    "them yet), so only the fluid particles are exported"
+)
 
 
 @dataclass
@@ -80,14 +82,19 @@ def plan(ds: xr.Dataset) -> tuple[list[Series], list[str]]:
     """The series a run file holds (with positions), and notes on what cannot be exported."""
     series, notes = [], []
     for name, dim in (("frames", "frame_time"), ("snapshots", "snapshot")):
-        per_particle = [str(v) for v, var in ds.data_vars.items()
-                        if var.ndim >= 2 and var.dims[0] == dim and var.dims[1] == "particle"]
+        per_particle = [
+            str(v)
+            for v, var in ds.data_vars.items()
+            if var.ndim >= 2 and var.dims[0] == dim and var.dims[1] == "particle"
+        ]
         n = ds.sizes.get(dim, 0)
         if not per_particle or n == 0:
             continue
         if "position" not in per_particle:
-            notes.append(f"the {name} hold {', '.join(per_particle)} but no particle positions, so they cannot be "
-                         "placed in space and are not exported")
+            notes.append(
+                f"the {name} hold {', '.join(per_particle)} but no particle positions, so they cannot be "
+                "placed in space and are not exported"
+            )
             continue
         coord = "frame_time" if dim == "frame_time" else "snapshot_time"
         times = np.asarray(ds[coord].values if coord in ds.variables else np.arange(n), dtype=np.float64)
@@ -95,8 +102,9 @@ def plan(ds: xr.Dataset) -> tuple[list[Series], list[str]]:
     if not series:
         stats = sorted({str(v)[: -len("_histogram")] for v in ds.data_vars if str(v).endswith("_histogram")})
         extra = f" (it keeps only frame statistics: {', '.join(stats)})" if stats else ""
-        raise ConfigError(f"nothing to export: the run file holds no frames or snapshots with particle positions"
-                          f"{extra}")
+        raise ConfigError(
+            f"nothing to export: the run file holds no frames or snapshots with particle positions{extra}"
+        )
     return series, notes
 
 
@@ -116,8 +124,11 @@ def _boundary(ds: xr.Dataset) -> tuple[np.ndarray, dict[str, np.ndarray]] | None
     var = ds[BOUNDARY_POSITION]
     points = np.asarray(var.values, dtype=np.float64)
     dim = var.dims[0]
-    data = {str(n): np.asarray(v.values) for n, v in ds.data_vars.items()
-            if n != BOUNDARY_POSITION and v.ndim >= 1 and v.dims[0] == dim}
+    data = {
+        str(n): np.asarray(v.values)
+        for n, v in ds.data_vars.items()
+        if n != BOUNDARY_POSITION and v.ndim >= 1 and v.dims[0] == dim
+    }
     return points, data
 
 
@@ -134,8 +145,9 @@ def default_folder(ds: xr.Dataset, run_file: Path, fmt: str) -> Path:
     return Path("exports") / (f"{exp}-{variant}" if variant else exp) / f"{Path(run_file).stem}-{fmt}"
 
 
-def export_run(run_file: Path, fmt: str, out: Path | None = None,
-               on_file: Callable[[int, int], None] | None = None) -> ExportResult:
+def export_run(
+    run_file: Path, fmt: str, out: Path | None = None, on_file: Callable[[int, int], None] | None = None
+) -> ExportResult:
     """Write the run's frames and snapshots (and boundary samples, where stored) for ParaView."""
     from sphbench.run.preflight import check_output_dir
 
@@ -210,8 +222,9 @@ def _write_vtu(ds, series: list[Series], boundary, staging: Path, stem: str, on_
             meshio.write(staging / rel, _mesh(points, _point_data(ds, s, k)), file_format="vtu")
             ET.SubElement(coll, "DataSet", timestep=repr(float(t)), group="", part="0", file=rel, name="fluid")
             if boundary_file:
-                ET.SubElement(coll, "DataSet", timestep=repr(float(t)), group="", part="1", file=boundary_file,
-                              name="boundary")
+                ET.SubElement(
+                    coll, "DataSet", timestep=repr(float(t)), group="", part="1", file=boundary_file, name="boundary"
+                )
             done = _progress(on_file, done, total)
         name = f"{stem}.pvd" if s.name == "frames" else f"{stem}-{s.name}.pvd"
         ET.indent(root)
@@ -220,19 +233,37 @@ def _write_vtu(ds, series: list[Series], boundary, staging: Path, stem: str, on_
     return collections
 
 
-_XDMF_TYPES = {np.dtype(np.float32): ("Float", "4"), np.dtype(np.float64): ("Float", "8"),
-               np.dtype(np.int32): ("Int", "4"), np.dtype(np.int64): ("Int", "8")}
+_XDMF_TYPES = {
+    np.dtype(np.float32): ("Float", "4"),
+    np.dtype(np.float64): ("Float", "8"),
+    np.dtype(np.int32): ("Int", "4"),
+    np.dtype(np.int64): ("Int", "8"),
+}
 
 
 def _data_item(parent: ET.Element, h5name: str, path: str, array: np.ndarray) -> None:
     kind, precision = _XDMF_TYPES[array.dtype]
-    item = ET.SubElement(parent, "DataItem", DataType=kind, Precision=precision, Format="HDF",
-                         Dimensions=" ".join(str(n) for n in array.shape))
+    item = ET.SubElement(
+        parent,
+        "DataItem",
+        DataType=kind,
+        Precision=precision,
+        Format="HDF",
+        Dimensions=" ".join(str(n) for n in array.shape),
+    )
     item.text = f"{h5name}:/{path.lstrip('/')}"
 
 
-def _uniform_grid(h5, h5name: str, group: str, name: str, points: np.ndarray, point_data: dict[str, np.ndarray],
-                  topology: str, time: float | None) -> ET.Element:
+def _uniform_grid(
+    h5,
+    h5name: str,
+    group: str,
+    name: str,
+    points: np.ndarray,
+    point_data: dict[str, np.ndarray],
+    topology: str,
+    time: float | None,
+) -> ET.Element:
     """One uniform point-cloud grid whose arrays live in the HDF5 file ``h5`` under ``group``. The positions
     are also an attribute, so that meshio's time-series reader (which takes the geometry of the first step
     only) sees them moving."""
@@ -278,15 +309,19 @@ def _write_xdmf(ds, series: list[Series], boundary, staging: Path, stem: str, on
         name = stem if s.name == "frames" else f"{stem}-{s.name}"
         h5name = f"{name}.h5"
         root = ET.Element("Xdmf", Version="3.0")
-        temporal = ET.SubElement(ET.SubElement(root, "Domain"), "Grid", Name=s.name, GridType="Collection",
-                                 CollectionType="Temporal")
+        temporal = ET.SubElement(
+            ET.SubElement(root, "Domain"), "Grid", Name=s.name, GridType="Collection", CollectionType="Temporal"
+        )
         with h5py.File(staging / h5name, "w") as h5:
             n = ds["position"].shape[-2]
             h5["topology"] = np.arange(n, dtype=np.int64).reshape(-1, 1)
             for k, t in enumerate(s.times):
                 points = np.asarray(ds["position"].isel({s.dim: k}).values, dtype=np.float64)
-                temporal.append(_uniform_grid(h5, h5name, f"{s.name}/{k:05d}", "fluid", points,
-                                              _point_data(ds, s, k), "topology", float(t)))
+                temporal.append(
+                    _uniform_grid(
+                        h5, h5name, f"{s.name}/{k:05d}", "fluid", points, _point_data(ds, s, k), "topology", float(t)
+                    )
+                )
                 done = _progress(on_file, done, total)
         ET.indent(root)
         ET.ElementTree(root).write(staging / f"{name}.xdmf", encoding="utf-8", xml_declaration=True)

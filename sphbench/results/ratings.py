@@ -84,8 +84,9 @@ class MeasuresConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     rule: Literal["linear", "dense", "mean_rank"] = "linear"
     tie_tolerance: float | None = Field(None, ge=0, lt=1, description="relative; default: the rule's")
-    integer_scores: bool | None = Field(None, description="round each score to a whole number (default: "
-                                        "yes for linear, no for the rank rules)")
+    integer_scores: bool | None = Field(
+        None, description="round each score to a whole number (default: yes for linear, no for the rank rules)"
+    )
     unstable: Literal["worst", "missing"] = "worst"
     measure: list[MeasureSpec] = Field(default_factory=list)
 
@@ -169,12 +170,23 @@ class RatingsTable:
         import xarray as xr
 
         ds = xr.Dataset(
-            {"rating": (("row", "method"), self.values,
-                        {"units": "1", "long_name": "rating-table score (NaN: not run)"})},
+            {
+                "rating": (
+                    ("row", "method"),
+                    self.values,
+                    {"units": "1", "long_name": "rating-table score (NaN: not run)"},
+                )
+            },
             coords={"row": list(ALL_ROWS), "method": self.methods},
-            attrs={"sphbench_kind": "ratings", "name": self.name, "description": self.description,
-                   "citation": self.citation, "measure_scores": json.dumps(self.measure_scores),
-                   "runs": json.dumps(self.runs), "reasons": json.dumps(self.reasons)},
+            attrs={
+                "sphbench_kind": "ratings",
+                "name": self.name,
+                "description": self.description,
+                "citation": self.citation,
+                "measure_scores": json.dumps(self.measure_scores),
+                "runs": json.dumps(self.runs),
+                "reasons": json.dumps(self.reasons),
+            },
         )
         return ds
 
@@ -188,8 +200,9 @@ def load_ratings(path: Path) -> RatingsTable:
     raw = _read_toml(path, "ratings file")
     unknown = [k for k in raw if k not in RATINGS_KEYS]
     if unknown:
-        raise ConfigError(f"ratings file {path}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                          f"allowed: {', '.join(RATINGS_KEYS)}")
+        raise ConfigError(
+            f"ratings file {path}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(RATINGS_KEYS)}"
+        )
     methods = raw.get("methods")
     table = raw.get("ratings")
     if not isinstance(methods, list) or not methods or not isinstance(table, dict):
@@ -198,8 +211,10 @@ def load_ratings(path: Path) -> RatingsTable:
         raise ConfigError(f"ratings file {path}: methods must be non-empty names, got {methods!r}")
     repeated = sorted({m for m in methods if methods.count(m) > 1})
     if repeated:
-        raise ConfigError(f"ratings file {path}: method name(s) {', '.join(repeated)} appear more than once in "
-                          "'methods'; each column needs its own name")
+        raise ConfigError(
+            f"ratings file {path}: method name(s) {', '.join(repeated)} appear more than once in "
+            "'methods'; each column needs its own name"
+        )
     for key in ("name", "description", "citation"):
         if key in raw and not isinstance(raw[key], str):
             raise ConfigError(f"ratings file {path}: {key} must be a string, got {raw[key]!r}")
@@ -211,21 +226,34 @@ def load_ratings(path: Path) -> RatingsTable:
             raise ConfigError(f"ratings file {path}: row {row!r} needs {len(methods)} values, one per method")
         for m, v in zip(methods, vals, strict=True):
             if isinstance(v, bool) or not isinstance(v, int | float) or math.isinf(v):
-                raise ConfigError(f"ratings file {path}: row {row!r}, method {m}: {v!r} is not a rating; "
-                                  "allowed: a finite number, or nan for a row that was not run")
+                raise ConfigError(
+                    f"ratings file {path}: row {row!r}, method {m}: {v!r} is not a rating; "
+                    "allowed: a finite number, or nan for a row that was not run"
+                )
         values[ALL_ROWS.index(row)] = [float(v) for v in vals]
     runs = raw.get("runs", {})
     if not isinstance(runs, dict) or not all(
-            isinstance(t, dict) and all(isinstance(v, str) for v in t.values()) for t in runs.values()):
+        isinstance(t, dict) and all(isinstance(v, str) for v in t.values()) for t in runs.values()
+    ):
         raise ConfigError(f"ratings file {path}: [runs] must hold one table of hashes per experiment")
     reasons = raw.get("reasons", {})
     if not isinstance(reasons, dict) or not all(
-            r in ALL_ROWS and isinstance(t, dict) and all(m in methods and isinstance(v, str) for m, v in t.items())
-            for r, t in reasons.items()):
-        raise ConfigError(f"ratings file {path}: [reasons] must map rows to {{method = \"why it has no score\"}} "
-                          "tables, with rows and methods of this file")
-    return RatingsTable([str(m) for m in methods], values, raw.get("name", Path(path).stem),
-                        raw.get("description", ""), raw.get("citation", ""), runs=runs, reasons=reasons)
+        r in ALL_ROWS and isinstance(t, dict) and all(m in methods and isinstance(v, str) for m, v in t.items())
+        for r, t in reasons.items()
+    ):
+        raise ConfigError(
+            f'ratings file {path}: [reasons] must map rows to {{method = "why it has no score"}} '
+            "tables, with rows and methods of this file"
+        )
+    return RatingsTable(
+        [str(m) for m in methods],
+        values,
+        raw.get("name", Path(path).stem),
+        raw.get("description", ""),
+        raw.get("citation", ""),
+        runs=runs,
+        reasons=reasons,
+    )
 
 
 def reference_ratings() -> RatingsTable:
@@ -259,7 +287,7 @@ def _spread(order: list[tuple[str, float]], tol: float, lo: float, hi: float, **
     out: dict[str, float] = {}
     k = 0
     for g in groups:
-        share = float(np.mean(pos_scores[k:k + len(g)]))
+        share = float(np.mean(pos_scores[k : k + len(g)]))
         for m in g:
             out[m] = share
         k += len(g)
@@ -299,10 +327,16 @@ def _whole(score: float) -> float:
     return float(np.floor(score + 0.5))  # half up: 3.5 -> 4, -3.5 -> -3
 
 
-def score_measure(values: dict[str, float | None], direction: str, tie_tolerance: float = 0.0,
-                  unreasonable: str = "none", unstable: set[str] | None = None,
-                  unstable_policy: str = "worst", rule: str = "linear", integer: bool | None = None
-                  ) -> dict[str, float]:
+def score_measure(
+    values: dict[str, float | None],
+    direction: str,
+    tie_tolerance: float = 0.0,
+    unreasonable: str = "none",
+    unstable: set[str] | None = None,
+    unstable_policy: str = "worst",
+    rule: str = "linear",
+    integer: bool | None = None,
+) -> dict[str, float]:
     """Scores of one measure on the fixed scale. ``values``: method -> value (None: not run);
     ``unstable``: methods whose run blew up. Returns method -> score for the methods that get one;
     nothing when fewer than :data:`MIN_METHODS` methods have an outcome (a value or an unstable run)."""
@@ -391,10 +425,22 @@ def _record(path: Path, ds, status: str | None = None) -> RunRecord:
     a = dict(ds.attrs)
     check_run_schema(ds, path)
     metrics = {n: float(v.values) for n, v in ds.data_vars.items() if v.attrs.get("role") == "metric" and v.ndim == 0}
-    return RunRecord(a["experiment"], a.get("variant", ""), method_name(a["boundary"], a["solver"]),
-                     status or a.get("status", "ok"), a.get("created", ""), metrics, path, json.loads(a["config"]),
-                     a["config_hash"], a["solver"], a["boundary"], unreached_phase=str(a.get("unreached_phase", "")),
-                     unreached_reason=str(a.get("unreached_reason", "")), preset=str(a.get("preset", "")))
+    return RunRecord(
+        a["experiment"],
+        a.get("variant", ""),
+        method_name(a["boundary"], a["solver"]),
+        status or a.get("status", "ok"),
+        a.get("created", ""),
+        metrics,
+        path,
+        json.loads(a["config"]),
+        a["config_hash"],
+        a["solver"],
+        a["boundary"],
+        unreached_phase=str(a.get("unreached_phase", "")),
+        unreached_reason=str(a.get("unreached_reason", "")),
+        preset=str(a.get("preset", "")),
+    )
 
 
 def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRecord]:
@@ -421,7 +467,7 @@ def collect_runs(runs_dir: Path, skipped: list[str] | None = None) -> list[RunRe
             continue
         partial = path.name.endswith(PARTIAL)
         if partial:
-            final = path.with_name(path.name[:-len(".partial")])
+            final = path.with_name(path.name[: -len(".partial")])
             if final.exists() or lock_holder(final) is not None:
                 continue  # finished since, or still being written
         try:
@@ -460,8 +506,16 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
             unstable = {m for m, r in by_method.items() if r.status == "unstable"}
             for metric in spec.metrics:
                 values = {m: by_method[m].metrics.get(metric) if m in by_method else None for m in methods}
-                scores = score_measure(values, spec.direction, measures.tolerance, spec.unreasonable,
-                                       unstable, measures.unstable, measures.rule, measures.integer)
+                scores = score_measure(
+                    values,
+                    spec.direction,
+                    measures.tolerance,
+                    spec.unreasonable,
+                    unstable,
+                    measures.unstable,
+                    measures.rule,
+                    measures.integer,
+                )
                 key = f"{spec.experiment}{'-' + variant if variant else ''}.{metric}"
                 measure_scores[key] = scores
                 had = {m for m, v in values.items() if v is not None and np.isfinite(v)} | unstable
@@ -486,9 +540,11 @@ def ratings_from_runs(records: list[RunRecord], measures: MeasuresConfig, name: 
         if r.setup:
             entry.setdefault("setup", r.setup)
         entry[r.method] = r.config_hash
-    description = (f"ratings computed from stored runs on the paper's fixed scale 1..6 (-6..-1 unreasonable; "
-                   f"rule {measures.rule}, relative tie tolerance {measures.tolerance:g}"
-                   f"{', whole scores' if measures.integer else ''})")
+    description = (
+        f"ratings computed from stored runs on the paper's fixed scale 1..6 (-6..-1 unreasonable; "
+        f"rule {measures.rule}, relative tie tolerance {measures.tolerance:g}"
+        f"{', whole scores' if measures.integer else ''})"
+    )
     return RatingsTable(methods, cells, name, description, "", measure_scores, rated_runs, reasons)
 
 
@@ -507,10 +563,14 @@ def load_paper_tables(path: Path = PAPER_TABLES_FILE) -> dict[str, dict[str, dic
         experiment, _, variant = where.partition(".")
         key = f"{experiment}-{variant}" if variant else experiment
         for metric, vals in table.items():
-            if not isinstance(vals, list) or len(vals) != len(methods) or not all(
-                    isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
-                raise ConfigError(f"paper tables file {path}: {where}.{metric} needs {len(methods)} numbers, "
-                                  "one per method")
+            if (
+                not isinstance(vals, list)
+                or len(vals) != len(methods)
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals)
+            ):
+                raise ConfigError(
+                    f"paper tables file {path}: {where}.{metric} needs {len(methods)} numbers, one per method"
+                )
             out.setdefault(key, {})[metric] = {m: float(v) for m, v in zip(methods, vals, strict=True)}
     return out
 
@@ -523,8 +583,9 @@ def paper_records(path: Path = PAPER_TABLES_FILE) -> list[RunRecord]:
         experiment, _, variant = key.partition("-")
         for metric, by_method in metrics.items():
             for method, v in by_method.items():
-                rec = records.setdefault((experiment, variant, method), RunRecord(
-                    experiment, variant, method, "ok", "", {}, Path(path)))
+                rec = records.setdefault(
+                    (experiment, variant, method), RunRecord(experiment, variant, method, "ok", "", {}, Path(path))
+                )
                 rec.metrics[metric] = v
     return list(records.values())
 

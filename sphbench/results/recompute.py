@@ -47,8 +47,15 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
 
     config = json.loads(ds.attrs["config"])
     physics = stored_table(PhysicsConfig, config.get("physics", {}), path, "physics")  # what the metrics read
-    experiment = exp_cls(stored_table(exp_cls.Config, config.get(exp_name, {}), path, exp_name,
-                                      {"physics": physics, "variant": ds.attrs.get("variant", "")}))
+    experiment = exp_cls(
+        stored_table(
+            exp_cls.Config,
+            config.get(exp_name, {}),
+            path,
+            exp_name,
+            {"physics": physics, "variant": ds.attrs.get("variant", "")},
+        )
+    )
     old_names = metric_names(ds)
     data = ds.drop_vars(old_names)
     new = experiment.metrics(data)
@@ -63,16 +70,19 @@ def recompute(path: Path, registry: Registry, write: bool = True, rtol: float = 
             out.changed[name] = (float(a) if a.ndim == 0 else float("nan"), float(b) if b.ndim == 0 else float("nan"))
     out.removed = [n for n in old_names if n not in new.data_vars]
     if write and out.stale:
-        merged = xr.merge([data.drop_vars([c for c in new.coords if c in data.coords], errors="ignore"), new],
-                          combine_attrs="override")
+        merged = xr.merge(
+            [data.drop_vars([c for c in new.coords if c in data.coords], errors="ignore"), new],
+            combine_attrs="override",
+        )
         merged.attrs = dict(ds.attrs)
         _replace(merged, Path(path))
     return out
 
 
 def _replace(ds: xr.Dataset, path: Path) -> None:
-    encoding = {n: {"zlib": True, "complevel": 4} for n, v in ds.data_vars.items()
-                if v.size > 1024 and v.dtype.kind in "fiu"}
+    encoding = {
+        n: {"zlib": True, "complevel": 4} for n, v in ds.data_vars.items() if v.size > 1024 and v.dtype.kind in "fiu"
+    }
     with atomic_path(path, suffix=".nc.tmp") as tmp:
         ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 

@@ -34,7 +34,7 @@ def load_weights(path: Path) -> Weights:
         raise ConfigError(f"weights file {path}: unknown key(s) {sorted(unknown)}; allowed: name, description, weights")
     table = raw.get("weights")
     if not isinstance(table, dict) or not table:
-        raise ConfigError(f"weights file {path} has no [weights] table (rows like \"tangential.sheet\" = 0.6)")
+        raise ConfigError(f'weights file {path} has no [weights] table (rows like "tangential.sheet" = 0.6)')
     weights: dict[str, float] = {}
     for row, w in table.items():
         if row not in ALL_ROWS:
@@ -51,9 +51,11 @@ def load_weights(path: Path) -> Weights:
             raise ConfigError(f"weights file {path}: {key} must be a string, got {raw[key]!r}")
     total = sum(weights.values())
     if not math.isfinite(total):  # each weight is finite, but their sum is past the largest float
-        raise ConfigError(f"weights file {path}: the weights sum to more than the largest float "
-                          f"({max(weights.values()):g} is the largest); give weights of an ordinary size, e.g. "
-                          "fractions that sum to 1")
+        raise ConfigError(
+            f"weights file {path}: the weights sum to more than the largest float "
+            f"({max(weights.values()):g} is the largest); give weights of an ordinary size, e.g. "
+            "fractions that sum to 1"
+        )
     if total <= 0:
         raise ConfigError(f"weights file {path}: the weights sum to 0; give at least one row a positive weight")
     warnings = []
@@ -81,13 +83,17 @@ class ScoreResult:
             "use_case": self.weights.name,
             "ratings": self.ratings.name,
             "weights": self.weights.weights,
-            "rows": {row: {m: clean(v) for m, v in zip(self.ratings.methods, self.ratings.row(row), strict=True)}
-                     for row in self.rows},
+            "rows": {
+                row: {m: clean(v) for m, v in zip(self.ratings.methods, self.ratings.row(row), strict=True)}
+                for row in self.rows
+            },
             "totals": {m: clean(v) for m, v in self.totals.items()},
             "best_per_row": self.best_per_row,
-            "not_rated": {row: {m: self.ratings.reason(row, m) for m in self.ratings.methods
-                                if self.ratings.reason(row, m)} for row in self.rows
-                          if any(self.ratings.reason(row, m) for m in self.ratings.methods)},
+            "not_rated": {
+                row: {m: self.ratings.reason(row, m) for m in self.ratings.methods if self.ratings.reason(row, m)}
+                for row in self.rows
+                if any(self.ratings.reason(row, m) for m in self.ratings.methods)
+            },
             "winner": self.winner,
             "warnings": self.warnings,
         }
@@ -113,15 +119,24 @@ def score(weights: Weights, ratings: RatingsTable) -> ScoreResult:
         totals[m] = float((vals * ws).sum()) if np.all(np.isfinite(vals)) else float("nan")
     missing = [r for r in rows if np.any(~np.isfinite(ratings.row(r)))]
     if missing:
-        why = "; ".join(f"{r}: " + ", ".join(f"{m} {ratings.reason(r, m)}" for m in ratings.methods
-                                             if ratings.reason(r, m)) for r in missing)
+        why = "; ".join(
+            f"{r}: " + ", ".join(f"{m} {ratings.reason(r, m)}" for m in ratings.methods if ratings.reason(r, m))
+            for r in missing
+        )
         warnings.append(f"rows missing for some methods ({why}); their totals are missing")
     best = {r: _best(dict(zip(ratings.methods, ratings.row(r), strict=True))) for r in rows}
     overall = _best(totals)
     if sum(np.isfinite(v) for v in totals.values()) == 1:
         warnings.append("only one method has a total; no winner is named (there is nothing to compare it with)")
-    return ScoreResult(weights, ratings, rows, totals, best, overall[0] if len(overall) == 1 else
-                       (" = ".join(overall) if overall else None), warnings)
+    return ScoreResult(
+        weights,
+        ratings,
+        rows,
+        totals,
+        best,
+        overall[0] if len(overall) == 1 else (" = ".join(overall) if overall else None),
+        warnings,
+    )
 
 
 @dataclass
@@ -149,7 +164,7 @@ def compare(ours: RatingsTable, reference: RatingsTable, rows: list[str]) -> lis
         both = [m for m in common if np.isfinite(a[m]) and np.isfinite(b[m])]
         swapped = []
         for i, m in enumerate(both):
-            for n in both[i + 1:]:
+            for n in both[i + 1 :]:
                 if np.sign(a[m] - a[n]) != np.sign(b[m] - b[n]):
                     swapped.append((m, n))
         tau = None
@@ -159,6 +174,7 @@ def compare(ours: RatingsTable, reference: RatingsTable, rows: list[str]) -> lis
             t = kendalltau([a[m] for m in both], [b[m] for m in both]).statistic
             tau = None if not np.isfinite(t) else float(t)
         too_few = 0 < len(both) < 2
-        out.append(RowComparison(row, a, b, tau, len(both) >= 2 and not swapped, swapped, missing=not both,
-                                 too_few=too_few))
+        out.append(
+            RowComparison(row, a, b, tau, len(both) >= 2 and not swapped, swapped, missing=not both, too_few=too_few)
+        )
     return out

@@ -66,13 +66,22 @@ class DefaultSetups:
         registry = self.registry if self.registry is not None else Registry()
         try:
             exp_cls = registry.load("experiments", rec.experiment)
-            raw: dict[str, Any] = {"solver": rec.solver, "boundary": rec.boundary, "experiment": rec.experiment,
-                                   "variant": rec.variant}
+            raw: dict[str, Any] = {
+                "solver": rec.solver,
+                "boundary": rec.boundary,
+                "experiment": rec.experiment,
+                "variant": rec.variant,
+            }
             overrides = exp_cls().physics_overrides(rec.variant)
             if overrides:
                 raw["physics"] = dict(overrides)
-            cfg = build_run_config(raw, registry.load("solvers", rec.solver), registry.load("boundaries", rec.boundary),
-                                   exp_cls, registry.all_names())
+            cfg = build_run_config(
+                raw,
+                registry.load("solvers", rec.solver),
+                registry.load("boundaries", rec.boundary),
+                exp_cls,
+                registry.all_names(),
+            )
         except (SphbenchError, ImportError, ValueError, TypeError):
             return None
         return _digest(_setup(cfg.normalized(), rec.solver, rec.boundary))
@@ -132,8 +141,12 @@ class Selection:
         return any(h.startswith(p) for p in self.prefixes for h in hashes)
 
 
-def select_runs(records: list[RunRecord], selection: Selection | None = None,
-                defaults: DefaultSetups | None = None, notes: list[str] | None = None) -> list[RunRecord]:
+def select_runs(
+    records: list[RunRecord],
+    selection: Selection | None = None,
+    defaults: DefaultSetups | None = None,
+    notes: list[str] | None = None,
+) -> list[RunRecord]:
     """One run per (experiment, variant, method), all of one setup per (experiment, variant). Where a store
     holds several setups of an experiment and nothing was selected, the one at the shipped defaults (the
     catalogue's; ``defaults``) is taken if it is there, the others (a sweep's points) left out with a line in
@@ -180,8 +193,14 @@ def select_runs(records: list[RunRecord], selection: Selection | None = None,
     return chosen
 
 
-def _select_group(exp: str, variant: str, recs: list[RunRecord], selection: Selection, defaults: DefaultSetups,
-                  notes: list[str] | None) -> list[RunRecord]:
+def _select_group(
+    exp: str,
+    variant: str,
+    recs: list[RunRecord],
+    selection: Selection,
+    defaults: DefaultSetups,
+    notes: list[str] | None,
+) -> list[RunRecord]:
     """select_runs for one experiment and variant."""
     chosen: list[RunRecord] = []
     where = f"{exp}{'-' + variant if variant else ''}"
@@ -200,18 +219,23 @@ def _select_group(exp: str, variant: str, recs: list[RunRecord], selection: Sele
         if shipped in by_setup:
             others = sum(len(rs) for h, rs in by_setup.items() if h != shipped)
             if notes is not None:
-                notes.append(f"{where}: rated the runs at the shipped defaults (setup {shipped}); {others} run(s) of "
-                             f"{len(by_setup) - 1} other setup(s), e.g. a sweep's points, left out (--select HASH "
-                             "picks another)")
+                notes.append(
+                    f"{where}: rated the runs at the shipped defaults (setup {shipped}); {others} run(s) of "
+                    f"{len(by_setup) - 1} other setup(s), e.g. a sweep's points, left out (--select HASH "
+                    "picks another)"
+                )
             by_setup = {shipped: by_setup[shipped]}
     if len(by_setup) > 1:
-        listing = "; ".join(f"setup {h}: {', '.join(sorted({r.method for r in rs}))} ({len(rs)} run(s))"
-                            for h, rs in by_setup.items())
+        listing = "; ".join(
+            f"setup {h}: {', '.join(sorted({r.method for r in rs}))} ({len(rs)} run(s))" for h, rs in by_setup.items()
+        )
         diff = differences({h: setup_of(rs[0]) for h, rs in by_setup.items()})
-        raise ConfigError(f"{where}: the run store holds {len(by_setup)} setups (configs apart from the method "
-                          f"tables), and ratings compare methods within one: {listing}; they differ in {diff}; "
-                          "pick one with --select HASH or --config FILE, or keep the others in another store")
-    (setup_hash, setup_recs), = by_setup.items()
+        raise ConfigError(
+            f"{where}: the run store holds {len(by_setup)} setups (configs apart from the method "
+            f"tables), and ratings compare methods within one: {listing}; they differ in {diff}; "
+            "pick one with --select HASH or --config FILE, or keep the others in another store"
+        )
+    ((setup_hash, setup_recs),) = by_setup.items()
     by_method: dict[str, list[RunRecord]] = defaultdict(list)
     for r in setup_recs:
         by_method[r.method].append(r)
@@ -222,9 +246,11 @@ def _select_group(exp: str, variant: str, recs: list[RunRecord], selection: Sele
         if len(by_config) > 1:
             listing = "; ".join(f"{', '.join(r.config_hash[:12] for r in c)}" for c in by_config.values())
             diff = differences({c[0].config_hash: method_config_of(c[0]) for c in by_config.values()})
-            raise ConfigError(f"{where}: {method} has {len(by_config)} configs in setup {setup_hash} (run config "
-                              f"hashes {listing}); they differ in {diff}; pick one with --select CONFIG_HASH or "
-                              "--config FILE")
+            raise ConfigError(
+                f"{where}: {method} has {len(by_config)} configs in setup {setup_hash} (run config "
+                f"hashes {listing}); they differ in {diff}; pick one with --select CONFIG_HASH or "
+                "--config FILE"
+            )
         newest = max(rs, key=lambda r: r.created)
         newest.setup = setup_hash
         chosen.append(newest)

@@ -17,8 +17,10 @@ if TYPE_CHECKING:
 
 def recording(protocol: Protocol, phase: np.ndarray, worlds, status: list[WorldState] | None = None) -> bool:
     n = len(protocol.phases)
-    return any(phase[w] < n and protocol.phases[int(phase[w])].record and (status is None or status[w].status == "ok")
-               for w in worlds)
+    return any(
+        phase[w] < n and protocol.phases[int(phase[w])].record and (status is None or status[w].status == "ok")
+        for w in worlds
+    )
 
 
 def records_frames(protocol: Protocol) -> bool:
@@ -36,25 +38,27 @@ def append_rows(f: RunFile, rows: np.ndarray, first_step: int, state, dt: float,
     """Append the chunk's rows up to the step at which the file's last world finished."""
     if f.done_step is not None:
         return
-    ended = state.ended_at[f.worlds.start:f.worlds.stop, n_phases - 1]
-    phase = state.phase[f.worlds.start:f.worlds.stop]
-    failed = state.failed[f.worlds.start:f.worlds.stop]
+    ended = state.ended_at[f.worlds.start : f.worlds.stop, n_phases - 1]
+    phase = state.phase[f.worlds.start : f.worlds.stop]
+    failed = state.failed[f.worlds.start : f.worlds.stop]
     upto = rows.shape[0]
     finished = (phase >= n_phases) | (failed > 0)
     if np.all(finished):
         last = max([int(e) for e in ended if e >= 0] + [int(s) for s in failed if s > 0] + [first_step - 1])
         upto = max(0, min(upto, last - first_step + 1))
         f.done_step = last
-    f.writer.append_steps(rows[:upto, f.worlds.start:f.worlds.stop, :], first_step, dt)
+    f.writer.append_steps(rows[:upto, f.worlds.start : f.worlds.stop, :], first_step, dt)
 
 
-def take_frame(sim, protocol: Protocol, files: list[RunFile], stats, state, step: int, dt: float,
-                final: bool = False) -> None:
+def take_frame(
+    sim, protocol: Protocol, files: list[RunFile], stats, state, step: int, dt: float, final: bool = False
+) -> None:
     """A frame for every file whose worlds are still running (``final``: for every file whose last frame is
     older than its end, at its end: its worlds are frozen since, so the frame shows the state they ended in)."""
     every = {x.name for x in protocol.frame_fields if not x.at}
-    due = {x.name for f in files for x in protocol.frame_fields
-           if x.at and due_snapshots(f, protocol, x, state, step, dt)}
+    due = {
+        x.name for f in files for x in protocol.frame_fields if x.at and due_snapshots(f, protocol, x, state, step, dt)
+    }
     fields = frame_arrays(sim, protocol, every | due)
     phase = state.phase
     for f in files:
@@ -69,7 +73,7 @@ def take_frame(sim, protocol: Protocol, files: list[RunFile], stats, state, step
         if stats is not None:
             blocks = [stats.compute(w) for w in f.worlds]
             st = {s.name: np.stack([blk[s.name] for blk in blocks]) for s in protocol.frame_stats}
-        f.writer.append_frame(at * dt, phase[f.worlds.start:f.worlds.stop], per, st)
+        f.writer.append_frame(at * dt, phase[f.worlds.start : f.worlds.stop], per, st)
         take_snapshots(f, protocol, fields, state, step, dt)
 
 
@@ -80,8 +84,11 @@ def due_snapshots(f: RunFile, protocol: Protocol, fld, state, step: int, dt: flo
     started = 0 if p == 0 else int(state.ended_at[f.worlds.start, p - 1])
     if p > 0 and started < 0:
         return []
-    return [(fld.phase, t) for t in fld.at
-            if (fld.phase, t) not in f.snapshots_taken and step >= started + int(round(t / dt))]
+    return [
+        (fld.phase, t)
+        for t in fld.at
+        if (fld.phase, t) not in f.snapshots_taken and step >= started + int(round(t / dt))
+    ]
 
 
 def take_snapshots(f: RunFile, protocol: Protocol, fields, state, step: int, dt: float) -> None:
@@ -113,8 +120,9 @@ def frame_arrays(sim, protocol: Protocol, names: set[str]) -> dict[str, np.ndarr
             assert v is not None  # copied above: "speed" is in names
             out[f.name] = np.linalg.norm(v, axis=1)
         elif f.name in ("pressure", "density"):
-            out[f.name] = means[f.name] if f.mode == "mean" else (st.pressure if f.name == "pressure"
-                                                                   else st.rho).numpy()
+            out[f.name] = (
+                means[f.name] if f.mode == "mean" else (st.pressure if f.name == "pressure" else st.rho).numpy()
+            )
         elif f.name == "boundary_distance":
             out[f.name] = boundary_distance(sim, protocol.boundary_distance_range * sim.physics.support_radius)
         else:

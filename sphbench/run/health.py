@@ -25,8 +25,9 @@ if TYPE_CHECKING:
     pass
 
 
-def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[WorldState], cfg: RunConfig,
-                  protocol: Protocol) -> None:
+def check_worlds(
+    sim, rows: np.ndarray, first_step: int, state, worlds: list[WorldState], cfg: RunConfig, protocol: Protocol
+) -> None:
     """Mark worlds that blew up in this chunk: frozen, recorded as unstable with the reason and the step. Where
     the protocol takes escaped particles out, a world fails only when more than ``escape_limit`` of its
     particles have left."""
@@ -36,17 +37,31 @@ def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[Wor
     overflow = sim.neighbor_overflow()
     failed = state.failed
     num = cfg.numerics
-    removed_bounds = (protocol.escape_limit * sizes.astype(float) if protocol.escape == "remove"
-                      else np.full(sizes.shape, np.inf))
+    removed_bounds = (
+        protocol.escape_limit * sizes.astype(float) if protocol.escape == "remove" else np.full(sizes.shape, np.inf)
+    )
     # the bounds on step-log columns, once: (column, bound per world, failure code, reason with {v} and {n})
     limits = (
         ("n_outside", np.full(sizes.shape, 0.5), LEFT_DOMAIN, "{v:.0f} particle(s) left the domain"),
-        ("n_removed", removed_bounds, LEFT_DOMAIN, "{v:.0f} particle(s) left the domain, more than escape_limit = "
-                                                   f"{protocol.escape_limit:g} of the world's {{n}}"),
-        ("v_max", np.full(sizes.shape, num.max_speed), MAX_SPEED,
-         f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = {num.max_speed:g} m/s"),
-        ("density_error_mean", np.full(sizes.shape, num.unstable_density_error), DENSITY_BLOWUP,
-         f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = {num.unstable_density_error:g}"),
+        (
+            "n_removed",
+            removed_bounds,
+            LEFT_DOMAIN,
+            "{v:.0f} particle(s) left the domain, more than escape_limit = "
+            f"{protocol.escape_limit:g} of the world's {{n}}",
+        ),
+        (
+            "v_max",
+            np.full(sizes.shape, num.max_speed),
+            MAX_SPEED,
+            f"particle speed {{v:.3g}} m/s exceeds numerics.max_speed = {num.max_speed:g} m/s",
+        ),
+        (
+            "density_error_mean",
+            np.full(sizes.shape, num.unstable_density_error),
+            DENSITY_BLOWUP,
+            f"mean density error {{v:.3g}} exceeds numerics.unstable_density_error = {num.unstable_density_error:g}",
+        ),
     )
     # one pass over all worlds picks the suspects; the reason is then worked out world by world (961 worlds
     # examined one at a time cost as much host time as their steps)
@@ -65,11 +80,17 @@ def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[Wor
         if failed[w] > 0:
             code, reason, at = NON_FINITE, "non-finite values (NaN or inf) in particle data", int(failed[w])
         elif not np.all(np.isfinite(r)):
-            code, reason, at = NON_FINITE, "non-finite values (NaN or inf) in the step log", first_step + int(
-                np.argmax(~np.all(np.isfinite(r), axis=1)))
+            code, reason, at = (
+                NON_FINITE,
+                "non-finite values (NaN or inf) in the step log",
+                first_step + int(np.argmax(~np.all(np.isfinite(r), axis=1))),
+            )
         elif overflow[w] > 0:
-            code, reason, at = (NEIGHBOUR_OVERFLOW, f"neighbour list overflow ({int(overflow[w])} neighbours; "
-                                "extreme compression)", first_step)
+            code, reason, at = (
+                NEIGHBOUR_OVERFLOW,
+                f"neighbour list overflow ({int(overflow[w])} neighbours; extreme compression)",
+                first_step,
+            )
         else:
             for name, _, what, text in limits:
                 steps = np.nonzero(over[name][:, w])[0]
@@ -83,8 +104,9 @@ def check_worlds(sim, rows: np.ndarray, first_step: int, state, worlds: list[Wor
     sim.phases.mark_failed(bad)
 
 
-def note_capped(protocol: Protocol, state, rows: np.ndarray, first_step: int, worlds: list[WorldState],
-                 names: list[str]) -> None:
+def note_capped(
+    protocol: Protocol, state, rows: np.ndarray, first_step: int, worlds: list[WorldState], names: list[str]
+) -> None:
     """Keep, per world, the trigger probe's value on the step at which a trigger phase ended at its cap
     in this chunk (row k of ``rows`` is step first_step + k): what an incomplete run's reason reports."""
     last = first_step + rows.shape[0] - 1

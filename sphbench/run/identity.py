@@ -24,8 +24,21 @@ import importlib.util
 from pathlib import Path
 
 #: sphbench's modules and folders (relative to the package) whose code determines a run's result
-CORE_SOURCES = ("core", "run", "metrics", "api.py", "config.py", "scene.py", "protocol.py", "registry.py",
-                "store.py", "strict_numbers.py", "ordering.py", "shipped.py", "presets.py")
+CORE_SOURCES = (
+    "core",
+    "run",
+    "metrics",
+    "api.py",
+    "config.py",
+    "scene.py",
+    "protocol.py",
+    "registry.py",
+    "store.py",
+    "strict_numbers.py",
+    "ordering.py",
+    "shipped.py",
+    "presets.py",
+)
 
 
 def digest_files(root: Path, files: list[Path]) -> str:

@@ -41,8 +41,13 @@ def static_attrs(run: ResolvedRun, scene: Scene, own: Scene, sim, protocol: Prot
         "config_hash": run.config_hash,
         "preset": run.preset,
         "versions": json.dumps(run.versions, sort_keys=True),
-        "citations": json.dumps({"solver": run.solver_cls.citation, "boundary": run.boundary_cls.citation,
-                                 "experiment": run.experiment_cls.citation}),
+        "citations": json.dumps(
+            {
+                "solver": run.solver_cls.citation,
+                "boundary": run.boundary_cls.citation,
+                "experiment": run.experiment_cls.citation,
+            }
+        ),
         "device": run.device,
         "device_name": sim.device_name(),
         "n_fluid": own.n_fluid,
@@ -59,8 +64,9 @@ def static_attrs(run: ResolvedRun, scene: Scene, own: Scene, sim, protocol: Prot
     }
 
 
-def phase_info(protocol: Protocol, state, w: int, dt: float, relax_cap_steps: int,
-                reused: bool) -> list[dict[str, Any]]:
+def phase_info(
+    protocol: Protocol, state, w: int, dt: float, relax_cap_steps: int, reused: bool
+) -> list[dict[str, Any]]:
     out = []
     start = 0
     for p, ph in enumerate(protocol.phases):
@@ -81,8 +87,19 @@ def phase_info(protocol: Protocol, state, w: int, dt: float, relax_cap_steps: in
     return out
 
 
-def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], state, step: int, dt: float, wall: float,
-            prepare_s: float, runs, timing: dict[str, dict[str, float]]) -> RunResult:
+def finish_file(
+    f: RunFile,
+    sim,
+    protocol: Protocol,
+    worlds: list[WorldState],
+    state,
+    step: int,
+    dt: float,
+    wall: float,
+    prepare_s: float,
+    runs,
+    timing: dict[str, dict[str, float]],
+) -> RunResult:
     run = f.run
     cfg = run.config
     relax_cap = int(round(cfg.relaxation.max_time / dt))
@@ -98,8 +115,18 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
         # a must-trigger phase at its cap makes the run incomplete, a relaxation at its cap capped; a capped
         # trigger phase that the protocol allows (an impact still in contact after its time) changes nothing
         ok = [k for k, w in enumerate(f.worlds) if worlds[w].status == "ok"]
-        not_reached = unreached(protocol, [infos[k] for k in ok], [worlds[f.worlds[k]] for k in ok], ok,
-                                 len(f.worlds), cfg, reused, sim.log_names, sim.log_units, sim.log_long_names)
+        not_reached = unreached(
+            protocol,
+            [infos[k] for k in ok],
+            [worlds[f.worlds[k]] for k in ok],
+            ok,
+            len(f.worlds),
+            cfg,
+            reused,
+            sim.log_names,
+            sim.log_units,
+            sim.log_long_names,
+        )
         status = not_reached[0] or status
     steps = f.done_step if f.done_step is not None else step
     first = worlds[unstable[0]] if unstable else None
@@ -110,35 +137,40 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
             iters[name] = {"mean": float(np.mean(col)), "max": int(np.max(col))}
     removed = sim.removed_mask()
     a, b = f.particles
-    removed_per_world = (np.bincount(sim.scene.fluid_worlds()[a:b][removed[a:b]] - f.worlds.start,
-                                     minlength=len(f.worlds)).tolist() if removed is not None else [0] * len(f.worlds))
-    f.writer.set_attrs({
-        "status": status,
-        "escape": protocol.escape,
-        "escape_limit": protocol.escape_limit,
-        "removed_particles": removed_per_world,
-        "unstable_reason": first.reason if first else "",
-        "unstable_code": first.code if first else "",
-        "unstable_step": first.unstable_step if first else -1,
-        "unstable_worlds": len(unstable),
-        "unreached_phase": not_reached[1],
-        "unreached_reason": not_reached[2],
-        "world_status": statuses,
-        "phases": infos[0],
-        "world_phases": infos if len(infos) > 1 else [],
-        "relaxation_capped": int(capped),
-        "wall_time_s": wall,
-        "prepare_time_s": prepare_s,
-        "steps": steps,
-        "simulated_time_s": steps * dt,
-        "steps_per_second": step / wall if wall > 0 else 0.0,
-        "graph": "captured" if sim.graph is not None else f"eager ({sim.graph_error or 'graph off'})",
-        "phase_timing": timing,
-        "solver_iterations": iters,
-        "frames": f.writer.n_frames,
-        # kernel launches per step and per sweep, where counted (SPHBENCH_COUNT_LAUNCHES; sphbench bench sets it)
-        "launches": sim.launch_summary({k.removesuffix("_iterations"): v["mean"] for k, v in iters.items()}) or "",
-    })
+    removed_per_world = (
+        np.bincount(sim.scene.fluid_worlds()[a:b][removed[a:b]] - f.worlds.start, minlength=len(f.worlds)).tolist()
+        if removed is not None
+        else [0] * len(f.worlds)
+    )
+    f.writer.set_attrs(
+        {
+            "status": status,
+            "escape": protocol.escape,
+            "escape_limit": protocol.escape_limit,
+            "removed_particles": removed_per_world,
+            "unstable_reason": first.reason if first else "",
+            "unstable_code": first.code if first else "",
+            "unstable_step": first.unstable_step if first else -1,
+            "unstable_worlds": len(unstable),
+            "unreached_phase": not_reached[1],
+            "unreached_reason": not_reached[2],
+            "world_status": statuses,
+            "phases": infos[0],
+            "world_phases": infos if len(infos) > 1 else [],
+            "relaxation_capped": int(capped),
+            "wall_time_s": wall,
+            "prepare_time_s": prepare_s,
+            "steps": steps,
+            "simulated_time_s": steps * dt,
+            "steps_per_second": step / wall if wall > 0 else 0.0,
+            "graph": "captured" if sim.graph is not None else f"eager ({sim.graph_error or 'graph off'})",
+            "phase_timing": timing,
+            "solver_iterations": iters,
+            "frames": f.writer.n_frames,
+            # kernel launches per step and per sweep, where counted (SPHBENCH_COUNT_LAUNCHES; sphbench bench sets it)
+            "launches": sim.launch_summary({k.removesuffix("_iterations"): v["mean"] for k, v in iters.items()}) or "",
+        }
+    )
     f.writer.close()
     metrics_ok = status != "unstable"
     if metrics_ok:
@@ -152,9 +184,18 @@ def finish_file(f: RunFile, sim, protocol: Protocol, worlds: list[WorldState], s
         return RunResult(path, skipped=False, status=status, summary=summarize(ds))
 
 
-def unreached(protocol: Protocol, infos: list[list[dict[str, Any]]], worlds: list[WorldState], ids: list[int],
-               n_worlds: int, cfg: RunConfig, reused: bool, names: list[str], units: list[str],
-               long_names: list[str]) -> tuple[str, str, str]:
+def unreached(
+    protocol: Protocol,
+    infos: list[list[dict[str, Any]]],
+    worlds: list[WorldState],
+    ids: list[int],
+    n_worlds: int,
+    cfg: RunConfig,
+    reused: bool,
+    names: list[str],
+    units: list[str],
+    long_names: list[str],
+) -> tuple[str, str, str]:
     """(status, phase, reason) of the worlds that did not blow up (``infos``: their phase records, ``ids``
     their indices in the file): ``incomplete`` with the first must-trigger phase that one of them left at
     its cap or never left; else ``capped`` with a relaxation that hit its cap; else ("", "", ""). The
@@ -168,9 +209,13 @@ def unreached(protocol: Protocol, infos: list[list[dict[str, Any]]], worlds: lis
     texts = []
     for p, k, count in misses:
         ph = protocol.phases[p]
-        why = (relax_reason(worlds[k], cfg, reused) if ph.until_relaxed
-               else trigger_reason(ph, missed_record(infos[k], ph.name), worlds[k].capped_probe.get(p), names,
-                                    units, long_names))
+        why = (
+            relax_reason(worlds[k], cfg, reused)
+            if ph.until_relaxed
+            else trigger_reason(
+                ph, missed_record(infos[k], ph.name), worlds[k].capped_probe.get(p), names, units, long_names
+            )
+        )
         where = f" ({count} of {n_worlds} worlds; shown: world {ids[k]})" if n_worlds > 1 else ""
         texts.append(f"{ph.name}: {why}{where}")
     trig = [p for p, _, _ in misses if protocol.phases[p].must_trigger]
@@ -192,8 +237,9 @@ def missed(info: list[dict[str, Any]], name: str) -> bool:
     return rec is None or "end_step" not in rec or bool(rec.get("capped"))
 
 
-def trigger_reason(ph, rec: dict[str, Any] | None, value: float | None, names: list[str], units: list[str],
-                    long_names: list[str]) -> str:
+def trigger_reason(
+    ph, rec: dict[str, Any] | None, value: float | None, names: list[str], units: list[str], long_names: list[str]
+) -> str:
     """Why a trigger phase did not happen (``rec``: its phase record, None if it never began): the probe's
     value when its cap ended it, against what the trigger needs."""
     tr = ph.until

@@ -26,11 +26,18 @@ def step_plan(protocol: Protocol, physics, dt: float, relaxation_max: float):
     n = len(protocol.phases)
     accel = np.zeros((n + 1, 3))
     gravity = np.tile(np.asarray(physics.gravity, dtype=np.float64), (n + 1, 1))
-    plan = StepPlan(probes=probes, end_kind=[], duration=[], cap=[], trigger_probe=[], trigger_op=[],
-                    trigger_value=[], mean_fields=tuple(sorted({f.name for f in protocol.frame_fields
-                                                                if f.mode == "mean"})),
-                    remove_escaped=protocol.escape == "remove",
-                    spill_container=protocol.escape_container)
+    plan = StepPlan(
+        probes=probes,
+        end_kind=[],
+        duration=[],
+        cap=[],
+        trigger_probe=[],
+        trigger_op=[],
+        trigger_value=[],
+        mean_fields=tuple(sorted({f.name for f in protocol.frame_fields if f.mode == "mean"})),
+        remove_escaped=protocol.escape == "remove",
+        spill_container=protocol.escape_container,
+    )
     a = np.zeros(3)
     g = np.asarray(physics.gravity, dtype=np.float64)
     for k, ph in enumerate(protocol.phases):
@@ -89,8 +96,18 @@ def global_cap(protocol: Protocol, cfg: RunConfig, dt: float) -> int:
     return int(round(total / dt)) + 1
 
 
-def plan_chunk(step: int, protocol: Protocol, state, live: list[int], snap_steps: int, check_steps: int,
-                cap: int, max_steps: int, dt: float, relax_max: float) -> int:
+def plan_chunk(
+    step: int,
+    protocol: Protocol,
+    state,
+    live: list[int],
+    snap_steps: int,
+    check_steps: int,
+    cap: int,
+    max_steps: int,
+    dt: float,
+    relax_max: float,
+) -> int:
     """Steps until the next thing the host must do: a frame, a relaxation check, the end of a phase whose
     length the host knows, the log's capacity or the protocol's end."""
     limit = min(cap, max_steps - step, snap_steps - step % snap_steps)

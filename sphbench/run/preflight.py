@@ -49,8 +49,7 @@ HASH_GRID_PER_POINT = 32
 SCENE_BUILD_PER_POINT = 200
 
 
-def check_other_plugin_tables(raw: dict[str, Any], registry: Registry, selected: set[str],
-                              cfg: RunConfig) -> list[str]:
+def check_other_plugin_tables(raw: dict[str, Any], registry: Registry, selected: set[str], cfg: RunConfig) -> list[str]:
     """Validate tables named after installed plugins that this run does not use. Returns warnings for
     tables that could not be checked (their plugin fails to import); raises ConfigError for a bad one."""
     from sphbench.registry import GROUPS
@@ -77,8 +76,10 @@ def check_other_plugin_tables(raw: dict[str, Any], registry: Registry, selected:
                 errors.append(str(exc))
         else:
             if errors:
-                raise ConfigError(f"{errors[0]} (the [{key}] table is checked even though this run does not use "
-                                  f"{key}: a typo there would otherwise go unnoticed)")
+                raise ConfigError(
+                    f"{errors[0]} (the [{key}] table is checked even though this run does not use "
+                    f"{key}: a typo there would otherwise go unnoticed)"
+                )
             if unchecked:
                 warnings.append(f"the [{key}] table was not checked: {unchecked[0]}")
     return warnings
@@ -90,28 +91,38 @@ def check_protocol(cfg: RunConfig, protocol) -> None:
     rel = cfg.relaxation
     interval = cfg.recording.snapshot_interval or protocol.snapshot_interval
     if interval < dt:
-        raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is shorter than physics.time_step "
-                          f"({dt:g} s); allowed: snapshot_interval >= time_step")
+        raise ConfigError(
+            f"recording.snapshot_interval ({interval:g} s) is shorter than physics.time_step "
+            f"({dt:g} s); allowed: snapshot_interval >= time_step"
+        )
     for phase in protocol.phases:
         for name, length in (("duration", phase.duration), ("max_duration", phase.max_duration)):
             if length is not None and length < dt:
-                raise ConfigError(f"physics.time_step ({dt:g} s) is longer than the {phase.name!r} phase of "
-                                  f"{cfg.experiment} ({name} {length:g} s), which would run no step; "
-                                  f"allowed: time_step <= {length:g} s")
+                raise ConfigError(
+                    f"physics.time_step ({dt:g} s) is longer than the {phase.name!r} phase of "
+                    f"{cfg.experiment} ({name} {length:g} s), which would run no step; "
+                    f"allowed: time_step <= {length:g} s"
+                )
         if phase.duration is not None and phase.record and interval > phase.duration:
-            raise ConfigError(f"recording.snapshot_interval ({interval:g} s) is longer than the recorded "
-                              f"{phase.name!r} phase of {cfg.experiment} ({phase.duration:g} s); "
-                              f"allowed: snapshot_interval <= {phase.duration:g} s")
+            raise ConfigError(
+                f"recording.snapshot_interval ({interval:g} s) is longer than the recorded "
+                f"{phase.name!r} phase of {cfg.experiment} ({phase.duration:g} s); "
+                f"allowed: snapshot_interval <= {phase.duration:g} s"
+            )
         if phase.until_relaxed:
             for name in ("window", "lag", "check_interval"):
                 if getattr(rel, name) < dt:
-                    raise ConfigError(f"relaxation.{name} ({getattr(rel, name):g} s) is shorter than "
-                                      f"physics.time_step ({dt:g} s); allowed: {name} >= time_step")
+                    raise ConfigError(
+                        f"relaxation.{name} ({getattr(rel, name):g} s) is shorter than "
+                        f"physics.time_step ({dt:g} s); allowed: {name} >= time_step"
+                    )
             earliest = rel.window + rel.lag + rel.hold
             if rel.max_time < earliest:
-                raise ConfigError(f"relaxation.max_time ({rel.max_time:g} s) is shorter than window + lag + hold "
-                                  f"({earliest:g} s), the earliest time the relaxation criterion can hold: every "
-                                  f"run would stop at the cap; allowed: max_time >= {earliest:g} s")
+                raise ConfigError(
+                    f"relaxation.max_time ({rel.max_time:g} s) is shorter than window + lag + hold "
+                    f"({earliest:g} s), the earliest time the relaxation criterion can hold: every "
+                    f"run would stop at the cap; allowed: max_time >= {earliest:g} s"
+                )
 
 
 def check_protocol_against_scene(protocol, scene: Scene, cfg: RunConfig) -> None:
@@ -125,15 +136,21 @@ def check_protocol_against_scene(protocol, scene: Scene, cfg: RunConfig) -> None
     for ph in protocol.phases:
         for act in ph.actions:
             if act.kind == "remove_boundary" and act.group not in groups:
-                raise ConfigError(f"{where}: phase {ph.name!r} removes boundary group {act.group!r}, which its scene "
-                                  f"does not have (groups: {', '.join(sorted(groups)) or 'none'})")
+                raise ConfigError(
+                    f"{where}: phase {ph.name!r} removes boundary group {act.group!r}, which its scene "
+                    f"does not have (groups: {', '.join(sorted(groups)) or 'none'})"
+                )
     for p in protocol.probes:
         if p.quantity not in QUANTITIES:
-            raise ConfigError(f"{where}: probe {p.name!r} has unknown quantity {p.quantity!r}; "
-                              f"allowed: {', '.join(sorted(QUANTITIES))}")
+            raise ConfigError(
+                f"{where}: probe {p.name!r} has unknown quantity {p.quantity!r}; "
+                f"allowed: {', '.join(sorted(QUANTITIES))}"
+            )
         if p.quantity == "group_contact" and p.group not in groups:
-            raise ConfigError(f"{where}: probe {p.name!r} watches boundary group {p.group!r}, which its scene "
-                              f"does not have (groups: {', '.join(sorted(groups)) or 'none'})")
+            raise ConfigError(
+                f"{where}: probe {p.name!r} watches boundary group {p.group!r}, which its scene "
+                f"does not have (groups: {', '.join(sorted(groups)) or 'none'})"
+            )
     if len(CORE_PROBES) + len(protocol.probes) > MAX_PROBES:
         raise ConfigError(f"{where} declares {len(protocol.probes)} probes; at most {MAX_PROBES - len(CORE_PROBES)}")
     try:
@@ -160,7 +177,8 @@ def check_scene(scene: Scene, cfg: RunConfig) -> None:
             f"[{', '.join(f'{v:g}' for v in lo_w[0])}] - [{', '.join(f'{v:g}' for v in hi_w[0])}] m (e.g. at "
             f"({', '.join(f'{v:.3g}' for v in first)}) m), so the run would stop at once; check the "
             f"[{cfg.experiment}] geometry (container, start height, particle count) against "
-            f"physics.particle_radius = {cfg.physics.particle_radius:g} m")
+            f"physics.particle_radius = {cfg.physics.particle_radius:g} m"
+        )
 
 
 @dataclass
@@ -197,8 +215,7 @@ def estimate_memory(scene: Scene, cfg: RunConfig, protocol, log_columns: int, bo
     dt = cfg.physics.time_step
     log_rows = num.log_interval
     worlds = scene.n_worlds
-    device = (float(n_f) * per_fluid + float(n_b) * per_boundary + 2 * cells * 8
-              + log_rows * worlds * log_columns * 8)
+    device = float(n_f) * per_fluid + float(n_b) * per_boundary + 2 * cells * 8 + log_rows * worlds * log_columns * 8
     steps = 0
     for phase in protocol.phases:
         length = phase.duration if phase.duration is not None else (phase.max_duration or cfg.relaxation.max_time)
@@ -206,8 +223,11 @@ def estimate_memory(scene: Scene, cfg: RunConfig, protocol, log_columns: int, bo
     interval = cfg.recording.snapshot_interval or protocol.snapshot_interval
     frames = int(steps * dt / interval) + 1
     components = sum(FRAME_FIELDS[f.name][2] for f in protocol.frame_fields if f.name in FRAME_FIELDS)
-    host = (float(n_f + n_b) * SCENE_BUILD_PER_POINT + 3.0 * log_rows * worlds * (log_columns + 3) * 8
-            + 4.0 * n_f * max(components, 1) * 8)
+    host = (
+        float(n_f + n_b) * SCENE_BUILD_PER_POINT
+        + 3.0 * log_rows * worlds * (log_columns + 3) * 8
+        + 4.0 * n_f * max(components, 1) * 8
+    )
     whole = [f for f in protocol.frame_fields if not f.at]
     frame_bytes = n_f * sum(FRAME_FIELDS[f.name][2] * 8 for f in whole if f.name in FRAME_FIELDS)
     disk = float(steps) * worlds * (log_columns + 2) * 8 + float(frames) * frame_bytes
@@ -239,26 +259,40 @@ def device_free_memory(device: str) -> float | None:
     return float(free) if free else None
 
 
-def check_memory(est: MemoryEstimate, cfg: RunConfig, scene: Scene, device: str,
-                 host_free: float | None = None, device_free: float | None = None) -> None:
+def check_memory(
+    est: MemoryEstimate,
+    cfg: RunConfig,
+    scene: Scene,
+    device: str,
+    host_free: float | None = None,
+    device_free: float | None = None,
+) -> None:
     """The estimate against free device and host memory (on the CPU both come from the host)."""
     host_free = host_available_memory() if host_free is None else host_free
-    what = (f"{scene.n_fluid} fluid particles, {scene.n_boundary} boundary samples, neighbour lists of "
-            f"{cfg.numerics.max_fluid_neighbors} + {cfg.numerics.max_boundary_neighbors}, {est.steps} steps, "
-            f"{est.frames} snapshot frames")
-    hint = ("reduce the particle count, numerics.max_fluid_neighbors / max_boundary_neighbors / log_interval, "
-            "or the number of steps (physics.time_step, relaxation.max_time, the experiment's durations)")
+    what = (
+        f"{scene.n_fluid} fluid particles, {scene.n_boundary} boundary samples, neighbour lists of "
+        f"{cfg.numerics.max_fluid_neighbors} + {cfg.numerics.max_boundary_neighbors}, {est.steps} steps, "
+        f"{est.frames} snapshot frames"
+    )
+    hint = (
+        "reduce the particle count, numerics.max_fluid_neighbors / max_boundary_neighbors / log_interval, "
+        "or the number of steps (physics.time_step, relaxation.max_time, the experiment's durations)"
+    )
     if device.startswith("cuda"):
         device_free = device_free_memory(device) if device_free is None else device_free
         if device_free is not None and est.device > MEMORY_HEADROOM * device_free:
-            raise ConfigError(f"the run needs about {est.device / GIB:.3g} GiB of memory on {device} ({what}), "
-                              f"but {device_free / GIB:.3g} GiB are free there; {hint}")
+            raise ConfigError(
+                f"the run needs about {est.device / GIB:.3g} GiB of memory on {device} ({what}), "
+                f"but {device_free / GIB:.3g} GiB are free there; {hint}"
+            )
         need_host = est.host
     else:
         need_host = est.host + est.device
     if host_free is not None and need_host > MEMORY_HEADROOM * host_free:
-        raise ConfigError(f"the run needs about {need_host / GIB:.3g} GiB of host memory ({what}), but "
-                          f"{host_free / GIB:.3g} GiB are available; {hint}")
+        raise ConfigError(
+            f"the run needs about {need_host / GIB:.3g} GiB of host memory ({what}), but "
+            f"{host_free / GIB:.3g} GiB are available; {hint}"
+        )
 
 
 def check_disk(est: MemoryEstimate, folder: Path, scene: Scene) -> None:
@@ -272,10 +306,12 @@ def check_disk(est: MemoryEstimate, folder: Path, scene: Scene) -> None:
     except OSError:
         return
     if est.disk > MEMORY_HEADROOM * free:
-        raise ConfigError(f"the run file would need about {est.disk / GIB:.3g} GiB of disk ({est.steps} steps of "
-                          f"{scene.n_worlds} world(s), {est.frames} frames), but {free / GIB:.3g} GiB are free at "
-                          f"{probe}; reduce the number of steps (physics.time_step, relaxation.max_time, the "
-                          "experiment's durations) or the frames (recording.snapshot_interval)")
+        raise ConfigError(
+            f"the run file would need about {est.disk / GIB:.3g} GiB of disk ({est.steps} steps of "
+            f"{scene.n_worlds} world(s), {est.frames} frames), but {free / GIB:.3g} GiB are free at "
+            f"{probe}; reduce the number of steps (physics.time_step, relaxation.max_time, the "
+            "experiment's durations) or the frames (recording.snapshot_interval)"
+        )
 
 
 def check_buildable(points: float, what: str) -> None:
@@ -285,9 +321,11 @@ def check_buildable(points: float, what: str) -> None:
         raise ValueError(f"{what} would need an unbounded number of particles")
     free = host_available_memory()
     if free is not None and points * SCENE_BUILD_PER_POINT > MEMORY_HEADROOM * free:
-        raise ValueError(f"{what} would need about {points:.3g} particles and samples, "
-                         f"{points * SCENE_BUILD_PER_POINT / GIB:.3g} GiB of host memory just to build, "
-                         f"more than the {free / GIB:.3g} GiB available")
+        raise ValueError(
+            f"{what} would need about {points:.3g} particles and samples, "
+            f"{points * SCENE_BUILD_PER_POINT / GIB:.3g} GiB of host memory just to build, "
+            f"more than the {free / GIB:.3g} GiB available"
+        )
 
 
 def check_output_dir(folder: Path, what: str = "run store") -> None:
@@ -305,8 +343,9 @@ def check_output_dir(folder: Path, what: str = "run store") -> None:
     try:
         probe = tempfile.mkdtemp(prefix=".sphbench-probe-", dir=probe_at)
     except OSError as exc:
-        raise ConfigError(f"{what} {folder} is not writable ({probe_at}: {exc.strerror or exc}); "
-                          "choose another --out") from None
+        raise ConfigError(
+            f"{what} {folder} is not writable ({probe_at}: {exc.strerror or exc}); choose another --out"
+        ) from None
     os.rmdir(probe)
 
 
@@ -316,17 +355,28 @@ def check_output_file(path: Path, what: str = "output file") -> None:
     that a target found unusable only at the end does not waste a simulation or leave a partial behind."""
     path = Path(path)
     if path.is_dir():
-        raise ConfigError(f"{what} {path} is a folder; the file cannot be written there (remove or rename the "
-                          "folder, or choose another --out)")
+        raise ConfigError(
+            f"{what} {path} is a folder; the file cannot be written there (remove or rename the "
+            "folder, or choose another --out)"
+        )
     if path.exists() and not path.is_file():
-        raise ConfigError(f"{what} {path} exists and is not a regular file (a named pipe or device); remove it "
-                          "or choose another --out")
+        raise ConfigError(
+            f"{what} {path} exists and is not a regular file (a named pipe or device); remove it "
+            "or choose another --out"
+        )
     check_output_dir(path.parent, f"folder of {what}")
 
 
-def preflight(raw: dict[str, Any], cfg: RunConfig, registry: Registry, solver_cls: type[Solver],
-              boundary_cls: type[Boundary], experiment_cls: type[Experiment], device: str,
-              run_file: Path) -> list[str]:
+def preflight(
+    raw: dict[str, Any],
+    cfg: RunConfig,
+    registry: Registry,
+    solver_cls: type[Solver],
+    boundary_cls: type[Boundary],
+    experiment_cls: type[Experiment],
+    device: str,
+    run_file: Path,
+) -> list[str]:
     """Every check of this module for one resolved run; returns warnings, raises ConfigError."""
     warnings = check_other_plugin_tables(raw, registry, {cfg.solver, cfg.boundary, cfg.experiment}, cfg)
     experiment = experiment_cls(experiment_cls.Config(**cfg.experiment_params))
@@ -352,5 +402,7 @@ def check_compression(cfg: RunConfig) -> None:
     from sphbench.run.recorder import zstd_works
 
     if cfg.recording.compression == "zstd" and not zstd_works():
-        raise ConfigError("recording.compression = 'zstd' cannot be written here: this netCDF4 has no zstd filter "
-                          "(or HDF5_PLUGIN_PATH points away from it); allowed: auto, zlib, none")
+        raise ConfigError(
+            "recording.compression = 'zstd' cannot be written here: this netCDF4 has no zstd filter "
+            "(or HDF5_PLUGIN_PATH points away from it); allowed: auto, zlib, none"
+        )

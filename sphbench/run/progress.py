@@ -72,8 +72,9 @@ class Rate:
         return (s1 - s0) / (t1 - t0) if t1 > t0 and s1 > s0 else None
 
 
-def remaining(protocol: Protocol, p: int, elapsed: float, cfg: RunConfig, monitor: RelaxationMonitor | None,
-               dt: float) -> tuple[float, float]:
+def remaining(
+    protocol: Protocol, p: int, elapsed: float, cfg: RunConfig, monitor: RelaxationMonitor | None, dt: float
+) -> tuple[float, float]:
     """(at least, at most) simulated seconds left of a world's protocol, in phase ``p``
     for ``elapsed`` seconds. A fixed phase counts its length; a relaxation at least what the criterion still
     needs (the window and lag not yet seen, then the hold still missing, rounded up to the check grid) and at
@@ -97,32 +98,59 @@ def remaining(protocol: Protocol, p: int, elapsed: float, cfg: RunConfig, monito
     return lo, hi
 
 
-def progress(protocol: Protocol, state, worlds: list[WorldState], step: int, dt: float, cfg: RunConfig,
-              steps_per_second: float | None = None) -> Progress:
+def progress(
+    protocol: Protocol,
+    state,
+    worlds: list[WorldState],
+    step: int,
+    dt: float,
+    cfg: RunConfig,
+    steps_per_second: float | None = None,
+) -> Progress:
     n = len(protocol.phases)
     phase, start = state.phase, state.phase_start
     live = [w for w in range(len(worlds)) if phase[w] < n and worlds[w].status == "ok"]
     done = len(worlds) - len(live)
     if not live:
-        return Progress("done", step * dt, 0.0, 0.0, step, worlds_done=done, n_worlds=len(worlds),
-                        steps_per_second=steps_per_second, dt=dt, remaining_min=0.0, remaining_max=0.0)
+        return Progress(
+            "done",
+            step * dt,
+            0.0,
+            0.0,
+            step,
+            worlds_done=done,
+            n_worlds=len(worlds),
+            steps_per_second=steps_per_second,
+            dt=dt,
+            remaining_min=0.0,
+            remaining_max=0.0,
+        )
     w = min(live, key=lambda k: phase[k])
     ph = protocol.phases[int(phase[w])]
     limit = ph.duration or (cfg.relaxation.max_time if ph.until_relaxed else (ph.max_duration or 0.0))
     mon_w = worlds[w].monitor
     rel = mon_w.last_rel if ph.until_relaxed and mon_w else None
     # the estimate follows the world with the most left (at least), which the run waits for
-    spans = [remaining(protocol, int(phase[k]), (step - int(start[k])) * dt, cfg, worlds[k].monitor, dt)
-             for k in live]
+    spans = [remaining(protocol, int(phase[k]), (step - int(start[k])) * dt, cfg, worlds[k].monitor, dt) for k in live]
     lo = max(s[0] for s in spans)
     hi = max(s[1] for s in spans)
     mon = worlds[w].monitor if ph.until_relaxed else None
-    return Progress(ph.name, step * dt, (step - int(start[w])) * dt, limit, step,
-                    relaxation=None if rel is None or not np.isfinite(rel) else rel,
-                    relaxation_threshold=cfg.relaxation.delta if ph.until_relaxed else None,
-                    worlds_done=done, n_worlds=len(worlds), steps_per_second=steps_per_second, dt=dt,
-                    remaining_min=lo, remaining_max=hi,
-                    hold=mon.held * dt if mon is not None else None,
-                    hold_needed=cfg.relaxation.hold if ph.until_relaxed else None,
-                    relaxation_cap=cfg.relaxation.max_time if ph.until_relaxed else None,
-                    relaxation_signed=cfg.relaxation.sign == "signed")
+    return Progress(
+        ph.name,
+        step * dt,
+        (step - int(start[w])) * dt,
+        limit,
+        step,
+        relaxation=None if rel is None or not np.isfinite(rel) else rel,
+        relaxation_threshold=cfg.relaxation.delta if ph.until_relaxed else None,
+        worlds_done=done,
+        n_worlds=len(worlds),
+        steps_per_second=steps_per_second,
+        dt=dt,
+        remaining_min=lo,
+        remaining_max=hi,
+        hold=mon.held * dt if mon is not None else None,
+        hold_needed=cfg.relaxation.hold if ph.until_relaxed else None,
+        relaxation_cap=cfg.relaxation.max_time if ph.until_relaxed else None,
+        relaxation_signed=cfg.relaxation.sign == "signed",
+    )

@@ -35,8 +35,11 @@ FRAME_FIELDS: dict[str, tuple[str, str, int, str]] = {
 }
 #: netCDF4 filter options per ``recording.compression``: zstd compresses a 961-world step log as well as zlib
 #: at about the speed of writing it raw (zlib level 4 took 2.6 s of a 3.5 s run's host time on the CPU)
-COMPRESSION: dict[str, dict[str, Any]] = {"zstd": {"compression": "zstd", "complevel": 1},
-                                          "zlib": {"zlib": True, "complevel": 4}, "none": {}}
+COMPRESSION: dict[str, dict[str, Any]] = {
+    "zstd": {"compression": "zstd", "complevel": 1},
+    "zlib": {"zlib": True, "complevel": 4},
+    "none": {},
+}
 
 
 @functools.cache
@@ -81,10 +84,20 @@ class RunWriter:
         attrs: global attributes (strings and numbers; dicts and lists are stored as JSON text).
     """
 
-    def __init__(self, path: Path, worlds: range, particles: tuple[int, int], particle_world: np.ndarray,
-                 log_names: list[str], log_units: list[str], log_long_names: list[str],
-                 frame_fields: tuple[FrameField, ...], frame_stats: tuple[FrameStat, ...],
-                 attrs: dict[str, Any], compression: str = "auto") -> None:
+    def __init__(
+        self,
+        path: Path,
+        worlds: range,
+        particles: tuple[int, int],
+        particle_world: np.ndarray,
+        log_names: list[str],
+        log_units: list[str],
+        log_long_names: list[str],
+        frame_fields: tuple[FrameField, ...],
+        frame_stats: tuple[FrameStat, ...],
+        attrs: dict[str, Any],
+        compression: str = "auto",
+    ) -> None:
         self.path = Path(path)
         self.compression = resolve_compression(compression)
         compress = COMPRESSION[self.compression]
@@ -111,8 +124,9 @@ class RunWriter:
         ds.createDimension("particle", n_p)
         ds.createDimension("component", 3)
         t = ds.createVariable("time", "f8", ("time",))
-        t.setncatts({"units": "s", "long_name": "simulated time at the end of the step", "standard_name": "time",
-                     "axis": "T"})
+        t.setncatts(
+            {"units": "s", "long_name": "simulated time at the end of the step", "standard_name": "time", "axis": "T"}
+        )
         s = ds.createVariable("step", "i4", ("time",))
         s.setncatts({"units": "1", "long_name": "step number"})
         w = ds.createVariable("world", "i4", ("world",))
@@ -126,8 +140,9 @@ class RunWriter:
         pw[:] = particle_world.astype(np.int32)
         for name, units, long_name in zip(log_names, log_units, log_long_names, strict=True):
             integer = name == "phase" or name.endswith("_iterations") or name.startswith("n_")
-            v = ds.createVariable(name, "i4" if integer else "f8", ("time", "world"), chunksizes=(1024, len(worlds)),
-                                  **compress)
+            v = ds.createVariable(
+                name, "i4" if integer else "f8", ("time", "world"), chunksizes=(1024, len(worlds)), **compress
+            )
             v.setncatts({"units": units, "long_name": long_name})
         ft = ds.createVariable("frame_time", "f8", ("frame_time",))
         ft.setncatts({"units": "s", "long_name": "simulated time of the frame", "standard_name": "time", "axis": "T"})
@@ -191,8 +206,13 @@ class RunWriter:
         n = rows.shape[0]
         if n == 0:
             return
-        self._pending.append((np.array(rows, copy=True), np.arange(first_step, first_step + n) * dt,
-                              np.arange(first_step, first_step + n, dtype=np.int32)))
+        self._pending.append(
+            (
+                np.array(rows, copy=True),
+                np.arange(first_step, first_step + n) * dt,
+                np.arange(first_step, first_step + n, dtype=np.int32),
+            )
+        )
         self.n_steps += n
 
     def _write_steps(self) -> None:
@@ -214,13 +234,19 @@ class RunWriter:
         self._write_steps()
         return self.ds[name][:]
 
-    def append_frame(self, time: float, phase: np.ndarray, fields: dict[str, np.ndarray],
-                     stats: dict[str, np.ndarray]) -> None:
+    def append_frame(
+        self, time: float, phase: np.ndarray, fields: dict[str, np.ndarray], stats: dict[str, np.ndarray]
+    ) -> None:
         """One frame: whole fields for this file's particles and per-world statistics (world, layout).
         Held in memory until the next :meth:`flush` or :meth:`close`, like the step rows."""
-        self._pending_frames.append((float(time), np.array(phase, dtype=np.int32),
-                                     {f.name: np.array(fields[f.name], copy=True) for f in self.frame_fields},
-                                     {k: np.array(v, copy=True) for k, v in stats.items()}))
+        self._pending_frames.append(
+            (
+                float(time),
+                np.array(phase, dtype=np.int32),
+                {f.name: np.array(fields[f.name], copy=True) for f in self.frame_fields},
+                {k: np.array(v, copy=True) for k, v in stats.items()},
+            )
+        )
         self.n_frames += 1
         self.last_frame_time = float(time)
 
@@ -239,7 +265,7 @@ class RunWriter:
             self.ds[f"{spec.name}_frame_quantile"][a:b, :, :] = block[:, :, :nq]
             for j, suffix in enumerate(("mean", "std", "min", "max")):
                 self.ds[f"{spec.name}_frame_{suffix}"][a:b, :] = block[:, :, nq + j]
-            self.ds[f"{spec.name}_frame_histogram"][a:b, :, :] = block[:, :, nq + 4:]
+            self.ds[f"{spec.name}_frame_histogram"][a:b, :, :] = block[:, :, nq + 4 :]
         self._written_frames = b
         self._pending_frames.clear()
 

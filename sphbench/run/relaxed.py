@@ -38,9 +38,20 @@ def state_key(scene_key: dict[str, Any], config, device_kind: str, versions: dic
         "solver": [config.solver, config.solver_params],
         "boundary": [config.boundary, config.boundary_params],
         "device": device_kind,
-        "versions": {k: versions.get(k) for k in ("sphbench", "warp", "solver", "boundary", "experiment",
-                                                  "sphbench_source", "solver_source", "boundary_source",
-                                                  "experiment_source")},
+        "versions": {
+            k: versions.get(k)
+            for k in (
+                "sphbench",
+                "warp",
+                "solver",
+                "boundary",
+                "experiment",
+                "sphbench_source",
+                "solver_source",
+                "boundary_source",
+                "experiment_source",
+            )
+        },
         "schema": STATE_SCHEMA,
     }
     blob = json.dumps(ident, sort_keys=True, separators=(",", ":"))
@@ -88,8 +99,17 @@ def load_state(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]] | Non
     return arrays, attrs
 
 
-def relaxation_ends(protocol: Protocol, state, rows: np.ndarray, live: list[int], worlds: list[WorldState], step: int,
-                check_steps: int, max_time: float, dt: float) -> list[int]:
+def relaxation_ends(
+    protocol: Protocol,
+    state,
+    rows: np.ndarray,
+    live: list[int],
+    worlds: list[WorldState],
+    step: int,
+    check_steps: int,
+    max_time: float,
+    dt: float,
+) -> list[int]:
     """Feed the relaxation monitors; return the worlds whose relaxation phase ends now (criterion met, at a
     check step of the phase, or cap reached)."""
     out = []
@@ -163,8 +183,9 @@ def reuse_relaxed_state(runs, experiments, files: list[RunFile], sim, protocol: 
     return step
 
 
-def save_relaxed_states(runs, experiments, files: list[RunFile], sim, protocol: Protocol, relaxed: list[int],
-                         state) -> None:
+def save_relaxed_states(
+    runs, experiments, files: list[RunFile], sim, protocol: Protocol, relaxed: list[int], state
+) -> None:
     keys = state_keys(runs, experiments, protocol)
     if keys is None:
         return
@@ -179,12 +200,16 @@ def save_relaxed_states(runs, experiments, files: list[RunFile], sim, protocol: 
         host = host or {name: arr.numpy() for name, (_, arr) in arrays.items()}
         a, b = f.particles
         c, d = int(branges[f.worlds.start, 0]), int(branges[f.worlds.stop - 1, 1])
-        data = {name: (host[name][a:b] if index == "fluid" else host[name][c:d])
-                for name, (index, _) in arrays.items()}
+        data = {name: (host[name][a:b] if index == "fluid" else host[name][c:d]) for name, (index, _) in arrays.items()}
         w = f.worlds.start
         ended = int(state.ended_at[w, 0])
-        attrs = {"step": ended, "key": key, "source": str(f.run.path),
-                 "relaxation": {"relaxation_time": ended * sim.physics.time_step,
-                                "capped": bool(ended >= int(round(f.run.config.relaxation.max_time
-                                                                  / sim.physics.time_step)))}}
+        attrs = {
+            "step": ended,
+            "key": key,
+            "source": str(f.run.path),
+            "relaxation": {
+                "relaxation_time": ended * sim.physics.time_step,
+                "capped": bool(ended >= int(round(f.run.config.relaxation.max_time / sim.physics.time_step))),
+            },
+        }
         save_state(state_path(f.run.path.parent.parent, key), data, attrs)

@@ -77,8 +77,9 @@ def resolve(raw: dict[str, Any], registry: Registry, out_dir: Path) -> ResolvedR
     check_top_level_keys(raw, registry.all_names())
     for key in ("solver", "boundary", "experiment"):
         if not raw.get(key):
-            raise ConfigError(f"no {key} given: set --{'exp' if key == 'experiment' else key} or '{key}' "
-                              "in the config file")
+            raise ConfigError(
+                f"no {key} given: set --{'exp' if key == 'experiment' else key} or '{key}' in the config file"
+            )
     solver_cls = registry.load("solvers", raw["solver"])
     boundary_cls = registry.load("boundaries", raw["boundary"])
     exp_cls = registry.load("experiments", raw["experiment"])

@@ -74,8 +74,10 @@ class Checkpoint:
 def identity(runs) -> dict[str, Any]:
     """What a checkpoint must match to be resumed: the schema and the batch (each run's file, config hash
     and versions)."""
-    return {"schema": RESUME_SCHEMA,
-            "runs": [{"path": _name(r.path), "config_hash": r.config_hash, "versions": r.versions} for r in runs]}
+    return {
+        "schema": RESUME_SCHEMA,
+        "runs": [{"path": _name(r.path), "config_hash": r.config_hash, "versions": r.versions} for r in runs],
+    }
 
 
 def _name(path: Path) -> str:
@@ -112,8 +114,10 @@ def find(runs, out_arrays: dict[str, Any]) -> tuple[Checkpoint | None, str]:
     partials = [p for r in runs for p in (Path(str(r.path) + ".partial"), source_path(r.path)) if p.exists()]
     if not path.exists():
         if partials:
-            return None, (f"starting over: {partials[0].name} has no resume checkpoint (written by an sphbench "
-                          "without resumption, or killed before its first sync)")
+            return None, (
+                f"starting over: {partials[0].name} has no resume checkpoint (written by an sphbench "
+                "without resumption, or killed before its first sync)"
+            )
         return None, ""
     try:
         ck = load_checkpoint(path)
@@ -142,8 +146,9 @@ def _check(ck: Checkpoint, runs, out_arrays: dict[str, Any]) -> None:
         if saved is None:
             raise ResumeError(f"device array {name} missing from the checkpoint")
         if saved.shape != now.shape or saved.dtype != now.dtype:
-            raise ResumeError(f"device array {name} has shape {saved.shape} {saved.dtype}, the simulation "
-                              f"{now.shape} {now.dtype}")
+            raise ResumeError(
+                f"device array {name} has shape {saved.shape} {saved.dtype}, the simulation {now.shape} {now.dtype}"
+            )
     for r, f in zip(runs, ck.meta["files"], strict=True):
         src = source_path(r.path) if source_path(r.path).exists() else Path(str(r.path) + ".partial")
         check_partial(src, r.config_hash, f["counts"])
@@ -160,8 +165,9 @@ def check_partial(path: Path, config_hash: str, counts: dict[str, int]) -> None:
                 raise ResumeError(f"{path.name} holds another config (hash {ds.getncattr('config_hash')[:12]})")
             for dim, n in counts.items():
                 if len(ds.dimensions[dim]) < n:
-                    raise ResumeError(f"{path.name} holds {len(ds.dimensions[dim])} records along {dim}, "
-                                      f"the checkpoint counts {n}")
+                    raise ResumeError(
+                        f"{path.name} holds {len(ds.dimensions[dim])} records along {dim}, the checkpoint counts {n}"
+                    )
             for var in ds.variables.values():
                 if var.dimensions and var.dimensions[0] in counts and counts[var.dimensions[0]]:
                     var[: counts[var.dimensions[0]]]
@@ -192,8 +198,17 @@ class Start:
     resumed: bool = False
 
 
-def begin(runs, experiments, sim, protocol: Protocol, worlds: list[WorldState], ck_arrays: dict, open_files,
-           redo: bool, on_note: Callable[[str], None]) -> Start:
+def begin(
+    runs,
+    experiments,
+    sim,
+    protocol: Protocol,
+    worlds: list[WorldState],
+    ck_arrays: dict,
+    open_files,
+    redo: bool,
+    on_note: Callable[[str], None],
+) -> Start:
     """Open the run files and put the simulation where it starts: at the checkpoint an interrupted run of
     this batch left (sphbench.run.resume), else at step 0 or after a stored relaxed state. Where a partial file
     cannot be resumed, one note says why and the run starts over."""
@@ -229,33 +244,77 @@ def begin(runs, experiments, sim, protocol: Protocol, worlds: list[WorldState], 
     for f in files:
         f.writer.set_attrs({"resumed_at_steps": resumed_at})
     more = f" (and {len(runs) - 1} more)" if len(runs) > 1 else ""
-    on_note(f"resuming {runs[0].path.name}{more} from its checkpoint at t = {step * dt:.4g} s (step {step}): "
-            f"{phase_names(protocol, meta)}")
-    return Start(files, step, {(int(w), int(p)) for w, p in meta["actions_done"]}, float(meta["wall"]),
-                  dict(meta["phase_wall"]), dict(meta["phase_steps"]), resumed_at, resumed=True)
+    on_note(
+        f"resuming {runs[0].path.name}{more} from its checkpoint at t = {step * dt:.4g} s (step {step}): "
+        f"{phase_names(protocol, meta)}"
+    )
+    return Start(
+        files,
+        step,
+        {(int(w), int(p)) for w, p in meta["actions_done"]},
+        float(meta["wall"]),
+        dict(meta["phase_wall"]),
+        dict(meta["phase_steps"]),
+        resumed_at,
+        resumed=True,
+    )
 
 
 def phase_names(protocol: Protocol, meta: dict[str, Any]) -> str:
     """Which phase(s) the worlds of a checkpoint are in, for the resume note."""
-    names = sorted({protocol.phases[p].name if p < len(protocol.phases) else "done"
-                    for p in meta.get("world_phase", [])})
+    names = sorted(
+        {protocol.phases[p].name if p < len(protocol.phases) else "done" for p in meta.get("world_phase", [])}
+    )
     return "phase " + ", ".join(names) if names else "phase ?"
 
 
-def host_meta(runs, step: int, phase: np.ndarray, mean_steps: int, worlds: list[WorldState], files: list[RunFile],
-               actions_done, wall: float, phase_wall: dict[str, float], phase_steps: dict[str, int],
-               resumed_at: list[int]) -> dict[str, Any]:
+def host_meta(
+    runs,
+    step: int,
+    phase: np.ndarray,
+    mean_steps: int,
+    worlds: list[WorldState],
+    files: list[RunFile],
+    actions_done,
+    wall: float,
+    phase_wall: dict[str, float],
+    phase_steps: dict[str, int],
+    resumed_at: list[int],
+) -> dict[str, Any]:
     """The host's part of a checkpoint (sphbench.run.resume): JSON-friendly, floats exact."""
-    return dict(identity(runs), step=step, wall=wall, phase_wall=phase_wall, phase_steps=phase_steps,
-                resumed_at=resumed_at, actions_done=sorted([int(w), int(p)] for w, p in actions_done),
-                world_phase=[int(p) for p in phase], mean_steps=int(mean_steps),
-                worlds=[{"status": w.status, "code": w.code, "reason": w.reason, "unstable_step": w.unstable_step,
-                         "relax_phase": w.relax_phase,
-                         "capped_probe": [[int(p), float(v)] for p, v in w.capped_probe.items()],
-                         "monitor": w.monitor.state() if w.monitor is not None else None} for w in worlds],
-                files=[{"done_step": f.done_step, "last_logged": f.last_logged,
-                        "snapshots_taken": sorted([ph, float(t)] for ph, t in f.snapshots_taken),
-                        "counts": f.writer.counts(), "last_frame_time": f.writer.last_frame_time} for f in files])
+    return dict(
+        identity(runs),
+        step=step,
+        wall=wall,
+        phase_wall=phase_wall,
+        phase_steps=phase_steps,
+        resumed_at=resumed_at,
+        actions_done=sorted([int(w), int(p)] for w, p in actions_done),
+        world_phase=[int(p) for p in phase],
+        mean_steps=int(mean_steps),
+        worlds=[
+            {
+                "status": w.status,
+                "code": w.code,
+                "reason": w.reason,
+                "unstable_step": w.unstable_step,
+                "relax_phase": w.relax_phase,
+                "capped_probe": [[int(p), float(v)] for p, v in w.capped_probe.items()],
+                "monitor": w.monitor.state() if w.monitor is not None else None,
+            }
+            for w in worlds
+        ],
+        files=[
+            {
+                "done_step": f.done_step,
+                "last_logged": f.last_logged,
+                "snapshots_taken": sorted([ph, float(t)] for ph, t in f.snapshots_taken),
+                "counts": f.writer.counts(),
+                "last_frame_time": f.writer.last_frame_time,
+            }
+            for f in files
+        ],
+    )
 
 
 def adopt_checkpoint(ck, files: list[RunFile], runs) -> bool:
@@ -264,8 +323,7 @@ def adopt_checkpoint(ck, files: list[RunFile], runs) -> bool:
         try:
             f.writer.adopt(source_path(run.path), info["counts"], info["last_frame_time"])
         except Exception as exc:  # a partial file that reads but does not copy: damaged
-            raise ResumeError(f"copying {source_path(run.path).name} failed "
-                                     f"({type(exc).__name__}: {exc})") from None
+            raise ResumeError(f"copying {source_path(run.path).name} failed ({type(exc).__name__}: {exc})") from None
     return True
 
 
@@ -281,15 +339,19 @@ def restore_simulation(sim, protocol: Protocol, ck, arrays: dict, meta: dict[str
     sim._mean_steps = int(meta.get("mean_steps", 0))
 
 
-def restore_host(meta: dict[str, Any], worlds: list[WorldState], files: list[RunFile], cfg: RunConfig,
-                 dt: float) -> None:
+def restore_host(
+    meta: dict[str, Any], worlds: list[WorldState], files: list[RunFile], cfg: RunConfig, dt: float
+) -> None:
     for w, info in zip(worlds, meta["worlds"], strict=True):
         w.status, w.reason, w.unstable_step = info["status"], info["reason"], int(info["unstable_step"])
         w.code = str(info.get("code", ""))
         w.relax_phase = int(info["relax_phase"])
         w.capped_probe = {int(p): float(v) for p, v in info["capped_probe"]}
-        w.monitor = (RelaxationMonitor.restore(cfg.relaxation, dt, info["monitor"]) if info["monitor"] is not None
-                     else RelaxationMonitor(cfg.relaxation, dt))
+        w.monitor = (
+            RelaxationMonitor.restore(cfg.relaxation, dt, info["monitor"])
+            if info["monitor"] is not None
+            else RelaxationMonitor(cfg.relaxation, dt)
+        )
     for f, info in zip(files, meta["files"], strict=True):
         f.done_step = None if info["done_step"] is None else int(info["done_step"])
         f.last_logged = int(info["last_logged"])

@@ -62,9 +62,14 @@ if TYPE_CHECKING:
     from sphbench.core.phases import PhaseSnapshot
     from sphbench.core.simulation import Simulation
 
-def execute(run: ResolvedRun, redo: bool = False, on_progress: Callable[[Progress], None] | None = None,
-            on_phase: Callable[[str, float], None] | None = None,
-            on_note: Callable[[str], None] | None = None) -> RunResult:
+
+def execute(
+    run: ResolvedRun,
+    redo: bool = False,
+    on_progress: Callable[[Progress], None] | None = None,
+    on_phase: Callable[[str, float], None] | None = None,
+    on_note: Callable[[str], None] | None = None,
+) -> RunResult:
     """Run (or reuse) one resolved run and write its file."""
     return execute_batch([run], redo=redo, on_progress=on_progress, on_phase=on_phase, on_note=on_note)[0]
 
@@ -73,9 +78,13 @@ def _print_note(text: str) -> None:
     print(f"sphbench: {text}", file=sys.stderr, flush=True)
 
 
-def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Callable[[Progress], None] | None = None,
-                  on_phase: Callable[[str, float], None] | None = None,
-                  on_note: Callable[[str], None] | None = None) -> list[RunResult]:
+def execute_batch(
+    runs: list[ResolvedRun],
+    redo: bool = False,
+    on_progress: Callable[[Progress], None] | None = None,
+    on_phase: Callable[[str, float], None] | None = None,
+    on_note: Callable[[str], None] | None = None,
+) -> list[RunResult]:
     """Run (or reuse) several runs that can share one simulation: same experiment, solver, boundary method
     and parameters except the variant (see :func:`batch_key`). Up-to-date runs are reused; the others are
     claimed (so that a second sweep into the same store does not run them too) and simulated together,
@@ -102,9 +111,12 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
         for k in todo:
             claim = claim_run(runs[k].path)
             if claim is None:
-                raise RunClaimedError(f"{runs[k].path} is being computed by another sphbench process "
-                                      f"(lock {runs[k].path}.lock: {describe_holder(lock_holder(runs[k].path))}); "
-                                      "wait for it, or remove the lock if you know that run is gone", runs[k].path)
+                raise RunClaimedError(
+                    f"{runs[k].path} is being computed by another sphbench process "
+                    f"(lock {runs[k].path}.lock: {describe_holder(lock_holder(runs[k].path))}); "
+                    "wait for it, or remove the lock if you know that run is gone",
+                    runs[k].path,
+                )
             claimed.append(claim)
         # another process may have finished a run between the check above and its claim: reuse that file
         for k in list(todo):
@@ -114,8 +126,9 @@ def execute_batch(runs: list[ResolvedRun], redo: bool = False, on_progress: Call
                 todo.remove(k)
         if todo:
             batch = [runs[k] for k in todo]
-            for k, res in zip(todo, RunSession(batch, on_progress, on_phase, on_note or _print_note).run(redo),
-                              strict=True):
+            for k, res in zip(
+                todo, RunSession(batch, on_progress, on_phase, on_note or _print_note).run(redo), strict=True
+            ):
                 results[k] = res
     finally:
         for c in claimed:
@@ -132,9 +145,13 @@ class RunSession:
     cap is reached, and publishes one file per run. An exception on the way leaves the files ``partial``.
     """
 
-    def __init__(self, runs: list[ResolvedRun], on_progress: Callable[[Progress], None] | None = None,
-                 on_phase: Callable[[str, float], None] | None = None,
-                 on_note: Callable[[str], None] = _print_note) -> None:
+    def __init__(
+        self,
+        runs: list[ResolvedRun],
+        on_progress: Callable[[Progress], None] | None = None,
+        on_phase: Callable[[str, float], None] | None = None,
+        on_note: Callable[[str], None] = _print_note,
+    ) -> None:
         self.runs = runs
         self.on_progress, self.on_phase, self.on_note = on_progress, on_phase, on_note
         self.cfg = runs[0].config
@@ -143,11 +160,15 @@ class RunSession:
         self.protocol: Protocol = runs[0].protocol()
         self.n_phases = len(self.protocol.phases)
         self.scenes = [initial_scene(e, r) for e, r in zip(self.experiments, runs, strict=True)]
-        self.scene = (self.scenes[0] if len(self.scenes) == 1
-                      else Scene.concat(self.scenes, gap=3.0 * self.cfg.physics.support_radius))
+        self.scene = (
+            self.scenes[0]
+            if len(self.scenes) == 1
+            else Scene.concat(self.scenes, gap=3.0 * self.cfg.physics.support_radius)
+        )
         self.world_offsets = np.cumsum([0] + [s.n_worlds for s in self.scenes])
-        self.snap_steps = max(1, int(round((self.cfg.recording.snapshot_interval or self.protocol.snapshot_interval)
-                                           / self.dt)))
+        self.snap_steps = max(
+            1, int(round((self.cfg.recording.snapshot_interval or self.protocol.snapshot_interval) / self.dt))
+        )
         self.check_steps = max(1, int(round(self.cfg.relaxation.check_interval / self.dt)))
         self.chunk_cap = max(self.cfg.numerics.log_interval, 1)
         self.max_steps = global_cap(self.protocol, self.cfg, self.dt)
@@ -185,8 +206,9 @@ class RunSession:
         if self.protocol.frame_stats:
             from sphbench.core.framestats import FrameStats
 
-            self.stats = FrameStats(self.protocol.frame_stats, self.sim._probe_inputs, self.sim.model.fluid_ranges,
-                                    self.sim.device)
+            self.stats = FrameStats(
+                self.protocol.frame_stats, self.sim._probe_inputs, self.sim.model.fluid_ranges, self.sim.device
+            )
         self.worlds = [WorldState() for _ in range(self.sim.n_worlds)]
         self.ck_arrays = self.sim.checkpoint_arrays()
 
@@ -199,15 +221,34 @@ class RunSession:
             p0, p1 = int(ranges[w0, 0]), int(ranges[w1 - 1, 1])
             pw = scene.fluid_worlds()[p0:p1] - w0
             attrs = static_attrs(run, scene, self.scenes[k], sim, self.protocol)
-            writer = RunWriter(run.path, range(w0, w1), (p0, p1), pw, sim.log_names, sim.log_units,
-                               sim.log_long_names, self.protocol.frame_fields, self.protocol.frame_stats, attrs,
-                               self.cfg.recording.compression)
+            writer = RunWriter(
+                run.path,
+                range(w0, w1),
+                (p0, p1),
+                pw,
+                sim.log_names,
+                sim.log_units,
+                sim.log_long_names,
+                self.protocol.frame_fields,
+                self.protocol.frame_stats,
+                attrs,
+                self.cfg.recording.compression,
+            )
             out.append(RunFile(run, range(w0, w1), (p0, p1), writer))
         return out
 
     def _start(self, redo: bool) -> None:
-        start = resume.begin(self.runs, self.experiments, self.sim, self.protocol, self.worlds, self.ck_arrays,
-                             self.open_files, redo, self.on_note)
+        start = resume.begin(
+            self.runs,
+            self.experiments,
+            self.sim,
+            self.protocol,
+            self.worlds,
+            self.ck_arrays,
+            self.open_files,
+            redo,
+            self.on_note,
+        )
         self.files, self.step, self.actions_done = start.files, start.step, start.actions_done
         self.wall, self.phase_wall, self.phase_steps = start.wall, start.phase_wall, start.phase_steps
         self.resumed_at = start.resumed_at
@@ -224,10 +265,22 @@ class RunSession:
     def write_checkpoint(self) -> float:
         """Save the whole state at this step next to the first run's partial file; returns its cost [s]."""
         t = time.perf_counter()
-        meta = resume.host_meta(self.runs, self.step, self.state.phase, self.sim._mean_steps, self.worlds, self.files,
-                                self.actions_done, self.wall, self.phase_wall, self.phase_steps, self.resumed_at)
-        resume.save_checkpoint(resume.checkpoint_path(self.runs[0].path), meta,
-                               {name: arr.numpy() for name, arr in self.ck_arrays.items()})
+        meta = resume.host_meta(
+            self.runs,
+            self.step,
+            self.state.phase,
+            self.sim._mean_steps,
+            self.worlds,
+            self.files,
+            self.actions_done,
+            self.wall,
+            self.phase_wall,
+            self.phase_steps,
+            self.resumed_at,
+        )
+        resume.save_checkpoint(
+            resume.checkpoint_path(self.runs[0].path), meta, {name: arr.numpy() for name, arr in self.ck_arrays.items()}
+        )
         return time.perf_counter() - t
 
     # -- the loop ----------------------------------------------------------------------------------
@@ -243,8 +296,17 @@ class RunSession:
             while self._advance(announced):
                 rate.add(time.perf_counter(), self.step)
                 if self.on_progress:
-                    self.on_progress(progress(self.protocol, self.state, self.worlds, self.step, self.dt, self.cfg,
-                                              rate.steps_per_second()))
+                    self.on_progress(
+                        progress(
+                            self.protocol,
+                            self.state,
+                            self.worlds,
+                            self.step,
+                            self.dt,
+                            self.cfg,
+                            rate.steps_per_second(),
+                        )
+                    )
             self.state = self.sim.phases.snapshot()
             # the final state, always, where the protocol records frames: also when no frame was due yet (961
             # impacts that all bounce off before the first 0.1 s frame), whose metrics read the last frame
@@ -252,8 +314,9 @@ class RunSession:
                 self._frame(final=True)
         except BaseException:
             for f in self.files:
-                f.writer.set_attrs({"status": PARTIAL_STATUS, "steps": self.step,
-                                    "simulated_time_s": self.step * self.dt})
+                f.writer.set_attrs(
+                    {"status": PARTIAL_STATUS, "steps": self.step, "simulated_time_s": self.step * self.dt}
+                )
                 f.writer.close()
             raise
         return self._publish()
@@ -274,8 +337,18 @@ class RunSession:
         if self.on_phase and int(phase[first]) not in announced:
             announced.add(int(phase[first]))
             self.on_phase(chunk_phase, self.step * dt)
-        chunk = plan_chunk(self.step, protocol, self.state, live, self.snap_steps, self.check_steps, self.chunk_cap,
-                           self.max_steps, dt, cfg.relaxation.max_time)
+        chunk = plan_chunk(
+            self.step,
+            protocol,
+            self.state,
+            live,
+            self.snap_steps,
+            self.check_steps,
+            self.chunk_cap,
+            self.max_steps,
+            dt,
+            cfg.relaxation.max_time,
+        )
         t_chunk = time.perf_counter()
         sim.reset_log()
         t0 = time.perf_counter()
@@ -290,11 +363,11 @@ class RunSession:
         for f in self.files:
             append_rows(f, rows, first_step, self.state, dt, self.n_phases)
         # the frame comes before a relaxation ends here, so that the relaxed state is the last frame of it
-        if self.step % self.snap_steps == 0 and recording(protocol, self.state.phase, range(sim.n_worlds),
-                                                          self.worlds):
+        if self.step % self.snap_steps == 0 and recording(protocol, self.state.phase, range(sim.n_worlds), self.worlds):
             self._frame()
-        relaxed = relaxation_ends(protocol, self.state, rows, live, self.worlds, self.step, self.check_steps,
-                                  cfg.relaxation.max_time, dt)
+        relaxed = relaxation_ends(
+            protocol, self.state, rows, live, self.worlds, self.step, self.check_steps, cfg.relaxation.max_time, dt
+        )
         if relaxed:
             sim.phases.end_phase(relaxed)
             self.state = sim.phases.snapshot()
@@ -326,12 +399,32 @@ class RunSession:
             self.last_checkpoint = time.perf_counter()
 
     def _publish(self) -> list[RunResult]:
-        timing = {name: {"wall_s": self.phase_wall[name], "steps": self.phase_steps[name],
-                         "steps_per_second": (self.phase_steps[name] / self.phase_wall[name]
-                                              if self.phase_wall[name] > 0 else 0.0)}
-                  for name in self.phase_wall}
-        results = [finish_file(f, self.sim, self.protocol, self.worlds, self.state, self.step, self.dt, self.wall,
-                               self.prepare_s, self.runs, timing) for f in self.files]
+        timing = {
+            name: {
+                "wall_s": self.phase_wall[name],
+                "steps": self.phase_steps[name],
+                "steps_per_second": (
+                    self.phase_steps[name] / self.phase_wall[name] if self.phase_wall[name] > 0 else 0.0
+                ),
+            }
+            for name in self.phase_wall
+        }
+        results = [
+            finish_file(
+                f,
+                self.sim,
+                self.protocol,
+                self.worlds,
+                self.state,
+                self.step,
+                self.dt,
+                self.wall,
+                self.prepare_s,
+                self.runs,
+                timing,
+            )
+            for f in self.files
+        ]
         resume.remove(self.runs)  # published: nothing left to resume
         return results
 

@@ -68,13 +68,24 @@ from sphbench.store import open_run
 
 STATES = ("stable", "degraded", "unstable")
 #: degraded detectors, in the order they are reported
-DEGRADED_DETECTORS = ("incomplete", "penetration", "energy_growth", "iteration_cap", "density_error",
-                      "relaxation_capped")
+DEGRADED_DETECTORS = (
+    "incomplete",
+    "penetration",
+    "energy_growth",
+    "iteration_cap",
+    "density_error",
+    "relaxation_capped",
+)
 #: a finished run's status -> the degraded detector it fires (status unstable is the class unstable)
 STATUS_DETECTORS = {"incomplete": "incomplete", "capped": "relaxation_capped"}
 #: why the run session froze a world (attribute ``unstable_code``), each the name of its unstable detector
 NON_FINITE, DENSITY_BLOWUP, MAX_SPEED, LEFT_DOMAIN, NEIGHBOUR_OVERFLOW = (
-    "non_finite", "density_blowup", "max_speed", "left_domain", "neighbour_overflow")
+    "non_finite",
+    "density_blowup",
+    "max_speed",
+    "left_domain",
+    "neighbour_overflow",
+)
 FAILURE_CODES = (NON_FINITE, DENSITY_BLOWUP, MAX_SPEED, LEFT_DOMAIN, NEIGHBOUR_OVERFLOW)
 
 
@@ -83,19 +94,28 @@ class Bounds(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    energy_growth: float = Field(0.1, gt=0, description="energy created with no work done, as the speed every "
-                                 "particle would gain from it [m/s]")
+    energy_growth: float = Field(
+        0.1, gt=0, description="energy created with no work done, as the speed every particle would gain from it [m/s]"
+    )
     energy_reference: Literal["start", "minimum"] = Field(
-        "start", description="energy growth is measured from the phase's first step (start) or from the running "
-        "minimum (minimum: also flags elastic rebounds)")
-    penetration_fraction: float = Field(0.01, ge=0, lt=1, description="largest fraction of steps with a fluid "
-                                        "particle behind a wall [-]")
-    cap_fraction: float = Field(0.05, ge=0, lt=1, description="largest fraction of steps whose pressure solve stops "
-                                "at the iteration cap unconverged [-]")
+        "start",
+        description="energy growth is measured from the phase's first step (start) or from the running "
+        "minimum (minimum: also flags elastic rebounds)",
+    )
+    penetration_fraction: float = Field(
+        0.01, ge=0, lt=1, description="largest fraction of steps with a fluid particle behind a wall [-]"
+    )
+    cap_fraction: float = Field(
+        0.05,
+        ge=0,
+        lt=1,
+        description="largest fraction of steps whose pressure solve stops at the iteration cap unconverged [-]",
+    )
     density_error: float = Field(0.01, gt=0, description="largest time mean of the measured mean density error [-]")
     relaxation_capped: bool = Field(True, description="a relaxation that hits its cap counts as degraded")
-    incomplete: bool = Field(True, description="a run whose must-trigger phase ended at its cap (status incomplete) "
-                             "counts as degraded")
+    incomplete: bool = Field(
+        True, description="a run whose must-trigger phase ended at its cap (status incomplete) counts as degraded"
+    )
 
 
 @dataclass
@@ -148,8 +168,9 @@ def external_work_phases(protocol: dict[str, Any]) -> list[bool]:
     return out
 
 
-def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass: float,
-                  reference: str = "start") -> tuple[float, int]:
+def energy_growth(
+    e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass: float, reference: str = "start"
+) -> tuple[float, int]:
     """Largest rise of e_mech [J] above its reference (the phase's first value, or with ``reference =
     "minimum"`` its running minimum) within phases without external work, as the speed sqrt(2 rise / m)
     [m/s], and the row where it happens (-1 if none). ``e_mech`` and ``phase`` are one world's columns
@@ -176,8 +197,9 @@ def energy_growth(e_mech: np.ndarray, phase: np.ndarray, work: list[bool], mass:
     return float(np.sqrt(2.0 * best / mass)) if mass > 0 else float("nan"), at
 
 
-def energy_with_spills(e_mech: np.ndarray, n_removed: np.ndarray, count: int,
-                       e_removed: np.ndarray | None = None) -> np.ndarray:
+def energy_with_spills(
+    e_mech: np.ndarray, n_removed: np.ndarray, count: int, e_removed: np.ndarray | None = None
+) -> np.ndarray:
     """The mean mechanical energy per particle of a world's whole fluid [J], particles taken out of the
     simulation (spilled) counted at the energy they carried away. ``e_mech`` [J] is the mean over the
     particles still in, so taking out a fast, high-flying one lowers it and could hide energy created in
@@ -210,8 +232,9 @@ def solver_limits(ds: xr.Dataset, registry) -> dict[str, tuple[float, int]]:
     return cls(stored_table(cls.Config, config.get(solver, {}), where, solver)).convergence_limits()
 
 
-def classify(run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[float, int]] | None = None,
-             registry=None) -> Classification:
+def classify(
+    run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[float, int]] | None = None, registry=None
+) -> Classification:
     """The class of one run file (see the module docstring). ``limits`` defaults to the solver's, looked up
     through ``registry``."""
     if isinstance(run, xr.Dataset):
@@ -222,8 +245,9 @@ def classify(run: Path | xr.Dataset, bounds: Bounds, limits: dict[str, tuple[flo
 
 def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classification:
     a = ds.attrs
-    measures = {name: float("nan") for name in ("energy_growth", "penetration_fraction", "cap_fraction",
-                                                "density_error")}
+    measures = {
+        name: float("nan") for name in ("energy_growth", "penetration_fraction", "cap_fraction", "density_error")
+    }
     n_unstable = int(a.get("unstable_worlds", 0))
     if a.get("status") == "unstable" or n_unstable > 0:
         reason = str(a.get("unstable_reason", "")) or "unstable"
@@ -243,8 +267,10 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             frac = float(np.max(np.mean(ds["n_behind"].values > 0, axis=0)))
             measures["penetration_fraction"] = frac
             if frac > bounds.penetration_fraction:
-                fired["penetration"] = (f"a fluid particle behind a wall on {100 * frac:.3g} % of the steps "
-                                        f"(bound {100 * bounds.penetration_fraction:g} %)")
+                fired["penetration"] = (
+                    f"a fluid particle behind a wall on {100 * frac:.3g} % of the steps "
+                    f"(bound {100 * bounds.penetration_fraction:g} %)"
+                )
         if "e_mech" in ds and "phase" in ds:
             work = external_work_phases(json.loads(a.get("protocol", "{}")))
             mass = float(a.get("particle_mass", 0.0))
@@ -253,19 +279,29 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             if "n_removed" in ds and "particle_world" in ds and np.any(ds["n_removed"].values > 0):
                 counts = np.bincount(ds["particle_world"].values, minlength=e.shape[1])
                 carried = ds["e_removed"].values if "e_removed" in ds else None
-                e = np.stack([energy_with_spills(e[:, w], ds["n_removed"].values[:, w], int(counts[w]),
-                                                 None if carried is None else carried[:, w])
-                              for w in range(e.shape[1])], axis=1)
-            growth = [energy_growth(e[:, w], ph[:, w], work, mass, bounds.energy_reference)
-                      for w in range(e.shape[1])]
+                e = np.stack(
+                    [
+                        energy_with_spills(
+                            e[:, w],
+                            ds["n_removed"].values[:, w],
+                            int(counts[w]),
+                            None if carried is None else carried[:, w],
+                        )
+                        for w in range(e.shape[1])
+                    ],
+                    axis=1,
+                )
+            growth = [energy_growth(e[:, w], ph[:, w], work, mass, bounds.energy_reference) for w in range(e.shape[1])]
             u, row = max(growth, key=lambda g: g[0] if np.isfinite(g[0]) else -1.0)
             measures["energy_growth"] = u
             if u > bounds.energy_growth:
                 step = int(ds["step"].values[row]) if "step" in ds else row
-                fired["energy_growth"] = (f"mechanical energy rose above its {bounds.energy_reference} value with "
-                                          f"no work done by the equivalent of "
-                                          f"{u:.3g} m/s per particle (bound {bounds.energy_growth:g} m/s), "
-                                          f"by step {step}")
+                fired["energy_growth"] = (
+                    f"mechanical energy rose above its {bounds.energy_reference} value with "
+                    f"no work done by the equivalent of "
+                    f"{u:.3g} m/s per particle (bound {bounds.energy_growth:g} m/s), "
+                    f"by step {step}"
+                )
         caps = []
         for solve, (tol, cap) in limits.items():
             it_name, err_name = f"{solve}_iterations", f"{solve}_error"
@@ -279,14 +315,18 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
             frac, solve, cap = max(caps)
             measures["cap_fraction"] = frac
             if frac > bounds.cap_fraction:
-                fired["iteration_cap"] = (f"the {solve} solve stopped at its cap of {cap} iterations unconverged on "
-                                          f"{100 * frac:.3g} % of the steps (bound {100 * bounds.cap_fraction:g} %)")
+                fired["iteration_cap"] = (
+                    f"the {solve} solve stopped at its cap of {cap} iterations unconverged on "
+                    f"{100 * frac:.3g} % of the steps (bound {100 * bounds.cap_fraction:g} %)"
+                )
         if "density_error_mean" in ds:
             err = float(np.max(np.nanmean(ds["density_error_mean"].values, axis=0)))
             measures["density_error"] = err
             if err > bounds.density_error:
-                fired["density_error"] = (f"mean measured density error {100 * err:.3g} % over the run "
-                                          f"(bound {100 * bounds.density_error:g} %)")
+                fired["density_error"] = (
+                    f"mean measured density error {100 * err:.3g} % over the run "
+                    f"(bound {100 * bounds.density_error:g} %)"
+                )
     by_status = status_detector(a, bounds)
     if by_status is not None:
         fired[by_status[0]] = by_status[1]
@@ -296,6 +336,17 @@ def _classify(ds: xr.Dataset, bounds: Bounds, limits, registry) -> Classificatio
     return Classification("stable", "", [], "", measures)
 
 
-__all__ = ["Bounds", "Classification", "DEGRADED_DETECTORS", "STATES", "STATUS_DETECTORS", "classify",
-           "energy_growth", "energy_with_spills", "external_work_phases", "solver_limits", "status_detector",
-           "unstable_detector"]
+__all__ = [
+    "Bounds",
+    "Classification",
+    "DEGRADED_DETECTORS",
+    "STATES",
+    "STATUS_DETECTORS",
+    "classify",
+    "energy_growth",
+    "energy_with_spills",
+    "external_work_phases",
+    "solver_limits",
+    "status_detector",
+    "unstable_detector",
+]

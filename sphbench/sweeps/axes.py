@@ -38,13 +38,16 @@ if TYPE_CHECKING:
 NAMED_AXES: dict[str, tuple[str, str, str, str]] = {
     "dt": ("physics.time_step", "s", "time step", "up"),
     "jitter": ("<experiment>.jitter", "", "initial position jitter (as the experiment defines it)", "up"),
-    "radius": ("physics.particle_radius", "m", "particle radius (support radius and boundary spacing scaled "
-               "with it)", "down"),
+    "radius": (
+        "physics.particle_radius",
+        "m",
+        "particle radius (support radius and boundary spacing scaled with it)",
+        "down",
+    ),
     "tolerance": ("<solver>.<tolerance>", "1", "pressure solver tolerance", "up"),
     "max_iterations": ("<solver>.<iteration cap>", "1", "pressure solver iteration cap", "down"),
 }
 CORE_TABLES = ("physics", "relaxation", "recording", "numerics")
-
 
 
 @dataclass
@@ -65,7 +68,6 @@ class Combination:
     def label(self) -> str:
         exp = f"{self.experiment}/{self.variant}" if self.variant else self.experiment
         return f"{exp} {self.method}"
-
 
 
 # -- axes --------------------------------------------------------------------------------------------------
@@ -123,8 +125,9 @@ def parse_values(spec: str, option: str) -> tuple[tuple[float, ...], bool]:
         if count < 1:
             raise ConfigError(f"{option}: range {text!r} needs a count >= 1")
         if count > MAX_AXIS_VALUES:
-            raise ConfigError(f"{option}: range {text!r} asks for {count} values; an axis has at most "
-                              f"{MAX_AXIS_VALUES}")
+            raise ConfigError(
+                f"{option}: range {text!r} asks for {count} values; an axis has at most {MAX_AXIS_VALUES}"
+            )
         if log and not (start > 0 and stop > 0):
             raise ConfigError(f"{option}: a log range needs positive ends (got {start:g} and {stop:g})")
         values = np.geomspace(start, stop, count) if log else np.linspace(start, stop, count)
@@ -158,8 +161,10 @@ def _number(text: str, option: str) -> float:
 
 def split_axis(spec: str) -> tuple[str, str]:
     if "=" not in spec:
-        raise ConfigError(f"--axis {spec!r} must look like NAME=VALUES, e.g. dt=0.0005,0.001,0.002 or "
-                          f"physics.viscosity=0:0.2:5; named axes: {', '.join(NAMED_AXES)}")
+        raise ConfigError(
+            f"--axis {spec!r} must look like NAME=VALUES, e.g. dt=0.0005,0.001,0.002 or "
+            f"physics.viscosity=0:0.2:5; named axes: {', '.join(NAMED_AXES)}"
+        )
     name, values = spec.split("=", 1)
     name = name.strip()
     if not name:
@@ -171,7 +176,7 @@ def _numeric(annotation) -> tuple[bool, bool]:
     """(accepts numbers, integers only) of a pydantic field annotation."""
     args = typing.get_args(annotation)
     kinds = set()
-    for a in (args if args else (annotation,)):
+    for a in args if args else (annotation,):
         if a is bool:
             continue
         if a in (int, float):
@@ -193,8 +198,11 @@ def apply_axis(raw: dict[str, Any], axis: Axis, value: float, combo: Combination
     elif axis.name == "radius":
         base = base_physics(combo)
         factor = float(value) / base.particle_radius
-        physics.update(particle_radius=float(value), support_radius=base.support_radius * factor,
-                       boundary_spacing=base.boundary_spacing * factor)
+        physics.update(
+            particle_radius=float(value),
+            support_radius=base.support_radius * factor,
+            boundary_spacing=base.boundary_spacing * factor,
+        )
     elif axis.name == "jitter":
         raw.setdefault(combo.experiment, {})["jitter"] = v
     elif axis.name in ("tolerance", "max_iterations"):
@@ -232,8 +240,10 @@ def solver_field(combo: Combination, axis: str) -> str:
     if axis in fields:
         return axis
     declared = ", ".join(f"{k} -> {v}" for k, v in solver_cls.sweep_fields.items()) or "none"
-    raise ConfigError(f"axis {axis}: solver {combo.solver} has no known {axis.replace('_', ' ')} field (it declares: "
-                      f"{declared}); sweep its field by path, e.g. --axis {combo.solver}.<field>=...")
+    raise ConfigError(
+        f"axis {axis}: solver {combo.solver} has no known {axis.replace('_', ' ')} field (it declares: "
+        f"{declared}); sweep its field by path, e.g. --axis {combo.solver}.<field>=..."
+    )
 
 
 def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], registry) -> tuple[bool, str, str]:
@@ -251,31 +261,41 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
         if name == "jitter":
             if any(v < 0 for v in values):
                 raise ConfigError(f"axis jitter: value {min(values):g} cannot run; a jitter must be >= 0")
-            missing = sorted({c.experiment for c in live
-                              if "jitter" not in c.classes["experiments"].Config.model_fields})
+            missing = sorted(
+                {c.experiment for c in live if "jitter" not in c.classes["experiments"].Config.model_fields}
+            )
             if missing:
                 have = ", ".join(sorted(live[0].classes["experiments"].Config.model_fields)) if live else ""
-                raise ConfigError(f"axis jitter: experiment {', '.join(missing)} has no jitter parameter (the jitter "
-                                  f"axis sets <experiment>.jitter, which each experiment declares itself; "
-                                  f"[{missing[0]}] has: {have})")
+                raise ConfigError(
+                    f"axis jitter: experiment {', '.join(missing)} has no jitter parameter (the jitter "
+                    f"axis sets <experiment>.jitter, which each experiment declares itself; "
+                    f"[{missing[0]}] has: {have})"
+                )
             return False, units, long_name
         if name == "max_iterations":
             if any(v != int(v) or v < 1 for v in values):
                 bad = next(v for v in values if v != int(v) or v < 1)
-                raise ConfigError(f"axis max_iterations: value {bad:g} cannot run; an iteration cap is a whole "
-                                  "number >= 1")
+                raise ConfigError(
+                    f"axis max_iterations: value {bad:g} cannot run; an iteration cap is a whole number >= 1"
+                )
         if name in ("tolerance", "max_iterations"):
             for c in live:
                 solver_field(c, name)
         return name == "max_iterations", units, long_name
     if "." not in name:
-        raise ConfigError(f"unknown axis {name!r}; named axes: {', '.join(NAMED_AXES)}, or a config path "
-                          "table.field such as physics.viscosity or normal_bulk.speed")
+        raise ConfigError(
+            f"unknown axis {name!r}; named axes: {', '.join(NAMED_AXES)}, or a config path "
+            "table.field such as physics.viscosity or normal_bulk.speed"
+        )
     table, fld = name.split(".", 1)
     if "." in fld:
         raise ConfigError(f"axis {name!r}: a config path is table.field (one level), e.g. physics.viscosity")
-    core: dict[str, type[BaseModel]] = {"physics": PhysicsConfig, "relaxation": RelaxationConfig,
-                                        "recording": RecordingConfig, "numerics": NumericsConfig}
+    core: dict[str, type[BaseModel]] = {
+        "physics": PhysicsConfig,
+        "relaxation": RelaxationConfig,
+        "recording": RecordingConfig,
+        "numerics": NumericsConfig,
+    }
     models: list[type[BaseModel] | None] = []
     for c in live:
         if table in core:
@@ -284,8 +304,10 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
         own = {c.experiment: "experiments", c.solver: "solvers", c.boundary: "boundaries"}
         if table not in own:
             kind = "an installed plugin not selected for" if table in registry.all_names() else "not a table of"
-            raise ConfigError(f"axis {name!r}: [{table}] is {kind} {c.label}, so it would not change its runs; "
-                              f"allowed tables: {', '.join(CORE_TABLES)}, {c.experiment}, {c.solver}, {c.boundary}")
+            raise ConfigError(
+                f"axis {name!r}: [{table}] is {kind} {c.label}, so it would not change its runs; "
+                f"allowed tables: {', '.join(CORE_TABLES)}, {c.experiment}, {c.solver}, {c.boundary}"
+            )
         models.append(c.classes[own[table]].Config)
     integer = False
     for model in models or [core.get(table)]:
@@ -297,12 +319,12 @@ def check_axis(name: str, values: tuple[float, ...], combos: list[Combination], 
 
             close = difflib.get_close_matches(fld, list(fields), n=2, cutoff=0.6)
             hint = f"; did you mean {' or '.join(f'{table}.{m}' for m in close)}?" if close else ""
-            raise ConfigError(f"axis {name!r}: [{table}] has no field {fld!r}{hint} (its fields: "
-                              f"{', '.join(fields)})")
+            raise ConfigError(f"axis {name!r}: [{table}] has no field {fld!r}{hint} (its fields: {', '.join(fields)})")
         ok, only_int = _numeric(fields[fld].annotation)
         if not ok:
-            raise ConfigError(f"axis {name!r}: {name} is not a number field ({fields[fld].annotation}); an axis "
-                              "sweeps numbers")
+            raise ConfigError(
+                f"axis {name!r}: {name} is not a number field ({fields[fld].annotation}); an axis sweeps numbers"
+            )
         if only_int:
             integer = True
             not_whole = [v for v in values if v != int(v)]
@@ -328,8 +350,10 @@ def fields_of(name: str, combos: list[Combination]) -> set[str]:
 
 def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combination], registry) -> list[Axis]:
     if not specs:
-        raise ConfigError("no --axis given; e.g. --axis dt=0.0005,0.001,0.002,0.004 (named axes: "
-                          f"{', '.join(NAMED_AXES)}, or a config path such as physics.viscosity)")
+        raise ConfigError(
+            "no --axis given; e.g. --axis dt=0.0005,0.001,0.002,0.004 (named axes: "
+            f"{', '.join(NAMED_AXES)}, or a config path such as physics.viscosity)"
+        )
     if len(specs) > 2:
         raise ConfigError(f"{len(specs)} axes given; a stress map has one or two")
     axes: list[Axis] = []
@@ -342,15 +366,16 @@ def parse_axes(specs: list[str], harder: dict[str, str], combos: list[Combinatio
         sizes = [len(a.values) for a in axes] + [len(values), max(len(combos), 1)]
         if math.prod(sizes) > MAX_GRID_POINTS:
             shape = " x ".join(f"{n} values" for n in sizes[:-1]) + f" x {sizes[-1]} combination(s)"
-            raise ConfigError(f"the sweep has {math.prod(sizes)} points ({shape}); a sweep has at most "
-                              f"{MAX_GRID_POINTS}: give fewer values or combinations")
+            raise ConfigError(
+                f"the sweep has {math.prod(sizes)} points ({shape}); a sweep has at most "
+                f"{MAX_GRID_POINTS}: give fewer values or combinations"
+            )
         integer, units, long_name = check_axis(name, values, combos, registry)
         mine = fields_of(name, combos)
         for other, theirs in zip(axes, sets, strict=True):
             if mine & theirs:  # one field swept twice: the map's labels would not say what ran
                 both = ", ".join(sorted(mine & theirs))
-                raise ConfigError(f"axes {other.name} and {name} both set {both}; they are one axis (sweep it "
-                                  "once)")
+                raise ConfigError(f"axes {other.name} and {name} both set {both}; they are one axis (sweep it once)")
         sets.append(mine)
         harder_way = _harder(NAMED_AXES[name][3]) if name in NAMED_AXES else None
         axes.append(Axis(name, values, harder_way, integer, units, long_name, log))
@@ -377,8 +402,14 @@ def _harder(direction: str) -> Literal["up", "down"] | None:
     raise ValueError(f"harder direction {direction!r}; allowed: up, down, none")
 
 
-def plan_combinations(registry, base: dict[str, Any], experiments: list[str], solvers: list[str] | None,
-                      boundaries: list[str] | None, variants: list[str] | None) -> list[Combination]:
+def plan_combinations(
+    registry,
+    base: dict[str, Any],
+    experiments: list[str],
+    solvers: list[str] | None,
+    boundaries: list[str] | None,
+    variants: list[str] | None,
+) -> list[Combination]:
     """Every experiment (variant) x solver x boundary of a sweep, with its plugin classes loaded; a
     combination that cannot be prepared carries its error. ConfigError if none can run."""
     from sphbench.sweeps.matrix import plan as matrix_plan
@@ -389,8 +420,10 @@ def plan_combinations(registry, base: dict[str, Any], experiments: list[str], so
         combo = Combination(e.experiment, e.variant, e.solver, e.boundary, e.raw, error=e.message)
         if not combo.error:
             try:
-                combo.classes = {g: registry.load(g, n) for g, n in (("experiments", e.experiment),
-                                                                     ("solvers", e.solver), ("boundaries", e.boundary))}
+                combo.classes = {
+                    g: registry.load(g, n)
+                    for g, n in (("experiments", e.experiment), ("solvers", e.solver), ("boundaries", e.boundary))
+                }
             except RegistryError as exc:
                 combo.error = str(exc)
         combos.append(combo)

@@ -110,10 +110,14 @@ class BenchSweep:
         runs = [p.run for p in self.points] + [r.run for r in self.references]
         return sum(1 for r in runs if r is not None and not is_up_to_date(r.path, r.config_hash, r.versions))
 
-    def run(self, redo: bool = False, executor: dict[str, Any] | None = None,
-            on_start: Callable[[str, str], None] | None = None,
-            on_progress: Callable[[str, Any], None] | None = None,
-            on_done: Callable[[str, str], None] | None = None) -> None:
+    def run(
+        self,
+        redo: bool = False,
+        executor: dict[str, Any] | None = None,
+        on_start: Callable[[str, str], None] | None = None,
+        on_progress: Callable[[str, Any], None] | None = None,
+        on_done: Callable[[str, str], None] | None = None,
+    ) -> None:
         """Run every point and reference (the executor reuses up-to-date files and shares identical runs)."""
         from sphbench.sweeps.executor import Executor
 
@@ -123,9 +127,12 @@ class BenchSweep:
         for k, r in enumerate(self.references):
             items[f"r{k}"] = r
         labels: dict[Hashable, str] = {key: self.label(item) for key, item in items.items()}
-        with Executor(redo=redo, on_start=(lambda k, w: on_start(labels[k], w)) if on_start else None,
-                      on_progress=(lambda k, pr: on_progress(labels[k], pr)) if on_progress else None,
-                      **dict(executor or {})) as ex:
+        with Executor(
+            redo=redo,
+            on_start=(lambda k, w: on_start(labels[k], w)) if on_start else None,
+            on_progress=(lambda k, pr: on_progress(labels[k], pr)) if on_progress else None,
+            **dict(executor or {}),
+        ) as ex:
             for key, item in items.items():
                 if item.run is not None:
                     ex.submit(key, item.run)
@@ -191,9 +198,13 @@ def pareto_front(cost: np.ndarray, error: np.ndarray) -> np.ndarray:
 
 def sweep_id(sweep: BenchSweep) -> str:
     spec = sweep.spec
-    ident = {"combinations": [c.label for c in sweep.combos], "axes": [[a.name, list(a.values)] for a in sweep.axes],
-             "reference": [spec.reference_tolerance, spec.reference_max_iterations], "error": spec.error,
-             "base": spec.base}
+    ident = {
+        "combinations": [c.label for c in sweep.combos],
+        "axes": [[a.name, list(a.values)] for a in sweep.axes],
+        "reference": [spec.reference_tolerance, spec.reference_max_iterations],
+        "error": spec.error,
+        "base": spec.base,
+    }
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -245,8 +256,10 @@ def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
     axes = parse_axes(spec.axes, {}, combos, registry)
     tolerances = [a for a in axes if a.name == "tolerance"]
     if tolerances and min(tolerances[0].values) <= spec.reference_tolerance:
-        raise ConfigError(f"--reference-tolerance {spec.reference_tolerance:g} is not tighter than the swept "
-                          f"tolerance {min(tolerances[0].values):g}; the reference must be the most accurate run")
+        raise ConfigError(
+            f"--reference-tolerance {spec.reference_tolerance:g} is not tighter than the swept "
+            f"tolerance {min(tolerances[0].values):g}; the reference must be the most accurate run"
+        )
     (tol_axis,) = tolerances or parse_axes([f"tolerance={spec.reference_tolerance}"], {}, combos, registry)
     sweep = BenchSweep(spec, axes, combos, out_dir)
     problems: dict[str, list[str]] = {}
@@ -273,22 +286,38 @@ def plan(spec: BenchSpec, registry, out_dir: Path) -> BenchSweep:
             for axis, value in zip(axes, values, strict=True):
                 apply_axis(raw, axis, value, combo)
             point.run, point.message = resolved(raw, f"{combo.label} at {sweep.values_text(values)}")
-            ref_key = (ci, tuple(v for a, v in zip(axes, values, strict=True)
-                                 if a.name != "dt" and not solver_axis(a, combo)))
+            ref_key = (
+                ci,
+                tuple(v for a, v in zip(axes, values, strict=True) if a.name != "dt" and not solver_axis(a, combo)),
+            )
             if ref_key not in references:
                 ref = Reference(ci, values)
-                ref.run, ref.message = resolved(_reference_raw(sweep, combo, values, tol_axis),
-                                                f"{combo.label} reference")
+                ref.run, ref.message = resolved(
+                    _reference_raw(sweep, combo, values, tol_axis), f"{combo.label} reference"
+                )
                 references[ref_key] = len(sweep.references)
                 sweep.references.append(ref)
             point.reference = references[ref_key]
     if problems:
         n = len(sweep.points) + len(sweep.references)
-        lines = [f"{msg} [at {len(labels)} of {n} runs: {'; '.join(labels[:3])}{'; ...' if len(labels) > 3 else ''}]"
-                 for msg, labels in problems.items()]
+        lines = [
+            f"{msg} [at {len(labels)} of {n} runs: {'; '.join(labels[:3])}{'; ...' if len(labels) > 3 else ''}]"
+            for msg, labels in problems.items()
+        ]
         raise ConfigError("the bench sweep was not started: " + " | ".join(lines))
     return sweep
 
 
-__all__ = ["BenchPoint", "BenchSpec", "BenchSweep", "Reference", "measured_density_error", "pareto_front", "plan",
-           "relative_deviation", "result_name", "scalar_values", "solver_axis"]
+__all__ = [
+    "BenchPoint",
+    "BenchSpec",
+    "BenchSweep",
+    "Reference",
+    "measured_density_error",
+    "pareto_front",
+    "plan",
+    "relative_deviation",
+    "result_name",
+    "scalar_values",
+    "solver_axis",
+]

@@ -131,9 +131,12 @@ def _worker_facts() -> dict[str, Any]:
     import sphbench.core  # noqa: F401  (sets Warp's log level)
 
     wp.init()
-    return {"host": socket.gethostname(), "cuda": wp.get_cuda_device_count(),
-            "sphbench_device": os.environ.get("SPHBENCH_DEVICE", ""),
-            "cuda_visible": os.environ.get("CUDA_VISIBLE_DEVICES", "")}
+    return {
+        "host": socket.gethostname(),
+        "cuda": wp.get_cuda_device_count(),
+        "sphbench_device": os.environ.get("SPHBENCH_DEVICE", ""),
+        "cuda_visible": os.environ.get("CUDA_VISIBLE_DEVICES", ""),
+    }
 
 
 def _on_worker_device(run, device: str | None):
@@ -186,8 +189,16 @@ def _run_task(task_id: int, runs: list, redo: bool, batch: bool) -> list[Outcome
     if _WORKER["name"] != "main":  # a worker of another process: its packages may differ from the client's
         mismatch = _version_mismatch(runs[0]) if runs else ""
         if mismatch:
-            return [Outcome(None, r.path, "error", message=f"the worker's packages differ: {mismatch}; install "
-                            "the same versions on every worker", worker=where) for r in runs]
+            return [
+                Outcome(
+                    None,
+                    r.path,
+                    "error",
+                    message=f"the worker's packages differ: {mismatch}; install the same versions on every worker",
+                    worker=where,
+                )
+                for r in runs
+            ]
     if batch and len(runs) > 1:
         try:
             return _outcomes(runs, _execute(runs, redo, on_progress), where, t0)
@@ -217,16 +228,32 @@ def _one(run, redo: bool, on_progress, where: str) -> Outcome:
         return Outcome(None, run.path, "error", message=str(exc), worker=where, wall_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - a plugin bug must not stop the sweep; say where it came from
         frame = traceback.extract_tb(exc.__traceback__)[-1]
-        return Outcome(None, run.path, "error", worker=where, wall_s=time.perf_counter() - t0,
-                       message=f"internal error: {type(exc).__name__}: {exc} (at {Path(frame.filename).name}:"
-                               f"{frame.lineno}; rerun it alone with sphbench --debug run for the traceback)")
+        return Outcome(
+            None,
+            run.path,
+            "error",
+            worker=where,
+            wall_s=time.perf_counter() - t0,
+            message=f"internal error: {type(exc).__name__}: {exc} (at {Path(frame.filename).name}:"
+            f"{frame.lineno}; rerun it alone with sphbench --debug run for the traceback)",
+        )
 
 
 def _outcomes(runs: list, results: list, where: str, t0: float) -> list[Outcome]:
     wall = time.perf_counter() - t0
-    return [Outcome(None, res.path, res.status, reused=res.skipped, summary=res.summary,
-                    message=res.summary.get("unstable_reason") or "", worker="" if res.skipped else where,
-                    wall_s=wall) for res in results]
+    return [
+        Outcome(
+            None,
+            res.path,
+            res.status,
+            reused=res.skipped,
+            summary=res.summary,
+            message=res.summary.get("unstable_reason") or "",
+            worker="" if res.skipped else where,
+            wall_s=wall,
+        )
+        for res in results
+    ]
 
 
 def _holder_text(holder: dict[str, Any] | None) -> str:
@@ -304,8 +331,12 @@ class _LocalPool:
         for k, device in enumerate(self.slots):
             slot_queue.put((k, f"local-{k + 1}", device))
             self._busy[k], self._pids[k] = -1, 0
-        self._pool = cf.ProcessPoolExecutor(len(self.slots), mp_context=self._ctx, initializer=_init_local_worker,
-                                            initargs=(slot_queue, self._messages, self._busy, self._pids))
+        self._pool = cf.ProcessPoolExecutor(
+            len(self.slots),
+            mp_context=self._ctx,
+            initializer=_init_local_worker,
+            initargs=(slot_queue, self._messages, self._busy, self._pids),
+        )
 
     def culprit_tasks(self) -> set[int]:
         """After the pool broke: the tasks whose worker died by itself (a crash, out of memory), not the
@@ -386,15 +417,18 @@ class _DaskPool:
         try:
             from distributed import Client, LocalCluster
         except ImportError:
-            raise ConfigError("the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
-                              "(or pip install \"dask[distributed]\")") from None
+            raise ConfigError(
+                "the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
+                '(or pip install "dask[distributed]")'
+            ) from None
         self.cluster = None
         if scheduler:
             try:
                 self.client = Client(scheduler, timeout=30)
             except (OSError, TimeoutError) as exc:
-                raise ConfigError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({exc})") \
-                    from None
+                raise ConfigError(
+                    f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({exc})"
+                ) from None
         else:
             n = n_workers or _cpu_count()
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
@@ -480,7 +514,7 @@ def local_slots(run, workers: int | None, expected: int | None) -> list[str | No
         n = workers or 1
         slots = [run.device] * n
     if expected is not None and workers is None:
-        slots = slots[:max(1, expected)]
+        slots = slots[: max(1, expected)]
     return slots
 
 
@@ -512,12 +546,21 @@ class Executor:
         on_start, on_progress, on_done: callbacks (key, worker), (key, run Progress), (Outcome).
     """
 
-    def __init__(self, workers: int | None = None, scheduler: str | None = None, dask: bool = False,
-                 redo: bool = False, batch: bool = False, claimed: Literal["wait", "skip"] = "wait",
-                 claim_timeout: float | None = None, poll_interval: float = 1.0, expected: int | None = None,
-                 on_start: Callable[[Hashable, str], None] | None = None,
-                 on_progress: Callable[[Hashable, Any], None] | None = None,
-                 on_done: Callable[[Outcome], None] | None = None) -> None:
+    def __init__(
+        self,
+        workers: int | None = None,
+        scheduler: str | None = None,
+        dask: bool = False,
+        redo: bool = False,
+        batch: bool = False,
+        claimed: Literal["wait", "skip"] = "wait",
+        claim_timeout: float | None = None,
+        poll_interval: float = 1.0,
+        expected: int | None = None,
+        on_start: Callable[[Hashable, str], None] | None = None,
+        on_progress: Callable[[Hashable, Any], None] | None = None,
+        on_done: Callable[[Outcome], None] | None = None,
+    ) -> None:
         check_options(workers, scheduler, dask, claimed)
         self.workers, self.scheduler, self.dask = workers, scheduler, dask
         self.redo, self.batch, self.claimed = redo, batch, claimed
@@ -702,8 +745,13 @@ class Executor:
             self._ready.append(dataclasses.replace(outcome, key=k))
 
     def _defer(self, key: Hashable, run, outcome: Outcome) -> None:
-        task = _Pending(self._next_id, [key], [run], waiting_since=time.monotonic(),
-                        next_check=time.monotonic() + self.poll_interval)
+        task = _Pending(
+            self._next_id,
+            [key],
+            [run],
+            waiting_since=time.monotonic(),
+            next_check=time.monotonic() + self.poll_interval,
+        )
         self._next_id += 1
         self._tasks[task.task_id] = task
         self._deferred.append(task)
@@ -732,9 +780,16 @@ class Executor:
             if self.claim_timeout is not None and waited > self.claim_timeout:
                 self._deferred.remove(task)
                 self._tasks.pop(task.task_id, None)
-                self._answer(key, run, Outcome(key, run.path, "claimed",
-                                               message=f"{_holder_text(holder)}; not waited longer than "
-                                                       f"{self.claim_timeout:g} s"))
+                self._answer(
+                    key,
+                    run,
+                    Outcome(
+                        key,
+                        run.path,
+                        "claimed",
+                        message=f"{_holder_text(holder)}; not waited longer than {self.claim_timeout:g} s",
+                    ),
+                )
                 continue
             task.next_check = now + self.poll_interval
 
@@ -769,10 +824,18 @@ class Executor:
             return
         self._tasks.pop(task.task_id, None)
         for key, run in zip(task.keys, task.runs, strict=True):
-            self._answer(key, run, Outcome(key, run.path, "error",
-                                           message=f"the worker process died while computing it, {task.attempts} "
-                                                   f"times ({type(exc).__name__}: {exc}); out of memory, or a crash "
-                                                   "in a kernel? run it alone with sphbench run"))
+            self._answer(
+                key,
+                run,
+                Outcome(
+                    key,
+                    run.path,
+                    "error",
+                    message=f"the worker process died while computing it, {task.attempts} "
+                    f"times ({type(exc).__name__}: {exc}); out of memory, or a crash "
+                    "in a kernel? run it alone with sphbench run",
+                ),
+            )
 
 
 def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
@@ -786,8 +849,14 @@ def reuse(key: Hashable, run, message: str = "") -> Outcome | None:
     clear_stale_lock(run.path)
     with open_run(run.path) as ds:
         summary = summarize(ds)
-    return Outcome(key, run.path, summary.get("status") or "ok", reused=True, summary=summary,
-                   message=message or summary.get("unstable_reason") or "")
+    return Outcome(
+        key,
+        run.path,
+        summary.get("status") or "ok",
+        reused=True,
+        summary=summary,
+        message=message or summary.get("unstable_reason") or "",
+    )
 
 
 def check_scheduler_address(address: str) -> None:
@@ -814,8 +883,10 @@ def check_options(workers: int | None, scheduler: str | None, dask: bool, claime
     if scheduler:
         check_scheduler_address(str(scheduler))
     if scheduler and dask:
-        raise ConfigError("--scheduler and --dask exclude each other: --scheduler connects to a running cluster, "
-                          "--dask starts a local one")
+        raise ConfigError(
+            "--scheduler and --dask exclude each other: --scheduler connects to a running cluster, "
+            "--dask starts a local one"
+        )
     if scheduler and workers is not None:
         raise ConfigError("--workers does not apply with --scheduler: the cluster's workers are the ones it has")
     if claimed not in ("wait", "skip"):
@@ -824,8 +895,10 @@ def check_options(workers: int | None, scheduler: str | None, dask: bool, claime
         try:
             import distributed  # noqa: F401
         except ImportError:
-            raise ConfigError("the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
-                              "(or pip install \"dask[distributed]\")") from None
+            raise ConfigError(
+                "the Dask executor needs the 'distributed' package: pip install 'sphbench[dask]' "
+                '(or pip install "dask[distributed]")'
+            ) from None
 
 
 def run_configs(raws: list[dict[str, Any]], registry, out_dir: Path, **options: Any) -> list[Outcome]:
@@ -842,12 +915,24 @@ def run_configs(raws: list[dict[str, Any]], registry, out_dir: Path, **options: 
         except SphbenchError as exc:
             problems.setdefault(str(exc), []).append(k)
     if problems:
-        raise ConfigError("the sweep was not started: " + " | ".join(
-            f"{msg} [configs {', '.join(map(str, idx[:6]))}{', ...' if len(idx) > 6 else ''}]"
-            for msg, idx in problems.items()))
+        raise ConfigError(
+            "the sweep was not started: "
+            + " | ".join(
+                f"{msg} [configs {', '.join(map(str, idx[:6]))}{', ...' if len(idx) > 6 else ''}]"
+                for msg, idx in problems.items()
+            )
+        )
     with Executor(**options) as ex:
         return ex.map(resolved)
 
 
-__all__ = ["Executor", "OUTCOME_STATUSES", "Outcome", "check_options", "local_slots", "reuse", "run_configs",
-           "run_task"]
+__all__ = [
+    "Executor",
+    "OUTCOME_STATUSES",
+    "Outcome",
+    "check_options",
+    "local_slots",
+    "reuse",
+    "run_configs",
+    "run_task",
+]

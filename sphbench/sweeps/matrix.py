@@ -82,9 +82,17 @@ def cuda_devices() -> list[str]:
     return [f"cuda:{k}" for k in range(wp.get_cuda_device_count())]
 
 
-def plan(registry: Registry, base: dict[str, Any], experiments: list[str] | None, solvers: list[str] | None,
-         boundaries: list[str] | None, variants: list[str] | None = None, controls: bool = False,
-         preset: Preset | None = None, devices: Sequence[str] | None = None) -> list[MatrixEntry]:
+def plan(
+    registry: Registry,
+    base: dict[str, Any],
+    experiments: list[str] | None,
+    solvers: list[str] | None,
+    boundaries: list[str] | None,
+    variants: list[str] | None = None,
+    controls: bool = False,
+    preset: Preset | None = None,
+    devices: Sequence[str] | None = None,
+) -> list[MatrixEntry]:
     """All combinations (default: every registered experiment that feeds a rating row, every solver and boundary;
     of each experiment its
     rated variants, or with ``controls`` every variant; ``variants`` names them instead). An experiment
@@ -116,12 +124,16 @@ def plan(registry: Registry, base: dict[str, Any], experiments: list[str] | None
         unknown = [v for v in variants if v not in known]
         if unknown:
             listing = "; ".join(f"{e}: {', '.join(vs) or 'none'}" for e, vs in loaded.items() if isinstance(vs, tuple))
-            raise ConfigError(f"--variants: unknown variant(s) {', '.join(unknown)} of the selected experiments; "
-                              f"their variants: {listing}")
+            raise ConfigError(
+                f"--variants: unknown variant(s) {', '.join(unknown)} of the selected experiments; "
+                f"their variants: {listing}"
+            )
         for exp, vs in loaded.items():
             if isinstance(vs, tuple) and vs and not set(vs) & set(variants):
-                raise ConfigError(f"--variants {','.join(variants)} names none of {exp}'s variants "
-                                  f"({', '.join(vs)}); add one of them, or leave {exp} out of --exp")
+                raise ConfigError(
+                    f"--variants {','.join(variants)} names none of {exp}'s variants "
+                    f"({', '.join(vs)}); add one of them, or leave {exp} out of --exp"
+                )
     entries = []
     for exp, vs in loaded.items():
         if isinstance(vs, str) or not vs:
@@ -166,17 +178,25 @@ def prepare(entries: list[MatrixEntry], registry: Registry, out_dir: Path) -> li
             continue
         warnings.extend(w for w in entry.resolved.warnings if w not in warnings)
     if problems:
-        lines = [f"{msg} [in {len(labels)} of {len(entries)} entries: {', '.join(labels[:4])}"
-                 f"{', ...' if len(labels) > 4 else ''}]" for msg, labels in problems.items()]
+        lines = [
+            f"{msg} [in {len(labels)} of {len(entries)} entries: {', '.join(labels[:4])}"
+            f"{', ...' if len(labels) > 4 else ''}]"
+            for msg, labels in problems.items()
+        ]
         raise ConfigError("the matrix was not started: " + " | ".join(lines))
     return warnings
 
 
-def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, redo: bool = False,
-               on_start: Callable[[int, MatrixEntry, str], None] | None = None,
-               on_progress: Callable[[int, Any], None] | None = None,
-               on_done: Callable[[int, MatrixEntry], None] | None = None,
-               executor: dict[str, Any] | None = None) -> list[MatrixEntry]:
+def run_matrix(
+    entries: list[MatrixEntry],
+    registry: Registry,
+    out_dir: Path,
+    redo: bool = False,
+    on_start: Callable[[int, MatrixEntry, str], None] | None = None,
+    on_progress: Callable[[int, Any], None] | None = None,
+    on_done: Callable[[int, MatrixEntry], None] | None = None,
+    executor: dict[str, Any] | None = None,
+) -> list[MatrixEntry]:
     """Run every prepared entry on a :class:`sphbench.sweeps.executor.Executor` (``executor``: its options, e.g.
     ``{"workers": 2}``). Callbacks get the entry's index: ``on_start(k, entry, worker)``,
     ``on_progress(k, run Progress)``, ``on_done(k, entry)`` (in the order runs finish)."""
@@ -190,8 +210,11 @@ def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, re
                 on_done(k, entry)
             continue
         try:
-            run = entry.resolved if entry.resolved is not None else \
-                dataclasses.replace(resolve(entry.raw, registry, out_dir), preset=entry.preset)
+            run = (
+                entry.resolved
+                if entry.resolved is not None
+                else dataclasses.replace(resolve(entry.raw, registry, out_dir), preset=entry.preset)
+            )
             todo.append((k, run))
         except SphbenchError as exc:  # a bad combination or a broken plugin: report it, go on
             entry.status, entry.message = "error", str(exc)
@@ -199,10 +222,12 @@ def run_matrix(entries: list[MatrixEntry], registry: Registry, out_dir: Path, re
                 on_done(k, entry)
     options = dict(executor or {})
     options.setdefault("expected", len(todo))
-    with Executor(redo=redo,
-                  on_start=(lambda k, worker: on_start(_index(k), entries[_index(k)], worker)) if on_start else None,
-                  on_progress=(lambda k, pr: on_progress(_index(k), pr)) if on_progress else None,
-                  **options) as ex:
+    with Executor(
+        redo=redo,
+        on_start=(lambda k, worker: on_start(_index(k), entries[_index(k)], worker)) if on_start else None,
+        on_progress=(lambda k, pr: on_progress(_index(k), pr)) if on_progress else None,
+        **options,
+    ) as ex:
         for k, run in todo:
             ex.submit(k, run)
         for outcome in ex.as_completed():
@@ -242,8 +267,14 @@ def timing_key(config: dict[str, Any], experiment: str, variant: str, device: st
     """What makes two runs cost alike: the experiment, its variant and parameters, the physics (time step,
     particle size), the device kind, and optionally the method ("solver+boundary"). ``config``: the
     normalized config (TOML layout, a run file's ``config`` attribute)."""
-    parts = {"experiment": experiment, "variant": variant, "device": device.split(":")[0],
-             "params": config.get(experiment, {}), "physics": config.get("physics", {}), "method": method}
+    parts = {
+        "experiment": experiment,
+        "variant": variant,
+        "device": device.split(":")[0],
+        "params": config.get(experiment, {}),
+        "physics": config.get("physics", {}),
+        "method": method,
+    }
     return json.dumps(parts, sort_keys=True, default=str)
 
 
@@ -251,8 +282,10 @@ def run_timing_keys(run) -> tuple[str, str]:
     """(with the method, without it) of a resolved run."""
     cfg = run.config.normalized()
     c = run.config
-    return (timing_key(cfg, c.experiment, c.variant, run.device, f"{c.solver}+{c.boundary}"),
-            timing_key(cfg, c.experiment, c.variant, run.device))
+    return (
+        timing_key(cfg, c.experiment, c.variant, run.device, f"{c.solver}+{c.boundary}"),
+        timing_key(cfg, c.experiment, c.variant, run.device),
+    )
 
 
 @dataclass
@@ -262,8 +295,16 @@ class Timings:
     by_method: dict[str, list[float]] = field(default_factory=dict)
     by_scene: dict[str, list[float]] = field(default_factory=dict)
 
-    def add(self, config: dict[str, Any], experiment: str, variant: str, device: str, method: str, status: str,
-            wall_s: float) -> None:
+    def add(
+        self,
+        config: dict[str, Any],
+        experiment: str,
+        variant: str,
+        device: str,
+        method: str,
+        status: str,
+        wall_s: float,
+    ) -> None:
         if not (isinstance(wall_s, int | float) and math.isfinite(wall_s) and wall_s > 0):
             return
         self.by_method.setdefault(timing_key(config, experiment, variant, device, method), []).append(float(wall_s))
@@ -296,10 +337,29 @@ def store_timings(out_dir: Path) -> Timings:
             continue
         try:
             with netCDF4.Dataset(path) as ds:
-                a = {k: ds.getncattr(k) for k in ("config", "experiment", "variant", "device", "solver", "boundary",
-                                                   "status", "wall_time_s") if k in ds.ncattrs()}
-            timings.add(json.loads(a["config"]), str(a["experiment"]), str(a.get("variant", "")), str(a["device"]),
-                        f"{a['solver']}+{a['boundary']}", str(a.get("status", "ok")), float(a["wall_time_s"]))
+                a = {
+                    k: ds.getncattr(k)
+                    for k in (
+                        "config",
+                        "experiment",
+                        "variant",
+                        "device",
+                        "solver",
+                        "boundary",
+                        "status",
+                        "wall_time_s",
+                    )
+                    if k in ds.ncattrs()
+                }
+            timings.add(
+                json.loads(a["config"]),
+                str(a["experiment"]),
+                str(a.get("variant", "")),
+                str(a["device"]),
+                f"{a['solver']}+{a['boundary']}",
+                str(a.get("status", "ok")),
+                float(a["wall_time_s"]),
+            )
         except (OSError, KeyError, ValueError, TypeError):  # not a run file, or one of an older layout
             continue
     return timings
@@ -343,12 +403,18 @@ class Estimate:
         todo = sum(q.runs for q in self.queues.values())
         if not todo:
             return "nothing to compute"
-        parts = [f"{q.device}: {q.runs} run(s) on {q.workers} worker(s), "
-                 + ("none timed yet" if not q.timed else format_seconds(q.wall_s)
-                    + (f" + {q.runs - q.timed} not yet timed" if q.timed < q.runs else ""))
-                 for q in self.queues.values()]
-        head = f"about {format_seconds(self.wall_s)}" if self.untimed < todo else \
-            "unknown (no run like these timed yet)"
+        parts = [
+            f"{q.device}: {q.runs} run(s) on {q.workers} worker(s), "
+            + (
+                "none timed yet"
+                if not q.timed
+                else format_seconds(q.wall_s) + (f" + {q.runs - q.timed} not yet timed" if q.timed < q.runs else "")
+            )
+            for q in self.queues.values()
+        ]
+        head = (
+            f"about {format_seconds(self.wall_s)}" if self.untimed < todo else "unknown (no run like these timed yet)"
+        )
         if 0 < self.untimed < todo:
             head = f"at least {format_seconds(self.wall_s)}"
         return f"{head} ({'; '.join(parts)})"
@@ -362,8 +428,13 @@ def format_seconds(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def estimate(entries: list[MatrixEntry], todo: Sequence[int], timings: Timings, workers: dict[str, int],
-             elapsed: dict[int, float] | None = None) -> Estimate:
+def estimate(
+    entries: list[MatrixEntry],
+    todo: Sequence[int],
+    timings: Timings,
+    workers: dict[str, int],
+    elapsed: dict[int, float] | None = None,
+) -> Estimate:
     """The time the entries ``todo`` (indices; runs to compute, resolved) take: each one's expected wall time
     (:meth:`Timings.guess`), less what ``elapsed`` says it has run already [s] (a run past its guess counts
     as about to end), summed per device kind and spread over that kind's ``workers``."""

@@ -63,8 +63,8 @@ class BisectLine:
     combo: int
     other: tuple[int, ...]  # indices of the other axes (empty for a one-axis sweep)
     status: str = "waiting"  # waiting | running | bracketed | all_stable | none_stable | error | not_run
-    easy: float = math.nan   # the stable end of the bracket (largest stable for an "up" axis)
-    hard: float = math.nan   # the failing end
+    easy: float = math.nan  # the stable end of the bracket (largest stable for an "up" axis)
+    hard: float = math.nan  # the failing end
     probes: list[tuple[float, str, str]] = field(default_factory=list)  # value, result, run file
     note: str = ""
 
@@ -74,8 +74,9 @@ class Bisection:
     positive ends (time steps span octaves), integer midpoints for integer fields; done when the bracket
     is within ``rtol`` of the stable end (integers: adjacent) or after ``max_steps`` probes."""
 
-    def __init__(self, easy: float, hard: float, rtol: float, max_steps: int, integer: bool = False,
-                 geometric: bool = True) -> None:
+    def __init__(
+        self, easy: float, hard: float, rtol: float, max_steps: int, integer: bool = False, geometric: bool = True
+    ) -> None:
         self.easy, self.hard = float(easy), float(hard)
         self.rtol, self.max_steps, self.integer = rtol, max_steps, integer
         self.geometric = geometric and easy > 0 and hard > 0
@@ -106,8 +107,14 @@ class Bisection:
             self.hard = value
 
 
-def bisect(easy: float, hard: float, is_stable: Callable[[float], bool], rtol: float = 0.05, max_steps: int = 8,
-           integer: bool = False) -> tuple[float, float, int]:
+def bisect(
+    easy: float,
+    hard: float,
+    is_stable: Callable[[float], bool],
+    rtol: float = 0.05,
+    max_steps: int = 8,
+    integer: bool = False,
+) -> tuple[float, float, int]:
     """Run a bisection to the end with a stability function: (stable end, failing end, probes)."""
     b = Bisection(easy, hard, rtol, max_steps, integer)
     while (v := b.next_value()) is not None:
@@ -165,8 +172,11 @@ class StressSweep:
         """(grid points without an up-to-date run file, the most bisection probes that may follow)."""
         from sphbench.store import is_up_to_date
 
-        todo = sum(1 for p in self.grid_points() if p.run is not None
-                   and not is_up_to_date(p.run.path, p.run.config_hash, p.run.versions))
+        todo = sum(
+            1
+            for p in self.grid_points()
+            if p.run is not None and not is_up_to_date(p.run.path, p.run.config_hash, p.run.versions)
+        )
         lines = len([c for c in self.combos if not c.error])
         k = self.bisect_axis()
         if k is None:
@@ -177,11 +187,15 @@ class StressSweep:
         return todo, lines * self.spec.bisect_steps
 
     # -- running
-    def run(self, redo: bool = False, executor: dict[str, Any] | None = None,
-            on_start: Callable[[Point, str], None] | None = None,
-            on_progress: Callable[[Point, Any], None] | None = None,
-            on_done: Callable[[Point], None] | None = None,
-            on_plan: Callable[[int], None] | None = None) -> None:
+    def run(
+        self,
+        redo: bool = False,
+        executor: dict[str, Any] | None = None,
+        on_start: Callable[[Point, str], None] | None = None,
+        on_progress: Callable[[Point, Any], None] | None = None,
+        on_done: Callable[[Point], None] | None = None,
+        on_plan: Callable[[int], None] | None = None,
+    ) -> None:
         """Run every point that is not skipped; ``on_plan(n)`` is told when n more points are planned
         (bisection probes)."""
         from sphbench.sweeps.executor import Executor
@@ -189,9 +203,12 @@ class StressSweep:
         self._on_done, self._on_plan = on_done, on_plan
         by_id: dict[Hashable, Point] = {p.id: p for p in self.points}  # keyed as the executor hands keys back
         options = dict(executor or {})
-        with Executor(redo=redo, on_start=(lambda k, w: on_start(by_id[k], w)) if on_start else None,
-                      on_progress=(lambda k, pr: on_progress(by_id[k], pr)) if on_progress else None,
-                      **options) as ex:
+        with Executor(
+            redo=redo,
+            on_start=(lambda k, w: on_start(by_id[k], w)) if on_start else None,
+            on_progress=(lambda k, pr: on_progress(by_id[k], pr)) if on_progress else None,
+            **options,
+        ) as ex:
             for p in self.points:
                 if p.result == "pending" and p.run is None:
                     self._finish(p, "error", p.message or "could not be prepared")
@@ -356,16 +373,23 @@ class StressSweep:
         top = stable[-1]
         below = [m for m in known[:top] if m.result != "stable"]
         if below:
-            line.note = (f"not monotone: {axis.name} = {axis.fmt(below[0].values[k])} was {below[0].result}, below "
-                         f"the stable {axis.fmt(known[top].values[k])}")
+            line.note = (
+                f"not monotone: {axis.name} = {axis.fmt(below[0].values[k])} was {below[0].result}, below "
+                f"the stable {axis.fmt(known[top].values[k])}"
+            )
         if top == len(known) - 1:
             line.status, line.easy = "all_stable", known[top].values[k]
-            line.note = "; ".join(filter(None, [f"stable up to the hardest value run ({axis.fmt(line.easy)}); no "
-                                                "failure bracketed", line.note]))
+            line.note = "; ".join(
+                filter(
+                    None,
+                    [f"stable up to the hardest value run ({axis.fmt(line.easy)}); no failure bracketed", line.note],
+                )
+            )
             return
         easy, hard = known[top].values[k], known[top + 1].values[k]
-        self._bisections[(line.combo, line.other)] = Bisection(easy, hard, self.spec.bisect_rtol,
-                                                               self.spec.bisect_steps, axis.integer)
+        self._bisections[(line.combo, line.other)] = Bisection(
+            easy, hard, self.spec.bisect_rtol, self.spec.bisect_steps, axis.integer
+        )
         line.status, line.easy, line.hard = "running", easy, hard
 
 
@@ -401,11 +425,15 @@ def plan(spec: StressSpec, registry, out_dir: Path) -> StressSweep:
     if spec.bisect is not None:
         names = [a.name for a in axes]
         if spec.bisect not in names:
-            raise ConfigError(f"--bisect {spec.bisect}: not a swept axis ({', '.join(names)}); sweep it with "
-                              f"--axis {spec.bisect}=... to bracket its boundary")
+            raise ConfigError(
+                f"--bisect {spec.bisect}: not a swept axis ({', '.join(names)}); sweep it with "
+                f"--axis {spec.bisect}=... to bracket its boundary"
+            )
         if not axes[names.index(spec.bisect)].monotone:
-            raise ConfigError(f"--bisect {spec.bisect}: the axis is not monotone; say in which direction runs get "
-                              f"harder with --harder {spec.bisect}=up (or down)")
+            raise ConfigError(
+                f"--bisect {spec.bisect}: the axis is not monotone; say in which direction runs get "
+                f"harder with --harder {spec.bisect}=up (or down)"
+            )
     sweep = StressSweep(spec, axes, combos, registry, out_dir)
     problems: dict[str, list[str]] = {}
     for ci, combo in enumerate(combos):
@@ -425,8 +453,10 @@ def plan(spec: StressSpec, registry, out_dir: Path) -> StressSweep:
                 problems.setdefault(str(exc), []).append(label)
     if problems:
         n = len(sweep.points)
-        lines = [f"{msg} [at {len(labels)} of {n} points: {'; '.join(labels[:3])}{'; ...' if len(labels) > 3 else ''}]"
-                 for msg, labels in problems.items()]
+        lines = [
+            f"{msg} [at {len(labels)} of {n} points: {'; '.join(labels[:3])}{'; ...' if len(labels) > 3 else ''}]"
+            for msg, labels in problems.items()
+        ]
         raise ConfigError("the stress sweep was not started: " + " | ".join(lines))
     k = sweep.bisect_axis()
     if k is not None:

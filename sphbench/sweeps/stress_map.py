@@ -20,23 +20,45 @@ if TYPE_CHECKING:
 #: codes of the map's ``state`` variable (CF flag_values / flag_meanings)
 STATE_CODES = {"stable": 0, "degraded": 1, "unstable": 2, "skipped": -1, "error": -2, "claimed": -3, "not_run": -4}
 #: colours of the classes in the heat map (colour-blind-safe: Okabe-Ito where it has them)
-STATE_COLOURS = {"not_run": "#ffffff", "claimed": "#cc79a7", "error": "#404040", "skipped": "#d9d9d9",
-                 "stable": "#009e73", "degraded": "#e69f00", "unstable": "#d55e00"}
+STATE_COLOURS = {
+    "not_run": "#ffffff",
+    "claimed": "#cc79a7",
+    "error": "#404040",
+    "skipped": "#d9d9d9",
+    "stable": "#009e73",
+    "degraded": "#e69f00",
+    "unstable": "#d55e00",
+}
 #: short names of the detectors, for map cells
-DETECTOR_SHORT = {"penetration": "pen", "energy_growth": "E+", "iteration_cap": "cap", "density_error": "rho",
-                  "relaxation_capped": "relax", "incomplete": "trig", "non_finite": "nan",
-                  "neighbour_overflow": "nbrs",
-                  "left_domain": "out", "max_speed": "vmax", "density_blowup": "rho!", "unstable": "?"}
+DETECTOR_SHORT = {
+    "penetration": "pen",
+    "energy_growth": "E+",
+    "iteration_cap": "cap",
+    "density_error": "rho",
+    "relaxation_capped": "relax",
+    "incomplete": "trig",
+    "non_finite": "nan",
+    "neighbour_overflow": "nbrs",
+    "left_domain": "out",
+    "max_speed": "vmax",
+    "density_blowup": "rho!",
+    "unstable": "?",
+}
 
 
 # -- the map -----------------------------------------------------------------------------------------------
 def sweep_id(sweep: StressSweep) -> str:
     """Hash of what defines the sweep (combinations, axes, bounds, early stop, bisection, shared config)."""
     spec = sweep.spec
-    ident = {"combinations": [c.label for c in sweep.combos],
-             "axes": [[a.name, list(a.values), a.harder] for a in sweep.axes],
-             "bounds": spec.bounds.model_dump(), "early_stop": spec.early_stop, "stop_on": spec.stop_on,
-             "bisect": [spec.bisect, spec.bisect_rtol, spec.bisect_steps], "base": spec.base}
+    ident = {
+        "combinations": [c.label for c in sweep.combos],
+        "axes": [[a.name, list(a.values), a.harder] for a in sweep.axes],
+        "bounds": spec.bounds.model_dump(),
+        "early_stop": spec.early_stop,
+        "stop_on": spec.stop_on,
+        "bisect": [spec.bisect, spec.bisect_rtol, spec.bisect_steps],
+        "base": spec.base,
+    }
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -55,10 +77,13 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
     dims = ("combination",) + tuple(f"axis_{k}" for k in range(len(axes)))
     shape = (len(combos),) + tuple(len(a.values) for a in axes)
     state = np.full(shape, STATE_CODES["not_run"], dtype=np.int8)
-    text = {name: np.full(shape, "", dtype=object) for name in ("detector", "fired", "reason", "run_file",
-                                                                "config_hash")}
-    num = {name: np.full(shape, np.nan) for name in ("energy_growth", "penetration_fraction", "cap_fraction",
-                                                     "density_error", "wall_time_s")}
+    text = {
+        name: np.full(shape, "", dtype=object) for name in ("detector", "fired", "reason", "run_file", "config_hash")
+    }
+    num = {
+        name: np.full(shape, np.nan)
+        for name in ("energy_growth", "penetration_fraction", "cap_fraction", "density_error", "wall_time_s")
+    }
     for p in sweep.grid_points():
         assert p.index is not None  # a grid point
         at = (p.combo,) + p.index
@@ -77,24 +102,55 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
                 num["wall_time_s"][at] = p.outcome.summary.get("wall_time_s", np.nan) if p.outcome.summary else np.nan
     flags = sorted(STATE_CODES.items(), key=lambda kv: kv[1])
     data = {
-        "state": (dims, state, {"long_name": "stability class of the point", "units": "1",
-                                "flag_values": np.array([v for _, v in flags], dtype=np.int8),
-                                "flag_meanings": " ".join(k for k, _ in flags)}),
-        "detector": (dims, text["detector"], {"long_name": "the detector that decided the class ('' if stable)",
-                                              "units": "1"}),
+        "state": (
+            dims,
+            state,
+            {
+                "long_name": "stability class of the point",
+                "units": "1",
+                "flag_values": np.array([v for _, v in flags], dtype=np.int8),
+                "flag_meanings": " ".join(k for k, _ in flags),
+            },
+        ),
+        "detector": (
+            dims,
+            text["detector"],
+            {"long_name": "the detector that decided the class ('' if stable)", "units": "1"},
+        ),
         "fired": (dims, text["fired"], {"long_name": "every detector that fired, comma-separated", "units": "1"}),
-        "reason": (dims, text["reason"], {"long_name": "why: the detector's finding, the error, or the failure a "
-                                          "skipped point is beyond", "units": "1"}),
+        "reason": (
+            dims,
+            text["reason"],
+            {
+                "long_name": "why: the detector's finding, the error, or the failure a skipped point is beyond",
+                "units": "1",
+            },
+        ),
         "run_file": (dims, text["run_file"], {"long_name": "the point's run file", "units": "1"}),
         "config_hash": (dims, text["config_hash"], {"long_name": "config hash of the point's run", "units": "1"}),
-        "energy_growth": (dims, num["energy_growth"], {"long_name": "energy created with no work done, as the speed "
-                                                       "every particle would gain", "units": "m/s"}),
-        "penetration_fraction": (dims, num["penetration_fraction"], {
-            "long_name": "fraction of steps with a fluid particle behind a wall", "units": "1"}),
-        "cap_fraction": (dims, num["cap_fraction"], {"long_name": "fraction of steps whose pressure solve stopped "
-                                                     "at the iteration cap unconverged", "units": "1"}),
-        "density_error": (dims, num["density_error"], {"long_name": "time mean of the measured mean density error",
-                                                       "units": "1"}),
+        "energy_growth": (
+            dims,
+            num["energy_growth"],
+            {"long_name": "energy created with no work done, as the speed every particle would gain", "units": "m/s"},
+        ),
+        "penetration_fraction": (
+            dims,
+            num["penetration_fraction"],
+            {"long_name": "fraction of steps with a fluid particle behind a wall", "units": "1"},
+        ),
+        "cap_fraction": (
+            dims,
+            num["cap_fraction"],
+            {
+                "long_name": "fraction of steps whose pressure solve stopped at the iteration cap unconverged",
+                "units": "1",
+            },
+        ),
+        "density_error": (
+            dims,
+            num["density_error"],
+            {"long_name": "time mean of the measured mean density error", "units": "1"},
+        ),
         "wall_time_s": (dims, num["wall_time_s"], {"long_name": "wall-clock time of the run's steps", "units": "s"}),
     }
     coords: dict[str, Any] = {
@@ -105,11 +161,20 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
         "boundary": ("combination", [c.boundary for c in combos], {"long_name": "boundary method"}),
     }
     for j, a in enumerate(axes):
-        coords[f"axis_{j}"] = (f"axis_{j}", np.asarray(a.values), {
-            "long_name": a.long_name or a.name, "units": a.units or "1", "axis_name": a.name,
-            "harder": a.harder or "none", "config_path": NAMED_AXES[a.name][0] if a.name in NAMED_AXES else a.name})
-    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()},
-                    coords={k: xr.Variable(*v) for k, v in coords.items()})
+        coords[f"axis_{j}"] = (
+            f"axis_{j}",
+            np.asarray(a.values),
+            {
+                "long_name": a.long_name or a.name,
+                "units": a.units or "1",
+                "axis_name": a.name,
+                "harder": a.harder or "none",
+                "config_path": NAMED_AXES[a.name][0] if a.name in NAMED_AXES else a.name,
+            },
+        )
+    ds = xr.Dataset(
+        {k: xr.Variable(*v) for k, v in data.items()}, coords={k: xr.Variable(*v) for k, v in coords.items()}
+    )
     k = sweep.bisect_axis()
     if k is not None:
         axis = axes[k]
@@ -124,12 +189,21 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
             stable[at], failing[at], status[at], note[at] = line.easy, line.hard, line.status, line.note
             probes[at] = len(line.probes)
         word = "largest" if axis.harder == "up" else "smallest"
-        ds["bisect_stable"] = (bdims, stable, {"long_name": f"{word} stable {axis.name} found",
-                                               "units": axis.units or "1"})
-        ds["bisect_failing"] = (bdims, failing, {"long_name": f"closest {axis.name} beyond it that is not stable",
-                                                 "units": axis.units or "1"})
-        ds["bisect_status"] = (bdims, status, {"long_name": "bracketed | all_stable | none_stable | error | not_run",
-                                               "units": "1"})
+        ds["bisect_stable"] = (
+            bdims,
+            stable,
+            {"long_name": f"{word} stable {axis.name} found", "units": axis.units or "1"},
+        )
+        ds["bisect_failing"] = (
+            bdims,
+            failing,
+            {"long_name": f"closest {axis.name} beyond it that is not stable", "units": axis.units or "1"},
+        )
+        ds["bisect_status"] = (
+            bdims,
+            status,
+            {"long_name": "bracketed | all_stable | none_stable | error | not_run", "units": "1"},
+        )
         ds["bisect_note"] = (bdims, note, {"long_name": "what limited the bisection", "units": "1"})
         ds["bisect_probes"] = (bdims, probes, {"long_name": "bisection runs", "units": "1"})
     spec = sweep.spec
@@ -139,17 +213,25 @@ def map_dataset(sweep: StressSweep) -> xr.Dataset:
         "title": "sphbench stress map: " + " x ".join(a.name for a in axes),
         "source": f"sphbench {sphbench.__version__}",
         "sweep_id": sweep_id(sweep),
-        "axes": json.dumps([{"name": a.name, "values": list(a.values), "harder": a.harder, "units": a.units}
-                            for a in axes]),
+        "axes": json.dumps(
+            [{"name": a.name, "values": list(a.values), "harder": a.harder, "units": a.units} for a in axes]
+        ),
         "bounds": json.dumps(spec.bounds.model_dump()),
         "early_stop": int(spec.early_stop),
         "stop_on": spec.stop_on,
         "bisect_axis": spec.bisect or "",
         "bisect_rtol": spec.bisect_rtol,
         "bisect_steps": spec.bisect_steps,
-        "bisection": json.dumps([{"combination": sweep.combos[ci].label, "other": list(other),
-                                  "probes": [{"value": v, "result": r, "run_file": f} for v, r, f in line.probes]}
-                                 for (ci, other), line in sweep.lines.items()]),
+        "bisection": json.dumps(
+            [
+                {
+                    "combination": sweep.combos[ci].label,
+                    "other": list(other),
+                    "probes": [{"value": v, "result": r, "run_file": f} for v, r, f in line.probes],
+                }
+                for (ci, other), line in sweep.lines.items()
+            ]
+        ),
         "base_config": json.dumps(spec.base, sort_keys=True, default=str),
         "combination_errors": json.dumps({c.label: c.error for c in combos if c.error}),
         "executor": sweep.executor_description,
@@ -184,8 +266,10 @@ def heat_map_figure(ds: xr.Dataset):
     index = {STATE_CODES[n]: k for k, n in enumerate(names)}
     state = np.vectorize(lambda c: index.get(int(c), 0))(ds["state"].values)
     axes = [ds[f"axis_{k}"] for k in range(ds["state"].ndim - 1)]
-    labels = [f"{m} {e}{'/' + v if v else ''}" for m, e, v in zip(ds["method"].values, ds["experiment"].values,
-                                                                 ds["variant"].values, strict=True)]
+    labels = [
+        f"{m} {e}{'/' + v if v else ''}"
+        for m, e, v in zip(ds["method"].values, ds["experiment"].values, ds["variant"].values, strict=True)
+    ]
     detector = ds["detector"].values
     has_bisect = "bisect_stable" in ds
 
@@ -202,8 +286,15 @@ def heat_map_figure(ds: xr.Dataset):
             if names[v] == "skipped":
                 short = "skip"
             if short:
-                axe.text(c, r, short, ha="center", va="center", fontsize=7,
-                         color="white" if names[v] in ("error", "unstable", "stable") else "black")
+                axe.text(
+                    c,
+                    r,
+                    short,
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="white" if names[v] in ("error", "unstable", "stable") else "black",
+                )
 
     if len(axes) == 1:
         n, m = state.shape
@@ -240,8 +331,16 @@ def heat_map_figure(ds: xr.Dataset):
             axe.set_ylabel(axis_label(axes[1]), fontsize=8)
             axe.set_title(labels[k], fontsize=9)
     present = sorted({int(v) for v in np.unique(state)})
-    fig.legend(handles=[Patch(facecolor=STATE_COLOURS[names[v]], edgecolor="black", label=names[v].replace("_", " "))
-                        for v in present], loc="lower center", ncol=len(present), fontsize=8, frameon=False)
+    fig.legend(
+        handles=[
+            Patch(facecolor=STATE_COLOURS[names[v]], edgecolor="black", label=names[v].replace("_", " "))
+            for v in present
+        ],
+        loc="lower center",
+        ncol=len(present),
+        fontsize=8,
+        frameon=False,
+    )
     fig.suptitle(ds.attrs.get("title", "stress map"), fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 0.95))
     return fig

@@ -39,14 +39,22 @@ __version__ = "0.2.0"
 
 class ShepardConfig(PluginConfig):
     diagonal_factor: Literal[1, 2] = Field(
-        2, description="c_b in the solver's diagonal: 2 bounds the exact 1 + w_ib/S_b from above (default); 1 "
-        "ignores that p_b follows p_i")
+        2,
+        description="c_b in the solver's diagonal: 2 bounds the exact 1 + w_ib/S_b from above (default); 1 "
+        "ignores that p_b follows p_i",
+    )
 
 
 @wp.kernel
-def shepard_average(x_f: wp.array(dtype=wp.vec3), rho: wp.array(dtype=float), p_f: wp.array(dtype=float),
-                    nb: Neighborhood, prm: SphParams, world_active: wp.array(dtype=wp.int32),
-                    p_b: wp.array(dtype=float)):
+def shepard_average(
+    x_f: wp.array(dtype=wp.vec3),
+    rho: wp.array(dtype=float),
+    p_f: wp.array(dtype=float),
+    nb: Neighborhood,
+    prm: SphParams,
+    world_active: wp.array(dtype=wp.int32),
+    p_b: wp.array(dtype=float),
+):
     """p_b = sum_f V_f W_bf p_f / sum_f V_f W_bf [Pa] (0 without fluid neighbours)."""
     b = wp.tid()
     if world_active[nb.b_world[b]] == 0:  # that world's solve has converged: its pressures stay
@@ -86,9 +94,13 @@ class ShepardPressure(Boundary):
         ctx = self.ctx
         if ctx.n_boundary == 0:
             return
-        wp.launch(shepard_average, ctx.n_boundary,
-                  inputs=[ctx.state.x, ctx.state.rho, pctx.pressure, ctx.nb, ctx.params, pctx.world_active],
-                  outputs=[self.pressure_array(pctx.kind)], device=ctx.device)
+        wp.launch(
+            shepard_average,
+            ctx.n_boundary,
+            inputs=[ctx.state.x, ctx.state.rho, pctx.pressure, ctx.nb, ctx.params, pctx.world_active],
+            outputs=[self.pressure_array(pctx.kind)],
+            device=ctx.device,
+        )
 
     def begin_solve(self, pctx: PressureSolveContext) -> None:
         self._average(pctx)  # from the solver's initial guess (its warm start)
