@@ -51,6 +51,14 @@ def described(var: xr.DataArray, **attrs: str | float | int) -> xr.DataArray:
     return var
 
 
+def check_in_cell(name: str, offset: tuple[float, float]) -> tuple[float, float]:
+    """An offset in lattice units (a boundary cell, or a grid step) must lie in one cell: each component in
+    [0, 1); a config error naming the field otherwise."""
+    if not all(0.0 <= c < 1.0 for c in offset):
+        raise ValueError(f"{name} = {list(offset)}: each component must be in [0, 1) (one cell)")
+    return offset
+
+
 def check_push_reachable(speed_tolerance: float, target_speed: float) -> None:
     """A push that stops at target_speed - speed_tolerance [m/s] must start below it: with the tolerance at or
     above the target the trigger holds at rest and the push ends on its first step (a config error)."""

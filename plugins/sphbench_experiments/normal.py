@@ -38,7 +38,7 @@ from typing import Literal
 
 import numpy as np
 import xarray as xr
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from sphbench.api import Experiment, JitteredConfig
 from sphbench.config import PhysicsConfig
@@ -46,7 +46,7 @@ from sphbench.protocol import FrameField, Phase, Probe, Protocol, Trigger
 from sphbench.scene import Scene, centred_plane, hex_sheet
 from sphbench.store import metric
 from sphbench_experiments import CITATION
-from sphbench_experiments.common import described, phase_window, steps_between
+from sphbench_experiments.common import check_in_cell, described, phase_window, steps_between
 from sphbench_experiments.scaling import FroudeScaledConfig
 
 CONTACT = Probe(name="contact", quantity="boundary_contact", reduction="max", units="1",
@@ -69,6 +69,15 @@ class NormalSingleConfig(JitteredConfig):
     contact_time: float = Field(1.0, gt=0, description="an impact still in contact after this long stops [s]")
     patch: float | None = Field(None, gt=0, description="half side of each impact's plane patch [m] (default: "
                                 "support radius + 0.2 m)")
+    grid_offset: tuple[float, float] = Field(
+        (0.0, 0.0), description="the grid's first start position from a boundary sample, in grid steps (each in "
+        "[0, 1)): moves every impact by the same fraction of a step, so the grid still covers one lattice cell "
+        "and its divergence still wraps; a convergence check of the sampling (benchmarks/convergence_checks.py)")
+
+    @field_validator("grid_offset")
+    @classmethod
+    def _in_step(cls, v: tuple[float, float]) -> tuple[float, float]:
+        return check_in_cell("grid_offset", v)
 
 
 class NormalSingle(_Normal):
@@ -83,17 +92,18 @@ class NormalSingle(_Normal):
         half = cfg.patch if cfg.patch is not None else h + 0.2
         plane = centred_plane(half, s)
         step = s / cfg.grid
+        gx, gy = cfg.grid_offset
         worlds = []
         for j in range(cfg.grid):
             for i in range(cfg.grid):
-                x = np.array([[i * step, j * step, cfg.height]])
+                x = np.array([[(i + gx) * step, (j + gy) * step, cfg.height]])
                 worlds.append(Scene(x, np.array([[0.0, 0.0, -cfg.speed]]), plane.copy(),
                                     domain_lo=np.array([-half - h, -half - h, -h]),
                                     domain_hi=np.array([half + h, half + h, cfg.height + 1.0]), fluid_pairs=False,
                                     boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1))))
         scene = Scene.concat(worlds, gap=3.0 * h)
         scene.info = {"paper_count": 961, "generated_count": cfg.grid**2, "grid": cfg.grid, "grid_step_m": step,
-                      "worlds": cfg.grid**2}
+                      "grid_offset": list(cfg.grid_offset), "worlds": cfg.grid**2}
         return scene
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
@@ -143,7 +153,9 @@ class NormalSingle(_Normal):
             "final_velocity": metric(grid_v, "m/s", "final velocity of each impact (the arrow map's data)",
                                      dims=("grid_y", "grid_x", "component")),
         }
-        coords = {"grid_x_offset": ("grid_x", np.arange(n) * step), "grid_y_offset": ("grid_y", np.arange(n) * step)}
+        gx, gy = cfg.grid_offset
+        coords = {"grid_x_offset": ("grid_x", (np.arange(n) + gx) * step),
+                  "grid_y_offset": ("grid_y", (np.arange(n) + gy) * step)}
         ds = xr.Dataset(out, coords=coords)
         ds["grid_x_offset"].attrs = {"units": "m", "long_name": "start x offset from a boundary sample"}
         ds["grid_y_offset"].attrs = {"units": "m", "long_name": "start y offset from a boundary sample"}
@@ -193,6 +205,14 @@ class NormalConfig(JitteredConfig):
         "the run; one that leaves below the plane went through it and stops the run either way")
     splash_limit: float = Field(0.05, ge=0.0, le=1.0, description="with splash = 'remove', the fraction of the fluid "
                                 "that may splash away before the run counts as unstable")
+    lattice_offset: tuple[float, float] = Field(
+        (0.31, 0.17), description="the fluid's centre (x, y) from a boundary sample, in units of the boundary "
+        "spacing (each in [0, 1)); the default is a generic site, off the square lattice's symmetry lines")
+
+    @field_validator("lattice_offset")
+    @classmethod
+    def _in_cell(cls, v: tuple[float, float]) -> tuple[float, float]:
+        return check_in_cell("lattice_offset", v)
 
 
 def rebound_window(vz: np.ndarray, after: np.ndarray, tolerance: float) -> tuple[np.ndarray, bool]:
@@ -287,7 +307,8 @@ class _NormalShape(_Normal):
         height, speed, plane_size, after_time = self.sized()
         fluid, paper = self.shape(physics)
         info = {"paper_count": paper, "generated_count": int(fluid.shape[0]), **self.shape_info(fluid),
-                "scale": float(getattr(self.config, "scale", 1.0))}
+                "scale": float(getattr(self.config, "scale", 1.0)),
+                "lattice_offset": list(self.config.lattice_offset)}
         fluid[:, 2] += height - fluid[:, 2].min()
         half = 0.5 * plane_size
         plane = centred_plane(half, s)
@@ -334,7 +355,8 @@ class NormalSheet(_NormalShape):
 
     def shape(self, physics: PhysicsConfig):
         s = physics.boundary_spacing
-        return hex_sheet(3, physics.fluid_spacing, (0.31 * s, 0.17 * s, 0.0)), 37
+        ox, oy = self.config.lattice_offset
+        return hex_sheet(3, physics.fluid_spacing, (ox * s, oy * s, 0.0)), 37
 
 
 class BallConfig(NormalConfig, FroudeScaledConfig):
@@ -378,7 +400,8 @@ class NormalBulk(_NormalShape):
         if cfg.count_mode == "paper":
             pts = pts[np.argsort(np.linalg.norm(pts, axis=1), kind="stable")[:cfg.count(359)]]
         s = physics.boundary_spacing
-        return pts + np.array([0.31 * s, 0.17 * s, 0.0]), 359
+        ox, oy = cfg.lattice_offset
+        return pts + np.array([ox * s, oy * s, 0.0]), 359
 
     def shape_info(self, fluid: np.ndarray) -> dict:
         centre = fluid.mean(axis=0)
