@@ -54,11 +54,13 @@ SHIFTED_SITE = "[0.62, 0.41]"
 
 @dataclass(frozen=True)
 class Check:
-    """One experiment's checks: its metrics (name -> rating direction: min, zero or max), the settings every
-    run of it gets (``base``), the shifted scene's setting, and the default and alternative snapshot interval
-    (None: the metrics read no frames that the interval could change)."""
+    """One experiment's checks: its metrics (name -> rating direction: min, max, zero, or zero+ where b > 0 is
+    unreasonable and ranks below every b <= 0), metrics derived from the run file (a name of DERIVED), the
+    settings every run of it gets (``base``), the shifted scene's setting, and the default and alternative
+    snapshot interval (None: the metrics read no frames that the interval could change)."""
 
     metrics: dict[str, str]
+    derived: str | None = None
     variants: tuple[str, ...] = ("",)
     base: tuple[str, ...] = ()
     shift: str | None = None
@@ -68,9 +70,10 @@ class Check:
 
 CHECKS: dict[str, Check] = {
     "tangential_single": Check(
-        metrics={"b": "zero", "v0": "zero", "distance": "max", "H_rel_std": "min", "E_avg_mean": "max",
-                 "fit_residual": "min"},
-        variants=("generic",), shift=f"tangential_single.lattice_offset={SHIFTED_SITE}", snapshot=(0.01, 0.005)),
+        metrics={"b": "zero+", "b_start_energy": "zero+", "v0": "zero", "distance": "max", "H_rel_std": "min",
+                 "E_avg_mean": "max", "fit_residual": "min"},
+        derived="b_start_energy", variants=("generic",), shift=f"tangential_single.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005)),
     "corner_single": Check(
         metrics={"vz_max": "min", "vx_after": "min", "rise": "min"},
         shift=f"corner_single.lattice_offset={SHIFTED_SITE}", snapshot=(0.002, 0.001)),
@@ -91,10 +94,26 @@ CHECKS: dict[str, Check] = {
         variants=("ring1", "ring2"), shift=f"no_motion_sheet.lattice_offset={SHIFTED_SITE}",
         snapshot=(0.01, 0.005)),
     "tangential_sheet": Check(
-        metrics={"b": "zero", "v0": "zero", "distance": "max", "H_rel_std": "min"},
-        variants=("ring1", "ring2"), shift=f"tangential_sheet.lattice_offset={SHIFTED_SITE}",
+        metrics={"b": "zero+", "b_start_energy": "zero+", "v0": "zero", "distance": "max", "H_rel_std": "min"},
+        derived="b_start_energy", variants=("ring1", "ring2"), shift=f"tangential_sheet.lattice_offset={SHIFTED_SITE}",
         snapshot=(0.01, 0.005)),
 }
+
+def b_start_energy(path: str) -> dict[str, float]:
+    """b of the stored coast refitted with a = the measured start energy (fit_amplitude = 'start_energy') from the
+    run file's own series: without the push trigger's overshoot of the nominal speed in the amplitude."""
+    import xarray as xr
+
+    from sphbench_experiments.tangential import exponential_rate
+
+    with xr.open_dataset(path) as ds:
+        b, _ = exponential_rate(ds["eval_frame_time"].values, ds["E_avg_series"].values, float(ds["E_start"]))
+    return {"b_start_energy": b}
+
+
+DERIVED = {"b_start_energy": b_start_energy}
+#: relative difference under which two methods count as tied in the order table (the rating's tie_tolerance)
+TIE = 0.15
 
 COLUMNS = ("default", "tol/10", "sweeps", "dt/2", "shifted", "snap")
 
@@ -117,7 +136,7 @@ def variant_settings(check: Check, solver: str, column: str) -> tuple[str, ...] 
 
 
 def run_one(exp: str, variant: str, solver: str, boundary: str, settings: tuple[str, ...], store: Path,
-            redo: bool, timeout: float) -> dict:
+            redo: bool, timeout: float, derived: str | None = None) -> dict:
     """One sphbench run through the CLI; its --json summary (or an error record)."""
     cmd = [sys.executable, "-m", "sphbench", "run", "--exp", exp, "--solver", solver, "--boundary", boundary,
            "--device", "cpu", "--quiet", "--json", "--out", str(store)]
@@ -139,6 +158,9 @@ def run_one(exp: str, variant: str, solver: str, boundary: str, settings: tuple[
         return {"status": "error", "metrics": {}, "wall": wall, "cmd": cmd, "stderr": proc.stderr[-2000:]}
     out["wall"] = wall
     out["cmd"] = cmd
+    if derived and out.get("path") and out.get("status") in ("ok", "incomplete"):
+        for name, val in DERIVED[derived](out["path"]).items():
+            out.setdefault("metrics", {})[name] = {"value": val}
     return out
 
 
@@ -157,16 +179,47 @@ def rel_change(x: float, ref: float) -> float:
 
 
 def order(values: dict[str, float], direction: str) -> str:
-    """The boundary methods from best to worst by the rating's direction ('zero': by |x|; b > 0 counts as
-    worse than any b <= 0, as the rating's unreasonable scale does for tangential b), e.g. 'pb<pm<mls'."""
+    """The boundary methods from best to worst by the rating's direction ('zero': by |x|; 'zero+': b > 0 below
+    every b <= 0, as the rating's unreasonable scale puts it), neighbours within TIE of each other (relative)
+    joined by '=' (the rating cannot tell them apart), e.g. 'pb<pm=mls'."""
     finite = {k: v for k, v in values.items() if math.isfinite(v)}
+    if not finite:
+        return "-"
     if direction == "max":
-        key = {k: -v for k, v in finite.items()}
-    elif direction == "zero":
-        key = {k: abs(v) for k, v in finite.items()}
+        key = {k: (0, -v) for k, v in finite.items()}
+    elif direction in ("zero", "zero+"):
+        key = {k: (int(direction == "zero+" and v > 0), abs(v)) for k, v in finite.items()}
     else:
-        key = dict(finite)
-    return "<".join(sorted(key, key=key.get)) if key else "-"
+        key = {k: (0, v) for k, v in finite.items()}
+    names = sorted(key, key=key.get)
+    groups = [[names[0]]]
+    for prev, name in zip(names, names[1:], strict=False):
+        (cp, xp), (cn, xn) = key[prev], key[name]
+        if cp == cn and abs(xn - xp) <= TIE * max(abs(xp), abs(xn)):
+            groups[-1].append(name)
+        else:
+            groups.append([name])
+    return "<".join("=".join(sorted(g)) for g in groups)
+
+
+def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict[str, float]:
+    """The shipped rule's whole scores of one measure (sphbench.ratings.score_measure with the rule and tie
+    tolerance of configs/measures.toml); 'zero+' is direction zero with b > 0 unreasonable."""
+    from sphbench.ratings import score_measure
+
+    return score_measure({m: (v if math.isfinite(v) else None) for m, v in values.items()},
+                         "zero" if direction == "zero+" else direction, tie_tolerance=TIE,
+                         unreasonable="positive" if direction == "zero+" else "none", unstable=unstable,
+                         rule="linear")
+
+
+def text(scored: dict[str, float]) -> str:
+    """Scores as 'D pm 6 pb 1 mls 6; I ...' (D: dfsph, I: iisph; boundaries in the order run)."""
+    by_solver: dict[str, list[str]] = {}
+    for m, v in scored.items():
+        solver, boundary = m.split("+", 1)
+        by_solver.setdefault(solver, []).append(f"{boundary} {v:g}")
+    return "; ".join(f"{solver[0].upper()} {' '.join(parts)}" for solver, parts in by_solver.items()) or "-"
 
 
 def fmt(x: float) -> str:
@@ -176,18 +229,19 @@ def fmt(x: float) -> str:
 
 
 def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns: list[str], store: Path,
-            redo: bool, timeout: float, log) -> list[dict]:
+            redo: bool, timeout: float, log, variants: list[str] | None = None) -> list[dict]:
     results = []
     for exp in exps:
         check = CHECKS[exp]
-        for variant in check.variants:
+        for variant in (v for v in check.variants if not variants or not v or v in variants):
             for solver in solvers:
                 for boundary in boundaries:
                     for column in columns:
                         settings = variant_settings(check, solver, column)
                         if settings is None:
                             continue
-                        rec = run_one(exp, variant, solver, boundary, check.base + settings, store, redo, timeout)
+                        rec = run_one(exp, variant, solver, boundary, check.base + settings, store, redo, timeout,
+                                     check.derived)
                         rec.update(exp=exp, variant=variant, column=column, solver_name=solver,
                                    boundary_name=boundary, settings=list(check.base + settings))
                         iters = rec.get("solver_iterations") or {}
@@ -223,28 +277,31 @@ def tables(results: list[dict], markdown: bool) -> str:
                    fmt(worst), bad]
             lines.append(("| " if markdown else "") + sep.join(row) + (" |" if markdown else ""))
     lines.append("")
-    head = ["experiment", "metric", "solver", *COLUMNS]
+    head = ["experiment", "metric", *COLUMNS]
     lines.append(("| " if markdown else "") + sep.join(head) + (" |" if markdown else ""))
     if markdown:
         lines.append("|" + "---|" * len(head))
     groups: dict[tuple, dict[str, dict[str, dict]]] = {}
     for r in results:
-        groups.setdefault((r["exp"], r["variant"], r["solver_name"]), {}).setdefault(r["column"], {})[
-            r["boundary_name"]] = r
-    for (exp, variant, solver), cols in groups.items():
+        groups.setdefault((r["exp"], r["variant"]), {}).setdefault(r["column"], {})[
+            f"{r['solver_name']}+{r['boundary_name']}"] = r
+    for (exp, variant), cols in groups.items():
         for metric, direction in CHECKS[exp].metrics.items():
-            orders = {c: order({b: value(rec, metric) for b, rec in cols[c].items() if rec.get("status") == "ok"},
-                               direction) for c in COLUMNS if c in cols}
-            base = orders.get("default")
-            cells = [(orders[c] + ("" if c == "default" or orders[c] == base else " *")) if c in orders else ""
+            scored = {c: scores({m: value(rec, metric) for m, rec in cols[c].items() if rec.get("status") == "ok"},
+                                direction, {m for m, rec in cols[c].items() if rec.get("status") == "unstable"})
+                      for c in COLUMNS if c in cols}
+            base = scored.get("default")
+            cells = [(text(scored[c]) + ("" if c == "default" or scored[c] == base else " *")) if c in scored else ""
                      for c in COLUMNS]
             name = f"{exp}:{variant}" if variant else exp
-            order_rows.append(("| " if markdown else "") + sep.join([name, metric, solver, *cells])
+            order_rows.append(("| " if markdown else "") + sep.join([name, metric, *cells])
                               + (" |" if markdown else ""))
     lines.extend(order_rows)
     lines.append("")
     lines.append("max rel: the largest |variant - default| / |default| over the columns run; "
-                 "* in the order table: the order of the boundary methods differs from the default's")
+                 "second table: the scores the shipped rating rule (configs/measures.toml: linear, 15 % ties, whole "
+                 "scores) gives each run of a column, over all solvers and boundaries run together; * where they "
+                 "differ from the default column's")
     return "\n".join(lines)
 
 
@@ -254,11 +311,13 @@ def main(argv: list[str] | None = None) -> int:
                                                  "normal_single", "normal_sheet"], choices=sorted(CHECKS))
     ap.add_argument("--solvers", nargs="+", default=["dfsph"], choices=sorted(TIGHT))
     ap.add_argument("--boundaries", nargs="+", default=["pm", "pb", "mls"])
+    ap.add_argument("--variants", nargs="+", help="only these experiment variants (e.g. ring1)")
     ap.add_argument("--columns", nargs="+", default=list(COLUMNS), choices=COLUMNS)
     ap.add_argument("--store", type=Path, default=Path("runs-convergence"), help="run store (reused between calls)")
     ap.add_argument("--json", type=Path, help="write every run's summary here")
     ap.add_argument("--markdown", action="store_true", help="tables as Markdown")
     ap.add_argument("--redo", action="store_true", help="recompute stored runs")
+    ap.add_argument("--from-json", type=Path, nargs="+", help="print the tables of earlier --json files (no runs)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="per run [s]")
     args = ap.parse_args(argv)
     if "default" not in args.columns:
@@ -267,8 +326,17 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
+    if args.from_json:
+        results = [r for p in args.from_json for r in json.loads(p.read_text())]
+        for r in results:  # derived metrics added since the file was written, from the stored runs
+            derived = CHECKS[r["exp"]].derived
+            if derived and r.get("path") and Path(r["path"]).exists() and r.get("status") in ("ok", "incomplete"):
+                for name, val in DERIVED[derived](r["path"]).items():
+                    r.setdefault("metrics", {}).setdefault(name, {"value": val})
+        print(tables(results, args.markdown))
+        return 0
     results = collect(args.exp, args.solvers, args.boundaries, args.columns, args.store, args.redo, args.timeout,
-                      log)
+                      log, args.variants)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1, default=str))
     print(tables(results, args.markdown))
