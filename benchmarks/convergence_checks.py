@@ -229,7 +229,10 @@ def fmt(x: float) -> str:
 
 
 def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns: list[str], store: Path,
-            redo: bool, timeout: float, log, variants: list[str] | None = None) -> list[dict]:
+            redo: bool, timeout: float, log, variants: list[str] | None = None,
+            save: Path | None = None) -> list[dict]:
+    """Every run of the checks, in order; with ``save``, the summaries so far are written there after each run
+    (a stopped call keeps what it measured)."""
     results = []
     for exp in exps:
         check = CHECKS[exp]
@@ -248,6 +251,8 @@ def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns:
                         log(f"{exp}:{variant or '-'} {solver}+{boundary} {column}: {rec.get('status')} "
                             f"({rec['wall']:.1f} s; iterations {json.dumps(iters)})")
                         results.append(rec)
+                        if save:
+                            save.write_text(json.dumps(results, indent=1, default=str))
     return results
 
 
@@ -336,9 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         print(tables(results, args.markdown))
         return 0
     results = collect(args.exp, args.solvers, args.boundaries, args.columns, args.store, args.redo, args.timeout,
-                      log, args.variants)
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1, default=str))
+                      log, args.variants, args.json)
     print(tables(results, args.markdown))
     return 0
 
