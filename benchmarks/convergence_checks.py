@@ -202,6 +202,15 @@ def order(values: dict[str, float], direction: str) -> str:
     return "<".join("=".join(sorted(g)) for g in groups)
 
 
+def ok_values(runs: dict[str, dict], metric: str) -> dict[str, float]:
+    """method -> the metric's value, of the runs that ended ok (incomplete, capped and error runs are not rated)."""
+    return {m: value(rec, metric) for m, rec in runs.items() if rec.get("status") == "ok"}
+
+
+def unstable(runs: dict[str, dict]) -> set[str]:
+    return {m for m, rec in runs.items() if rec.get("status") == "unstable"}
+
+
 def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict[str, float]:
     """The shipped rule's whole scores of one measure (sphbench.ratings.score_measure with the rule and tie
     tolerance of configs/measures.toml); 'zero+' is direction zero with b > 0 unreasonable."""
@@ -216,7 +225,9 @@ def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict
 def text(scored: dict[str, float]) -> str:
     """Scores as 'D pm 6 pb 1 mls 6; I ...' (D: dfsph, I: iisph; boundaries in the order run)."""
     by_solver: dict[str, list[str]] = {}
-    for m, v in scored.items():
+    rank = {"pm": 0, "pb": 1, "mls": 2}
+    for m, v in sorted(scored.items(), key=lambda kv: (kv[0].split("+")[0], rank.get(kv[0].split("+")[1], 9),
+                                                         kv[0])):
         solver, boundary = m.split("+", 1)
         by_solver.setdefault(solver, []).append(f"{boundary} {v:g}")
     return "; ".join(f"{solver[0].upper()} {' '.join(parts)}" for solver, parts in by_solver.items()) or "-"
@@ -292,12 +303,18 @@ def tables(results: list[dict], markdown: bool) -> str:
             f"{r['solver_name']}+{r['boundary_name']}"] = r
     for (exp, variant), cols in groups.items():
         for metric, direction in CHECKS[exp].metrics.items():
-            scored = {c: scores({m: value(rec, metric) for m, rec in cols[c].items() if rec.get("status") == "ok"},
-                                direction, {m for m, rec in cols[c].items() if rec.get("status") == "unstable"})
-                      for c in COLUMNS if c in cols}
-            base = scored.get("default")
-            cells = [(text(scored[c]) + ("" if c == "default" or scored[c] == base else " *")) if c in scored else ""
-                     for c in COLUMNS]
+            cells = []
+            for c in COLUMNS:
+                if c not in cols:
+                    cells.append("")
+                    continue
+                here = scores(ok_values(cols[c], metric), direction, unstable(cols[c]))
+                # the default's scores over the same runs (a column run for fewer methods is compared with
+                # the default column of those methods only)
+                same = {m: v for m, v in ok_values(cols.get("default", {}), metric).items() if m in cols[c]}
+                base = scores(same, direction, unstable(cols.get("default", {})) & set(cols[c])) \
+                    if "default" in cols else here
+                cells.append(text(here) + ("" if c == "default" or here == base else " *"))
             name = f"{exp}:{variant}" if variant else exp
             order_rows.append(("| " if markdown else "") + sep.join([name, metric, *cells])
                               + (" |" if markdown else ""))
