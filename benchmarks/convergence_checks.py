@@ -17,10 +17,14 @@ time; a metric that moves a lot under these measures the harness, not the method
 Every run goes through ``python -m sphbench run ... --device cpu --quiet --json`` into one run store, so a
 second invocation reuses the stored runs (``--redo`` recomputes). The table gives, per metric, solver and
 boundary, the value of each variant and the largest relative change from the default; a second table the
-order of the boundary methods under each variant (the order the rating follows: by the measure's direction).
+whole scores the shipped rating rule gives each method under each variant (sphbench.ratings.score_measure,
+linear, 15 % ties; all solvers and boundaries of the call scored together, as a rating row does), starred
+where they differ from the default column's. Runs that are not ``ok`` (incomplete, capped) get no score.
+tangential b is also refitted with a = the measured start energy (``b_start_energy``) from the stored run.
 
     python benchmarks/convergence_checks.py --exp tangential_single corner_single --solvers dfsph \\
         --boundaries pm pb mls [--store runs-convergence] [--json results.json] [--markdown]
+    python benchmarks/convergence_checks.py --from-json results.json [more.json ...] --markdown
 
 Runs are sequential; wrap the command in ``nice`` on a shared machine.
 """
@@ -309,10 +313,11 @@ def tables(results: list[dict], markdown: bool) -> str:
                     cells.append("")
                     continue
                 here = scores(ok_values(cols[c], metric), direction, unstable(cols[c]))
-                # the default's scores over the same runs (a column run for fewer methods is compared with
-                # the default column of those methods only)
-                same = {m: v for m, v in ok_values(cols.get("default", {}), metric).items() if m in cols[c]}
-                base = scores(same, direction, unstable(cols.get("default", {})) & set(cols[c])) \
+                # the default's scores over the same methods (a column run, or rated, for fewer methods is
+                # compared with the default column of those methods only)
+                rated = set(ok_values(cols[c], metric)) | unstable(cols[c])
+                same = {m: v for m, v in ok_values(cols.get("default", {}), metric).items() if m in rated}
+                base = scores(same, direction, unstable(cols.get("default", {})) & rated) \
                     if "default" in cols else here
                 cells.append(text(here) + ("" if c == "default" or here == base else " *"))
             name = f"{exp}:{variant}" if variant else exp
