@@ -245,7 +245,7 @@ def fmt(x: float) -> str:
 
 def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns: list[str], store: Path,
             redo: bool, timeout: float, log, variants: list[str] | None = None,
-            save: Path | None = None) -> list[dict]:
+            save: Path | None = None, extra: tuple[str, ...] = ()) -> list[dict]:
     """Every run of the checks, in order; with ``save``, the summaries so far are written there after each run
     (a stopped call keeps what it measured)."""
     results = []
@@ -258,10 +258,10 @@ def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns:
                         settings = variant_settings(check, solver, column)
                         if settings is None:
                             continue
-                        rec = run_one(exp, variant, solver, boundary, check.base + settings, store, redo, timeout,
-                                     check.derived)
+                        items = check.base + extra + settings
+                        rec = run_one(exp, variant, solver, boundary, items, store, redo, timeout, check.derived)
                         rec.update(exp=exp, variant=variant, column=column, solver_name=solver,
-                                   boundary_name=boundary, settings=list(check.base + settings))
+                                   boundary_name=boundary, settings=list(items))
                         iters = rec.get("solver_iterations") or {}
                         log(f"{exp}:{variant or '-'} {solver}+{boundary} {column}: {rec.get('status')} "
                             f"({rec['wall']:.1f} s; iterations {json.dumps(iters)})")
@@ -338,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
                                                  "normal_single", "normal_sheet"], choices=sorted(CHECKS))
     ap.add_argument("--solvers", nargs="+", default=["dfsph"], choices=sorted(TIGHT))
     ap.add_argument("--boundaries", nargs="+", default=["pm", "pb", "mls"])
+    ap.add_argument("--set", dest="extra", action="append", default=[],
+                    help="a setting for every run, after the experiment's own (e.g. normal_single.grid=31)")
     ap.add_argument("--variants", nargs="+", help="only these experiment variants (e.g. ring1)")
     ap.add_argument("--columns", nargs="+", default=list(COLUMNS), choices=COLUMNS)
     ap.add_argument("--store", type=Path, default=Path("runs-convergence"), help="run store (reused between calls)")
@@ -363,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
         print(tables(results, args.markdown))
         return 0
     results = collect(args.exp, args.solvers, args.boundaries, args.columns, args.store, args.redo, args.timeout,
-                      log, args.variants, args.json)
+                      log, args.variants, args.json, tuple(args.extra))
     print(tables(results, args.markdown))
     return 0
 
