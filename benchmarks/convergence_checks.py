@@ -313,13 +313,17 @@ def tables(results: list[dict], markdown: bool) -> str:
                     cells.append("")
                     continue
                 here = scores(ok_values(cols[c], metric), direction, unstable(cols[c]))
-                # the default's scores over the same methods (a column run, or rated, for fewer methods is
-                # compared with the default column of those methods only)
-                rated = set(ok_values(cols[c], metric)) | unstable(cols[c])
-                same = {m: v for m, v in ok_values(cols.get("default", {}), metric).items() if m in rated}
-                base = scores(same, direction, unstable(cols.get("default", {})) & rated) \
-                    if "default" in cols else here
-                cells.append(text(here) + ("" if c == "default" or here == base else " *"))
+                # starred where the scores of the methods rated in both this column and the default differ when
+                # those methods alone are scored (a column run, or rated, for fewer methods is compared with the
+                # default column of the same methods)
+                default = cols.get("default", {})
+                common = (set(ok_values(cols[c], metric)) | unstable(cols[c])) & \
+                    (set(ok_values(default, metric)) | unstable(default))
+                mine = scores({m: v for m, v in ok_values(cols[c], metric).items() if m in common}, direction,
+                              unstable(cols[c]) & common)
+                base = scores({m: v for m, v in ok_values(default, metric).items() if m in common}, direction,
+                              unstable(default) & common)
+                cells.append(text(here) + ("" if c == "default" or mine == base else " *"))
             name = f"{exp}:{variant}" if variant else exp
             order_rows.append(("| " if markdown else "") + sep.join([name, metric, *cells])
                               + (" |" if markdown else ""))
