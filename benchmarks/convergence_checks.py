@@ -116,7 +116,7 @@ def b_start_energy(path: str) -> dict[str, float]:
 
 
 DERIVED = {"b_start_energy": b_start_energy}
-#: relative difference under which two methods count as tied in the order table (the rating's tie_tolerance)
+#: relative difference under which two neighbours count as tied in order() (the shipped linear rule's tie_tolerance)
 TIE = 0.15
 
 COLUMNS = ("default", "tol/10", "sweeps", "dt/2", "shifted", "snap")
@@ -216,14 +216,15 @@ def unstable(runs: dict[str, dict]) -> set[str]:
 
 
 def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict[str, float]:
-    """The shipped rule's whole scores of one measure (sphbench.ratings.score_measure with the rule and tie
-    tolerance of configs/measures.toml); 'zero+' is direction zero with b > 0 unreasonable."""
-    from sphbench.ratings import score_measure
+    """The shipped rule's scores of one measure (sphbench.ratings.score_measure with the rule, tie tolerance and
+    rounding of configs/measures.toml); 'zero+' is direction zero with b > 0 unreasonable."""
+    from sphbench.ratings import load_measures, score_measure
 
+    shipped = load_measures()
     return score_measure({m: (v if math.isfinite(v) else None) for m, v in values.items()},
-                         "zero" if direction == "zero+" else direction, tie_tolerance=TIE,
+                         "zero" if direction == "zero+" else direction, tie_tolerance=shipped.tolerance,
                          unreasonable="positive" if direction == "zero+" else "none", unstable=unstable,
-                         rule="linear")
+                         unstable_policy=shipped.unstable, rule=shipped.rule, integer=shipped.integer)
 
 
 def text(scored: dict[str, float]) -> str:
