@@ -23,7 +23,7 @@ where they differ from the default column's. Runs that are not ``ok`` (incomplet
 tangential b is also refitted with a = the measured start energy (``b_start_energy``) from the stored run.
 
     python benchmarks/convergence_checks.py --exp tangential_single corner_single --solvers dfsph \\
-        --boundaries pm pb mls [--store runs-convergence] [--json results.json] [--markdown]
+        --boundaries pm pb mls [--store runs/convergence] [--json results.json] [--markdown]
     python benchmarks/convergence_checks.py --from-json results.json [more.json ...] --markdown
 
 Runs are sequential; wrap the command in ``nice`` on a shared machine.
@@ -347,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="a setting for every run, after the experiment's own (e.g. normal_single.grid=31)")
     ap.add_argument("--variants", nargs="+", help="only these experiment variants (e.g. ring1)")
     ap.add_argument("--columns", nargs="+", default=list(COLUMNS), choices=COLUMNS)
-    ap.add_argument("--store", type=Path, default=Path("runs-convergence"), help="run store (reused between calls)")
+    ap.add_argument("--store", type=Path, default=Path("runs/convergence"), help="run store (reused between calls)")
     ap.add_argument("--json", type=Path, help="write every run's summary here")
     ap.add_argument("--markdown", action="store_true", help="tables as Markdown")
     ap.add_argument("--redo", action="store_true", help="recompute stored runs")
