@@ -63,11 +63,17 @@ def main() -> None:
     single = run("normal_single", {"grid": 1})
     t1 = timed(lambda: run("normal_single", {"grid": 1}))
     tn = timed(lambda: run("normal_single", {"grid": args.grid}))
-    out["normal_single"] = {"one_impact_s": t1, f"{args.grid}x{args.grid}_impacts_s": tn, "ratio": tn / t1,
-                            "one_impact_steps": single.summary["steps"]}
-    print(f"normal_single: 1 impact {t1:.2f} s, {args.grid ** 2} impacts {tn:.2f} s, ratio {tn / t1:.2f}", flush=True)
-    planar = (("no_motion_single", ("generic", "cell_centre", "on_sample")),
-              ("no_motion_sheet", ("ring1", "ring2", "ring1_cell_centre", "ring2_cell_centre")))
+    out["normal_single"] = {
+        "one_impact_s": t1,
+        f"{args.grid}x{args.grid}_impacts_s": tn,
+        "ratio": tn / t1,
+        "one_impact_steps": single.summary["steps"],
+    }
+    print(f"normal_single: 1 impact {t1:.2f} s, {args.grid**2} impacts {tn:.2f} s, ratio {tn / t1:.2f}", flush=True)
+    planar = (
+        ("no_motion_single", ("generic", "cell_centre", "on_sample")),
+        ("no_motion_sheet", ("ring1", "ring2", "ring1_cell_centre", "ring2_cell_centre")),
+    )
     for exp, variants in () if args.skip_planar else planar:
         resolved = []
         for v in variants:
@@ -82,9 +88,16 @@ def main() -> None:
         print(f"{exp}: {len(variants)} variants one at a time {seq:.2f} s, batched {bat:.2f} s", flush=True)
     device = resolve(dict(base, experiment="normal_single"), reg, store).device
     dev = wp.get_device(device)
-    meta = {"device": device, "device_name": dev.name, "warp": wp.config.version,
-            "sphbench": sphbench.__version__, "solver": args.solver, "boundary": args.boundary,
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "relaxation": relax}
+    meta = {
+        "device": device,
+        "device_name": dev.name,
+        "warp": wp.config.version,
+        "sphbench": sphbench.__version__,
+        "solver": args.solver,
+        "boundary": args.boundary,
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "relaxation": relax,
+    }
     if args.out:
         with open(args.out + ".tmp", "w") as f:
             json.dump({"meta": meta, "results": out}, f, indent=1)

@@ -109,8 +109,9 @@ def build_case(size: str, radii: dict[str, float] | None = None, order: str = "s
         case = Case(scene, physics, "dambreak_collapse", COLLAPSE_WARMUP, COLLAPSE_STEPS, radii[size])
     elif size in SIZES:
         physics = PhysicsConfig()
-        case = Case(SIZES[size](physics), physics, "resting_block", RESTING_WARMUP, RESTING_STEPS,
-                    physics.particle_radius)
+        case = Case(
+            SIZES[size](physics), physics, "resting_block", RESTING_WARMUP, RESTING_STEPS, physics.particle_radius
+        )
     else:
         raise ValueError(f"unknown size {size!r}; known: {', '.join([*SIZES, *radii])}")
     if order == "cells":
@@ -121,10 +122,11 @@ def build_case(size: str, radii: dict[str, float] | None = None, order: str = "s
 #: the solver and boundary settings of sphbench 0.1 (before steady-pressure solves), to time the cost of
 #: the new defaults side by side: DFSPH's kappa increments without warm start, SPlisHSPlasH's minimum
 #: iterations (2 density, 1 divergence), MLS with the diagonal factor 1
-LEGACY = {"dfsph": {"formulation": "kappa", "warm_start": False, "density_min_iterations": 2,
-                    "divergence_min_iterations": 1},
-          "iisph": {"min_iterations": 2},
-          "mls": {"diagonal_factor": 1}}
+LEGACY = {
+    "dfsph": {"formulation": "kappa", "warm_start": False, "density_min_iterations": 2, "divergence_min_iterations": 1},
+    "iisph": {"min_iterations": 2},
+    "mls": {"diagonal_factor": 1},
+}
 #: IISPH stopping on the signed error of the particles with pressure, at least 2 sweeps
 SIGNED_ERROR = {"iisph": {"error": "signed_pressurized", "min_iterations": 2}}
 #: SPlisHSPlasH's IISPH stopping rule exactly (the signed error times 1 - omega, at least 2 sweeps), to
@@ -175,9 +177,21 @@ def iteration_stats(sim: Simulation, log: np.ndarray) -> dict[str, tuple[float, 
     return {k: (float(v.mean()), int(v.max())) for k, v in cols.items() if k.endswith("_iterations")}
 
 
-def time_case(size: str, solver: str, boundary: str, graph: str, device: str, steps: int | None,
-              warmup: int | None, registry: Registry, radii: dict[str, float] | None = None,
-              behaviour: str = "default", lanes: int = 1, error_sum: str = "strided", order: str = "scene") -> dict:
+def time_case(
+    size: str,
+    solver: str,
+    boundary: str,
+    graph: str,
+    device: str,
+    steps: int | None,
+    warmup: int | None,
+    registry: Registry,
+    radii: dict[str, float] | None = None,
+    behaviour: str = "default",
+    lanes: int = 1,
+    error_sum: str = "strided",
+    order: str = "scene",
+) -> dict:
     case = build_case(size, radii, order)
     scene, physics = case.scene, case.physics
     steps = case.steps if steps is None else steps
@@ -186,8 +200,9 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     boundary_cls = registry.load("boundaries", boundary)
     # "on" is asked as "auto": a failed capture then falls back to eager launches and is reported
     # (graph_error) instead of ending the whole sweep.
-    numerics = NumericsConfig(graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1),
-                              lanes=lanes, error_sum=error_sum)
+    numerics = NumericsConfig(
+        graph="auto" if graph == "on" else graph, log_interval=max(steps, warmup, 1), lanes=lanes, error_sum=error_sum
+    )
     solver_obj = make_solver(solver_cls, case, behaviour)
     sim = Simulation(scene, physics, numerics, solver_obj, make_boundary(boundary_cls, behaviour), device)
     t0 = time.perf_counter()
@@ -208,8 +223,13 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     elapsed = time.perf_counter() - t0
     log = sim.read_log(steps)[:, 0, :]  # one world
     iters = iteration_stats(sim, log)
-    counts = (launches.summary(counter, counted, {k.removesuffix("_iterations"): m for k, (m, _) in iters.items()},
-                               sim.graph is not None) if counter is not None and counted else None)
+    counts = (
+        launches.summary(
+            counter, counted, {k.removesuffix("_iterations"): m for k, (m, _) in iters.items()}, sim.graph is not None
+        )
+        if counter is not None and counted
+        else None
+    )
     gpu_mem = None
     if sim.device.is_cuda:  # the mempool's high-water mark: what this case's arrays and graph needed
         try:
@@ -218,18 +238,35 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
             gpu_mem = None
     return {
         "gpu_memory_high_bytes": gpu_mem,
-        "size": size, "n_fluid": scene.n_fluid, "n_boundary": scene.n_boundary, "solver": solver,
-        "boundary": boundary, "graph": "captured" if sim.graph is not None else "eager",
+        "size": size,
+        "n_fluid": scene.n_fluid,
+        "n_boundary": scene.n_boundary,
+        "solver": solver,
+        "boundary": boundary,
+        "graph": "captured" if sim.graph is not None else "eager",
         "graph_error": sim.graph_error,
-        "behaviour": behaviour, "lanes": lanes, "error_sum": error_sum, "order": order,
-        "steps": steps, "seconds": elapsed, "ms_per_step": 1e3 * elapsed / steps,
-        "steps_per_s": steps / elapsed, "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
-        "iterations": iters, "prepare_s": prep, "finite": bool(np.isfinite(log).all()),
+        "behaviour": behaviour,
+        "lanes": lanes,
+        "error_sum": error_sum,
+        "order": order,
+        "steps": steps,
+        "seconds": elapsed,
+        "ms_per_step": 1e3 * elapsed / steps,
+        "steps_per_s": steps / elapsed,
+        "mparticle_steps_per_s": scene.n_fluid * steps / elapsed / 1e6,
+        "iterations": iters,
+        "prepare_s": prep,
+        "finite": bool(np.isfinite(log).all()),
         # added with the dam-break collapse (issue 12); the fields above keep their names and meaning
-        "scene": case.kind, "particle_radius": case.radius, "support_radius": physics.support_radius,
-        "boundary_spacing": physics.boundary_spacing, "time_step": physics.time_step,
-        "surface_tension": physics.surface_tension, "viscosity": physics.viscosity,
-        "warmup": warmup, "timed_steps": [warmup + 1, warmup + steps],
+        "scene": case.kind,
+        "particle_radius": case.radius,
+        "support_radius": physics.support_radius,
+        "boundary_spacing": physics.boundary_spacing,
+        "time_step": physics.time_step,
+        "surface_tension": physics.surface_tension,
+        "viscosity": physics.viscosity,
+        "warmup": warmup,
+        "timed_steps": [warmup + 1, warmup + steps],
         "density_error": density_error_stats(sim, log, solver_obj.convergence_limits().get("density", (None,))[0]),
         "neighbor_overflow": int(sim.neighbor_overflow().max()),
         "last_step": last_step_stats(sim, log),
@@ -241,15 +278,29 @@ def time_case(size: str, solver: str, boundary: str, graph: str, device: str, st
     }
 
 
-def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, steps: int,
-               registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-               error_sum: str = "strided", order: str = "scene") -> tuple[Simulation, Scene]:
+def _split_sim(
+    size: str,
+    solver: str,
+    boundary: str,
+    device: str,
+    warmup: int,
+    steps: int,
+    registry: Registry,
+    radii: dict[str, float] | None = None,
+    lanes: int = 1,
+    error_sum: str = "strided",
+    order: str = "scene",
+) -> tuple[Simulation, Scene]:
     case = build_case(size, radii, order)
     scene, physics = case.scene, case.physics
-    sim = Simulation(scene, physics, NumericsConfig(graph="off", log_interval=max(steps, warmup, 1), lanes=lanes,
-                                                    error_sum=error_sum),
-                     make_solver(registry.load("solvers", solver), case), registry.load("boundaries", boundary)(),
-                     device)
+    sim = Simulation(
+        scene,
+        physics,
+        NumericsConfig(graph="off", log_interval=max(steps, warmup, 1), lanes=lanes, error_sum=error_sum),
+        make_solver(registry.load("solvers", solver), case),
+        registry.load("boundaries", boundary)(),
+        device,
+    )
     sim.step(warmup)
     wp.synchronize_device(sim.device)
     sim.reset_log()
@@ -260,19 +311,45 @@ def _split_sim(size: str, solver: str, boundary: str, device: str, warmup: int, 
 SPLIT_PARTS = (*regions.PARTS, "other")
 
 
-def _split_result(sim: Simulation, scene: Scene, size: str, solver: str, boundary: str, method: str,
-                  steps: int, wall_s: float, parts_ms: dict[str, float]) -> dict:
+def _split_result(
+    sim: Simulation,
+    scene: Scene,
+    size: str,
+    solver: str,
+    boundary: str,
+    method: str,
+    steps: int,
+    wall_s: float,
+    parts_ms: dict[str, float],
+) -> dict:
     """One split row; ``parts_ms`` holds each part's own (exclusive) time per step [ms]."""
-    row = {"size": size, "n_fluid": scene.n_fluid, "solver": solver, "boundary": boundary, "method": method,
-           "iterations": iteration_stats(sim, sim.read_log(steps)[:, 0, :]), "ms_total_synced": 1e3 * wall_s / steps}
+    row = {
+        "size": size,
+        "n_fluid": scene.n_fluid,
+        "solver": solver,
+        "boundary": boundary,
+        "method": method,
+        "iterations": iteration_stats(sim, sim.read_log(steps)[:, 0, :]),
+        "ms_total_synced": 1e3 * wall_s / steps,
+    }
     for name in SPLIT_PARTS:
         row[f"ms_{name}"] = parts_ms.get(name, 0.0)
     return row
 
 
-def time_split(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-               registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-               error_sum: str = "strided", order: str = "scene") -> dict:
+def time_split(
+    size: str,
+    solver: str,
+    boundary: str,
+    device: str,
+    steps: int,
+    warmup: int,
+    registry: Registry,
+    radii: dict[str, float] | None = None,
+    lanes: int = 1,
+    error_sum: str = "strided",
+    order: str = "scene",
+) -> dict:
     """Per-step time split into the step driver's named parts (sphbench.core.regions: neighbour search,
     densities, boundary hooks, non-pressure forces, the rest of the pressure solve, integration, probes),
     measured eagerly with a synchronisation around each part (wall clock; used on the CPU, where every
@@ -352,9 +429,19 @@ def split_by_markers(results: list, sequence: list[str], marker: str = KernelPha
     return totals
 
 
-def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps: int, warmup: int,
-                       registry: Registry, radii: dict[str, float] | None = None, lanes: int = 1,
-                       error_sum: str = "strided", order: str = "scene") -> dict:
+def time_split_kernels(
+    size: str,
+    solver: str,
+    boundary: str,
+    device: str,
+    steps: int,
+    warmup: int,
+    registry: Registry,
+    radii: dict[str, float] | None = None,
+    lanes: int = 1,
+    error_sum: str = "strided",
+    order: str = "scene",
+) -> dict:
     """Per-step GPU time of each part (CUDA only): the summed device time of the activities each part
     launched, from Warp's activity timing, eager launches with no added synchronisation. Idle gaps
     (launch latency, the eager convergence loop's flag reads) belong to no part; ``ms_busy`` is the sum."""
@@ -367,8 +454,9 @@ def time_split_kernels(size: str, solver: str, boundary: str, device: str, steps
         results = wp.timing_end()
         wall = time.perf_counter() - t0
     t = {k: v / steps for k, v in split_by_markers(results, tracker.sequence).items()}
-    row = _split_result(sim, scene, size, solver, boundary, "GPU activity time per part (wp.timing_begin)", steps,
-                        wall, t)
+    row = _split_result(
+        sim, scene, size, solver, boundary, "GPU activity time per part (wp.timing_begin)", steps, wall, t
+    )
     row["ms_busy"] = sum(t.values())
     row["kernels"] = per_kernel(results, steps)
     return row
@@ -388,8 +476,16 @@ def per_kernel(results: list, steps: int, marker: str = KernelPhaseTracker.MARKE
 
 
 #: the split table's column headings
-SPLIT_HEADINGS = {"neighbors": "neighbours", "density": "densities", "boundary": "boundary", "forces": "non-pressure",
-                  "pressure_solve": "pressure solve", "integrate": "integrate", "probes": "probes", "other": "other"}
+SPLIT_HEADINGS = {
+    "neighbors": "neighbours",
+    "density": "densities",
+    "boundary": "boundary",
+    "forces": "non-pressure",
+    "pressure_solve": "pressure solve",
+    "integrate": "integrate",
+    "probes": "probes",
+    "other": "other",
+}
 
 
 def _launches(r: dict) -> str:
@@ -448,29 +544,50 @@ def _density_error(r: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="auto")
-    ap.add_argument("--sizes", default="bulk,dambreak",
-                    help=f"comma-separated: {', '.join([*SIZES, *COLLAPSE_SIZES])}")
-    ap.add_argument("--radius", default=None,
-                    help="also run the dam-break collapse at these particle radii [m], comma-separated "
-                         "(size name collapse_r<R>)")
+    ap.add_argument("--sizes", default="bulk,dambreak", help=f"comma-separated: {', '.join([*SIZES, *COLLAPSE_SIZES])}")
+    ap.add_argument(
+        "--radius",
+        default=None,
+        help="also run the dam-break collapse at these particle radii [m], comma-separated (size name collapse_r<R>)",
+    )
     ap.add_argument("--solvers", default="iisph,dfsph")
     ap.add_argument("--boundaries", default="pm,pb,mls")
     ap.add_argument("--graph", default="on,off", help="graph modes to compare: on, off or both")
-    ap.add_argument("--behaviour", default="default",
-                    help="solver settings to compare, comma-separated: default, legacy (sphbench 0.1's), "
-                         "signed_error (IISPH stopping on the signed error of the pressurized particles), "
-                         "splishsplash_error (IISPH with SPlisHSPlasH's stopping error exactly)")
-    ap.add_argument("--lanes", default="1",
-                    help="threads per particle in the pressure sweeps (numerics.lanes) to compare: 1, 32, 64")
-    ap.add_argument("--error-sum", default="strided",
-                    help="how a sweep's error is summed (numerics.error_sum) to compare: strided, blocks")
-    ap.add_argument("--order", default="scene",
-                    help="particle numbering to compare: scene (the scene's own), cells (Morton order of "
-                         "support-radius cells, sphbench.ordering)")
-    ap.add_argument("--steps", type=int, default=None,
-                    help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)")
-    ap.add_argument("--warmup", type=int, default=None,
-                    help=f"untimed steps first (default: {RESTING_WARMUP} resting, {COLLAPSE_WARMUP} collapse)")
+    ap.add_argument(
+        "--behaviour",
+        default="default",
+        help="solver settings to compare, comma-separated: default, legacy (sphbench 0.1's), "
+        "signed_error (IISPH stopping on the signed error of the pressurized particles), "
+        "splishsplash_error (IISPH with SPlisHSPlasH's stopping error exactly)",
+    )
+    ap.add_argument(
+        "--lanes",
+        default="1",
+        help="threads per particle in the pressure sweeps (numerics.lanes) to compare: 1, 32, 64",
+    )
+    ap.add_argument(
+        "--error-sum",
+        default="strided",
+        help="how a sweep's error is summed (numerics.error_sum) to compare: strided, blocks",
+    )
+    ap.add_argument(
+        "--order",
+        default="scene",
+        help="particle numbering to compare: scene (the scene's own), cells (Morton order of "
+        "support-radius cells, sphbench.ordering)",
+    )
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help=f"timed steps (default: {RESTING_STEPS} for a resting block, {COLLAPSE_STEPS} for a collapse)",
+    )
+    ap.add_argument(
+        "--warmup",
+        type=int,
+        default=None,
+        help=f"untimed steps first (default: {RESTING_WARMUP} resting, {COLLAPSE_WARMUP} collapse)",
+    )
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     ap.add_argument("--split", action="store_true", help="also measure the per-part time split (eager, synced)")
     ap.add_argument("--split-sizes", default=None, help="sizes for the split (default: --sizes)")
@@ -490,8 +607,11 @@ def main() -> None:
         for v in error_sums:
             NumericsConfig(error_sum=v)
     except ValueError as exc:
-        ap.error(f"--lanes {args.lanes!r} / --error-sum {args.error_sum!r}: {format_validation_error(exc)}"
-                 if hasattr(exc, "errors") else f"--lanes {args.lanes!r}: not a list of integers")
+        ap.error(
+            f"--lanes {args.lanes!r} / --error-sum {args.error_sum!r}: {format_validation_error(exc)}"
+            if hasattr(exc, "errors")
+            else f"--lanes {args.lanes!r}: not a list of integers"
+        )
     orders = args.order.split(",")
     if any(o not in ORDERS for o in orders):
         ap.error(f"--order {args.order!r}: allowed: {', '.join(ORDERS)}")
@@ -511,11 +631,27 @@ def main() -> None:
                     for behaviour in args.behaviour.split(","):
                         for lanes, error_sum, order in variants:
                             try:
-                                r = time_case(size, solver, boundary, graph, device, args.steps, args.warmup,
-                                              registry, radii, behaviour, lanes, error_sum, order)
+                                r = time_case(
+                                    size,
+                                    solver,
+                                    boundary,
+                                    graph,
+                                    device,
+                                    args.steps,
+                                    args.warmup,
+                                    registry,
+                                    radii,
+                                    behaviour,
+                                    lanes,
+                                    error_sum,
+                                    order,
+                                )
                             except Exception as exc:  # one broken case must not end the sweep
-                                print(f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour} lanes={lanes} "
-                                      f"error_sum={error_sum} order={order}: {type(exc).__name__}: {exc}", flush=True)
+                                print(
+                                    f"FAILED {size} {solver}+{boundary} graph={graph} {behaviour} lanes={lanes} "
+                                    f"error_sum={error_sum} order={order}: {type(exc).__name__}: {exc}",
+                                    flush=True,
+                                )
                                 continue
                             results.append(r)
                             print(json.dumps(r), flush=True)
@@ -531,59 +667,85 @@ def main() -> None:
                 for boundary, (lanes, error_sum, order) in cases:
                     try:
                         # the same timed window as the cases above
-                        r = split(size, solver, boundary, device, steps, warmup, registry, radii, lanes, error_sum,
-                                  order)
+                        r = split(
+                            size, solver, boundary, device, steps, warmup, registry, radii, lanes, error_sum, order
+                        )
                     except Exception as exc:
-                        print(f"FAILED split {size} {solver}+{boundary} lanes={lanes} error_sum={error_sum} "
-                              f"order={order}: {type(exc).__name__}: {exc}", flush=True)
+                        print(
+                            f"FAILED split {size} {solver}+{boundary} lanes={lanes} error_sum={error_sum} "
+                            f"order={order}: {type(exc).__name__}: {exc}",
+                            flush=True,
+                        )
                         continue
                     r.update(timed_steps=[warmup + 1, warmup + steps], lanes=lanes, error_sum=error_sum, order=order)
                     splits.append(r)
                     print(json.dumps(r), flush=True)
     dev = wp.get_device(device)
-    meta = {"device": device, "device_name": dev.name, "warp": wp.config.version, "sphbench": sphbench.__version__,
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-            # added with issue 12: the host, for side-by-side runs with CPU codes
-            "host": platform.node(), "cpu_model": _cpu_model(), "cpu_count": os.cpu_count(),
-            # Warp's CPU device runs a kernel's threads one after another on one core
-            "cpu_threads_used": 1 if dev.is_cpu else None,
-            "python": platform.python_version(), "command": " ".join([os.path.basename(sys.executable), *sys.argv])}
+    meta = {
+        "device": device,
+        "device_name": dev.name,
+        "warp": wp.config.version,
+        "sphbench": sphbench.__version__,
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        # added with issue 12: the host, for side-by-side runs with CPU codes
+        "host": platform.node(),
+        "cpu_model": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        # Warp's CPU device runs a kernel's threads one after another on one core
+        "cpu_threads_used": 1 if dev.is_cpu else None,
+        "python": platform.python_version(),
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+    }
     if args.out:
         _write_json_atomically(args.out, {"meta": meta, "results": results, "splits": splits})
     print(f"\n{meta['device_name']} ({device}), Warp {meta['warp']}, {meta['date']}\n")
-    print("| particles | method | settings | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
-          "| density error % (mean/max of per-step mean) | launches/step | launches/sweep |")
+    print(
+        "| particles | method | settings | graph | ms/step | steps/s | M particle-steps/s | iterations (mean/max) "
+        "| density error % (mean/max of per-step mean) | launches/step | launches/sweep |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']}"
-              f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])}"
-              f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'}"
-              f"{'' if r.get('order', 'scene') == 'scene' else ', cell order'} | {r['graph']} | "
-              f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
-              f"{_density_error(r)} | {_launches(r)} |")
+        print(
+            f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()} | {r['behaviour']}"
+            f"{'' if r.get('lanes', 1) == 1 else ', lanes ' + str(r['lanes'])}"
+            f"{'' if r.get('error_sum', 'strided') == 'strided' else ', block error sum'}"
+            f"{'' if r.get('order', 'scene') == 'scene' else ', cell order'} | {r['graph']} | "
+            f"{r['ms_per_step']:.3f} | {r['steps_per_s']:.0f} | {r['mparticle_steps_per_s']:.2f} | {_iters(r)} | "
+            f"{_density_error(r)} | {_launches(r)} |"
+        )
     for r in results:
         if r.get("graph_error"):
             print(f"capture failed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): {r['graph_error']}")
         if r.get("neighbor_overflow"):
-            print(f"neighbour lists overflowed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): "
-                  f"{r['neighbor_overflow']} entries dropped")
+            print(
+                f"neighbour lists overflowed for {r['boundary']}+{r['solver']} ({r['n_fluid']:,}): "
+                f"{r['neighbor_overflow']} entries dropped"
+            )
     if splits:
         print(f"\nsplit: {splits[0]['method']}, ms per step")
-        print("\n| particles | method | eager wall ms/step | busy | "
-              + " | ".join(SPLIT_HEADINGS[p] for p in SPLIT_PARTS) + " | iterations (mean/max) |")
+        print(
+            "\n| particles | method | eager wall ms/step | busy | "
+            + " | ".join(SPLIT_HEADINGS[p] for p in SPLIT_PARTS)
+            + " | iterations (mean/max) |"
+        )
         print("|---|---|---|---|" + "---|" * len(SPLIT_PARTS) + "---|")
         for r in splits:
             busy = f"{r['ms_busy']:.3f}" if "ms_busy" in r else "-"
             order = "" if r.get("order", "scene") == "scene" else ", cell order"
-            print(f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()}{order} | "
-                  f"{r['ms_total_synced']:.3f} | {busy} | "
-                  + " | ".join(f"{r.get('ms_' + p, 0.0):.3f}" for p in SPLIT_PARTS) + f" | {_iters(r)} |")
+            print(
+                f"| {r['n_fluid']:,} | {r['boundary'].upper()}+{r['solver'].upper()}{order} | "
+                f"{r['ms_total_synced']:.3f} | {busy} | "
+                + " | ".join(f"{r.get('ms_' + p, 0.0):.3f}" for p in SPLIT_PARTS)
+                + f" | {_iters(r)} |"
+            )
         for r in splits:
             if r.get("kernels"):
-                print(f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}, lanes "
-                      f"{r.get('lanes', 1)}, error sum {r.get('error_sum', 'strided')}, "
-                      f"order {r.get('order', 'scene')}): "
-                      "us per step, launches per step, us per launch")
+                print(
+                    f"\nper kernel, {r['boundary'].upper()}+{r['solver'].upper()} ({r['n_fluid']:,}, lanes "
+                    f"{r.get('lanes', 1)}, error sum {r.get('error_sum', 'strided')}, "
+                    f"order {r.get('order', 'scene')}): "
+                    "us per step, launches per step, us per launch"
+                )
                 for name, (ms, n) in list(r["kernels"].items())[:18]:
                     print(f"  {1e3 * ms:9.1f} {n:7.1f} {1e3 * ms / max(n, 1e-9):8.1f}  {name[:90]}")
 

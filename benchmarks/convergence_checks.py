@@ -42,8 +42,12 @@ from pathlib import Path
 
 #: the solvers' tolerance settings at /10, with the sweep caps raised so the tolerance, not the cap, stops
 TIGHT = {
-    "dfsph": ("dfsph.density_tolerance=1e-5", "dfsph.divergence_tolerance=1e-4",
-              "dfsph.density_max_iterations=1000", "dfsph.divergence_max_iterations=1000"),
+    "dfsph": (
+        "dfsph.density_tolerance=1e-5",
+        "dfsph.divergence_tolerance=1e-4",
+        "dfsph.density_max_iterations=1000",
+        "dfsph.divergence_max_iterations=1000",
+    ),
     "iisph": ("iisph.tolerance=1e-5", "iisph.max_iterations=1000"),
 }
 #: the solvers' minimum sweep counts x3: with few neighbours (a lone particle, a sheet) the tolerance is met before
@@ -74,34 +78,70 @@ class Check:
 
 CHECKS: dict[str, Check] = {
     "tangential_single": Check(
-        metrics={"b": "zero+", "b_start_energy": "zero+", "v0": "zero", "distance": "max", "H_rel_std": "min",
-                 "E_avg_mean": "max", "fit_residual": "min"},
-        derived="b_start_energy", variants=("generic",), shift=f"tangential_single.lattice_offset={SHIFTED_SITE}",
-        snapshot=(0.01, 0.005)),
+        metrics={
+            "b": "zero+",
+            "b_start_energy": "zero+",
+            "v0": "zero",
+            "distance": "max",
+            "H_rel_std": "min",
+            "E_avg_mean": "max",
+            "fit_residual": "min",
+        },
+        derived="b_start_energy",
+        variants=("generic",),
+        shift=f"tangential_single.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005),
+    ),
     "corner_single": Check(
         metrics={"vz_max": "min", "vx_after": "min", "rise": "min"},
-        shift=f"corner_single.lattice_offset={SHIFTED_SITE}", snapshot=(0.002, 0.001)),
+        shift=f"corner_single.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.002, 0.001),
+    ),
     "no_motion_single": Check(
-        metrics={"D_rel_mean": "min", "H_rel_std": "min", "H_shift_mean": "zero", "E_avg_mean": "min",
-                 "E_avg_std": "min"},
-        variants=("generic",), shift=f"no_motion_single.lattice_offset={SHIFTED_SITE}", snapshot=(0.01, 0.005)),
+        metrics={
+            "D_rel_mean": "min",
+            "H_rel_std": "min",
+            "H_shift_mean": "zero",
+            "E_avg_mean": "min",
+            "E_avg_std": "min",
+        },
+        variants=("generic",),
+        shift=f"no_motion_single.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005),
+    ),
     "normal_single": Check(
         metrics={"vz_mean": "min", "vz_max": "min", "vxy_mean": "min", "vxy_max": "min", "div_xy": "min"},
-        base=("normal_single.grid=5",), shift="normal_single.grid_offset=[0.31, 0.17]", snapshot=(0.1, 0.05),
-        notes="grid 5 (the catalogue's 31 costs 38x the worlds)"),
+        base=("normal_single.grid=5",),
+        shift="normal_single.grid_offset=[0.31, 0.17]",
+        snapshot=(0.1, 0.05),
+        notes="grid 5 (the catalogue's 31 costs 38x the worlds)",
+    ),
     "normal_sheet": Check(
         metrics={"vz_after": "min", "vxy_after": "min", "vz_particle_after": "min", "rebound_start": "min"},
-        shift=f"normal_sheet.lattice_offset={SHIFTED_SITE}", snapshot=(0.01, 0.005)),
+        shift=f"normal_sheet.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005),
+    ),
     "no_motion_sheet": Check(
-        metrics={"D_rel_mean": "min", "H_rel_std": "min", "E_avg_mean": "min", "E_avg_std": "min",
-                 "H_shift_mean": "zero"},
-        variants=("ring1", "ring2"), shift=f"no_motion_sheet.lattice_offset={SHIFTED_SITE}",
-        snapshot=(0.01, 0.005)),
+        metrics={
+            "D_rel_mean": "min",
+            "H_rel_std": "min",
+            "E_avg_mean": "min",
+            "E_avg_std": "min",
+            "H_shift_mean": "zero",
+        },
+        variants=("ring1", "ring2"),
+        shift=f"no_motion_sheet.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005),
+    ),
     "tangential_sheet": Check(
         metrics={"b": "zero+", "b_start_energy": "zero+", "v0": "zero", "distance": "max", "H_rel_std": "min"},
-        derived="b_start_energy", variants=("ring1", "ring2"), shift=f"tangential_sheet.lattice_offset={SHIFTED_SITE}",
-        snapshot=(0.01, 0.005)),
+        derived="b_start_energy",
+        variants=("ring1", "ring2"),
+        shift=f"tangential_sheet.lattice_offset={SHIFTED_SITE}",
+        snapshot=(0.01, 0.005),
+    ),
 }
+
 
 def b_start_energy(path: str) -> dict[str, float]:
     """b of the stored coast refitted with a = the measured start energy (fit_amplitude = 'start_energy') from the
@@ -139,11 +179,36 @@ def variant_settings(check: Check, solver: str, column: str) -> tuple[str, ...] 
     raise ValueError(f"unknown column {column!r}; allowed: {', '.join(COLUMNS)}")
 
 
-def run_one(exp: str, variant: str, solver: str, boundary: str, settings: tuple[str, ...], store: Path,
-            redo: bool, timeout: float, derived: str | None = None) -> dict:
+def run_one(
+    exp: str,
+    variant: str,
+    solver: str,
+    boundary: str,
+    settings: tuple[str, ...],
+    store: Path,
+    redo: bool,
+    timeout: float,
+    derived: str | None = None,
+) -> dict:
     """One sphbench run through the CLI; its --json summary (or an error record)."""
-    cmd = [sys.executable, "-m", "sphbench", "run", "--exp", exp, "--solver", solver, "--boundary", boundary,
-           "--device", "cpu", "--quiet", "--json", "--out", str(store)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sphbench",
+        "run",
+        "--exp",
+        exp,
+        "--solver",
+        solver,
+        "--boundary",
+        boundary,
+        "--device",
+        "cpu",
+        "--quiet",
+        "--json",
+        "--out",
+        str(store),
+    ]
     if variant:
         cmd += ["--variant", variant]
     for item in settings:
@@ -157,7 +222,7 @@ def run_one(exp: str, variant: str, solver: str, boundary: str, settings: tuple[
         return {"status": "timeout", "metrics": {}, "wall": time.monotonic() - start, "cmd": cmd}
     wall = time.monotonic() - start
     try:
-        out = json.loads(proc.stdout[proc.stdout.index("{"):])
+        out = json.loads(proc.stdout[proc.stdout.index("{") :])
     except ValueError:
         return {"status": "error", "metrics": {}, "wall": wall, "cmd": cmd, "stderr": proc.stderr[-2000:]}
     out["wall"] = wall
@@ -221,18 +286,23 @@ def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict
     from sphbench.ratings import load_measures, score_measure
 
     shipped = load_measures()
-    return score_measure({m: (v if math.isfinite(v) else None) for m, v in values.items()},
-                         "zero" if direction == "zero+" else direction, tie_tolerance=shipped.tolerance,
-                         unreasonable="positive" if direction == "zero+" else "none", unstable=unstable,
-                         unstable_policy=shipped.unstable, rule=shipped.rule, integer=shipped.integer)
+    return score_measure(
+        {m: (v if math.isfinite(v) else None) for m, v in values.items()},
+        "zero" if direction == "zero+" else direction,
+        tie_tolerance=shipped.tolerance,
+        unreasonable="positive" if direction == "zero+" else "none",
+        unstable=unstable,
+        unstable_policy=shipped.unstable,
+        rule=shipped.rule,
+        integer=shipped.integer,
+    )
 
 
 def text(scored: dict[str, float]) -> str:
     """Scores as 'D pm 6 pb 1 mls 6; I ...' (D: dfsph, I: iisph; boundaries in the order run)."""
     by_solver: dict[str, list[str]] = {}
     rank = {"pm": 0, "pb": 1, "mls": 2}
-    for m, v in sorted(scored.items(), key=lambda kv: (kv[0].split("+")[0], rank.get(kv[0].split("+")[1], 9),
-                                                         kv[0])):
+    for m, v in sorted(scored.items(), key=lambda kv: (kv[0].split("+")[0], rank.get(kv[0].split("+")[1], 9), kv[0])):
         solver, boundary = m.split("+", 1)
         by_solver.setdefault(solver, []).append(f"{boundary} {v:g}")
     return "; ".join(f"{solver[0].upper()} {' '.join(parts)}" for solver, parts in by_solver.items()) or "-"
@@ -244,9 +314,19 @@ def fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
-def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns: list[str], store: Path,
-            redo: bool, timeout: float, log, variants: list[str] | None = None,
-            save: Path | None = None, extra: tuple[str, ...] = ()) -> list[dict]:
+def collect(
+    exps: list[str],
+    solvers: list[str],
+    boundaries: list[str],
+    columns: list[str],
+    store: Path,
+    redo: bool,
+    timeout: float,
+    log,
+    variants: list[str] | None = None,
+    save: Path | None = None,
+    extra: tuple[str, ...] = (),
+) -> list[dict]:
     """Every run of the checks, in order; with ``save``, the summaries so far are written there after each run
     (a stopped call keeps what it measured)."""
     results = []
@@ -261,11 +341,19 @@ def collect(exps: list[str], solvers: list[str], boundaries: list[str], columns:
                             continue
                         items = check.base + extra + settings
                         rec = run_one(exp, variant, solver, boundary, items, store, redo, timeout, check.derived)
-                        rec.update(exp=exp, variant=variant, column=column, solver_name=solver,
-                                   boundary_name=boundary, settings=list(items))
+                        rec.update(
+                            exp=exp,
+                            variant=variant,
+                            column=column,
+                            solver_name=solver,
+                            boundary_name=boundary,
+                            settings=list(items),
+                        )
                         iters = rec.get("solver_iterations") or {}
-                        log(f"{exp}:{variant or '-'} {solver}+{boundary} {column}: {rec.get('status')} "
-                            f"({rec['wall']:.1f} s; iterations {json.dumps(iters)})")
+                        log(
+                            f"{exp}:{variant or '-'} {solver}+{boundary} {column}: {rec.get('status')} "
+                            f"({rec['wall']:.1f} s; iterations {json.dumps(iters)})"
+                        )
                         results.append(rec)
                         if save:
                             save.write_text(json.dumps(results, indent=1, default=str))
@@ -294,8 +382,15 @@ def tables(results: list[dict], markdown: bool) -> str:
             worst = max(finite) if finite else math.nan
             bad = ",".join(f"{c}:{cols[c].get('status')}" for c in cols if cols[c].get("status") != "ok") or "-"
             name = f"{exp}:{variant}" if variant else exp
-            row = [name, metric, solver, boundary, *(fmt(vals[c]) if c in cols else "" for c in COLUMNS),
-                   fmt(worst), bad]
+            row = [
+                name,
+                metric,
+                solver,
+                boundary,
+                *(fmt(vals[c]) if c in cols else "" for c in COLUMNS),
+                fmt(worst),
+                bad,
+            ]
             lines.append(("| " if markdown else "") + sep.join(row) + (" |" if markdown else ""))
     lines.append("")
     head = ["experiment", "metric", *COLUMNS]
@@ -305,7 +400,8 @@ def tables(results: list[dict], markdown: bool) -> str:
     groups: dict[tuple, dict[str, dict[str, dict]]] = {}
     for r in results:
         groups.setdefault((r["exp"], r["variant"]), {}).setdefault(r["column"], {})[
-            f"{r['solver_name']}+{r['boundary_name']}"] = r
+            f"{r['solver_name']}+{r['boundary_name']}"
+        ] = r
     for (exp, variant), cols in groups.items():
         for metric, direction in CHECKS[exp].metrics.items():
             cells = []
@@ -318,33 +414,52 @@ def tables(results: list[dict], markdown: bool) -> str:
                 # those methods alone are scored (a column run, or rated, for fewer methods is compared with the
                 # default column of the same methods)
                 default = cols.get("default", {})
-                common = (set(ok_values(cols[c], metric)) | unstable(cols[c])) & \
-                    (set(ok_values(default, metric)) | unstable(default))
-                mine = scores({m: v for m, v in ok_values(cols[c], metric).items() if m in common}, direction,
-                              unstable(cols[c]) & common)
-                base = scores({m: v for m, v in ok_values(default, metric).items() if m in common}, direction,
-                              unstable(default) & common)
+                common = (set(ok_values(cols[c], metric)) | unstable(cols[c])) & (
+                    set(ok_values(default, metric)) | unstable(default)
+                )
+                mine = scores(
+                    {m: v for m, v in ok_values(cols[c], metric).items() if m in common},
+                    direction,
+                    unstable(cols[c]) & common,
+                )
+                base = scores(
+                    {m: v for m, v in ok_values(default, metric).items() if m in common},
+                    direction,
+                    unstable(default) & common,
+                )
                 cells.append(text(here) + ("" if c == "default" or mine == base else " *"))
             name = f"{exp}:{variant}" if variant else exp
-            order_rows.append(("| " if markdown else "") + sep.join([name, metric, *cells])
-                              + (" |" if markdown else ""))
+            order_rows.append(
+                ("| " if markdown else "") + sep.join([name, metric, *cells]) + (" |" if markdown else "")
+            )
     lines.extend(order_rows)
     lines.append("")
-    lines.append("max rel: the largest |variant - default| / |default| over the columns run; "
-                 "second table: the scores the shipped rating rule (configs/measures.toml: linear, 15 % ties, whole "
-                 "scores) gives each run of a column, over all solvers and boundaries run together; * where they "
-                 "differ from the default column's")
+    lines.append(
+        "max rel: the largest |variant - default| / |default| over the columns run; "
+        "second table: the scores the shipped rating rule (configs/measures.toml: linear, 15 % ties, whole "
+        "scores) gives each run of a column, over all solvers and boundaries run together; * where they "
+        "differ from the default column's"
+    )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--exp", nargs="+", default=["tangential_single", "corner_single", "no_motion_single",
-                                                 "normal_single", "normal_sheet"], choices=sorted(CHECKS))
+    ap.add_argument(
+        "--exp",
+        nargs="+",
+        default=["tangential_single", "corner_single", "no_motion_single", "normal_single", "normal_sheet"],
+        choices=sorted(CHECKS),
+    )
     ap.add_argument("--solvers", nargs="+", default=["dfsph"], choices=sorted(TIGHT))
     ap.add_argument("--boundaries", nargs="+", default=["pm", "pb", "mls"])
-    ap.add_argument("--set", dest="extra", action="append", default=[],
-                    help="a setting for every run, after the experiment's own (e.g. normal_single.grid=31)")
+    ap.add_argument(
+        "--set",
+        dest="extra",
+        action="append",
+        default=[],
+        help="a setting for every run, after the experiment's own (e.g. normal_single.grid=31)",
+    )
     ap.add_argument("--variants", nargs="+", help="only these experiment variants (e.g. ring1)")
     ap.add_argument("--columns", nargs="+", default=list(COLUMNS), choices=COLUMNS)
     ap.add_argument("--store", type=Path, default=Path("runs/convergence"), help="run store (reused between calls)")
@@ -369,8 +484,19 @@ def main(argv: list[str] | None = None) -> int:
                     r.setdefault("metrics", {}).setdefault(name, {"value": val})
         print(tables(results, args.markdown))
         return 0
-    results = collect(args.exp, args.solvers, args.boundaries, args.columns, args.store, args.redo, args.timeout,
-                      log, args.variants, args.json, tuple(args.extra))
+    results = collect(
+        args.exp,
+        args.solvers,
+        args.boundaries,
+        args.columns,
+        args.store,
+        args.redo,
+        args.timeout,
+        log,
+        args.variants,
+        args.json,
+        tuple(args.extra),
+    )
     print(tables(results, args.markdown))
     return 0
 

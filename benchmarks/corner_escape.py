@@ -39,10 +39,15 @@ def protocol(self, physics, variant):
 
 
 corner.CornerBulk.build_scene, corner.CornerBulk.protocol = scene, protocol
-raw = {"solver": solver, "boundary": boundary, "experiment": "corner_bulk", "device": "cpu",
-       # 3 s of flow at every scale, as in its RESULTS entry (not the Froude-scaled full-size times)
-       "corner_bulk": {"scale": scale, "flow_time": 3.0, "impacts": [1.0, 2.0, 3.0], "time_scaling": "none"},
-       "recording": {"snapshot_interval": 0.05}}
+raw = {
+    "solver": solver,
+    "boundary": boundary,
+    "experiment": "corner_bulk",
+    "device": "cpu",
+    # 3 s of flow at every scale, as in its RESULTS entry (not the Froude-scaled full-size times)
+    "corner_bulk": {"scale": scale, "flow_time": 3.0, "impacts": [1.0, 2.0, 3.0], "time_scaling": "none"},
+    "recording": {"snapshot_interval": 0.05},
+}
 if len(sys.argv) > 4 and sys.argv[4] == "short":
     raw["relaxation"] = {"window": 0.1, "lag": 0.05, "hold": 0.1, "max_time": 0.5}
 STORE = "corner_escape_runs"
@@ -54,7 +59,13 @@ cfg = corner.CornerBulk.Config(scale=scale)  # the tank of the default geometry,
 lx, ly, lz = cfg.length * scale, cfg.width * scale, cfg.wall_height * scale
 for k in range(0, len(t), 4):
     p = x[k]
-    out = {"x<0": int((p[:, 0] < 0).sum()), "x>lx": int((p[:, 0] > lx).sum()), "y<0": int((p[:, 1] < 0).sum()),
-           "y>ly": int((p[:, 1] > ly).sum()), "z<0": int((p[:, 2] < 0).sum()), "z>wall": int((p[:, 2] > lz).sum())}
+    out = {
+        "x<0": int((p[:, 0] < 0).sum()),
+        "x>lx": int((p[:, 0] > lx).sum()),
+        "y<0": int((p[:, 1] < 0).sum()),
+        "y>ly": int((p[:, 1] > ly).sum()),
+        "z<0": int((p[:, 2] < 0).sum()),
+        "z>wall": int((p[:, 2] > lz).sum()),
+    }
     print(f"t={t[k]:.2f} zmax={p[:, 2].max():.2f} " + json.dumps(out))
 print(res.summary["status"], res.summary.get("unstable_reason"))

@@ -141,8 +141,12 @@ def dambreak_scene(radius: float = COLLAPSE_RADIUS) -> tuple[Scene, PhysicsConfi
     lo = np.full(3, -h)
     hi = np.array(TANK) + h
     info = {
-        "scene": "dambreak_collapse", "particle_radius": radius, "lattice_x": lat.counts[0],
-        "lattice_y": lat.counts[1], "lattice_z": lat.counts[2], "tank": "x 4 m, y 1.5 m, z 3 m (open top)",
+        "scene": "dambreak_collapse",
+        "particle_radius": radius,
+        "lattice_x": lat.counts[0],
+        "lattice_y": lat.counts[1],
+        "lattice_z": lat.counts[2],
+        "tank": "x 4 m, y 1.5 m, z 3 m (open top)",
         "block": "x 1 m, y 1.4 m, z 1 m at the x = 0 wall",
     }
     return Scene(fluid, np.zeros_like(fluid), walls, lo, hi, info=info), ph
@@ -152,10 +156,15 @@ def solver_config(solver_cls):
     """The solver's config with the benchmark's tolerances set on whichever tolerance fields the solver
     has (sphbench's IISPH: ``tolerance``; DFSPH: ``density_tolerance``, ``divergence_tolerance``)."""
     fields = getattr(solver_cls.Config, "model_fields", {})
-    wanted = {"tolerance": DENSITY_TOLERANCE, "density_tolerance": DENSITY_TOLERANCE,
-              "divergence_tolerance": DIVERGENCE_TOLERANCE}
+    wanted = {
+        "tolerance": DENSITY_TOLERANCE,
+        "density_tolerance": DENSITY_TOLERANCE,
+        "divergence_tolerance": DIVERGENCE_TOLERANCE,
+    }
     values = {k: v for k, v in wanted.items() if k in fields}
     if not values:
-        raise ValueError(f"solver {getattr(solver_cls, 'name', solver_cls)!r} has none of the tolerance fields "
-                         f"{sorted(wanted)}: the dam break cannot set its tolerances")
+        raise ValueError(
+            f"solver {getattr(solver_cls, 'name', solver_cls)!r} has none of the tolerance fields "
+            f"{sorted(wanted)}: the dam break cannot set its tolerances"
+        )
     return solver_cls.Config(**values)

@@ -58,10 +58,12 @@ def main() -> None:
     result = execute(resolved, redo=True)
     prof.disable()
     wall = time.perf_counter() - t0
-    print(f"{args.exp} {args.solver}+{args.boundary} on {resolved.device}: {wall:.2f} s wall, "
-          f"{result.summary.get('steps')} steps, status {result.summary.get('status')}, "
-          f"graph {result.dataset.attrs.get('graph', '?')}, "
-          f"solver iterations {result.summary.get('solver_iterations')}")
+    print(
+        f"{args.exp} {args.solver}+{args.boundary} on {resolved.device}: {wall:.2f} s wall, "
+        f"{result.summary.get('steps')} steps, status {result.summary.get('status')}, "
+        f"graph {result.dataset.attrs.get('graph', '?')}, "
+        f"solver iterations {result.summary.get('solver_iterations')}"
+    )
     if args.kernels:
         per_name: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])
         for r in wp.timing_end():
@@ -70,7 +72,7 @@ def main() -> None:
             entry[1] += 1
         total = sum(v[0] for v in per_name.values())
         print(f"device time {total / 1000:.3f} s over {sum(v[1] for v in per_name.values())} activities")
-        for name, (ms, n) in sorted(per_name.items(), key=lambda kv: -kv[1][0])[:args.top]:
+        for name, (ms, n) in sorted(per_name.items(), key=lambda kv: -kv[1][0])[: args.top]:
             print(f"{ms:10.1f} ms {n:8d} x {ms / n * 1000:9.1f} us  {name}")
     buf = io.StringIO()
     pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(args.top)

@@ -72,9 +72,18 @@ def replay(path: Path, variants: list[str]) -> dict:
         if not m.any():
             continue
         r = rel[m]
-        rows.append({"from_s": a, "to_s": b, "v_avg_mean": float(v[(t_v >= a) & (t_v < b)].mean()),
-                     "rel_mean": float(r.mean()), "rel_min": float(r.min()), "rel_max": float(r.max()),
-                     "above_delta": float(np.mean(r > cfg.delta)), "below_minus_delta": float(np.mean(r < -cfg.delta))})
+        rows.append(
+            {
+                "from_s": a,
+                "to_s": b,
+                "v_avg_mean": float(v[(t_v >= a) & (t_v < b)].mean()),
+                "rel_mean": float(r.mean()),
+                "rel_min": float(r.min()),
+                "rel_max": float(r.max()),
+                "above_delta": float(np.mean(r > cfg.delta)),
+                "below_minus_delta": float(np.mean(r < -cfg.delta)),
+            }
+        )
     ends = {}
     for text in variants:
         variant = RelaxationConfig(**{**own, **parse_variant(text)})
@@ -82,15 +91,24 @@ def replay(path: Path, variants: list[str]) -> dict:
         # the run session ends the phase at the first point of its check grid at which the criterion has held
         check = max(1, int(round(variant.check_interval / dt)))
         ends[text or "own"] = None if step is None else -(-(step + 1) // check) * check * dt
-    return {"file": str(path), "relax_steps": int(v.size), "v_avg_last": float(v[-1]) if v.size else None,
-            "intervals": rows, "relaxed_at_s": ends}
+    return {
+        "file": str(path),
+        "relax_steps": int(v.size),
+        "v_avg_last": float(v[-1]) if v.size else None,
+        "intervals": rows,
+        "relaxed_at_s": ends,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path)
-    ap.add_argument("--variant", action="append", default=None,
-                    help="criterion settings to replay, e.g. 'sign=signed' or 'delta=0.1,hold=2'")
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=None,
+        help="criterion settings to replay, e.g. 'sign=signed' or 'delta=0.1,hold=2'",
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     variants = args.variant if args.variant is not None else list(DEFAULT_VARIANTS)
@@ -100,9 +118,11 @@ def main(argv: list[str] | None = None) -> int:
         results.append(res)
         print(f"{path.name}: {res['relax_steps']} relaxation steps, v_avg at the end {res['v_avg_last']:.3g} m/s")
         for row in res["intervals"]:
-            print(f"  [{row['from_s']:g}, {row['to_s']:g}) s  v_avg {row['v_avg_mean']:.3g} m/s  rel mean "
-                  f"{row['rel_mean']:+.3f} (min {row['rel_min']:+.3f}, max {row['rel_max']:+.3f})  "
-                  f"above +delta {row['above_delta']:.2f}, below -delta {row['below_minus_delta']:.2f}")
+            print(
+                f"  [{row['from_s']:g}, {row['to_s']:g}) s  v_avg {row['v_avg_mean']:.3g} m/s  rel mean "
+                f"{row['rel_mean']:+.3f} (min {row['rel_min']:+.3f}, max {row['rel_max']:+.3f})  "
+                f"above +delta {row['above_delta']:.2f}, below -delta {row['below_minus_delta']:.2f}"
+            )
         for name, t in res["relaxed_at_s"].items():
             print(f"  criterion {name}: " + ("not met" if t is None else f"relaxation ends at {t:.3f} s"))
     if args.json:

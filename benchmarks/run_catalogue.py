@@ -33,8 +33,13 @@ def one(cmd: list[str]) -> dict:
         summary = json.loads(proc.stdout)
     except ValueError:
         summary = {"stdout": proc.stdout[-2000:]}
-    return {"command": " ".join(cmd), "wall_s": wall, "exit": proc.returncode, "summary": summary,
-            "stderr": proc.stderr[-2000:] if proc.returncode not in (0, 3) else ""}
+    return {
+        "command": " ".join(cmd),
+        "wall_s": wall,
+        "exit": proc.returncode,
+        "summary": summary,
+        "stderr": proc.stderr[-2000:] if proc.returncode not in (0, 3) else "",
+    }
 
 
 def main() -> None:
@@ -54,8 +59,23 @@ def main() -> None:
         exp, _, variant = item.partition(":")
         for solver in args.solvers.split(","):
             for boundary in args.boundaries.split(","):
-                cmd = [sys.executable, "-m", "sphbench", "run", "--exp", exp, "--solver", solver, "--boundary",
-                       boundary, "--device", args.device, "--out", args.out, "--json"]
+                cmd = [
+                    sys.executable,
+                    "-m",
+                    "sphbench",
+                    "run",
+                    "--exp",
+                    exp,
+                    "--solver",
+                    solver,
+                    "--boundary",
+                    boundary,
+                    "--device",
+                    args.device,
+                    "--out",
+                    args.out,
+                    "--json",
+                ]
                 if variant:
                     cmd += ["--variant", variant]
                 for s in args.set:
@@ -64,22 +84,34 @@ def main() -> None:
                     cmd.append("--redo")
                 cmds.append(cmd)
     t0 = time.perf_counter()
-    meta = {"jobs": args.jobs, "device": args.device, "command": " ".join([os.path.basename(sys.executable),
-                                                                        *sys.argv])}
+    meta = {
+        "jobs": args.jobs,
+        "device": args.device,
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+    }
     results = []
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for r in pool.map(one, cmds):
             s = r["summary"]
-            print(f"{r['wall_s']:8.1f} s  exit {r['exit']}  {s.get('experiment')} {s.get('variant') or ''} "
-                  f"{s.get('boundary')}+{s.get('solver')} {s.get('status')} steps {s.get('steps')} "
-                  f"{s.get('steps_per_second', 0):.0f} steps/s", flush=True)
+            print(
+                f"{r['wall_s']:8.1f} s  exit {r['exit']}  {s.get('experiment')} {s.get('variant') or ''} "
+                f"{s.get('boundary')}+{s.get('solver')} {s.get('status')} steps {s.get('steps')} "
+                f"{s.get('steps_per_second', 0):.0f} steps/s",
+                flush=True,
+            )
             results.append(r)
             if args.json:  # as it goes: a call cut short still returns what finished
                 _write(args.json, dict(meta, total_wall_s=time.perf_counter() - t0, partial=True), results)
     total = time.perf_counter() - t0
-    meta = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
-            "cpu_count": os.cpu_count(), "jobs": args.jobs, "device": args.device, "total_wall_s": total,
-            "command": " ".join([os.path.basename(sys.executable), *sys.argv])}
+    meta = {
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "host": platform.node(),
+        "cpu_count": os.cpu_count(),
+        "jobs": args.jobs,
+        "device": args.device,
+        "total_wall_s": total,
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+    }
     try:
         import warp as wp
 

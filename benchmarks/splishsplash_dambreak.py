@@ -64,8 +64,10 @@ GRAVITY = 9.8  # [m/s^2], sphbench's PhysicsConfig default
 #: the tank as the unit box [-0.5, 0.5]^3, scaled and moved, in SPlisHSPlasH's axes [m]
 TANK_SCALE = (dambreak.TANK[0], dambreak.TANK[2], dambreak.TANK[1])
 TANK_CENTRE = (0.5 * dambreak.TANK[0], 0.5 * dambreak.TANK[2], -0.5 * dambreak.TANK[1])
-PRELOAD_HINT = ("pysplishsplash's import needs libGL and the X11 client libraries, and on some machines "
-                "LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 (see benchmarks/RESULTS.md)")
+PRELOAD_HINT = (
+    "pysplishsplash's import needs libGL and the X11 client libraries, and on some machines "
+    "LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 (see benchmarks/RESULTS.md)"
+)
 
 
 def to_splishsplash(p: np.ndarray) -> np.ndarray:
@@ -85,8 +87,14 @@ def fluid_block(radius: float) -> dict:
         lo = float(coords.min()) - dx  # first particle at start + 2r
         start.append(lo)
         end.append(lo + (lat.counts[axis] + 1) * dx)  # round(L / 2r) - 1 = n particles
-    return {"id": "Fluid", "denseMode": 0, "start": start, "end": end, "translation": [0.0, 0.0, 0.0],
-            "scale": [1.0, 1.0, 1.0]}
+    return {
+        "id": "Fluid",
+        "denseMode": 0,
+        "start": start,
+        "end": end,
+        "translation": [0.0, 0.0, 0.0],
+        "scale": [1.0, 1.0, 1.0],
+    }
 
 
 def block_positions(block: dict, radius: float) -> np.ndarray:
@@ -120,23 +128,45 @@ def scene_json(radius: float, method: str, unit_box: str, stop_at: float, max_er
         "enablePartioExport": False,
         "enableVTKExport": False,
         "enableStateExport": False,
-        "DFSPH": {"minIterations": MIN_ITERATIONS, "maxIterations": MAX_ITERATIONS, "maxError": tol_percent,
-                  "maxIterationsV": MAX_ITERATIONS, "maxErrorV": 100.0 * dambreak.DIVERGENCE_TOLERANCE,
-                  "enableDivergenceSolver": True},
+        "DFSPH": {
+            "minIterations": MIN_ITERATIONS,
+            "maxIterations": MAX_ITERATIONS,
+            "maxError": tol_percent,
+            "maxIterationsV": MAX_ITERATIONS,
+            "maxErrorV": 100.0 * dambreak.DIVERGENCE_TOLERANCE,
+            "enableDivergenceSolver": True,
+        },
         "IISPH": {"minIterations": MIN_ITERATIONS, "maxIterations": MAX_ITERATIONS, "maxError": tol_percent},
     }
     return {
         "Configuration": config,
-        "Materials": [{
-            "id": "Fluid", "density0": 1000.0, "viscosityMethod": 0, "surfaceTensionMethod": 0,
-            "vorticityMethod": 0, "dragMethod": 0, "elasticityMethod": 0,
-            "XSPH": {"xsph": dambreak.XSPH, "xsphBoundary": 0.0},
-        }],
-        "RigidBodies": [{
-            "geometryFile": unit_box, "translation": list(TANK_CENTRE), "rotationAxis": [1.0, 0.0, 0.0],
-            "rotationAngle": 0.0, "scale": list(TANK_SCALE), "isDynamic": False, "isWall": True,
-            "mapInvert": True, "mapThickness": 0.0, "mapResolution": [40, 30, 15], "samplingMode": 1,
-        }],
+        "Materials": [
+            {
+                "id": "Fluid",
+                "density0": 1000.0,
+                "viscosityMethod": 0,
+                "surfaceTensionMethod": 0,
+                "vorticityMethod": 0,
+                "dragMethod": 0,
+                "elasticityMethod": 0,
+                "XSPH": {"xsph": dambreak.XSPH, "xsphBoundary": 0.0},
+            }
+        ],
+        "RigidBodies": [
+            {
+                "geometryFile": unit_box,
+                "translation": list(TANK_CENTRE),
+                "rotationAxis": [1.0, 0.0, 0.0],
+                "rotationAngle": 0.0,
+                "scale": list(TANK_SCALE),
+                "isDynamic": False,
+                "isWall": True,
+                "mapInvert": True,
+                "mapThickness": 0.0,
+                "mapResolution": [40, 30, 15],
+                "samplingMode": 1,
+            }
+        ],
         "FluidBlocks": [fluid_block(radius)],
     }
 
@@ -192,14 +222,27 @@ def write_json(path: str, data: dict) -> None:
 
 
 def summarise(times_ms: list[float]) -> dict[str, float]:
-    return {"median_ms": statistics.median(times_ms), "mean_ms": statistics.fmean(times_ms),
-            "min_ms": min(times_ms), "max_ms": max(times_ms)}
+    return {
+        "median_ms": statistics.median(times_ms),
+        "mean_ms": statistics.fmean(times_ms),
+        "min_ms": min(times_ms),
+        "max_ms": max(times_ms),
+    }
 
 
 # -- the child: one method, one process ---------------------------------------------------------------
 
-def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Path, unit_box: str | None,
-               grad_kernel: str, max_error: float | None = None) -> dict:
+
+def run_method(
+    method: str,
+    radius: float,
+    steps: int,
+    warmup: int,
+    workdir: Path,
+    unit_box: str | None,
+    grad_kernel: str,
+    max_error: float | None = None,
+) -> dict:
     import pysplishsplash as sph
 
     dt_step = dambreak.TIME_STEP
@@ -212,8 +255,17 @@ def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Pat
 
     base = sph.Exec.SimulatorBase()
     t0 = time.perf_counter()
-    base.init(sceneFile=str(scene_file), programName="sphbench-peer", useCache=True, stateFile="",
-              outputDir=str(workdir / "output"), initialPause=False, useGui=False, stopAt=stop_at, param="")
+    base.init(
+        sceneFile=str(scene_file),
+        programName="sphbench-peer",
+        useCache=True,
+        stateFile="",
+        outputDir=str(workdir / "output"),
+        initialPause=False,
+        useGui=False,
+        stopAt=stop_at,
+        param="",
+    )
     stamps: list[float] = []
     iterations: dict[str, list[int]] = {"density": []} if method == "iisph" else {"density": [], "divergence": []}
     state: dict = {}
@@ -246,8 +298,11 @@ def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Pat
         position_error = float(cKDTree(expected).query(got)[0].max())
     init_s = time.perf_counter() - t0
     if n != expected.shape[0] or position_error > 1e-3 * radius:
-        print(f"warning: SPlisHSPlasH generated {n} particles (sphbench: {expected.shape[0]}), largest distance to "
-              f"sphbench's lattice {position_error:.3g} m", flush=True)
+        print(
+            f"warning: SPlisHSPlasH generated {n} particles (sphbench: {expected.shape[0]}), largest distance to "
+            f"sphbench's lattice {position_error:.3g} m",
+            flush=True,
+        )
     t_run = time.perf_counter()
     base.runSimulation()
     wall = time.perf_counter() - t_run
@@ -268,36 +323,58 @@ def run_method(method: str, radius: float, steps: int, warmup: int, workdir: Pat
         raise RuntimeError(f"SPlisHSPlasH ran {len(stamps)} steps, not {steps} (stopAt {stop_at} s)")
     # step k (1-based) took stamps[k-1] - stamps[k-2]; step 1 includes SPlisHSPlasH's deferred init
     step_ms = [1e3 * (stamps[k] - stamps[k - 1]) for k in range(1, steps)]
-    timed = step_ms[warmup - 1:] if warmup >= 1 else step_ms
+    timed = step_ms[warmup - 1 :] if warmup >= 1 else step_ms
     first_timed = max(warmup + 1, 2)
     excess = np.maximum(rho - rho0, 0.0) / rho0
     result = {
-        "code": "SPlisHSPlasH", "method": method, "simulation_method": METHODS[method],
-        "boundary": "Akinci 2012 (boundaryHandlingMethod 0)", "particle_radius": radius,
-        "n_fluid": n, "n_fluid_sphbench": int(expected.shape[0]), "n_boundary": n_boundary,
-        "position_max_deviation_m": position_error, "steps": steps, "warmup": warmup,
-        "timed_steps": [first_timed, steps], "n_timed": len(timed), "time_step": dt_used, "sim_time_end": sim_time,
-        "kernel_method": kernel, "grad_kernel_method": grad, "grad_kernel_option": grad_kernel,
+        "code": "SPlisHSPlasH",
+        "method": method,
+        "simulation_method": METHODS[method],
+        "boundary": "Akinci 2012 (boundaryHandlingMethod 0)",
+        "particle_radius": radius,
+        "n_fluid": n,
+        "n_fluid_sphbench": int(expected.shape[0]),
+        "n_boundary": n_boundary,
+        "position_max_deviation_m": position_error,
+        "steps": steps,
+        "warmup": warmup,
+        "timed_steps": [first_timed, steps],
+        "n_timed": len(timed),
+        "time_step": dt_used,
+        "sim_time_end": sim_time,
+        "kernel_method": kernel,
+        "grad_kernel_method": grad,
+        "grad_kernel_option": grad_kernel,
         "density_tolerance": scene["Configuration"]["IISPH" if method == "iisph" else "DFSPH"]["maxError"] / 100.0,
-        "init_s": init_s, "run_wall_s": wall,
-        "step_ms": timed, "warmup_step_ms": step_ms[: first_timed - 2],
+        "init_s": init_s,
+        "run_wall_s": wall,
+        "step_ms": timed,
+        "warmup_step_ms": step_ms[: first_timed - 2],
         **summarise(timed),
-        "iterations": {k: v[first_timed - 1:] for k, v in iterations.items()},
-        "iterations_mean": {k: float(np.mean(v[first_timed - 1:])) for k, v in iterations.items()},
-        "iterations_max": {k: int(np.max(v[first_timed - 1:])) for k, v in iterations.items()},
-        "last_step": {"density_error_mean": float(excess.mean()), "density_error_max": float(excess.max()),
-                      "v_max": float(vel.max()), "v_avg": float(vel.mean()), "finite": bool(np.isfinite(vel).all())},
+        "iterations": {k: v[first_timed - 1 :] for k, v in iterations.items()},
+        "iterations_mean": {k: float(np.mean(v[first_timed - 1 :])) for k, v in iterations.items()},
+        "iterations_max": {k: int(np.max(v[first_timed - 1 :])) for k, v in iterations.items()},
+        "last_step": {
+            "density_error_mean": float(excess.mean()),
+            "density_error_max": float(excess.max()),
+            "v_max": float(vel.max()),
+            "v_avg": float(vel.mean()),
+            "finite": bool(np.isfinite(vel).all()),
+        },
         "scene": scene,
     }
     mean_s = result["mean_ms"] / 1e3
     result["mparticle_steps_per_s"] = n / mean_s / 1e6
     result["mparticle_steps_per_s_median"] = n / (result["median_ms"] / 1e3) / 1e6
-    result["threads"] = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
-                         "omp_get_max_threads": openmp_threads(sph.__file__)}
+    result["threads"] = {
+        "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+        "omp_get_max_threads": openmp_threads(sph.__file__),
+    }
     return result
 
 
 # -- the parent ----------------------------------------------------------------------------------------
+
 
 def probe_import(env: dict[str, str]) -> str | None:
     """Import pysplishsplash in a child first: a missing wheel or library is an error before any work."""
@@ -315,15 +392,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="steps to run in all (default 300)")
     ap.add_argument("--warmup", type=int, default=10, help="untimed first steps (default 10: time steps 11-300)")
     ap.add_argument("--grad-kernel", default="default", choices=sorted(GRAD_KERNELS))
-    ap.add_argument("--max-error", type=float, default=None,
-                    help=f"density tolerance [-] of every method run (DFSPH's too) instead of the benchmark's "
-                         f"{dambreak.DENSITY_TOLERANCE:g}. SPlisHSPlasH's IISPH error reads (1 - omega) = half the "
-                         "residual, so at 5e-5 it stops where sphbench's signed IISPH error does at 1e-4")
+    ap.add_argument(
+        "--max-error",
+        type=float,
+        default=None,
+        help=f"density tolerance [-] of every method run (DFSPH's too) instead of the benchmark's "
+        f"{dambreak.DENSITY_TOLERANCE:g}. SPlisHSPlasH's IISPH error reads (1 - omega) = half the "
+        "residual, so at 5e-5 it stops where sphbench's signed IISPH error does at 1e-4",
+    )
     ap.add_argument("--unit-box", default=None, help="path of the wheel's models/UnitBox.obj (default: found)")
     ap.add_argument("--workdir", default=None, help="scene files, SPlisHSPlasH's output and logs (default: temp)")
     ap.add_argument("--out", default=None, help="write the results as JSON here")
-    ap.add_argument("--write-scene", default=None, metavar="FILE",
-                    help="only write the scene of the first method to FILE (no pysplishsplash needed)")
+    ap.add_argument(
+        "--write-scene",
+        default=None,
+        metavar="FILE",
+        help="only write the scene of the first method to FILE (no pysplishsplash needed)",
+    )
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)  # internal: JSON file of one method
     args = ap.parse_args(argv)
     methods = [m for m in args.methods.split(",") if m]
@@ -343,16 +428,18 @@ def main(argv: list[str] | None = None) -> int:
             box = args.unit_box or find_unit_box()
         except FileNotFoundError:
             box = "models/UnitBox.obj"  # relative to the scene file, as in SPlisHSPlasH's own scenes
-        text = json.dumps(scene_json(args.radius, methods[0], box, (args.steps - 0.5) * dambreak.TIME_STEP,
-                                     args.max_error), indent=2)
+        text = json.dumps(
+            scene_json(args.radius, methods[0], box, (args.steps - 0.5) * dambreak.TIME_STEP, args.max_error), indent=2
+        )
         Path(args.write_scene).write_text(text)
         print(f"wrote {args.write_scene}")
         return 0
     workdir = Path(args.workdir) if args.workdir else Path(tempfile.mkdtemp(prefix="sph-peer-"))
     workdir.mkdir(parents=True, exist_ok=True)
     if args.child:
-        result = run_method(methods[0], args.radius, args.steps, args.warmup, workdir, args.unit_box, args.grad_kernel,
-                            args.max_error)
+        result = run_method(
+            methods[0], args.radius, args.steps, args.warmup, workdir, args.unit_box, args.grad_kernel, args.max_error
+        )
         Path(args.child).write_text(json.dumps(result))
         return 0
 
@@ -362,23 +449,47 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     expected = dambreak.particle_count(args.radius)
-    print(f"dam break r = {args.radius} m: {expected:,} fluid particles (sphbench's lattice), "
-          f"{args.steps} steps, timed from step {args.warmup + 1}; OMP_NUM_THREADS={env.get('OMP_NUM_THREADS')}; "
-          f"work folder {workdir}", flush=True)
+    print(
+        f"dam break r = {args.radius} m: {expected:,} fluid particles (sphbench's lattice), "
+        f"{args.steps} steps, timed from step {args.warmup + 1}; OMP_NUM_THREADS={env.get('OMP_NUM_THREADS')}; "
+        f"work folder {workdir}",
+        flush=True,
+    )
     meta = {
-        "code": "SPlisHSPlasH", "pysplishsplash": importlib.metadata.version("pysplishsplash"),
-        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
-        "cpu_model": cpu_model(), "cpu_count": os.cpu_count(), "cpu_affinity": len(os.sched_getaffinity(0)),
-        "OMP_NUM_THREADS": env.get("OMP_NUM_THREADS"), "python": platform.python_version(),
-        "command": " ".join([os.path.basename(sys.executable), *sys.argv]), "radius": args.radius,
+        "code": "SPlisHSPlasH",
+        "pysplishsplash": importlib.metadata.version("pysplishsplash"),
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "host": platform.node(),
+        "cpu_model": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": len(os.sched_getaffinity(0)),
+        "OMP_NUM_THREADS": env.get("OMP_NUM_THREADS"),
+        "python": platform.python_version(),
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+        "radius": args.radius,
     }
     results, failures = [], []
     for method in methods:
         child_json = workdir / f"result_{method}.json"
         log = workdir / f"splishsplash_{method}.log"
-        cmd = [sys.executable, os.path.abspath(__file__), "--child", str(child_json), "--methods", method,
-               "--radius", repr(args.radius), "--steps", str(args.steps), "--warmup", str(args.warmup),
-               "--grad-kernel", args.grad_kernel, "--workdir", str(workdir)]
+        cmd = [
+            sys.executable,
+            os.path.abspath(__file__),
+            "--child",
+            str(child_json),
+            "--methods",
+            method,
+            "--radius",
+            repr(args.radius),
+            "--steps",
+            str(args.steps),
+            "--warmup",
+            str(args.warmup),
+            "--grad-kernel",
+            args.grad_kernel,
+            "--workdir",
+            str(workdir),
+        ]
         if args.max_error is not None:
             cmd += ["--max-error", repr(args.max_error)]
         if args.unit_box:
@@ -395,22 +506,31 @@ def main(argv: list[str] | None = None) -> int:
         r = json.loads(child_json.read_text())
         r["log"] = str(log)
         results.append(r)
-        print(f"  {method}: {r['n_fluid']:,} particles, median {r['median_ms']:.1f} ms/step, "
-              f"{time.perf_counter() - t0:.0f} s in all", flush=True)
+        print(
+            f"  {method}: {r['n_fluid']:,} particles, median {r['median_ms']:.1f} ms/step, "
+            f"{time.perf_counter() - t0:.0f} s in all",
+            flush=True,
+        )
         if args.out:  # after each method: a later one that hangs loses only itself
             write_json(args.out, {"meta": meta, "results": results, "failures": failures})
     if args.out:
         write_json(args.out, {"meta": meta, "results": results, "failures": failures})
     threads = results[0]["threads"]["omp_get_max_threads"] if results else None
-    print(f"\nSPlisHSPlasH {meta['pysplishsplash']} on {meta['cpu_model']} ({meta['cpu_count']} CPUs, "
-          f"{threads} OpenMP threads), {meta['date']}\n")
-    print("| particles | method | timed steps | ms/step median | ms/step mean | M particle-steps/s (mean) "
-          "| iterations (mean/max) |")
+    print(
+        f"\nSPlisHSPlasH {meta['pysplishsplash']} on {meta['cpu_model']} ({meta['cpu_count']} CPUs, "
+        f"{threads} OpenMP threads), {meta['date']}\n"
+    )
+    print(
+        "| particles | method | timed steps | ms/step median | ms/step mean | M particle-steps/s (mean) "
+        "| iterations (mean/max) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in results:
         its = ", ".join(f"{k} {r['iterations_mean'][k]:.1f}/{r['iterations_max'][k]}" for k in r["iterations_mean"])
-        print(f"| {r['n_fluid']:,} | SPlisHSPlasH {r['method'].upper()} | {r['timed_steps'][0]}-{r['timed_steps'][1]} "
-              f"| {r['median_ms']:.1f} | {r['mean_ms']:.1f} | {r['mparticle_steps_per_s']:.3f} | {its} |")
+        print(
+            f"| {r['n_fluid']:,} | SPlisHSPlasH {r['method'].upper()} | {r['timed_steps'][0]}-{r['timed_steps'][1]} "
+            f"| {r['median_ms']:.1f} | {r['mean_ms']:.1f} | {r['mparticle_steps_per_s']:.3f} | {its} |"
+        )
     return 1 if failures else 0
 
 

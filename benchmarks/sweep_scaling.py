@@ -35,16 +35,31 @@ import sphbench.core  # noqa: F401  (quiet Warp)
 
 def sweep_configs(args) -> list[dict]:
     """The raw run configs of the sweep: every combination at every time step."""
-    relax = {"window": 0.02, "lag": 0.01, "hold": 0.02, "check_interval": 0.01, "delta": 1e-12,
-             "max_time": args.sim_time}
+    relax = {
+        "window": 0.02,
+        "lag": 0.01,
+        "hold": 0.02,
+        "check_interval": 0.01,
+        "delta": 1e-12,
+        "max_time": args.sim_time,
+    }
     out = []
     for exp in args.exp.split(","):
         name, _, variant = exp.partition("/")
         for dt_ in (float(v) for v in args.dt.split(",")):
             for solver in args.solvers.split(","):
                 for boundary in args.boundaries.split(","):
-                    out.append({"experiment": name, "variant": variant, "solver": solver, "boundary": boundary,
-                                "device": args.device, "physics": {"time_step": dt_}, "relaxation": relax})
+                    out.append(
+                        {
+                            "experiment": name,
+                            "variant": variant,
+                            "solver": solver,
+                            "boundary": boundary,
+                            "device": args.device,
+                            "physics": {"time_step": dt_},
+                            "relaxation": relax,
+                        }
+                    )
     return out
 
 
@@ -65,9 +80,16 @@ def time_sweep(raws: list[dict], workers: int, registry) -> dict:
         raise RuntimeError(f"{len(bad)} run(s) were not computed: {bad[0].status} {bad[0].message}")
     run_wall = [o.summary.get("wall_time_s", 0.0) for o in outcomes]
     steps = sum(int(o.summary.get("steps", 0)) for o in outcomes)
-    return {"workers": workers, "executor": where, "runs": len(outcomes), "wall_s": wall, "steps": steps,
-            "runs_per_s": len(outcomes) / wall, "sum_of_run_step_times_s": sum(run_wall),
-            "statuses": sorted({o.status for o in outcomes})}
+    return {
+        "workers": workers,
+        "executor": where,
+        "runs": len(outcomes),
+        "wall_s": wall,
+        "steps": steps,
+        "runs_per_s": len(outcomes) / wall,
+        "sum_of_run_step_times_s": sum(run_wall),
+        "statuses": sorted({o.status for o in outcomes}),
+    }
 
 
 def _cpu_model() -> str:
@@ -85,8 +107,13 @@ def _commit() -> str:
     import subprocess
 
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=Path(__file__).parent).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).parent,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -103,12 +130,22 @@ def machine(device: str) -> dict:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
         usable = os.cpu_count()
-    return {"device": resolved, "device_name": wp.get_device(resolved).name, "gpus": cards, "warp": wp.config.version,
-            "sphbench": sphbench.__version__, "commit": _commit(),
-            "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"), "host": platform.node(),
-            "cpu_model": _cpu_model(), "cpu_count": os.cpu_count(), "cpus_usable": usable,
-            "load_average_before": list(os.getloadavg()), "python": platform.python_version(),
-            "command": " ".join([os.path.basename(sys.executable), *sys.argv])}
+    return {
+        "device": resolved,
+        "device_name": wp.get_device(resolved).name,
+        "gpus": cards,
+        "warp": wp.config.version,
+        "sphbench": sphbench.__version__,
+        "commit": _commit(),
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "host": platform.node(),
+        "cpu_model": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": usable,
+        "load_average_before": list(os.getloadavg()),
+        "python": platform.python_version(),
+        "command": " ".join([os.path.basename(sys.executable), *sys.argv]),
+    }
 
 
 def main() -> None:
@@ -148,22 +185,35 @@ def main() -> None:
         r["speedup"] = base / r["wall_s"]
         r["efficiency"] = r["speedup"] / r["workers"] * min(counts)
     meta["load_average_after"] = list(os.getloadavg())
-    doc = {"meta": meta, "sweep": {"configs": len(raws), "exp": args.exp, "solvers": args.solvers,
-                                   "boundaries": args.boundaries, "dt": args.dt, "sim_time_s": args.sim_time},
-           "results": results}
+    doc = {
+        "meta": meta,
+        "sweep": {
+            "configs": len(raws),
+            "exp": args.exp,
+            "solvers": args.solvers,
+            "boundaries": args.boundaries,
+            "dt": args.dt,
+            "sim_time_s": args.sim_time,
+        },
+        "results": results,
+    }
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_suffix(out.suffix + ".tmp")
         tmp.write_text(json.dumps(doc, indent=2))
         os.replace(tmp, out)
-    print(f"\n{meta['device_name']} ({meta['device']}), {meta['cpu_model']}, {meta['cpus_usable']} usable CPUs, "
-          f"Warp {meta['warp']}, {meta['date']}\n")
+    print(
+        f"\n{meta['device_name']} ({meta['device']}), {meta['cpu_model']}, {meta['cpus_usable']} usable CPUs, "
+        f"Warp {meta['warp']}, {meta['date']}\n"
+    )
     print("| workers | executor | runs | wall s | runs/s | speedup | efficiency |")
     print("|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['workers']} | {r['executor']} | {r['runs']} | {r['wall_s']:.2f} | {r['runs_per_s']:.3f} | "
-              f"{r['speedup']:.2f} | {r['efficiency']:.2f} |")
+        print(
+            f"| {r['workers']} | {r['executor']} | {r['runs']} | {r['wall_s']:.2f} | {r['runs_per_s']:.3f} | "
+            f"{r['speedup']:.2f} | {r['efficiency']:.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -45,11 +45,14 @@ def residual_row(sim: Simulation, solver: object) -> dict[str, float | None]:
     top = np.argsort(-np.abs(err))[:TOP]
     positive = p[p > 0]
     pressure_ratio = float(np.median(p[top]) / np.median(positive)) if positive.size else None
-    return {"error_mean": float(err.mean()),
-            "top_share": float(np.abs(err[top]).sum() / max(np.abs(err).sum(), 1e-30)),
-            "top_height_m": float(x[top, 2].mean()), "top_fluid_neighbours": float(ff[top].mean()),
-            "top_boundary_neighbours": float(fb[top].mean()),
-            "top_pressure_over_median": pressure_ratio}
+    return {
+        "error_mean": float(err.mean()),
+        "top_share": float(np.abs(err[top]).sum() / max(np.abs(err).sum(), 1e-30)),
+        "top_height_m": float(x[top, 2].mean()),
+        "top_fluid_neighbours": float(ff[top].mean()),
+        "top_boundary_neighbours": float(fb[top].mean()),
+        "top_pressure_over_median": pressure_ratio,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,8 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     case = bench_step.build_case(size, {size: args.radius}, "scene")
     solver = bench_step.make_solver(registry.load("solvers", args.solver), case, args.behaviour)
     boundary = bench_step.make_boundary(registry.load("boundaries", args.boundary), args.behaviour)
-    sim = Simulation(case.scene, case.physics, NumericsConfig(graph="off", log_interval=1), solver, boundary,
-                     args.device)
+    sim = Simulation(
+        case.scene, case.physics, NumericsConfig(graph="off", log_interval=1), solver, boundary, args.device
+    )
     sim.prepare()
     sim.reset_log()
     rows = []
@@ -81,9 +85,16 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         sweeps = " ".join(f"{k.removesuffix('_iterations')} {v}" for k, v in row.items() if k.endswith("_iterations"))
         print(f"step {step}: {sweeps}, v_max {row['v_max']:.3f} m/s", flush=True)
-    meta = {"radius": args.radius, "n_fluid": case.scene.n_fluid, "solver": args.solver, "boundary": args.boundary,
-            "behaviour": args.behaviour, "device": str(sim.device), "warp": wp.__version__,
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    meta = {
+        "radius": args.radius,
+        "n_fluid": case.scene.n_fluid,
+        "solver": args.solver,
+        "boundary": args.boundary,
+        "behaviour": args.behaviour,
+        "device": str(sim.device),
+        "warp": wp.__version__,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
     args.out.write_text(json.dumps({"meta": meta, "steps": rows}))
     return 0
 

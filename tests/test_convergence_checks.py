@@ -30,8 +30,9 @@ def config_of(exp: str, variant: str, solver: str, settings: tuple[str, ...]) ->
     for item in settings:
         path, value = parse_override(item)
         apply_override(raw, path, value)
-    classes = [REGISTRY.load(kind, name) for kind, name in (("solvers", solver), ("boundaries", "pm"),
-                                                             ("experiments", exp))]
+    classes = [
+        REGISTRY.load(kind, name) for kind, name in (("solvers", solver), ("boundaries", "pm"), ("experiments", exp))
+    ]
     return build_run_config(raw, *classes, REGISTRY.all_names()).normalized()
 
 

@@ -63,6 +63,8 @@ def check_push_reachable(speed_tolerance: float, target_speed: float) -> None:
     """A push that stops at target_speed - speed_tolerance [m/s] must start below it: with the tolerance at or
     above the target the trigger holds at rest and the push ends on its first step (a config error)."""
     if speed_tolerance >= target_speed:
-        raise ValueError(f"speed_tolerance = {speed_tolerance!r} m/s is not below target_speed = {target_speed!r} m/s, "
-                         "so the push's trigger (mean x velocity >= target_speed - speed_tolerance) holds at rest; "
-                         "allowed: 0 <= speed_tolerance < target_speed")
+        raise ValueError(
+            f"speed_tolerance = {speed_tolerance!r} m/s is not below target_speed = {target_speed!r} m/s, "
+            "so the push's trigger (mean x velocity >= target_speed - speed_tolerance) holds at rest; "
+            "allowed: 0 <= speed_tolerance < target_speed"
+        )

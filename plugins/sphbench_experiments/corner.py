@@ -36,8 +36,14 @@ from sphbench_experiments.geometry import rest_height
 
 
 def wall_contact_probe(group: str) -> Probe:
-    return Probe(name=f"{group}_contact", quantity="group_contact", reduction="max", units="1",
-                 long_name=f"1 once any particle has a neighbour in the {group} group", group=group)
+    return Probe(
+        name=f"{group}_contact",
+        quantity="group_contact",
+        reduction="max",
+        units="1",
+        long_name=f"1 once any particle has a neighbour in the {group} group",
+        group=group,
+    )
 
 
 def divider_plane(x: float, ly: float, lz: float, spacing: float) -> np.ndarray:
@@ -94,17 +100,23 @@ class CornerSingle(Experiment[CornerSingleConfig]):
         kk, zz = np.meshgrid(j, np.arange(1, int(np.ceil(cfg.wall_height / s)) + 1), indexing="ij")
         wall = np.column_stack([np.full(kk.size, x_wall), s * kk.ravel(), s * zz.ravel()])
         boundary = np.concatenate([floor, wall])
-        normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
-                                  np.tile([-1.0, 0.0, 0.0], (wall.shape[0], 1))])
+        normals = np.concatenate(
+            [np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)), np.tile([-1.0, 0.0, 0.0], (wall.shape[0], 1))]
+        )
         x0 = s * (cfg.lattice_offset[0] + np.round((x_wall - cfg.approach) / s))
         fluid = np.array([[x0, s * cfg.lattice_offset[1], 0.0]])
         fluid[0, 2] = rest_height(fluid[:, :2], floor, physics)
-        return Scene(fluid, np.zeros_like(fluid), boundary,
-                     domain_lo=np.array([floor[:, 0].min() - h, -m * s - h, -h]),
-                     domain_hi=np.array([x_wall + h, m * s + h, cfg.wall_height + 1.0]),
-                     boundary_groups={"wall": np.arange(floor.shape[0], boundary.shape[0])},
-                     fluid_pairs=False, boundary_normals=normals,
-                     info={"paper_count": 1, "generated_count": 1, "start_x_m": float(x0), "wall_x_m": x_wall})
+        return Scene(
+            fluid,
+            np.zeros_like(fluid),
+            boundary,
+            domain_lo=np.array([floor[:, 0].min() - h, -m * s - h, -h]),
+            domain_hi=np.array([x_wall + h, m * s + h, cfg.wall_height + 1.0]),
+            boundary_groups={"wall": np.arange(floor.shape[0], boundary.shape[0])},
+            fluid_pairs=False,
+            boundary_normals=normals,
+            info={"paper_count": 1, "generated_count": 1, "start_x_m": float(x0), "wall_x_m": x_wall},
+        )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: CornerSingleConfig = self.config
@@ -112,14 +124,22 @@ class CornerSingle(Experiment[CornerSingleConfig]):
         return Protocol(
             phases=(
                 Phase(name="relax", until_relaxed=True, record=False),
-                Phase(name="push", until=Trigger(probe="v_mean_x", op=">=",
-                                                 value=cfg.target_speed - cfg.speed_tolerance),
-                      max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0, record=True,
-                      must_trigger=True,
-                      actions=(Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),)),
-                Phase(name="coast", until=Trigger(probe="wall_contact", op=">=", value=0.5), max_duration=coast,
-                      record=True, must_trigger=True,
-                      actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),)),
+                Phase(
+                    name="push",
+                    until=Trigger(probe="v_mean_x", op=">=", value=cfg.target_speed - cfg.speed_tolerance),
+                    max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0,
+                    record=True,
+                    must_trigger=True,
+                    actions=(Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),),
+                ),
+                Phase(
+                    name="coast",
+                    until=Trigger(probe="wall_contact", op=">=", value=0.5),
+                    max_duration=coast,
+                    record=True,
+                    must_trigger=True,
+                    actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),),
+                ),
                 Phase(name="impact", duration=cfg.window, record=True),
             ),
             probes=(wall_contact_probe("wall"),),
@@ -138,10 +158,16 @@ class CornerSingle(Experiment[CornerSingleConfig]):
         vz_max = float(vel[after, 2].max()) if after.any() else float("nan")
         out = {
             "vz_max": metric(vz_max, "m/s", "largest upward velocity after reaching the wall (corner smoothing)"),
-            "vx_after": metric(float(np.abs(vel[after, 0]).mean()) if after.any() else float("nan"), "m/s",
-                               "mean |v_x| after reaching the wall (ideal: the particle stops)"),
-            "rise": metric(float(pos[after, 2].max() - pos[~after, 2].mean()) if after.any() and (~after).any()
-                           else float("nan"), "m", "largest rise above the approach height after the impact"),
+            "vx_after": metric(
+                float(np.abs(vel[after, 0]).mean()) if after.any() else float("nan"),
+                "m/s",
+                "mean |v_x| after reaching the wall (ideal: the particle stops)",
+            ),
+            "rise": metric(
+                float(pos[after, 2].max() - pos[~after, 2].mean()) if after.any() and (~after).any() else float("nan"),
+                "m",
+                "largest rise above the approach height after the impact",
+            ),
         }
         for c, j in (("x", 0), ("z", 2)):
             out[f"{c}_series"] = metric(pos[:, j], "m", f"{c} position around the impact", dims=("eval_frame",))
@@ -155,25 +181,32 @@ class CornerSingle(Experiment[CornerSingleConfig]):
 class CornerSheetConfig(JitteredConfig):
     section: float = Field(1.0, gt=0, description="side of each of the two square sections [m]")
     wall_height: float = Field(0.5, gt=0, description="container wall height [m]")
-    wall_gap: float | None = Field(None, gt=0, description="gap between the sheet and the walls [m] (default: one "
-                                   "rest spacing)")
+    wall_gap: float | None = Field(
+        None, gt=0, description="gap between the sheet and the walls [m] (default: one rest spacing)"
+    )
     acceleration: float = Field(10.0, gt=0, description="push toward the far wall [m/s^2]")
     target_speed: float = Field(1.0, gt=0, description="[m/s]")
-    speed_tolerance: float = Field(0.05, ge=0, lt=1, description="relative: the push stops at (1 - tol) target_speed "
-                                   "(below 1: at 1 the trigger holds at rest)")
+    speed_tolerance: float = Field(
+        0.05,
+        ge=0,
+        lt=1,
+        description="relative: the push stops at (1 - tol) target_speed (below 1: at 1 the trigger holds at rest)",
+    )
     evaluate_time: float = Field(2.0, gt=0, description="evaluated time after the first impact [s]")
     histogram_bins: int = Field(64, ge=4, le=4096)
     velocity_range: float = Field(2.0, gt=0, description="velocity histograms span +- this [m/s]")
     paper_count: int = Field(122, ge=1, description="particles of the sheet with count_mode = 'paper'")
     count_mode: Literal["geometry", "paper"] = Field(
-        "geometry", description="geometry: the hexagonal lattice at the rest spacing within wall_gap of the "
+        "geometry",
+        description="geometry: the hexagonal lattice at the rest spacing within wall_gap of the "
         "section's walls (72 in a 1 m section); paper: paper_count particles on the hexagonal lattice of the "
         "largest spacing (at most the rest spacing) at which the section holds them within wall_gap, the ones "
         "nearest the section's centre. At the rest spacing 0.1 m a hexagonal sheet of 122 covers 122 sqrt(3)/2 "
         "0.1^2 = 1.06 m^2, more than the 1 m^2 section, so the paper's count needs a lattice closer than the rest "
         "spacing: 0.077 m within 0.1 m of the walls, where the sheet's own summed density is 1.37 rho0 (below "
         "0.09 m a one-layer sheet exceeds rho0 with no boundary at all), and it blows up in its first steps; "
-        "0.087 m with wall_gap = 0.05 m, which overlaps the wall samples and blows up too (IISPH+PM, CPU)")
+        "0.087 m with wall_gap = 0.05 m, which overlaps the wall samples and blows up too (IISPH+PM, CPU)",
+    )
 
 
 def section_sheet(side: float, gap: float, spacing: float) -> np.ndarray:
@@ -194,9 +227,11 @@ def paper_count_sheet(side: float, gap: float, rest_spacing: float, count: int) 
         sheet = section_sheet(side, gap, d)
         if sheet.shape[0] >= count:
             return sheet[:count], d
-    raise ValueError(f"corner_sheet.paper_count = {count} particles do not fit a {side:g} m section "
-                     f"{gap:g} m from its walls at any spacing >= {0.5 * rest_spacing:g} m; allowed: fewer particles, "
-                     "or count_mode = 'geometry'")
+    raise ValueError(
+        f"corner_sheet.paper_count = {count} particles do not fit a {side:g} m section "
+        f"{gap:g} m from its walls at any spacing >= {0.5 * rest_spacing:g} m; allowed: fewer particles, "
+        "or count_mode = 'geometry'"
+    )
 
 
 class CornerSheet(Experiment[CornerSheetConfig]):
@@ -222,14 +257,24 @@ class CornerSheet(Experiment[CornerSheetConfig]):
             sheet, spacing = section_sheet(L, gap, dx), dx
         sheet[:, 2] = rest_height(sheet[:, :2], box[box[:, 2] < 1e-9], physics)
         far = np.nonzero(np.abs(boundary[:, 0] - 2 * L) < 1e-6)[0]
-        return Scene(sheet, np.zeros_like(sheet), boundary,
-                     domain_lo=lo - h, domain_hi=hi + np.array([h, h, 1.0]),
-                     boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
-                     boundary_normals=normals,
-                     info={"paper_count": cfg.paper_count, "generated_count": int(sheet.shape[0]),
-                           "count_mode": cfg.count_mode, "sheet_spacing_m": spacing, "wall_gap_m": gap,
-                           "lattice": f"hexagonal in-plane at {spacing:.4g} m (rest spacing {dx:g} m), one layer, "
-                                      f"{gap:g} m from the walls"})
+        return Scene(
+            sheet,
+            np.zeros_like(sheet),
+            boundary,
+            domain_lo=lo - h,
+            domain_hi=hi + np.array([h, h, 1.0]),
+            boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
+            boundary_normals=normals,
+            info={
+                "paper_count": cfg.paper_count,
+                "generated_count": int(sheet.shape[0]),
+                "count_mode": cfg.count_mode,
+                "sheet_spacing_m": spacing,
+                "wall_gap_m": gap,
+                "lattice": f"hexagonal in-plane at {spacing:.4g} m (rest spacing {dx:g} m), one layer, "
+                f"{gap:g} m from the walls",
+            },
+        )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: CornerSheetConfig = self.config
@@ -237,14 +282,25 @@ class CornerSheet(Experiment[CornerSheetConfig]):
         return Protocol(
             phases=(
                 Phase(name="relax", until_relaxed=True, record=False),
-                Phase(name="push", until=Trigger(probe="v_mean_x", op=">=", value=v),
-                      max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0, record=False,
-                      must_trigger=True,
-                      actions=(Action(kind="remove_boundary", group="divider"),
-                               Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)))),
-                Phase(name="coast", until=Trigger(probe="far_wall_contact", op=">=", value=0.5),
-                      max_duration=3.0 * cfg.section / cfg.target_speed + 1.0, record=False,
-                      must_trigger=True, actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),)),
+                Phase(
+                    name="push",
+                    until=Trigger(probe="v_mean_x", op=">=", value=v),
+                    max_duration=10.0 * cfg.target_speed / cfg.acceleration + 1.0,
+                    record=False,
+                    must_trigger=True,
+                    actions=(
+                        Action(kind="remove_boundary", group="divider"),
+                        Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),
+                    ),
+                ),
+                Phase(
+                    name="coast",
+                    until=Trigger(probe="far_wall_contact", op=">=", value=0.5),
+                    max_duration=3.0 * cfg.section / cfg.target_speed + 1.0,
+                    record=False,
+                    must_trigger=True,
+                    actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),),
+                ),
                 Phase(name="evaluate", duration=cfg.evaluate_time, record=True),
             ),
             probes=(wall_contact_probe("far_wall"),),
@@ -259,20 +315,43 @@ class CornerSheet(Experiment[CornerSheetConfig]):
         vel = ev["velocity"].values.astype(np.float64)
         edges = np.linspace(-cfg.velocity_range, cfg.velocity_range, cfg.histogram_bins + 1)
         out = {
-            "vz_p95": metric(float(np.percentile(vel[:, :, 2], 95)) if vel.size else float("nan"), "m/s",
-                             "95th percentile of v_z over the evaluated window (upward deflection)"),
-            "vx_std_mean": metric(float(vel[:, :, 0].std(axis=1).mean()) if vel.size else float("nan"), "m/s",
-                                  "time mean of the per-frame standard deviation of v_x"),
-            "vy_std_mean": metric(float(vel[:, :, 1].std(axis=1).mean()) if vel.size else float("nan"), "m/s",
-                                  "time mean of the per-frame standard deviation of v_y"),
+            "vz_p95": metric(
+                float(np.percentile(vel[:, :, 2], 95)) if vel.size else float("nan"),
+                "m/s",
+                "95th percentile of v_z over the evaluated window (upward deflection)",
+            ),
+            "vx_std_mean": metric(
+                float(vel[:, :, 0].std(axis=1).mean()) if vel.size else float("nan"),
+                "m/s",
+                "time mean of the per-frame standard deviation of v_x",
+            ),
+            "vy_std_mean": metric(
+                float(vel[:, :, 1].std(axis=1).mean()) if vel.size else float("nan"),
+                "m/s",
+                "time mean of the per-frame standard deviation of v_y",
+            ),
         }
         for j, c in enumerate("xyz"):
-            hist = np.stack([np.histogram(np.clip(f, edges[0], edges[-1]), bins=edges)[0] / max(f.size, 1)
-                             for f in vel[:, :, j]]) if vel.size else np.zeros((0, cfg.histogram_bins))
-            out[f"hist_v{c}"] = metric(hist, "1", f"fraction of particles per v_{c} bin and frame",
-                                       dims=("eval_frame", "v_bin"))
-        ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", ev["frame_time"].values - t_impact),
-                                     "v_bin_center": ("v_bin", 0.5 * (edges[1:] + edges[:-1]))})
+            hist = (
+                np.stack(
+                    [
+                        np.histogram(np.clip(f, edges[0], edges[-1]), bins=edges)[0] / max(f.size, 1)
+                        for f in vel[:, :, j]
+                    ]
+                )
+                if vel.size
+                else np.zeros((0, cfg.histogram_bins))
+            )
+            out[f"hist_v{c}"] = metric(
+                hist, "1", f"fraction of particles per v_{c} bin and frame", dims=("eval_frame", "v_bin")
+            )
+        ds = xr.Dataset(
+            out,
+            coords={
+                "eval_frame_time": ("eval_frame", ev["frame_time"].values - t_impact),
+                "v_bin_center": ("v_bin", 0.5 * (edges[1:] + edges[:-1])),
+            },
+        )
         ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the first impact"}
         ds["v_bin_center"].attrs = {"units": "m/s", "long_name": "velocity bin centre"}
         return ds
@@ -300,43 +379,66 @@ def vx_decay(t: np.ndarray, p95: np.ndarray, windows: tuple[float, ...]) -> floa
     return float(before.max() / between.max())
 
 
-
 class DamBreakConfig(JitteredConfig):
     length: float = Field(12.0, gt=0, description="tank floor length along x [m]")
     width: float = Field(4.0, gt=0, description="tank floor width along y [m]")
     section: float = Field(4.0, gt=0, description="length of the small section holding the fluid [m]")
-    wall_height: float = Field(12.0, gt=0, description="tank wall height [m] (the 7 m column's wave climbs the "
-                               "far wall)")
+    wall_height: float = Field(
+        12.0, gt=0, description="tank wall height [m] (the 7 m column's wave climbs the far wall)"
+    )
     paper_count: int = Field(113189, ge=1, description="particles in the small section (the paper's count)")
-    wall_gap: float | None = Field(None, gt=0, description="gap between the block and the walls [m] (default: "
-                                   "1.25 rest spacings)")
-    flow_time: float = Field(11.0, gt=0, description="simulated time after the divider is removed [s] (full size: "
-                             "times time_factor at scale < 1)")
+    wall_gap: float | None = Field(
+        None, gt=0, description="gap between the block and the walls [m] (default: 1.25 rest spacings)"
+    )
+    flow_time: float = Field(
+        11.0,
+        gt=0,
+        description="simulated time after the divider is removed [s] (full size: times time_factor at scale < 1)",
+    )
     impacts: tuple[float, float, float] = Field(
-        (1.25, 3.5, 9.0), description="nominal times of the three wave impacts after the release [s] (full size: "
+        (1.25, 3.5, 9.0),
+        description="nominal times of the three wave impacts after the release [s] (full size: "
         "times time_factor at scale < 1): the paper's 2.25, 4.5 and 10 s on its clock, whose sequence 'includes "
-        "1 s before release'; v_x decay compares the peaks before the first and between the second and third")
+        "1 s before release'; v_x decay compares the peaks before the first and between the second and third",
+    )
     impact_clock: Literal["nominal", "measured"] = Field(
-        "nominal", description="where v_x decay's windows come from: 'nominal', the impacts above; 'measured', "
+        "nominal",
+        description="where v_x decay's windows come from: 'nominal', the impacts above; 'measured', "
         "the run's own first far-wall contact, with the second and third impacts at the nominal spacing after it "
-        "(times time_factor); a run whose front never reaches the far wall falls back to the nominal times")
-    picture_time: float = Field(5.0 / 6.0, gt=0, description="whole snapshot this long after the release [s] (full "
-                                "size: times time_factor at scale < 1)")
+        "(times time_factor); a run whose front never reaches the far wall falls back to the nominal times",
+    )
+    picture_time: float = Field(
+        5.0 / 6.0,
+        gt=0,
+        description="whole snapshot this long after the release [s] (full size: times time_factor at scale < 1)",
+    )
     velocity_range: float = Field(15.0, gt=0, description="velocity statistics' histograms span +- this [m/s]")
     histogram_bins: int = Field(600, ge=8, le=8192, description="bins of the per-frame histograms")
     scale: float = Field(1.0, gt=0, le=1.0, description="shrink every length (and the count by scale^3) for tests")
     time_scaling: Literal["froude", "none"] = Field(
-        "froude", description="at scale < 1: 'froude' multiplies flow_time, impacts and picture_time by "
+        "froude",
+        description="at scale < 1: 'froude' multiplies flow_time, impacts and picture_time by "
         "sqrt(scale) (gravity unchanged, a scene shrunk by k runs the same waves in sqrt(k) the time, so the "
-        "windows stay on the same waves as at full size); 'none' keeps the full-size times")
+        "windows stay on the same waves as at full size); 'none' keeps the full-size times",
+    )
     spill: Literal["remove", "unstable"] = Field(
-        "remove", description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
+        "remove",
+        description="a particle thrown out of the open tank (beyond a wall, or above the headroom): "
         "'remove' takes it out of the simulation and counts it (metric spilled_fraction), 'unstable' stops the run; "
-        "a particle that leaves the tank under its rim went through a wall and stops the run either way")
-    spill_limit: float = Field(0.05, ge=0.0, le=1.0, description="with spill = 'remove', the fraction of the fluid "
-                               "that may leave before the run counts as unstable")
-    headroom: float = Field(24.0, gt=0, description="height above the walls a jet may reach and still fall back [m] "
-                            "(the far-wall jet climbs to about 3.6 column heights, 25 m, with some methods)")
+        "a particle that leaves the tank under its rim went through a wall and stops the run either way",
+    )
+    spill_limit: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description="with spill = 'remove', the fraction of the fluid that may leave before the run counts as unstable",
+    )
+    headroom: float = Field(
+        24.0,
+        gt=0,
+        description="height above the walls a jet may reach and still fall back [m] "
+        "(the far-wall jet climbs to about 3.6 column heights, 25 m, with some methods)",
+    )
 
     @property
     def time_factor(self) -> float:
@@ -380,37 +482,64 @@ class CornerBulk(Experiment[DamBreakConfig]):
         far = np.nonzero(np.abs(boundary[:, 0] - lx) < 1e-6)[0]
         # the domain box is the open tank's footprint (one support radius beyond its walls) up to the headroom
         # above them: a particle outside it has left the tank
-        return Scene(fluid, np.zeros_like(fluid), boundary, domain_lo=lo - h,
-                     domain_hi=hi + np.array([h, h, cfg.headroom * k]),
-                     boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
-                     boundary_normals=normals,
-                     info={"paper_count": cfg.paper_count, "generated_count": int(fluid.shape[0]),
-                           "lattice": f"cubic at the rest spacing, {nx} x {ny} per layer, {layers} layers",
-                           "column_height_m": float(fluid[:, 2].max() + 0.5 * dx), "scale": k,
-                           "time_factor": cfg.time_factor})
+        return Scene(
+            fluid,
+            np.zeros_like(fluid),
+            boundary,
+            domain_lo=lo - h,
+            domain_hi=hi + np.array([h, h, cfg.headroom * k]),
+            boundary_groups={"divider": np.arange(box.shape[0], boundary.shape[0]), "far_wall": far},
+            boundary_normals=normals,
+            info={
+                "paper_count": cfg.paper_count,
+                "generated_count": int(fluid.shape[0]),
+                "lattice": f"cubic at the rest spacing, {nx} x {ny} per layer, {layers} layers",
+                "column_height_m": float(fluid[:, 2].max() + 0.5 * dx),
+                "scale": k,
+                "time_factor": cfg.time_factor,
+            },
+        )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: DamBreakConfig = self.config
         vr, nb = cfg.velocity_range, cfg.histogram_bins
-        stats = tuple(FrameStat(name=name, quantity=q, absolute=absolute, quantiles=(0.05, 0.5, 0.95),
-                                bins=(lo, vr, nb))
-                      for name, q, absolute, lo in (("vx", "velocity_x", False, -vr), ("vy", "velocity_y", False, -vr),
-                                                    ("vz", "velocity_z", False, -vr), ("speed", "speed", False, 0.0)))
+        stats = tuple(
+            FrameStat(name=name, quantity=q, absolute=absolute, quantiles=(0.05, 0.5, 0.95), bins=(lo, vr, nb))
+            for name, q, absolute, lo in (
+                ("vx", "velocity_x", False, -vr),
+                ("vy", "velocity_y", False, -vr),
+                ("vz", "velocity_z", False, -vr),
+                ("speed", "speed", False, 0.0),
+            )
+        )
         return Protocol(
-            phases=(Phase(name="relax", until_relaxed=True, record=False),
-                    Phase(name="flow", duration=cfg.flow_time * cfg.time_factor, record=True,
-                          actions=(Action(kind="remove_boundary", group="divider"),))),
+            phases=(
+                Phase(name="relax", until_relaxed=True, record=False),
+                Phase(
+                    name="flow",
+                    duration=cfg.flow_time * cfg.time_factor,
+                    record=True,
+                    actions=(Action(kind="remove_boundary", group="divider"),),
+                ),
+            ),
             probes=(wall_contact_probe("far_wall"),),
             frame_stats=stats,
-            frame_fields=(FrameField(name="position", phase="flow", at=(cfg.picture_time * cfg.time_factor,)),
-                          FrameField(name="velocity", phase="flow", at=(cfg.picture_time * cfg.time_factor,))),
+            frame_fields=(
+                FrameField(name="position", phase="flow", at=(cfg.picture_time * cfg.time_factor,)),
+                FrameField(name="velocity", phase="flow", at=(cfg.picture_time * cfg.time_factor,)),
+            ),
             snapshot_interval=0.01,
             escape=cfg.spill,
             escape_limit=cfg.spill_limit,
             # spilled: over the rim (a particle radius of tolerance); one that leaves the tank lower went
             # through a wall, which fails the run
-            escape_container=(0.0, 0.0, cfg.length * cfg.scale, cfg.width * cfg.scale,
-                              cfg.wall_height * cfg.scale - physics.particle_radius),
+            escape_container=(
+                0.0,
+                0.0,
+                cfg.length * cfg.scale,
+                cfg.width * cfg.scale,
+                cfg.wall_height * cfg.scale - physics.particle_radius,
+            ),
         )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
@@ -430,15 +559,20 @@ class CornerBulk(Experiment[DamBreakConfig]):
             cdf = np.cumsum(hist) / hist.sum()
             return float(np.interp(q, cdf, centres))
 
-        out["vz_p95"] = metric(pooled_quantile("vz", 0.95), "m/s", "95th percentile of v_z over the whole flow "
-                               "(histogram resolution)")
-        out["vx_p95"] = metric(pooled_quantile("vx", 0.95), "m/s", "95th percentile of v_x over the whole flow "
-                               "(histogram resolution)")
+        out["vz_p95"] = metric(
+            pooled_quantile("vz", 0.95), "m/s", "95th percentile of v_z over the whole flow (histogram resolution)"
+        )
+        out["vx_p95"] = metric(
+            pooled_quantile("vx", 0.95), "m/s", "95th percentile of v_x over the whole flow (histogram resolution)"
+        )
         mean = ev["vy_frame_mean"].values[:, 0]
         std = ev["vy_frame_std"].values[:, 0]
         pooled_var = float(np.mean(std**2 + mean**2) - np.mean(mean) ** 2) if mean.size else float("nan")
-        out["vy_std"] = metric(float(np.sqrt(max(pooled_var, 0.0))), "m/s", "standard deviation of v_y over the "
-                               "whole flow (pooled from the per-frame moments)")
+        out["vy_std"] = metric(
+            float(np.sqrt(max(pooled_var, 0.0))),
+            "m/s",
+            "standard deviation of v_y over the whole flow (pooled from the per-frame moments)",
+        )
         p95 = ev["vx_frame_quantile"].values[:, 0, 2]
         # the factor the run's times were scaled by, as its scene recorded it (files from before time_scaling
         # ran the full-size times at every scale)
@@ -450,25 +584,47 @@ class CornerBulk(Experiment[DamBreakConfig]):
         windows, clock = impact_windows(cfg, factor, first)
         decay = vx_decay(t, p95, windows)
         out["vx_decay"] = described(
-            metric(decay, "1", "peak per-frame 95th-percentile v_x before the first impact over the peak between the "
-                   "second and third impacts"),
-            impact_clock=clock, impacts_s=", ".join(f"{w:.4g}" for w in windows),
+            metric(
+                decay,
+                "1",
+                "peak per-frame 95th-percentile v_x before the first impact over the peak between the "
+                "second and third impacts",
+            ),
+            impact_clock=clock,
+            impacts_s=", ".join(f"{w:.4g}" for w in windows),
             depends_on="the impact windows (impacts, impact_clock, time_factor) and the snapshot interval (the "
-                       "peaks are over the frames' 95th percentiles)")
-        out["impact_windows"] = metric(np.asarray(windows), "s", f"impacts after the release that v_x decay's "
-                                       f"windows used ({clock} clock)", dims=("impact",))
-        out["first_impact_time"] = metric(first, "s", "time from the release until the fluid first reached the far "
-                                          "wall")
+            "peaks are over the frames' 95th percentiles)",
+        )
+        out["impact_windows"] = metric(
+            np.asarray(windows),
+            "s",
+            f"impacts after the release that v_x decay's windows used ({clock} clock)",
+            dims=("impact",),
+        )
+        out["first_impact_time"] = metric(
+            first, "s", "time from the release until the fluid first reached the far wall"
+        )
         removed = run["n_removed"].values[:, 0] if "n_removed" in run else np.zeros(0)  # older files: none
         count = int(run.sizes["particle"])
-        out["spilled_fraction"] = metric(float(removed[-1]) / count if removed.size else 0.0, "1",
-                                         "fraction of the fluid thrown out of the open tank by the end (taken out "
-                                         "of the simulation and of every statistic from then on)")
+        out["spilled_fraction"] = metric(
+            float(removed[-1]) / count if removed.size else 0.0,
+            "1",
+            "fraction of the fluid thrown out of the open tank by the end (taken out "
+            "of the simulation and of every statistic from then on)",
+        )
         for c in ("vx", "vy", "vz", "speed"):
-            out[f"{c}_p95_series"] = metric(ev[f"{c}_frame_quantile"].values[:, 0, 2], "m/s",
-                                            f"per-frame 95th percentile of {c}", dims=("eval_frame",))
-            out[f"hist_{c}"] = metric(ev[f"{c}_frame_histogram"].values[:, 0, :], "1",
-                                      f"fraction of particles per {c} bin and frame", dims=("eval_frame", f"{c}_bin"))
+            out[f"{c}_p95_series"] = metric(
+                ev[f"{c}_frame_quantile"].values[:, 0, 2],
+                "m/s",
+                f"per-frame 95th percentile of {c}",
+                dims=("eval_frame",),
+            )
+            out[f"hist_{c}"] = metric(
+                ev[f"{c}_frame_histogram"].values[:, 0, :],
+                "1",
+                f"fraction of particles per {c} bin and frame",
+                dims=("eval_frame", f"{c}_bin"),
+            )
         ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
         ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the release"}
         return ds

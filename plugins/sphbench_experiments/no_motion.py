@@ -85,9 +85,11 @@ class _Planar(Experiment[PlanarConfig]):
         return planar_scene(physics, self.config, variant)
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
-        return Protocol(phases=(Phase(name="relax", until_relaxed=True, record=True),),
-                        frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
-                        snapshot_interval=0.01)
+        return Protocol(
+            phases=(Phase(name="relax", until_relaxed=True, record=True),),
+            frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
+            snapshot_interval=0.01,
+        )
 
     def scene_key(self, physics: PhysicsConfig, variant: str) -> dict:
         return planar_scene_key(self.config, variant)
@@ -127,8 +129,10 @@ class BulkConfig(FroudeScaledConfig):
     wasserstein_order: Literal[1, 2] = Field(1, description="order of the Wasserstein distance W(p)")
     histogram_bins: int = Field(64, ge=4, le=4096, description="value bins of the 2D time histograms")
     pressure_frames: Literal["mean", "instant"] = Field(
-        "mean", description="frames hold the pressure averaged over the steps since the previous frame (mean: "
-        "no aliasing of step-to-step changes with the frame interval) or the value at the frame (instant)")
+        "mean",
+        description="frames hold the pressure averaged over the steps since the previous frame (mean: "
+        "no aliasing of step-to-step changes with the frame interval) or the value at the frame (instant)",
+    )
 
     @property
     def sized_container(self) -> tuple[float, float, float]:
@@ -158,29 +162,37 @@ class BulkConfig(FroudeScaledConfig):
         at = "" if self.scale == 1.0 else f" (at scale = {self.scale!r}: {block:g} m)"
         n_side = int(np.floor(block / dx + 1e-9))
         if n_side < 1:
-            raise ValueError(f"block_side = {self.block_side!r} m{at} holds no particle of diameter 2 r = {dx:g} m; "
-                             f"allowed: block_side x scale >= {dx:g} m")
+            raise ValueError(
+                f"block_side = {self.block_side!r} m{at} holds no particle of diameter 2 r = {dx:g} m; "
+                f"allowed: block_side x scale >= {dx:g} m"
+            )
         if n_side * dx > min(lx, ly) + 1e-9:
-            raise ValueError(f"block_side = {self.block_side!r} m{at} holds {n_side} x {n_side} particles "
-                             f"({n_side * dx:g} m wide), wider than the container floor ({lx:g} x {ly:g} m); "
-                             f"allowed: block_side <= {min(lx, ly):g} m")
+            raise ValueError(
+                f"block_side = {self.block_side!r} m{at} holds {n_side} x {n_side} particles "
+                f"({n_side * dx:g} m wide), wider than the container floor ({lx:g} x {ly:g} m); "
+                f"allowed: block_side <= {min(lx, ly):g} m"
+            )
         per_layer = n_side * n_side
-        layers = (int(np.ceil(count / per_layer)) if self.count_mode == "paper" else max(1, count // per_layer))
+        layers = int(np.ceil(count / per_layer)) if self.count_mode == "paper" else max(1, count // per_layer)
         top = (gap + 1.0) * r + (layers - 1) * dx + r
         if top > lz:
             room = int(np.floor((lz - (gap + 2.0) * r) / dx + 1e-9)) + 1
             largest = max(0, room) * per_layer
-            raise ValueError(f"paper_count = {self.paper_count} particles{at.replace(' m)', '')} make {layers} layers "
-                             f"of {per_layer}, a "
-                             f"column reaching {top:.4g} m, above the container's top at {lz:g} m; allowed with "
-                             f"this container and gap: paper_count <= {largest}")
+            raise ValueError(
+                f"paper_count = {self.paper_count} particles{at.replace(' m)', '')} make {layers} layers "
+                f"of {per_layer}, a "
+                f"column reaching {top:.4g} m, above the container's top at {lz:g} m; allowed with "
+                f"this container and gap: paper_count <= {largest}"
+            )
         from sphbench.run.preflight import check_buildable
 
         spacing = physics.boundary_spacing
         samples = (lx / spacing + 1) * (ly / spacing + 1) + 2 * (lx + ly) / spacing * (lz / spacing + 1)
         check_buildable(samples, f"container = {list(self.sized_container)} m (walls sampled at {spacing!r} m)")
-        check_buildable(float(layers) * per_layer, f"block_side = {block!r} m at particle_radius = {r!r} m "
-                        f"({n_side} x {n_side} x {layers} lattice)")
+        check_buildable(
+            float(layers) * per_layer,
+            f"block_side = {block!r} m at particle_radius = {r!r} m ({n_side} x {n_side} x {layers} lattice)",
+        )
         return self
 
 
@@ -217,21 +229,39 @@ class NoMotionBulk(Experiment[BulkConfig]):
             domain_lo=np.array([-h, -h, -h]),
             domain_hi=np.array([lx + h, ly + h, lz + h]),
             boundary_normals=box_inward_normals(box, (0, 0, 0), (lx, ly, lz), 1e-6),
-            info={"paper_count": cfg.paper_count, "generated_count": int(count), "count_mode": cfg.count_mode,
-                  "lattice": f"cubic at the rest spacing, {n_side} x {n_side} per layer, {layers} layers",
-                  "fluid_volume_m3": float(count * physics.fluid_volume), "scale": cfg.scale,
-                  "time_factor": cfg.time_factor},
+            info={
+                "paper_count": cfg.paper_count,
+                "generated_count": int(count),
+                "count_mode": cfg.count_mode,
+                "lattice": f"cubic at the rest spacing, {n_side} x {n_side} per layer, {layers} layers",
+                "fluid_volume_m3": float(count * physics.fluid_volume),
+                "scale": cfg.scale,
+                "time_factor": cfg.time_factor,
+            },
         )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: BulkConfig = self.config
         return Protocol(
-            phases=(Phase(name="relax", until_relaxed=True, record=False),
-                    Phase(name="measure", duration=cfg.measure_time * cfg.time_factor, record=True)),
-            probes=(Probe(name="p_mean", quantity="pressure", reduction="mean", units="Pa",
-                          long_name="mean pressure over all particles"),),
-            frame_fields=(FrameField(name="position"), FrameField(name="pressure", mode=cfg.pressure_frames),
-                          FrameField(name="speed"), FrameField(name="boundary_distance")),
+            phases=(
+                Phase(name="relax", until_relaxed=True, record=False),
+                Phase(name="measure", duration=cfg.measure_time * cfg.time_factor, record=True),
+            ),
+            probes=(
+                Probe(
+                    name="p_mean",
+                    quantity="pressure",
+                    reduction="mean",
+                    units="Pa",
+                    long_name="mean pressure over all particles",
+                ),
+            ),
+            frame_fields=(
+                FrameField(name="position"),
+                FrameField(name="pressure", mode=cfg.pressure_frames),
+                FrameField(name="speed"),
+                FrameField(name="boundary_distance"),
+            ),
             snapshot_interval=0.02,
         )
 
@@ -260,12 +290,17 @@ class NoMotionBulk(Experiment[BulkConfig]):
                 sigma, series = percentile_std(values, mask)
                 what = "pressure" if label == "p" else "velocity"
                 out[f"sigma_{label}_{region}"] = metric(
-                    sigma, units, f"std over time of the per-frame 95th percentile of {what}, {region} particles")
+                    sigma, units, f"std over time of the per-frame 95th percentile of {what}, {region} particles"
+                )
                 out[f"{label}95_{region}_series"] = metric(
-                    series, units, f"per-frame 95th percentile of {what}, {region} particles", dims=("eval_frame",))
+                    series, units, f"per-frame 95th percentile of {what}, {region} particles", dims=("eval_frame",)
+                )
         w = np.array([wasserstein_to_uniform(p[f], p_max, cfg.wasserstein_order) for f in range(p.shape[0])])
-        out["W_p"] = metric(float(w.mean()) if w.size else float("nan"), "Pa",
-                            f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to U[0, p_max]")
+        out["W_p"] = metric(
+            float(w.mean()) if w.size else float("nan"),
+            "Pa",
+            f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to U[0, p_max]",
+        )
         out["W_p_series"] = metric(w, "Pa", "per-frame Wasserstein distance to U[0, p_max]", dims=("eval_frame",))
         # The measured column: its free surface half a spacing above the top layer, its depth to the bottom
         # layer's centres, and the pressure hydrostatics gives each particle at its actual height.
@@ -276,40 +311,62 @@ class NoMotionBulk(Experiment[BulkConfig]):
             bottom = zf < zf.min() + 0.5 * dx
             surface = zf[top].mean() + 0.5 * dx
             ideal = rho0 * g * np.maximum(surface - zf, 0.0)
-            w_h[f] = wasserstein_distance(p[f], ideal) if cfg.wasserstein_order == 1 else \
-                float(np.sqrt(np.mean((np.sort(p[f]) - np.sort(ideal)) ** 2)))
+            w_h[f] = (
+                wasserstein_distance(p[f], ideal)
+                if cfg.wasserstein_order == 1
+                else float(np.sqrt(np.mean((np.sort(p[f]) - np.sort(ideal)) ** 2)))
+            )
             depth[f] = surface - zf[bottom].mean()
             p_bot[f] = p[f][bottom].mean()
             p_bot_ref[f] = rho0 * g * depth[f]
-        out["W_p_hydrostatic"] = metric(float(np.nanmean(w_h)) if w_h.size else float("nan"), "Pa",
-                                        f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to "
-                                        "the hydrostatic pressures of the particles' own depths")
-        out["W_p_hydrostatic_series"] = metric(w_h, "Pa", "per-frame Wasserstein distance to the measured column's "
-                                               "hydrostatic profile", dims=("eval_frame",))
+        out["W_p_hydrostatic"] = metric(
+            float(np.nanmean(w_h)) if w_h.size else float("nan"),
+            "Pa",
+            f"mean order-{cfg.wasserstein_order} Wasserstein distance of pressures to "
+            "the hydrostatic pressures of the particles' own depths",
+        )
+        out["W_p_hydrostatic_series"] = metric(
+            w_h,
+            "Pa",
+            "per-frame Wasserstein distance to the measured column's hydrostatic profile",
+            dims=("eval_frame",),
+        )
         out["column_depth"] = metric(float(np.nanmean(depth)), "m", "depth of the bottom layer below the free surface")
         out["column_depth_paper"] = metric(p_max / (rho0 * g), "m", "column height V / A the paper's p_max implies")
         out["p_bottom"] = metric(float(np.nanmean(p_bot)), "Pa", "mean pressure of the bottom layer")
-        out["p_bottom_hydrostatic"] = metric(float(np.nanmean(p_bot_ref)), "Pa",
-                                             "rho0 |g| column_depth: hydrostatic pressure at the bottom layer")
-        out["p_bottom_ratio"] = metric(float(np.nanmean(p_bot) / np.nanmean(p_bot_ref)), "1",
-                                       "measured over hydrostatic bottom pressure")
+        out["p_bottom_hydrostatic"] = metric(
+            float(np.nanmean(p_bot_ref)), "Pa", "rho0 |g| column_depth: hydrostatic pressure at the bottom layer"
+        )
+        out["p_bottom_ratio"] = metric(
+            float(np.nanmean(p_bot) / np.nanmean(p_bot_ref)), "1", "measured over hydrostatic bottom pressure"
+        )
         steps = run["phase"].values[:, 0] == 1
         pm = run["p_mean"].values[steps, 0]
-        out["p_mean_rel_std"] = metric(float(pm.std() / pm.mean()) if pm.size and pm.mean() > 0 else float("nan"),
-                                       "1", "per-step standard deviation of the mean pressure over its mean, "
-                                       "measured phase (a steady solve gives well under 1 %)")
+        out["p_mean_rel_std"] = metric(
+            float(pm.std() / pm.mean()) if pm.size and pm.mean() > 0 else float("nan"),
+            "1",
+            "per-step standard deviation of the mean pressure over its mean, "
+            "measured phase (a steady solve gives well under 1 %)",
+        )
         p_edges = np.linspace(0.0, 1.5 * p_max, cfg.histogram_bins + 1)
         v_top = max(float(v.max()) if v.size else 0.0, 1e-6)
         v_edges = np.linspace(0.0, v_top, cfg.histogram_bins + 1)
         for region, mask in (("near", near), ("bulk", bulk)):
-            out[f"hist_p_{region}"] = metric(time_histogram(p, p_edges, mask), "1",
-                                             f"fraction of {region} particles per pressure bin and frame",
-                                             dims=("eval_frame", "p_bin"))
-            out[f"hist_v_{region}"] = metric(time_histogram(v, v_edges, mask), "1",
-                                             f"fraction of {region} particles per speed bin and frame",
-                                             dims=("eval_frame", "v_bin"))
-        out["near_fraction"] = metric(float(near.mean()) if near.size else float("nan"), "1",
-                                      "mean fraction of near-boundary particles")
+            out[f"hist_p_{region}"] = metric(
+                time_histogram(p, p_edges, mask),
+                "1",
+                f"fraction of {region} particles per pressure bin and frame",
+                dims=("eval_frame", "p_bin"),
+            )
+            out[f"hist_v_{region}"] = metric(
+                time_histogram(v, v_edges, mask),
+                "1",
+                f"fraction of {region} particles per speed bin and frame",
+                dims=("eval_frame", "v_bin"),
+            )
+        out["near_fraction"] = metric(
+            float(near.mean()) if near.size else float("nan"), "1", "mean fraction of near-boundary particles"
+        )
         coords = {
             "eval_frame_time": ("eval_frame", ev["frame_time"].values),
             "p_bin_center": ("p_bin", 0.5 * (p_edges[1:] + p_edges[:-1])),

@@ -49,8 +49,13 @@ from sphbench_experiments import CITATION
 from sphbench_experiments.common import check_in_cell, described, phase_window, steps_between
 from sphbench_experiments.scaling import FroudeScaledConfig
 
-CONTACT = Probe(name="contact", quantity="boundary_contact", reduction="max", units="1",
-                long_name="1 while any particle has a boundary neighbour")
+CONTACT = Probe(
+    name="contact",
+    quantity="boundary_contact",
+    reduction="max",
+    units="1",
+    long_name="1 while any particle has a boundary neighbour",
+)
 SPEED_XY = Probe(name="v_xy_mean", quantity="speed_xy", reduction="mean", units="m/s", long_name="mean |v_xy|")
 
 
@@ -67,12 +72,15 @@ class NormalSingleConfig(JitteredConfig):
     height: float = Field(0.3, gt=0, description="start height above the plane [m]")
     speed: float = Field(10.0, gt=0, description="speed toward the plane [m/s]")
     contact_time: float = Field(1.0, gt=0, description="an impact still in contact after this long stops [s]")
-    patch: float | None = Field(None, gt=0, description="half side of each impact's plane patch [m] (default: "
-                                "support radius + 0.2 m)")
+    patch: float | None = Field(
+        None, gt=0, description="half side of each impact's plane patch [m] (default: support radius + 0.2 m)"
+    )
     grid_offset: tuple[float, float] = Field(
-        (0.0, 0.0), description="the grid's first start position from a boundary sample, in grid steps (each in "
+        (0.0, 0.0),
+        description="the grid's first start position from a boundary sample, in grid steps (each in "
         "[0, 1)): moves every impact by the same fraction of a step, so the grid still covers one lattice cell "
-        "and its divergence still wraps; a convergence check of the sampling (benchmarks/convergence_checks.py)")
+        "and its divergence still wraps; a convergence check of the sampling (benchmarks/convergence_checks.py)",
+    )
 
     @field_validator("grid_offset")
     @classmethod
@@ -97,23 +105,47 @@ class NormalSingle(_Normal[NormalSingleConfig]):
         for j in range(cfg.grid):
             for i in range(cfg.grid):
                 x = np.array([[(i + gx) * step, (j + gy) * step, cfg.height]])
-                worlds.append(Scene(x, np.array([[0.0, 0.0, -cfg.speed]]), plane.copy(),
-                                    domain_lo=np.array([-half - h, -half - h, -h]),
-                                    domain_hi=np.array([half + h, half + h, cfg.height + 1.0]), fluid_pairs=False,
-                                    boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1))))
+                worlds.append(
+                    Scene(
+                        x,
+                        np.array([[0.0, 0.0, -cfg.speed]]),
+                        plane.copy(),
+                        domain_lo=np.array([-half - h, -half - h, -h]),
+                        domain_hi=np.array([half + h, half + h, cfg.height + 1.0]),
+                        fluid_pairs=False,
+                        boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
+                    )
+                )
         scene = Scene.concat(worlds, gap=3.0 * h)
-        scene.info = {"paper_count": 961, "generated_count": cfg.grid**2, "grid": cfg.grid, "grid_step_m": step,
-                      "grid_offset": list(cfg.grid_offset), "worlds": cfg.grid**2}
+        scene.info = {
+            "paper_count": 961,
+            "generated_count": cfg.grid**2,
+            "grid": cfg.grid,
+            "grid_step_m": step,
+            "grid_offset": list(cfg.grid_offset),
+            "worlds": cfg.grid**2,
+        }
         return scene
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: NormalSingleConfig = self.config
         reach = cfg.height / cfg.speed
         return Protocol(
-            phases=(Phase(name="approach", until=Trigger(probe="contact", op=">=", value=0.5),
-                          max_duration=3.0 * reach + 0.1, record=False, must_trigger=True),
-                    Phase(name="contact", until=Trigger(probe="contact", op="<", value=0.5),
-                          max_duration=cfg.contact_time, record=True)),
+            phases=(
+                Phase(
+                    name="approach",
+                    until=Trigger(probe="contact", op=">=", value=0.5),
+                    max_duration=3.0 * reach + 0.1,
+                    record=False,
+                    must_trigger=True,
+                ),
+                Phase(
+                    name="contact",
+                    until=Trigger(probe="contact", op="<", value=0.5),
+                    max_duration=cfg.contact_time,
+                    record=True,
+                ),
+            ),
             probes=(CONTACT,),
             frame_fields=(FrameField(name="velocity"), FrameField(name="position")),
             # the metrics read the final velocities only (the last frame, taken when every impact has
@@ -137,25 +169,46 @@ class NormalSingle(_Normal[NormalSingleConfig]):
         step = _grid_step(run, n)
         div = periodic_divergence(grid_v[:, :, 0], grid_v[:, :, 1], step)
         out = {
-            "vz_mean": metric(float(vz[ok].mean()) if ok.any() else float("nan"), "m/s",
-                              "mean |v_z| of the final velocities (ideal 0: the particle stops)"),
+            "vz_mean": metric(
+                float(vz[ok].mean()) if ok.any() else float("nan"),
+                "m/s",
+                "mean |v_z| of the final velocities (ideal 0: the particle stops)",
+            ),
             "vz_max": metric(float(vz[ok].max()) if ok.any() else float("nan"), "m/s", "largest final |v_z|"),
-            "vxy_mean": metric(float(vxy[ok].mean()) if ok.any() else float("nan"), "m/s",
-                               "mean final |v_xy| (deflection along the plane)"),
+            "vxy_mean": metric(
+                float(vxy[ok].mean()) if ok.any() else float("nan"),
+                "m/s",
+                "mean final |v_xy| (deflection along the plane)",
+            ),
             "vxy_max": metric(float(vxy[ok].max()) if ok.any() else float("nan"), "m/s", "largest final |v_xy|"),
             "div_xy": described(
-                metric(float(np.abs(div).mean()), "1/s", "mean |divergence| of the final XY velocity field over the "
-                       "grid (periodic central differences; ideal 0: no impact is pushed sideways)"),
-                depends_on="the grid (step = boundary spacing / grid) and contact_time (the final velocities)"),
-            "div_xy_signed": metric(float(div.mean()), "1/s", "signed mean divergence of the final XY velocity field "
-                                    "(0 up to rounding: the grid is one periodic cell)"),
+                metric(
+                    float(np.abs(div).mean()),
+                    "1/s",
+                    "mean |divergence| of the final XY velocity field over the "
+                    "grid (periodic central differences; ideal 0: no impact is pushed sideways)",
+                ),
+                depends_on="the grid (step = boundary spacing / grid) and contact_time (the final velocities)",
+            ),
+            "div_xy_signed": metric(
+                float(div.mean()),
+                "1/s",
+                "signed mean divergence of the final XY velocity field "
+                "(0 up to rounding: the grid is one periodic cell)",
+            ),
             "unstable_impacts": metric(int((~ok).sum()), "1", "impacts that blew up"),
-            "final_velocity": metric(grid_v, "m/s", "final velocity of each impact (the arrow map's data)",
-                                     dims=("grid_y", "grid_x", "component")),
+            "final_velocity": metric(
+                grid_v,
+                "m/s",
+                "final velocity of each impact (the arrow map's data)",
+                dims=("grid_y", "grid_x", "component"),
+            ),
         }
         gx, gy = cfg.grid_offset
-        coords = {"grid_x_offset": ("grid_x", (np.arange(n) + gx) * step),
-                  "grid_y_offset": ("grid_y", (np.arange(n) + gy) * step)}
+        coords = {
+            "grid_x_offset": ("grid_x", (np.arange(n) + gx) * step),
+            "grid_y_offset": ("grid_y", (np.arange(n) + gy) * step),
+        }
         ds = xr.Dataset(out, coords=coords)
         ds["grid_x_offset"].attrs = {"units": "m", "long_name": "start x offset from a boundary sample"}
         ds["grid_y_offset"].attrs = {"units": "m", "long_name": "start y offset from a boundary sample"}
@@ -193,21 +246,36 @@ class NormalConfig(JitteredConfig):
     after_time: float = Field(1.0, gt=0, description="simulated time after the first contact [s]")
     plane_size: float = Field(4.0, gt=0, description="side of the square plane [m]")
     vz_window: Literal["rebound", "contact"] = Field(
-        "rebound", description="where vz_after's window opens: 'rebound', the first step after the first contact "
+        "rebound",
+        description="where vz_after's window opens: 'rebound', the first step after the first contact "
         "on which the fluid's mean v_z no longer points toward the plane (>= -turn_tolerance; the paper's "
-        "'after impact'), or 'contact', the first boundary neighbour (mostly the fluid still decelerating)")
-    turn_tolerance: float = Field(0.01, ge=0, description="the approach has stopped once mean v_z >= -this [m/s] "
-                                  "(a fluid that comes to rest from below without reversing still opens the window)")
+        "'after impact'), or 'contact', the first boundary neighbour (mostly the fluid still decelerating)",
+    )
+    turn_tolerance: float = Field(
+        0.01,
+        ge=0,
+        description="the approach has stopped once mean v_z >= -this [m/s] "
+        "(a fluid that comes to rest from below without reversing still opens the window)",
+    )
     splash: Literal["remove", "unstable"] = Field(
-        "remove", description="a particle splashed out of the domain box above the plane (the impact throws single "
+        "remove",
+        description="a particle splashed out of the domain box above the plane (the impact throws single "
         "particles off at up to twice the impact speed): 'remove' takes it out of the simulation and counts it "
         "(run attribute removed_particles; the per-step means that vz_after reads leave it out), 'unstable' stops "
-        "the run; one that leaves below the plane went through it and stops the run either way")
-    splash_limit: float = Field(0.05, ge=0.0, le=1.0, description="with splash = 'remove', the fraction of the fluid "
-                                "that may splash away before the run counts as unstable")
+        "the run; one that leaves below the plane went through it and stops the run either way",
+    )
+    splash_limit: float = Field(
+        0.05,
+        ge=0.0,
+        le=1.0,
+        description="with splash = 'remove', the fraction of the fluid "
+        "that may splash away before the run counts as unstable",
+    )
     lattice_offset: tuple[float, float] = Field(
-        (0.31, 0.17), description="the fluid's centre (x, y) from a boundary sample, in units of the boundary "
-        "spacing (each in [0, 1)); the default is a generic site, off the square lattice's symmetry lines")
+        (0.31, 0.17),
+        description="the fluid's centre (x, y) from a boundary sample, in units of the boundary "
+        "spacing (each in [0, 1)); the default is a generic site, off the square lattice's symmetry lines",
+    )
 
     @field_validator("lattice_offset")
     @classmethod
@@ -223,7 +291,7 @@ def rebound_window(vz: np.ndarray, after: np.ndarray, tolerance: float) -> tuple
     turned = np.nonzero(vz[after] >= -tolerance)[0]
     if turned.size == 0:
         return after, False
-    return after[turned[0]:], True
+    return after[turned[0] :], True
 
 
 def impact_metrics(run: xr.Dataset, cfg: NormalConfig | None = None) -> xr.Dataset:
@@ -245,23 +313,39 @@ def impact_metrics(run: xr.Dataset, cfg: NormalConfig | None = None) -> xr.Datas
     start = float(t[rebound[0]] - t0) if stopped else float("nan")
     out = {
         "vz_particle_after": metric(
-            particle_mean_abs_vz(run, float(t[window[0]]) if window.size else float("nan"), t1), "m/s",
+            particle_mean_abs_vz(run, float(t[window[0]]) if window.size else float("nan"), t1),
+            "m/s",
             "time mean over the frames of vz_after's window of mean_i |v_z,i| (the paper's 'mean |v_z|' read per "
-            "particle: particles moving apart in z do not cancel; frame resolution)"),
+            "particle: particles moving apart in z do not cancel; frame resolution)",
+        ),
         "vz_after": described(
-            metric(time_mean_abs(window), "m/s", f"time mean of |mean v_z| after impact, window '{cfg.vz_window}' "
-                   "(ideal 0: the fluid stops)"),
-            window=cfg.vz_window, turn_tolerance=cfg.turn_tolerance,
+            metric(
+                time_mean_abs(window),
+                "m/s",
+                f"time mean of |mean v_z| after impact, window '{cfg.vz_window}' (ideal 0: the fluid stops)",
+            ),
+            window=cfg.vz_window,
+            turn_tolerance=cfg.turn_tolerance,
             depends_on="the window (vz_window, turn_tolerance, after_time) and the time step; read from the per-step "
-                       "log, so not from the snapshot interval"),
-        "vz_after_contact": metric(time_mean_abs(idx), "m/s", "time mean of |mean v_z| from the first contact "
-                                   "(deceleration included)"),
-        "rebound_start": metric(start, "s", "time from the first contact to the step the fluid's mean v_z stopped "
-                                "pointing toward the plane (NaN: it never did)"),
-        "approach_stopped": metric(int(stopped), "1", "1 if the fluid's mean v_z stopped pointing toward the plane "
-                                   "within the after phase"),
-        "vxy_after": metric(float(vxy[idx].mean()) if idx.size else float("nan"), "m/s",
-                            "time mean of the mean |v_xy| after the first contact (spreading)"),
+            "log, so not from the snapshot interval",
+        ),
+        "vz_after_contact": metric(
+            time_mean_abs(idx), "m/s", "time mean of |mean v_z| from the first contact (deceleration included)"
+        ),
+        "rebound_start": metric(
+            start,
+            "s",
+            "time from the first contact to the step the fluid's mean v_z stopped "
+            "pointing toward the plane (NaN: it never did)",
+        ),
+        "approach_stopped": metric(
+            int(stopped), "1", "1 if the fluid's mean v_z stopped pointing toward the plane within the after phase"
+        ),
+        "vxy_after": metric(
+            float(vxy[idx].mean()) if idx.size else float("nan"),
+            "m/s",
+            "time mean of the mean |v_xy| after the first contact (spreading)",
+        ),
         "vz_series": metric(vz, "m/s", "mean v_z over time", dims=("eval_step",)),
         "vxy_series": metric(vxy, "m/s", "mean |v_xy| over time", dims=("eval_step",)),
     }
@@ -310,9 +394,13 @@ class _NormalShape(_Normal[ShapeConfigT]):
         s, h = physics.boundary_spacing, physics.support_radius
         height, speed, plane_size, after_time = self.sized()
         fluid, paper = self.shape(physics)
-        info = {"paper_count": paper, "generated_count": int(fluid.shape[0]), **self.shape_info(fluid),
-                "scale": float(getattr(self.config, "scale", 1.0)),
-                "lattice_offset": list(self.config.lattice_offset)}
+        info = {
+            "paper_count": paper,
+            "generated_count": int(fluid.shape[0]),
+            **self.shape_info(fluid),
+            "scale": float(getattr(self.config, "scale", 1.0)),
+            "lattice_offset": list(self.config.lattice_offset),
+        }
         fluid[:, 2] += height - fluid[:, 2].min()
         half = 0.5 * plane_size
         plane = centred_plane(half, s)
@@ -321,10 +409,15 @@ class _NormalShape(_Normal[ShapeConfigT]):
         # to the impact speed is the method's result, not an instability, so the box holds any particle
         # no faster than the impact speed for the whole run (a particle below the plane has tunnelled).
         reach = speed * (self.approach_cap() + after_time)
-        return Scene(fluid, v, plane, domain_lo=np.array([-half - h - reach, -half - h - reach, -h]),
-                     domain_hi=np.array([half + h + reach, half + h + reach, float(fluid[:, 2].max()) + reach]),
-                     boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
-                     info=info)
+        return Scene(
+            fluid,
+            v,
+            plane,
+            domain_lo=np.array([-half - h - reach, -half - h - reach, -h]),
+            domain_hi=np.array([half + h + reach, half + h + reach, float(fluid[:, 2].max()) + reach]),
+            boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
+            info=info,
+        )
 
     def approach_cap(self) -> float:
         """Longest approach before the first contact [s]: three times the free flight, plus 0.1 s."""
@@ -335,9 +428,16 @@ class _NormalShape(_Normal[ShapeConfigT]):
         cfg: NormalConfig = self.config
         half = 0.5 * self.sized()[2]
         return Protocol(
-            phases=(Phase(name="approach", until=Trigger(probe="contact", op=">=", value=0.5),
-                          max_duration=self.approach_cap(), record=True, must_trigger=True),
-                    Phase(name="after", duration=self.sized()[3], record=True)),
+            phases=(
+                Phase(
+                    name="approach",
+                    until=Trigger(probe="contact", op=">=", value=0.5),
+                    max_duration=self.approach_cap(),
+                    record=True,
+                    must_trigger=True,
+                ),
+                Phase(name="after", duration=self.sized()[3], record=True),
+            ),
             probes=(CONTACT, SPEED_XY),
             frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
             snapshot_interval=0.01,
@@ -367,11 +467,13 @@ class BallConfig(NormalConfig, FroudeScaledConfig):
     radius: float = Field(0.5, gt=0, description="ball radius [m]")
     height: float = Field(1.3, gt=0, description="gap between the ball's lowest point and the plane [m]")
     count_mode: Literal["geometry", "paper"] = Field(
-        "paper", description="paper: the paper's 359 lattice points nearest the centre, of those within the "
+        "paper",
+        description="paper: the paper's 359 lattice points nearest the centre, of those within the "
         "radius (a ball of about 0.44 m "
         "radius: at rest density a 0.5 m ball holds 4/3 pi 0.5^3 / V = 524 particles of V = (2 r)^3, so the "
         "paper's radius and count cannot both hold at the rest spacing); geometry: every lattice point within "
-        "the radius (527 for 0.5 m)")
+        "the radius (527 for 0.5 m)",
+    )
 
 
 def close_packed_ball(radius: float, volume: float) -> np.ndarray:
@@ -402,13 +504,16 @@ class NormalBulk(_NormalShape[BallConfig]):
         cfg: BallConfig = self.config
         pts = close_packed_ball(cfg.length(cfg.radius), physics.fluid_volume)
         if cfg.count_mode == "paper":
-            pts = pts[np.argsort(np.linalg.norm(pts, axis=1), kind="stable")[:cfg.count(359)]]
+            pts = pts[np.argsort(np.linalg.norm(pts, axis=1), kind="stable")[: cfg.count(359)]]
         s = physics.boundary_spacing
         ox, oy = cfg.lattice_offset
         return pts + np.array([ox * s, oy * s, 0.0]), 359
 
     def shape_info(self, fluid: np.ndarray) -> dict:
         centre = fluid.mean(axis=0)
-        return {"count_mode": self.config.count_mode, "configured_radius_m": self.config.radius,
-                "ball_radius_m": float(np.linalg.norm(fluid - centre, axis=1).max()),
-                "lattice": "hexagonal close-packed at the rest volume per particle"}
+        return {
+            "count_mode": self.config.count_mode,
+            "configured_radius_m": self.config.radius,
+            "ball_radius_m": float(np.linalg.norm(fluid - centre, axis=1).max()),
+            "lattice": "hexagonal close-packed at the rest volume per particle",
+        }

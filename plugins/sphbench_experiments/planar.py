@@ -31,11 +31,16 @@ class PlanarConfig(JitteredConfig):
         "rest", description="fluid height above the plane [m], or 'rest': where the summed density is rho0"
     )
     run_length: float = Field(
-        6.0, ge=0, description="the plane reaches this far beyond plane_size / 2 in +x [m]: room for the tangential "
-        "experiments, which coast 5 s at up to 1 m/s from the same relaxed scene")
+        6.0,
+        ge=0,
+        description="the plane reaches this far beyond plane_size / 2 in +x [m]: room for the tangential "
+        "experiments, which coast 5 s at up to 1 m/s from the same relaxed scene",
+    )
     lattice_offset: tuple[float, float] = Field(
-        (0.31, 0.17), description="generic site of the sheet's centre, from a boundary sample, in units of the "
-        "boundary spacing (each in [0, 1)); not on a symmetry line of the square lattice")
+        (0.31, 0.17),
+        description="generic site of the sheet's centre, from a boundary sample, in units of the "
+        "boundary spacing (each in [0, 1)); not on a symmetry line of the square lattice",
+    )
 
     @field_validator("lattice_offset")
     @classmethod
@@ -51,23 +56,30 @@ class PlanarConfig(JitteredConfig):
         smaller one leaves the fluid without the boundary's support), and a buildable sample count."""
         if self.start_height != "rest":
             if not self.start_height > 0:
-                raise ValueError(f"start_height = {self.start_height!r} m is not above the plane; "
-                                 "allowed: a height > 0 m, or 'rest'")
+                raise ValueError(
+                    f"start_height = {self.start_height!r} m is not above the plane; allowed: a height > 0 m, or 'rest'"
+                )
             if self.start_height >= self.plane_size:
-                raise ValueError(f"start_height = {self.start_height!r} m is above the domain, whose top is at "
-                                 f"plane_size = {self.plane_size!r} m; allowed: 0 < start_height < plane_size")
+                raise ValueError(
+                    f"start_height = {self.start_height!r} m is above the domain, whose top is at "
+                    f"plane_size = {self.plane_size!r} m; allowed: 0 < start_height < plane_size"
+                )
         context = info.context or {}
         physics = context.get("physics")
         if physics is not None:
             rings = rings_of(context.get("variant") or "")
             needed = 2.0 * (rings * physics.fluid_spacing + physics.support_radius + physics.boundary_spacing)
             if self.plane_size < needed:
-                raise ValueError(f"plane_size = {self.plane_size!r} m is too small: the plane must reach one "
-                                 f"support radius beyond the fluid on every side; allowed: >= {needed:.4g} m")
+                raise ValueError(
+                    f"plane_size = {self.plane_size!r} m is too small: the plane must reach one "
+                    f"support radius beyond the fluid on every side; allowed: >= {needed:.4g} m"
+                )
             from sphbench.run.preflight import check_buildable
 
-            check_buildable((self.plane_size / physics.boundary_spacing + 1.0) ** 2,
-                            f"plane_size = {self.plane_size!r} m (sampled at {physics.boundary_spacing!r} m)")
+            check_buildable(
+                (self.plane_size / physics.boundary_spacing + 1.0) ** 2,
+                f"plane_size = {self.plane_size!r} m (sampled at {physics.boundary_spacing!r} m)",
+            )
         return self
 
 
@@ -108,12 +120,23 @@ def planar_scene(physics: PhysicsConfig, cfg: PlanarConfig, variant: str) -> Sce
         domain_hi=np.array([half + cfg.run_length + h, half + h, cfg.plane_size]),
         fluid_pairs=sheet.shape[0] > 1,
         boundary_normals=np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1)),
-        info={"paper_count": PAPER_COUNTS[rings], "generated_count": int(sheet.shape[0]), "start_height_m": float(z),
-              "lattice": "hexagonal in-plane at the rest spacing", "lattice_offset": list(site)},
+        info={
+            "paper_count": PAPER_COUNTS[rings],
+            "generated_count": int(sheet.shape[0]),
+            "start_height_m": float(z),
+            "lattice": "hexagonal in-plane at the rest spacing",
+            "lattice_offset": list(site),
+        },
     )
 
 
 def planar_scene_key(cfg: PlanarConfig, variant: str) -> dict:
     """What defines a planar scene and its relaxation (shared by no_motion_* and tangential_*)."""
-    return {"family": "planar", "rings": rings_of(variant), "site": list(site_of(variant, cfg)),
-            "plane_size": cfg.plane_size, "run_length": cfg.run_length, "start_height": cfg.start_height}
+    return {
+        "family": "planar",
+        "rings": rings_of(variant),
+        "site": list(site_of(variant, cfg)),
+        "plane_size": cfg.plane_size,
+        "run_length": cfg.run_length,
+        "start_height": cfg.start_height,
+    }

@@ -33,9 +33,14 @@ from sphbench.api import JitteredConfig
 class FroudeScaledConfig(JitteredConfig):
     """An experiment's parameters with the ``scale`` of the module docstring."""
 
-    scale: float = Field(1.0, gt=0, le=1.0, description="shrink the scene by Froude similarity (sphbench_experiments"
-                         ".scaling): lengths x scale, the particle count x scale^3, prescribed times and speeds x "
-                         "sqrt(scale); the particle size stays (the quick preset uses it)")
+    scale: float = Field(
+        1.0,
+        gt=0,
+        le=1.0,
+        description="shrink the scene by Froude similarity (sphbench_experiments"
+        ".scaling): lengths x scale, the particle count x scale^3, prescribed times and speeds x "
+        "sqrt(scale); the particle size stays (the quick preset uses it)",
+    )
 
     @property
     def time_factor(self) -> float:

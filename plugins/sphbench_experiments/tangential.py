@@ -48,13 +48,15 @@ class TangentialPlanarConfig(PlanarConfig):
     speed_tolerance: float = Field(0.01, ge=0, description="the push stops at target_speed - tolerance [m/s]")
     measure_time: float = Field(5.0, gt=0, description="coasting time evaluated [s]")
     fit_amplitude: Literal["nominal", "paper", "start_energy"] = Field(
-        "nominal", description="a of E(t) = a exp(b t). The paper fixes a instead of fitting it (Akhunov et al. "
+        "nominal",
+        description="a of E(t) = a exp(b t). The paper fixes a instead of fitting it (Akhunov et al. "
         "2023, section 5.2: 'calculate the b coefficient while setting a = .25'); its .25 J is the start energy "
         "m v^2 / 2 of its own particles (rho0 (4/3) pi r^3 = 0.52 kg) at the 1 m/s target. 'nominal' (default): "
         "the same rule for this run's particles, a = m target_speed^2 / 2 (0.5 J for the benchmark's 1 kg "
         "cube-volume particles, 0.26 J with physics.particle_volume = 'sphere'); 'paper': a = 0.25 J literally "
         "(with 1 kg particles every lossless coast then fits b = +0.19 1/s: the mass, not the method); "
-        "'start_energy': the measured average kinetic energy when the push stops")
+        "'start_energy': the measured average kinetic energy when the push stops",
+    )
 
     @field_validator("fit_amplitude", mode="before")
     @classmethod
@@ -81,10 +83,15 @@ def exponential_rate(t: np.ndarray, energy: np.ndarray, a: float) -> tuple[float
         return float("nan"), float("nan")
     positive = e > 0
     tp = t[positive]
-    guess = float(np.sum(tp * np.log(e[positive] / a)) / np.sum(tp**2)) if positive.sum() >= 2 and np.any(tp) \
-        else -1.0
-    fit = least_squares(lambda b: a * np.exp(b[0] * t) - e, x0=[guess],
-                        jac=lambda b: (a * t * np.exp(b[0] * t))[:, None], method="lm", xtol=1e-14, ftol=1e-14)
+    guess = float(np.sum(tp * np.log(e[positive] / a)) / np.sum(tp**2)) if positive.sum() >= 2 and np.any(tp) else -1.0
+    fit = least_squares(
+        lambda b: a * np.exp(b[0] * t) - e,
+        x0=[guess],
+        jac=lambda b: (a * t * np.exp(b[0] * t))[:, None],
+        method="lm",
+        xtol=1e-14,
+        ftol=1e-14,
+    )
     b = float(fit.x[0])
     residual = float(np.sqrt(np.mean((a * np.exp(b * t) - e) ** 2)) / a)
     return b, residual
@@ -106,12 +113,20 @@ class _TangentialPlanar(Experiment[TangentialPlanarConfig]):
         return Protocol(
             phases=(
                 Phase(name="relax", until_relaxed=True, record=False),
-                Phase(name="push", until=Trigger(probe="v_mean_x", op=">=",
-                                                 value=cfg.target_speed - cfg.speed_tolerance),
-                      max_duration=10.0 * push + 1.0, record=False, must_trigger=True,
-                      actions=(Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),)),
-                Phase(name="coast", duration=cfg.measure_time, record=True,
-                      actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),)),
+                Phase(
+                    name="push",
+                    until=Trigger(probe="v_mean_x", op=">=", value=cfg.target_speed - cfg.speed_tolerance),
+                    max_duration=10.0 * push + 1.0,
+                    record=False,
+                    must_trigger=True,
+                    actions=(Action(kind="set_acceleration", vector=(cfg.acceleration, 0.0, 0.0)),),
+                ),
+                Phase(
+                    name="coast",
+                    duration=cfg.measure_time,
+                    record=True,
+                    actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),),
+                ),
             ),
             frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
             snapshot_interval=0.01,
@@ -138,18 +153,24 @@ class _TangentialPlanar(Experiment[TangentialPlanarConfig]):
         h_mean, h_std = mean_std(height)
         e_mean, _ = mean_std(energy)
         out = {
-            "b": described(metric(b, "1/s", "decay rate b of E_avg(t) = a exp(b t) (b > 0: energy gained with no "
-                                  "force)"), fit_amplitude=cfg.fit_amplitude, a_J=a,
-                           depends_on="the amplitude a (fit_amplitude), the coasting window (measure_time) and the "
-                                      "snapshot interval (the frames fitted)"),
+            "b": described(
+                metric(b, "1/s", "decay rate b of E_avg(t) = a exp(b t) (b > 0: energy gained with no force)"),
+                fit_amplitude=cfg.fit_amplitude,
+                a_J=a,
+                depends_on="the amplitude a (fit_amplitude), the coasting window (measure_time) and the "
+                "snapshot interval (the frames fitted)",
+            ),
             "a": metric(a, "J", f"amplitude a of the fit ({cfg.fit_amplitude})"),
             "E_start": metric(e0, "J", "average kinetic energy when the push stopped"),
             "fit_residual": metric(residual, "1", "root-mean-square residual of the fit relative to a"),
             "v0": metric(v0, "m/s", "rms speed when the push stopped"),
             "H_rel_std": metric(h_std, "m", "time standard deviation of the relative height while coasting"),
             "E_avg_mean": metric(e_mean, "J", "time mean of the average kinetic energy while coasting"),
-            "distance": metric(float(np.mean(pos[-1, :, 0] - pos[0, :, 0])) if pos.shape[0] else float("nan"), "m",
-                               "mean distance travelled while coasting"),
+            "distance": metric(
+                float(np.mean(pos[-1, :, 0] - pos[0, :, 0])) if pos.shape[0] else float("nan"),
+                "m",
+                "mean distance travelled while coasting",
+            ),
             "H_rel_series": metric(height, "m", "relative height over time", dims=("eval_frame",)),
             "E_avg_series": metric(energy, "J", "average kinetic energy over time", dims=("eval_frame",)),
         }
@@ -178,14 +199,16 @@ class TangentialSheet(_TangentialPlanar):
 class CylinderConfig(FroudeScaledConfig):
     radius: float = Field(1.0, gt=0, description="cylinder radius [m]")
     paper_count: int = Field(3876, ge=1, description="particles (the paper's count; the height follows)")
-    barrel_gap: float | None = Field(None, gt=0, description="barrel radius minus cylinder radius [m] "
-                                     "(default: one rest spacing)")
+    barrel_gap: float | None = Field(
+        None, gt=0, description="barrel radius minus cylinder radius [m] (default: one rest spacing)"
+    )
     plane_size: float = Field(12.0, gt=0, description="side of the square floor [m]")
     release_time: float = Field(2.0, gt=0, description="simulated time after the barrel is removed [s]")
     angle_bins: int = Field(200, ge=8, le=3600, description="bins of the polar angle distribution")
     radius_bins: int = Field(64, ge=4, le=4096, description="bins of the polar radius histogram")
-    lattice_offset: tuple[float, float] = Field((0.31, 0.17), description="axis position in boundary-lattice "
-                                                "units from a floor sample (a generic site)")
+    lattice_offset: tuple[float, float] = Field(
+        (0.31, 0.17), description="axis position in boundary-lattice units from a floor sample (a generic site)"
+    )
 
     @model_validator(mode="after")
     def _fits(self, info: ValidationInfo) -> CylinderConfig:
@@ -193,8 +216,10 @@ class CylinderConfig(FroudeScaledConfig):
         plane, radius = self.length(self.plane_size), self.length(self.radius)
         if physics is not None and plane < 2.0 * (radius + physics.support_radius):
             at = "" if self.scale == 1.0 else f" (x scale = {self.scale!r}: {plane:g} m against radius {radius:g} m)"
-            raise ValueError(f"plane_size = {self.plane_size!r} m{at} is smaller than the cylinder; allowed: "
-                             f"plane_size x scale >= {2.0 * (radius + physics.support_radius):.4g} m")
+            raise ValueError(
+                f"plane_size = {self.plane_size!r} m{at} is smaller than the cylinder; allowed: "
+                f"plane_size x scale >= {2.0 * (radius + physics.support_radius):.4g} m"
+            )
         return self
 
 
@@ -236,8 +261,12 @@ class TangentialBulk(Experiment[CylinderConfig]):
         tt, zz = np.meshgrid(theta, zs, indexing="ij")
         barrel = np.column_stack([centre[0] + rb * np.cos(tt.ravel()), centre[1] + rb * np.sin(tt.ravel()), zz.ravel()])
         boundary = np.concatenate([floor, barrel])
-        normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
-                                  np.column_stack([-np.cos(tt.ravel()), -np.sin(tt.ravel()), np.zeros(tt.size)])])
+        normals = np.concatenate(
+            [
+                np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
+                np.column_stack([-np.cos(tt.ravel()), -np.sin(tt.ravel()), np.zeros(tt.size)]),
+            ]
+        )
         half = 0.5 * cfg.length(cfg.plane_size)
         return Scene(
             fluid_x=fluid,
@@ -247,18 +276,30 @@ class TangentialBulk(Experiment[CylinderConfig]):
             domain_hi=np.array([half + h, half + h, height + 10.0]),
             boundary_groups={"barrel": np.arange(floor.shape[0], boundary.shape[0])},
             boundary_normals=normals,
-            info={"paper_count": 3876, "generated_count": int(fluid.shape[0]), "height_m": height,
-                  "barrel_radius_m": rb, "axis_xy_m": centre.tolist(),
-                  "lattice": "cubic at the rest spacing within the radius, layer by layer", "scale": cfg.scale,
-                  "time_factor": cfg.time_factor},
+            info={
+                "paper_count": 3876,
+                "generated_count": int(fluid.shape[0]),
+                "height_m": height,
+                "barrel_radius_m": rb,
+                "axis_xy_m": centre.tolist(),
+                "lattice": "cubic at the rest spacing within the radius, layer by layer",
+                "scale": cfg.scale,
+                "time_factor": cfg.time_factor,
+            },
         )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: CylinderConfig = self.config
         return Protocol(
-            phases=(Phase(name="relax", until_relaxed=True, record=False),
-                    Phase(name="release", duration=cfg.release_time * cfg.time_factor, record=True,
-                          actions=(Action(kind="remove_boundary", group="barrel"),))),
+            phases=(
+                Phase(name="relax", until_relaxed=True, record=False),
+                Phase(
+                    name="release",
+                    duration=cfg.release_time * cfg.time_factor,
+                    record=True,
+                    actions=(Action(kind="remove_boundary", group="barrel"),),
+                ),
+            ),
             frame_fields=(FrameField(name="position"),),
             snapshot_interval=0.02,
         )
@@ -282,22 +323,34 @@ class TangentialBulk(Experiment[CylinderConfig]):
         per_bin = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
         sigma_r = float(np.nanstd(per_bin) / mu_r) if mu_r > 0 else float("nan")
         r_edges = np.linspace(0.0, max(float(radius.max()), 1e-6), cfg.radius_bins + 1)
-        hist_r = np.stack([np.histogram(r, bins=r_edges)[0] / r.size for r in radius]) if radius.size else \
-            np.zeros((0, cfg.radius_bins))
+        hist_r = (
+            np.stack([np.histogram(r, bins=r_edges)[0] / r.size for r in radius])
+            if radius.size
+            else np.zeros((0, cfg.radius_bins))
+        )
         t0, _ = phase_window(run, "release")
         out = {
-            "sigma_prob": metric(sigma_prob, "1", "root-mean-square deviation of the polar angle bin probabilities "
-                                 "from uniform at the end (anisotropy)"),
+            "sigma_prob": metric(
+                sigma_prob,
+                "1",
+                "root-mean-square deviation of the polar angle bin probabilities from uniform at the end (anisotropy)",
+            ),
             "mu_r": metric(mu_r, "m", "mean polar radius at the end (larger: less resistance)"),
             "sigma_r": metric(sigma_r, "1", "std over angle bins of the per-bin mean radius, over mu_r, at the end"),
             "angle_probability": metric(prob, "1", "polar angle distribution at the end", dims=("angle_bin",)),
-            "hist_r": metric(hist_r, "1", "fraction of particles per polar radius bin and frame",
-                             dims=("eval_frame", "r_bin")),
+            "hist_r": metric(
+                hist_r, "1", "fraction of particles per polar radius bin and frame", dims=("eval_frame", "r_bin")
+            ),
             "mean_radius_series": metric(radius.mean(axis=1), "m", "mean polar radius over time", dims=("eval_frame",)),
         }
-        ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", ev["frame_time"].values - t0),
-                                     "angle_bin_center": ("angle_bin", 0.5 * (edges[1:] + edges[:-1])),
-                                     "r_bin_center": ("r_bin", 0.5 * (r_edges[1:] + r_edges[:-1]))})
+        ds = xr.Dataset(
+            out,
+            coords={
+                "eval_frame_time": ("eval_frame", ev["frame_time"].values - t0),
+                "angle_bin_center": ("angle_bin", 0.5 * (edges[1:] + edges[:-1])),
+                "r_bin_center": ("r_bin", 0.5 * (r_edges[1:] + r_edges[:-1])),
+            },
+        )
         ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the release"}
         ds["angle_bin_center"].attrs = {"units": "rad", "long_name": "polar angle bin centre"}
         ds["r_bin_center"].attrs = {"units": "m", "long_name": "polar radius bin centre"}

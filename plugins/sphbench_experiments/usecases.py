@@ -30,14 +30,17 @@ from sphbench_experiments.common import phase_window
 class SloshingConfig(PluginConfig):
     tank: tuple[float, float, float] = Field((2.0, 0.5, 0.6), description="inner size of the closed tank [m]")
     layers: int = Field(2, ge=1, le=20, description="depth of the resting layer in fluid particle layers")
-    acceleration: float = Field(2.0, gt=0, description="amplitude of the square-wave tank acceleration along x "
-                                "[m/s^2]")
+    acceleration: float = Field(2.0, gt=0, description="amplitude of the square-wave tank acceleration along x [m/s^2]")
     half_period: float = Field(0.4, gt=0, description="duration of each half wave of the shaking [s]")
     half_waves: int = Field(3, ge=1, le=20, description="half waves of shaking (+a, -a, +a, ...)")
     slosh_time: float = Field(2.0, gt=0, description="free sloshing after the shaking [s]")
-    settle_time: float = Field(1.0, gt=0, description="settling from the lattice before the shaking, not recorded "
-                               "[s] (a fixed time: the relaxation criterion takes about 20 s of simulated time "
-                               "for this thin layer, and an example scene needs no relaxed state)")
+    settle_time: float = Field(
+        1.0,
+        gt=0,
+        description="settling from the lattice before the shaking, not recorded "
+        "[s] (a fixed time: the relaxation criterion takes about 20 s of simulated time "
+        "for this thin layer, and an example scene needs no relaxed state)",
+    )
 
 
 class UsecaseSloshing(Experiment[SloshingConfig]):
@@ -58,22 +61,45 @@ class UsecaseSloshing(Experiment[SloshingConfig]):
         lid = sample_rectangle((0.0, 0.0, lz), (1, 0, 0), (0, 1, 0), lx, ly, s)
         box = unique_points(np.concatenate([sample_open_box((0, 0, 0), (lx, ly, lz), s), lid]), 1e-3 * s)
         h = physics.support_radius
-        return Scene(fluid_x=fluid, fluid_v=np.zeros_like(fluid), boundary_x=box,
-                     domain_lo=np.array([-h, -h, -h]), domain_hi=np.array([lx + h, ly + h, lz + h]),
-                     boundary_normals=box_inward_normals(box, (0, 0, 0), (lx, ly, lz), 1e-6),
-                     info={"generated_count": int(fluid.shape[0]),
-                           "lattice": f"cubic at the rest spacing, {nx} x {ny} x {cfg.layers}"})
+        return Scene(
+            fluid_x=fluid,
+            fluid_v=np.zeros_like(fluid),
+            boundary_x=box,
+            domain_lo=np.array([-h, -h, -h]),
+            domain_hi=np.array([lx + h, ly + h, lz + h]),
+            boundary_normals=box_inward_normals(box, (0, 0, 0), (lx, ly, lz), 1e-6),
+            info={
+                "generated_count": int(fluid.shape[0]),
+                "lattice": f"cubic at the rest spacing, {nx} x {ny} x {cfg.layers}",
+            },
+        )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: SloshingConfig = self.config
-        shakes = tuple(Phase(name=f"shake{k}", duration=cfg.half_period, record=True,
-                             actions=(Action(kind="set_acceleration",
-                                             vector=((1.0 if k % 2 == 0 else -1.0) * cfg.acceleration, 0.0, 0.0)),))
-                       for k in range(cfg.half_waves))
+        shakes = tuple(
+            Phase(
+                name=f"shake{k}",
+                duration=cfg.half_period,
+                record=True,
+                actions=(
+                    Action(
+                        kind="set_acceleration", vector=((1.0 if k % 2 == 0 else -1.0) * cfg.acceleration, 0.0, 0.0)
+                    ),
+                ),
+            )
+            for k in range(cfg.half_waves)
+        )
         return Protocol(
-            phases=(Phase(name="settle", duration=cfg.settle_time, record=False), *shakes,
-                    Phase(name="slosh", duration=cfg.slosh_time, record=True,
-                          actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),))),
+            phases=(
+                Phase(name="settle", duration=cfg.settle_time, record=False),
+                *shakes,
+                Phase(
+                    name="slosh",
+                    duration=cfg.slosh_time,
+                    record=True,
+                    actions=(Action(kind="set_acceleration", vector=(0.0, 0.0, 0.0)),),
+                ),
+            ),
             frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
             snapshot_interval=0.02,
         )
@@ -93,10 +119,12 @@ class UsecaseSloshing(Experiment[SloshingConfig]):
         run_up = np.where(np.isfinite(run_up), run_up, np.nan)  # no particle near an end wall
         out = {
             "E_avg_series": metric(energy, "J", "average kinetic energy over time", dims=("eval_frame",)),
-            "run_up_series": metric(run_up, "m", "highest particle near the end walls over time",
-                                    dims=("eval_frame",)),
-            "run_up_max": metric(float(np.nanmax(run_up)) if np.isfinite(run_up).any() else float("nan"), "m",
-                                 "highest particle near the end walls"),
+            "run_up_series": metric(run_up, "m", "highest particle near the end walls over time", dims=("eval_frame",)),
+            "run_up_max": metric(
+                float(np.nanmax(run_up)) if np.isfinite(run_up).any() else float("nan"),
+                "m",
+                "highest particle near the end walls",
+            ),
         }
         ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
         ds["eval_frame_time"].attrs = {"units": "s", "long_name": "time since the shaking began"}
@@ -106,10 +134,10 @@ class UsecaseSloshing(Experiment[SloshingConfig]):
 class PouringConfig(PluginConfig):
     glass_radius: float = Field(0.35, gt=0, description="inner radius of the cylindrical glass [m]")
     glass_height: float = Field(1.0, gt=0, description="height of the glass wall [m]")
-    column: tuple[int, int] = Field((3, 25), description="the falling column: particles per side of its square "
-                                    "section, and layers")
-    drop_height: float = Field(1.0, gt=0, description="height of the column's lowest layer above the glass floor "
-                               "[m]")
+    column: tuple[int, int] = Field(
+        (3, 25), description="the falling column: particles per side of its square section, and layers"
+    )
+    drop_height: float = Field(1.0, gt=0, description="height of the column's lowest layer above the glass floor [m]")
     spout_speed: float = Field(1.0, ge=0, description="downward speed of the column at the start [m/s]")
     pour_time: float = Field(2.5, gt=0, description="simulated time [s]")
 
@@ -127,8 +155,12 @@ def glass_samples(radius: float, height: float, spacing: float) -> tuple[np.ndar
     zs = spacing * np.arange(0, int(np.floor(height / spacing)) + 1)
     tt, zz = np.meshgrid(theta, zs, indexing="ij")
     wall = np.column_stack([radius * np.cos(tt.ravel()), radius * np.sin(tt.ravel()), zz.ravel()])
-    normals = np.concatenate([np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
-                              np.column_stack([-np.cos(tt.ravel()), -np.sin(tt.ravel()), np.zeros(tt.size)])])
+    normals = np.concatenate(
+        [
+            np.tile([0.0, 0.0, 1.0], (floor.shape[0], 1)),
+            np.column_stack([-np.cos(tt.ravel()), -np.sin(tt.ravel()), np.zeros(tt.size)]),
+        ]
+    )
     return np.concatenate([floor, wall]), normals
 
 
@@ -148,38 +180,59 @@ class UsecasePouring(Experiment[PouringConfig]):
         boundary, normals = glass_samples(cfg.glass_radius, cfg.glass_height, physics.boundary_spacing)
         top = float(fluid[:, 2].max())
         reach = cfg.glass_radius + 1.0
-        return Scene(fluid_x=fluid, fluid_v=np.tile([0.0, 0.0, -cfg.spout_speed], (fluid.shape[0], 1)),
-                     boundary_x=boundary, boundary_normals=normals,
-                     domain_lo=np.array([-reach, -reach, -physics.support_radius]),
-                     domain_hi=np.array([reach, reach, top + 1.0]),
-                     info={"generated_count": int(fluid.shape[0]), "column_top_m": top,
-                           "lattice": f"cubic at the rest spacing, {side} x {side} x {layers}"})
+        return Scene(
+            fluid_x=fluid,
+            fluid_v=np.tile([0.0, 0.0, -cfg.spout_speed], (fluid.shape[0], 1)),
+            boundary_x=boundary,
+            boundary_normals=normals,
+            domain_lo=np.array([-reach, -reach, -physics.support_radius]),
+            domain_hi=np.array([reach, reach, top + 1.0]),
+            info={
+                "generated_count": int(fluid.shape[0]),
+                "column_top_m": top,
+                "lattice": f"cubic at the rest spacing, {side} x {side} x {layers}",
+            },
+        )
 
     def protocol(self, physics: PhysicsConfig, variant: str) -> Protocol:
         cfg: PouringConfig = self.config
         r = cfg.glass_radius
-        return Protocol(phases=(Phase(name="pour", duration=cfg.pour_time, record=True),),
-                        frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
-                        snapshot_interval=0.02, escape="remove", escape_limit=0.5,
-                        escape_container=(-r, -r, r, r, cfg.glass_height))
+        return Protocol(
+            phases=(Phase(name="pour", duration=cfg.pour_time, record=True),),
+            frame_fields=(FrameField(name="position"), FrameField(name="velocity")),
+            snapshot_interval=0.02,
+            escape="remove",
+            escape_limit=0.5,
+            escape_container=(-r, -r, r, r, cfg.glass_height),
+        )
 
     def metrics(self, run: xr.Dataset) -> xr.Dataset:
         cfg: PouringConfig = self.config
         pos = run["position"].values.astype(np.float64)
         vel = run["velocity"].values.astype(np.float64)
         live = np.all(np.isfinite(pos), axis=2)
-        inside = live & (np.hypot(pos[:, :, 0], pos[:, :, 1]) < cfg.glass_radius) \
+        inside = (
+            live
+            & (np.hypot(pos[:, :, 0], pos[:, :, 1]) < cfg.glass_radius)
             & (np.where(live, pos[:, :, 2], np.inf) < cfg.glass_height)
+        )
         filled = inside.mean(axis=1) if pos.shape[0] else np.zeros(0)
         speed2 = np.where(live[:, :, None], vel, 0.0)
-        energy = average_kinetic_energy(speed2, float(run.attrs["particle_mass"])) \
-            * pos.shape[1] / np.maximum(live.sum(axis=1), 1)
+        energy = (
+            average_kinetic_energy(speed2, float(run.attrs["particle_mass"]))
+            * pos.shape[1]
+            / np.maximum(live.sum(axis=1), 1)
+        )
         t = run["frame_time"].values
         out = {
-            "fill_fraction_series": metric(filled, "1", "fraction of the particles inside the glass over time",
-                                           dims=("eval_frame",)),
-            "fill_fraction_end": metric(float(filled[-1]) if filled.size else float("nan"), "1",
-                                        "fraction of the particles inside the glass at the end"),
+            "fill_fraction_series": metric(
+                filled, "1", "fraction of the particles inside the glass over time", dims=("eval_frame",)
+            ),
+            "fill_fraction_end": metric(
+                float(filled[-1]) if filled.size else float("nan"),
+                "1",
+                "fraction of the particles inside the glass at the end",
+            ),
             "E_avg_series": metric(energy, "J", "average kinetic energy over time", dims=("eval_frame",)),
         }
         ds = xr.Dataset(out, coords={"eval_frame_time": ("eval_frame", t)})
