@@ -226,3 +226,42 @@ def test_batch_puts_variants_into_one_simulation(registry, tmp_path):
     run_matrix(entries, registry, out, executor={"workers": 1, "batch": True})
     assert [e.status for e in entries] == ["ok", "ok"]
     assert [int(read_run(e.path).attrs["batched_with"]) for e in entries] == [1, 1]  # each saw the other's world
+
+
+def test_matrix_claim_timeout_bounds_the_wait_for_a_run_claimed_elsewhere(registry, tmp_path):
+    """`--claimed wait` waits as long as the holder lives; `--claim-timeout` bounds it from the command line."""
+    from typer.testing import CliRunner
+
+    from sphbench.cli import app
+
+    out = tmp_path / "runs"
+    (entry,) = tiny_matrix(registry, out, boundaries=("pm",))
+    _hold_claim(entry.resolved.path, None)
+    fast = [f"--set=relaxation.{k}={v}" for k, v in FAST_RELAXATION.items()]
+    args = [
+        "matrix",
+        "--exp",
+        "no_motion_single",
+        "--solvers",
+        "dfsph",
+        "--boundaries",
+        "pm",
+        "--variants",
+        "generic",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--json",
+        *fast,
+    ]
+    t0 = time.monotonic()
+    res = CliRunner().invoke(app, [*args, "--claim-timeout", "0.5"])
+    assert res.exit_code == 1 and time.monotonic() - t0 < 120, res.output
+    assert "not waited longer than 0.5 s" in " ".join(res.output.split())
+    assert not entry.resolved.path.exists()
+    bad = CliRunner().invoke(app, [*args, "--claim-timeout", "nan"])
+    assert bad.exit_code == 2 and "--claim-timeout" in bad.output
+    release_run(lock_path(entry.resolved.path))

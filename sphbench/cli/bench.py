@@ -20,6 +20,7 @@ from sphbench.cli.common import (
     _registry,
     _split,
     _warn,
+    claim_timeout_option,
     claimed_option,
     command,
     confirm_sweep,
@@ -90,6 +91,7 @@ def bench(
     scheduler: str = scheduler_option(),
     dask: bool = dask_option(),
     claimed: str = claimed_option(),
+    claim_timeout: float | None = claim_timeout_option(),
 ) -> None:
     """Run time against error: sweep solver tolerance, time step or resolution and measure each point.
 
@@ -103,7 +105,7 @@ def bench(
     from sphbench.sweeps.bench import BenchPoint, BenchSpec, Reference, plan, result_name
     from sphbench.sweeps.bench_result import inert_axes, save
 
-    options = executor_options(workers, scheduler, dask, claimed)
+    options = executor_options(workers, scheduler, dask, claimed, claim_timeout)
     experiments = sweep_experiments(exp, limit, "benchmark")
     base = _raw_config(config, None, None, None, None, device, sets)
     spec = BenchSpec(

@@ -347,12 +347,33 @@ def claimed_option():
     )
 
 
-def executor_options(workers: int | None, scheduler: str | None, dask: bool, claimed: str) -> dict[str, Any]:
+def claim_timeout_option():
+    return typer.Option(
+        None,
+        "--claim-timeout",
+        metavar="SECONDS",
+        help="with --claimed wait: wait at most this long for a run another process is computing, then report "
+        "it as claimed (default: as long as its holder is alive; a lock counts as stale by the rule in the README)",
+    )
+
+
+def executor_options(
+    workers: int | None, scheduler: str | None, dask: bool, claimed: str, claim_timeout: float | None = None
+) -> dict[str, Any]:
     """The options as :class:`sphbench.sweeps.executor.Executor` keywords, checked before any work."""
+    import math
+
     from sphbench.sweeps.executor import check_options
 
     check_options(workers, scheduler, dask, claimed)
-    return {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}
+    if claim_timeout is not None and not (math.isfinite(claim_timeout) and claim_timeout >= 0):
+        _fail(f"--claim-timeout {claim_timeout!r}: must be a number of seconds >= 0")
+    if claim_timeout is not None and claimed != "wait":
+        _fail("--claim-timeout applies to --claimed wait only (with --claimed skip a claimed run is not waited for)")
+    out: dict[str, Any] = {"workers": workers, "scheduler": scheduler, "dask": dask, "claimed": claimed}
+    if claim_timeout is not None:
+        out["claim_timeout"] = claim_timeout
+    return out
 
 
 def sweep_experiments(exp: str | None, limit: int, verb: str) -> list[str]:

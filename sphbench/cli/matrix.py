@@ -20,6 +20,7 @@ from sphbench.cli.common import (
     _split,
     _status_text,
     _warn,
+    claim_timeout_option,
     claimed_option,
     command,
     console,
@@ -85,6 +86,7 @@ def matrix(
     scheduler: str = scheduler_option(),
     dask: bool = dask_option(),
     claimed: str = claimed_option(),
+    claim_timeout: float | None = claim_timeout_option(),
     batch: bool = typer.Option(
         False,
         "--batch",
@@ -101,7 +103,7 @@ def matrix(
     from sphbench.presets import load_preset
     from sphbench.sweeps.matrix import cuda_devices, plan, prepare, run_matrix, store_timings
 
-    options = dict(executor_options(workers, scheduler, dask, claimed), batch=batch)
+    options = dict(executor_options(workers, scheduler, dask, claimed, claim_timeout), batch=batch)
     reg = _registry()
     chosen = load_preset(preset, reg.all_names())
     base = _raw_config(config, None, None, None, None, device, sets)

@@ -20,6 +20,7 @@ from sphbench.cli.common import (
     _raw_config,
     _registry,
     _split,
+    claim_timeout_option,
     claimed_option,
     command,
     confirm_sweep,
@@ -140,6 +141,7 @@ def stress(
     scheduler: str = scheduler_option(),
     dask: bool = dask_option(),
     claimed: str = claimed_option(),
+    claim_timeout: float | None = claim_timeout_option(),
 ) -> None:
     """Map where each method breaks: sweep stress axes, classify every point stable / degraded / unstable.
 
@@ -156,7 +158,7 @@ def stress(
     from sphbench.sweeps.stress import StressSpec, plan
     from sphbench.sweeps.stress_map import map_dataset, map_name, save
 
-    options = executor_options(workers, scheduler, dask, claimed)
+    options = executor_options(workers, scheduler, dask, claimed, claim_timeout)
     given = {
         k: v
         for k, v in (
