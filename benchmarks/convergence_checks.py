@@ -17,7 +17,7 @@ time; a metric that moves a lot under these measures the harness, not the method
 Every run goes through ``python -m sphbench run ... --device cpu --quiet --json`` into one run store, so a
 second invocation reuses the stored runs (``--redo`` recomputes). The table gives, per metric, solver and
 boundary, the value of each variant and the largest relative change from the default; a second table the
-whole scores the shipped rating rule gives each method under each variant (sphbench.ratings.score_measure,
+whole scores the shipped rating rule gives each method under each variant (sphbench.results.ratings.score_measure,
 linear, 15 % ties; all solvers and boundaries of the call scored together, as a rating row does), starred
 where they differ from the default column's. Runs that are not ``ok`` (incomplete, capped) get no score.
 tangential b is also refitted with a = the measured start energy (``b_start_energy``) from the stored run.
@@ -281,9 +281,9 @@ def unstable(runs: dict[str, dict]) -> set[str]:
 
 
 def scores(values: dict[str, float], direction: str, unstable: set[str]) -> dict[str, float]:
-    """The shipped rule's scores of one measure (sphbench.ratings.score_measure with the rule, tie tolerance and
+    """The shipped rule's scores of one measure (sphbench.results.ratings.score_measure with the rule, tie tolerance and
     rounding of configs/measures.toml); 'zero+' is direction zero with b > 0 unreasonable."""
-    from sphbench.ratings import load_measures, score_measure
+    from sphbench.results.ratings import load_measures, score_measure
 
     shipped = load_measures()
     return score_measure(

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from sphbench.config import apply_override, build_run_config, parse_override
-from sphbench.ratings import load_measures
 from sphbench.registry import Registry
+from sphbench.results.ratings import load_measures
 
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "convergence_checks.py"
 spec = importlib.util.spec_from_file_location("convergence_checks", SCRIPT)
