@@ -5,6 +5,7 @@ experiment nobody wrote figures for, and bad input that writes nothing."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -330,34 +331,6 @@ def test_report_modules_do_not_import_warp():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def _browser() -> str | None:
-    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
-        if path := shutil.which(name):
-            return path
-    return None
-
-
-@pytest.mark.skipif(
-    _browser() is None,
-    reason="no headless browser on PATH (chromium, chromium-browser, "
-    "google-chrome); install one to run the rendering smoke test",
-)
-def test_report_renders_in_a_headless_browser(report, tmp_path):
-    folder, _ = report
-    shot = tmp_path / "page.png"
-    url = (folder / "index.html").absolute().as_uri()
-    common = [_browser(), "--headless", "--disable-gpu", "--no-sandbox", "--allow-file-access-from-files"]
-    dom = subprocess.run([*common, "--dump-dom", url], capture_output=True, text=True, timeout=120, check=True)
-    assert "Rating table" in dom.stdout and dom.stdout.count("<img") == parse(folder / "index.html").tags["img"]
-    subprocess.run(
-        [*common, f"--screenshot={shot}", "--window-size=1280,2400", url], capture_output=True, timeout=120, check=True
-    )
-    from matplotlib.image import imread
-
-    pixels = imread(shot)
-    assert pixels.shape[0] > 1000 and float(pixels[..., :3].std()) > 0.05  # not a blank page
-
-
 def _copy_report(report, tmp_path) -> tuple[Path, Path]:
     folder, _ = report
     out = tmp_path / "reports"
@@ -468,3 +441,108 @@ def test_the_page_says_which_preset_made_its_runs():
         )
     )
     assert text == "Preset: quick (corner_bulk, no_motion_bulk); every other run at the paper's sizes."
+
+
+# -- the page in a headless browser ----------------------------------------------------------------------
+# The report as a person sees it: a headless Chromium loads the page of a small store and every figure must
+# load, no in-page link may point nowhere and the browser's console must stay free of errors; a screenshot must
+# not be blank. CI installs Chromium from Debian's packages (.ci/run) and sets SPHBENCH_REQUIRE_BROWSER=1, so
+# there the test fails instead of skipping when no browser can be found.
+
+#: a page that loads the report in a frame and writes what it found into its own DOM (read by --dump-dom)
+HARNESS = """<!doctype html><html><body>
+<iframe id="page" src="{url}" style="width:1280px;height:2400px"></iframe>
+<pre id="result">pending</pre>
+<script>
+document.getElementById("page").addEventListener("load", () => {{
+  const d = document.getElementById("page").contentDocument;
+  const images = Array.from(d.images);
+  const broken = images.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.getAttribute("src"));
+  const ids = new Set(Array.from(d.querySelectorAll("[id]")).map(e => e.id));
+  const dead = Array.from(d.querySelectorAll('a[href^="#"]')).map(a => a.getAttribute("href").slice(1))
+    .filter(target => !ids.has(decodeURIComponent(target)));
+  document.getElementById("result").textContent = JSON.stringify({{images: images.length, broken, dead}});
+}});
+</script></body></html>
+"""
+
+
+def browser() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        if path := shutil.which(name):
+            return path
+    return None
+
+
+@pytest.fixture
+def chromium() -> str:
+    path = browser()
+    if path is None:
+        if os.environ.get("SPHBENCH_REQUIRE_BROWSER") == "1":
+            pytest.fail("SPHBENCH_REQUIRE_BROWSER=1 but no chromium/google-chrome on PATH")
+        pytest.skip("no headless browser on PATH (chromium, google-chrome); install one to run the rendering check")
+    return path
+
+
+def look(chromium: str, page: Path, tmp_path: Path) -> tuple[dict, str]:
+    """(what the harness found in the page, the browser's console lines)."""
+    harness = tmp_path / "harness.html"
+    harness.write_text(HARNESS.format(url=page.absolute().as_uri()), encoding="utf-8")
+    common = [
+        chromium,
+        "--headless",
+        "--disable-gpu",
+        "--no-sandbox",
+        "--allow-file-access-from-files",
+        "--enable-logging=stderr",
+        "--v=0",
+        "--virtual-time-budget=20000",
+    ]
+    res = subprocess.run(
+        [*common, "--dump-dom", harness.absolute().as_uri()], capture_output=True, text=True, timeout=180, check=True
+    )
+    found = re.search(r'<pre id="result">(.*?)</pre>', res.stdout, re.S)
+    assert found and found.group(1) != "pending", res.stdout[-2000:]
+    console = [line for line in res.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
+    return json.loads(found.group(1).replace("&quot;", '"')), "\n".join(console)
+
+
+def test_the_report_loads_every_figure_has_no_dead_link_and_no_console_error(report, chromium, tmp_path):
+    folder, _ = report
+    found, console = look(chromium, folder / "index.html", tmp_path)
+    assert found["images"] > 3 and found["broken"] == [] and found["dead"] == [], found
+    assert "error" not in console.lower(), console
+    shot = tmp_path / "page.png"
+    subprocess.run(
+        [
+            chromium,
+            "--headless",
+            "--disable-gpu",
+            "--no-sandbox",
+            "--allow-file-access-from-files",
+            f"--screenshot={shot}",
+            "--window-size=1280,2400",
+            (folder / "index.html").absolute().as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    from matplotlib.image import imread
+
+    pixels = imread(shot)
+    assert pixels.shape[0] > 1000 and float(pixels[..., :3].std()) > 0.05  # not a blank page
+
+
+def test_the_check_sees_a_missing_figure_and_a_dead_link(report, chromium, tmp_path):
+    folder, _ = report
+    copy = tmp_path / "copy"
+    shutil.copytree(folder, copy)
+    figure = next((copy / "figures").rglob("*.png"))
+    figure.unlink()
+    page = copy / "index.html"
+    page.write_text(
+        page.read_text(encoding="utf-8").replace("</body>", '<a href="#nowhere">x</a></body>'), encoding="utf-8"
+    )
+    found, _ = look(chromium, page, tmp_path)
+    assert any(figure.name in src for src in found["broken"]) and found["dead"] == ["nowhere"], found
