@@ -172,7 +172,7 @@ def test_an_interrupted_run_resumes_after_a_wall_removal_and_a_trigger(tmp_path,
     from sphbench.run.resolve import resolve
     from sphbench.run.session import execute
 
-    monkeypatch.setenv("SPHBENCH_SYNC_INTERVAL", "0.2")
+    monkeypatch.setenv("SPHBENCH_SYNC_INTERVAL", "0.02")  # checkpoints often enough under any load
     raw = {
         "solver": "dfsph",
         "boundary": "pm",

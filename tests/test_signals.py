@@ -36,7 +36,12 @@ def test_a_signalled_run_releases_its_lock_and_says_what_it_left(tmp_path: Path,
         "relaxation.max_time=300",
     ]
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=_sigint_default,
     )
     deadline = time.monotonic() + 240
     while not list(out.rglob("*.nc.partial")):  # the run has started stepping
@@ -80,7 +85,12 @@ def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) 
         "relaxation.max_time=300",
     ]
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=_sigint_default,
     )
     deadline = time.monotonic() + 300
     while len(list(out.rglob("*.nc.partial"))) < 2:  # both workers are stepping a run
@@ -109,3 +119,8 @@ def _alive(pid: int) -> bool:
             return f.read().split(")")[-1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def _sigint_default() -> None:
+    """The child takes SIGINT as Ctrl-C even where this test runs with SIGINT ignored (a background job)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -97,6 +97,9 @@ def _init_local_worker(slots, progress, busy, pids) -> None:
     slot, name, device = slots.get()
     pids[slot] = os.getpid()
     _WORKER.update(name=name, device=device, progress=progress, busy=busy, slot=slot)
+    # SIGINT stops a worker's run as Ctrl-C does (the pool sends it when a sweep is cancelled, and the watch below
+    # simulates it), even where the sweep was started with SIGINT ignored (a background job of a script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), name="sphbench-parent-watch", daemon=True).start()
 
 
