@@ -99,6 +99,9 @@ def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) 
         time.sleep(0.2)
     workers = {json.loads(lock.read_text())["pid"] for lock in out.rglob("*.lock")}
     assert len(workers) == 2 and proc.pid not in workers
+    trackers = _children(proc.pid, "resource_tracker")  # multiprocessing's tracker must go too
+    assert trackers, "no resource tracker found beside the pool (the check would be empty)"
+    workers |= set(trackers)
     proc.kill()
     proc.wait(timeout=30)
     deadline = time.monotonic() + 60
@@ -107,6 +110,20 @@ def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) 
         time.sleep(0.5)
     assert not list(out.rglob("*.lock")), "a worker left its claim behind"
     assert len(list(out.rglob("*.nc.partial"))) == 2 and not list(out.rglob("*.nc"))
+
+
+def _children(parent: int, marker: str) -> list[int]:
+    """Process ids of ``parent``'s children whose command line holds ``marker`` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and marker in cmd:
+            out.append(int(stat.parent.name))
+    return out
 
 
 def _alive(pid: int) -> bool:
