@@ -35,14 +35,7 @@ def test_a_signalled_run_releases_its_lock_and_says_what_it_left(tmp_path: Path,
         "--set",
         "relaxation.max_time=300",
     ]
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        preexec_fn=_sigint_default,
-    )
+    proc = _start(cmd)
     deadline = time.monotonic() + 240
     while not list(out.rglob("*.nc.partial")):  # the run has started stepping
         assert proc.poll() is None, proc.communicate()
@@ -84,14 +77,7 @@ def test_a_killed_sweep_does_not_leave_its_pool_workers_running(tmp_path: Path) 
         "--set",
         "relaxation.max_time=300",
     ]
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        preexec_fn=_sigint_default,
-    )
+    proc = _start(cmd)
     deadline = time.monotonic() + 300
     while len(list(out.rglob("*.nc.partial"))) < 2:  # both workers are stepping a run
         assert proc.poll() is None, proc.communicate()
@@ -141,3 +127,15 @@ def _alive(pid: int) -> bool:
 def _sigint_default() -> None:
     """The child takes SIGINT as Ctrl-C even where this test runs with SIGINT ignored (a background job)."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _start(cmd: list[str]) -> subprocess.Popen:
+    """The command as a child whose output is read at the end, taking SIGINT as Ctrl-C."""
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=_sigint_default,
+    )

@@ -92,9 +92,9 @@ def classify(
     motion class (no_motion, tangential, normal, corner) and a configuration class (single, sheet, bulk); the
     shares of particle-time over the 12 rows are the weights (docs/classify.md). Exit code 2: bad input,
     nothing written."""
+    from sphbench.atomic import write_bytes, write_text
     from sphbench.classify import ROWS, classify_sequences, load_inputs, thresholds
     from sphbench.classify.result import figure_png, rounded_weights, weights_toml
-    from sphbench.report.cache import write_atomic
     from sphbench.run.preflight import check_output_file
 
     for target, what in ((out, "weights file"), (figure, "figure file")):
@@ -127,9 +127,9 @@ def classify(
     for note in result.notes:
         _warn(note)
     if out is not None:
-        write_atomic(out, text.encode())
+        write_text(out, text)
     if fig_path is not None and png is not None:
-        write_atomic(fig_path, png)
+        write_bytes(fig_path, png)
     if quiet:
         return
     weights = rounded_weights(result.shares)

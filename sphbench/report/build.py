@@ -17,8 +17,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from sphbench import __version__
+from sphbench.atomic import write_text
 from sphbench.errors import ConfigError
-from sphbench.report.cache import Manifest, digest_text, write_atomic
+from sphbench.report.cache import Manifest, digest_text
 from sphbench.report.figures import group_figures
 from sphbench.report.makers import FigureSpec
 from sphbench.report.page import FigureBlock, Items, Page, Paragraph, Section
@@ -167,8 +168,8 @@ def build_report(options: ReportOptions, on_figure: Callable[[int, int, str], No
         from sphbench.report.markdown import render_markdown
 
         html, md = folder / "index.html", folder / "index.md"
-        write_atomic(html, render_html(page).encode())
-        write_atomic(md, render_markdown(page).encode())
+        write_text(html, render_html(page))
+        write_text(md, render_markdown(page))
         for page_name in PAGES:
             manifest.record_page(page_name)
         used = {str(Path(r.path).absolute()) for r in view.runs} | {str(p.absolute()) for p in _sweep_paths(view)}

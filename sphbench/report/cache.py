@@ -35,11 +35,6 @@ def file_sha256(path: Path, chunk: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (:func:`sphbench.atomic.write_bytes`)."""
-    write_bytes(path, data)
-
-
 def _entries(raw: Any) -> dict[str, dict[str, Any]]:
     """The well-formed entries of a manifest table (anything else in a hand-edited or corrupt manifest is
     ignored: the worst it can cause is a redraw)."""
@@ -154,4 +149,4 @@ class Manifest:
     def save(self, used_files: set[str]) -> None:
         files = {p: v for p, v in self.files.items() if p in used_files}
         doc = {"version": MANIFEST_VERSION, "figures": self.figures, "pages": self.pages, "files": files}
-        write_atomic(self.path, (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode())
+        write_bytes(self.path, (json.dumps(doc, indent=1, sort_keys=True) + "\n").encode())
